@@ -1,0 +1,322 @@
+"""Data sets on disk: generation in resumable shards, atomic files, a validating reader.
+
+File format: an ``.npz`` (zip of ``.npy``, read with ``allow_pickle=False``) holding
+
+=================  ===============  ==================================================
+array              shape, dtype     meaning
+=================  ===============  ==================================================
+``obs``            (N, T, 33) f4    observations, channels ``metadata["channels"]``
+``stiffness``      (N,) f8          k (N/m)
+``shape``          (N,) i1          index into ``metadata["shapes"]``
+``size``           (N,) i1          index into ``metadata["sizes"]``
+``pose_dpos``      (N, 3) f8        object position offset (m)
+``pose_rotvec``    (N, 3) f8        object rotation offset, rotation vector (rad)
+``seed``           (N,) u8          the episode's 64-bit seed (pose and noise streams)
+``index``          (N,) i4          the episode's index in its split
+``metadata``       () unicode       JSON, see :func:`_metadata`
+=================  ===============  ==================================================
+
+A file made with ``limit`` holds the first N episodes and says ``"complete": false``; it
+is stored under another name and never returned for the whole split. Zip entries carry a
+fixed timestamp, so the same split and seed always give the same bytes.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import zipfile
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+from tqdm.auto import tqdm
+
+from sim.constants import CHANNELS, EPISODE_STEPS, OBS_DELAY_STEPS, OBS_DIM, SHAPES, SIZES, TIMESTEP
+from sim.episode import EpisodeSpec, UnstableEpisodeError, run_episodes
+from sim.objects import DEFAULT_OBJECT_MODEL
+from sim.profiles import TABLE1, CommandProfile
+from sim.splits import DEFAULT_SEED, SplitDef, get_split, split_episodes
+
+SCHEMA_VERSION = 1
+DATA_ENV = "GRASP_BELIEF_DATA"
+SHARD_EPISODES = 30
+_ZIP_TIME = (1980, 1, 1, 0, 0, 0)
+_LABEL_ARRAYS = {
+    "stiffness": ((), np.float64),
+    "shape": ((), np.int8),
+    "size": ((), np.int8),
+    "pose_dpos": ((3,), np.float64),
+    "pose_rotvec": ((3,), np.float64),
+    "seed": ((), np.uint64),
+    "index": ((), np.int32),
+}
+
+
+def default_data_dir() -> Path:
+    """``$GRASP_BELIEF_DATA``, else ``$XDG_CACHE_HOME/grasp-belief`` (``~/.cache/grasp-belief``)."""
+    env = os.environ.get(DATA_ENV)
+    if env:
+        return Path(env)
+    cache = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(cache) / "grasp-belief"
+
+
+@dataclass(frozen=True)
+class Dataset:
+    """Observations plus per-episode labels and the file's metadata."""
+
+    obs: np.ndarray
+    stiffness: np.ndarray
+    shape: np.ndarray
+    size: np.ndarray
+    pose_dpos: np.ndarray
+    pose_rotvec: np.ndarray
+    seed: np.ndarray
+    index: np.ndarray
+    metadata: dict
+
+    def __len__(self) -> int:
+        return int(self.obs.shape[0])
+
+    @property
+    def split(self) -> str:
+        """Name of the split the episodes belong to."""
+        return self.metadata["split"]["name"]
+
+    def summary(self) -> str:
+        """A few human-readable lines about the data set."""
+        m = self.metadata
+        shapes = ", ".join(f"{s} {int((self.shape == i).sum())}" for i, s in enumerate(SHAPES))
+        lines = [
+            f"split {self.split!r}: {len(self)} of {m['split_episodes']} episodes"
+            f" ({'complete' if m['complete'] else 'partial'}),"
+            f" {self.obs.shape[1]} steps x {self.obs.shape[2]} channels,"
+            f" dt {m['dt'] * 1e3:g} ms",
+            f"  shapes: {shapes}; sizes: {sorted({SIZES[i] for i in self.size})}",
+            f"  stiffness: {self.stiffness.min():g} .. {self.stiffness.max():g} N/m,"
+            f" {len(np.unique(self.stiffness))} values; noise {m['split']['noise']['kind']}"
+            f" (var {m['split']['noise']['var']:g})",
+            f"  object model {m['object_model']!r}, profile {m['profile']!r}, MuJoCo {m['mujoco_version']},"
+            f" schema {m['schema_version']}, seed {m['base_seed']}",
+        ]
+        return "\n".join(lines)
+
+
+def _metadata(split: SplitDef, n: int, base_seed: int, object_model: str, profile: CommandProfile) -> dict:
+    return {
+        "schema_version": SCHEMA_VERSION,
+        "mujoco_version": mujoco.__version__,
+        "channels": list(CHANNELS),
+        "shapes": list(SHAPES),
+        "sizes": list(SIZES),
+        "dt": TIMESTEP,
+        "steps": profile.steps,
+        "obs_delay_steps": OBS_DELAY_STEPS,
+        "split": split.to_dict(),
+        "split_episodes": split.n_episodes,
+        "episodes": n,
+        "complete": n == split.n_episodes,
+        "base_seed": base_seed,
+        "object_model": object_model,
+        "profile": profile.name,
+    }
+
+
+def dataset_filename(split: str, limit: int | None = None) -> str:
+    """``{split}.npz`` for a whole split, ``{split}.first{N}.npz`` for its first N episodes."""
+    return f"{split}.npz" if limit is None else f"{split}.first{limit}.npz"
+
+
+def write_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    """Write arrays as an uncompressed .npz, atomically and byte-reproducibly."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    try:
+        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_STORED, allowZip64=True) as zf:
+            for name, arr in arrays.items():
+                info = zipfile.ZipInfo(f"{name}.npy", date_time=_ZIP_TIME)
+                with zf.open(info, "w", force_zip64=True) as fh:
+                    np.lib.format.write_array(fh, np.asanyarray(arr), allow_pickle=False)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def _episode_arrays(specs: list[EpisodeSpec], indices: Iterable[int], obs: list[np.ndarray]) -> dict[str, np.ndarray]:
+    return {
+        "obs": np.stack(obs).astype(np.float32),
+        "stiffness": np.array([s.stiffness for s in specs], dtype=np.float64),
+        "shape": np.array([SHAPES.index(s.shape) for s in specs], dtype=np.int8),
+        "size": np.array([SIZES.index(s.size) for s in specs], dtype=np.int8),
+        "pose_dpos": np.array([s.pose.dpos for s in specs], dtype=np.float64).reshape(-1, 3),
+        "pose_rotvec": np.array([s.pose.rotvec for s in specs], dtype=np.float64).reshape(-1, 3),
+        "seed": np.array([s.seed for s in specs], dtype=np.uint64),
+        "index": np.array(list(indices), dtype=np.int32),
+    }
+
+
+def _shard_dir(data_dir: Path, meta: dict) -> Path:
+    # Shards are only reused by a run with the same split definition, seed, object model,
+    # profile, schema and MuJoCo version.
+    key = {k: meta[k] for k in ("schema_version", "mujoco_version", "split", "base_seed", "object_model", "profile")}
+    digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:12]
+    return data_dir / ".shards" / f"{meta['split']['name']}-{digest}"
+
+
+def _read_shard(path: Path, start: int, stop: int) -> dict[str, np.ndarray] | None:
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError):
+        return None  # a damaged shard is simply simulated again
+    if arrays.get("index") is None or not np.array_equal(arrays["index"], np.arange(start, stop)):
+        return None
+    return arrays
+
+
+def generate(
+    split_name: str,
+    out_path: Path | None = None,
+    *,
+    data_dir: Path | None = None,
+    limit: int | None = None,
+    base_seed: int = DEFAULT_SEED,
+    workers: int | None = None,
+    object_model: str = DEFAULT_OBJECT_MODEL,
+    profile: CommandProfile = TABLE1,
+    progress: bool = True,
+) -> Path:
+    """Simulate a split (or its first ``limit`` episodes) and write it atomically.
+
+    Work is saved in shards of ``SHARD_EPISODES`` episodes under ``data_dir/.shards``; an
+    interrupted run resumes from the shards it finds. Unstable episodes raise
+    :class:`UnstableEpisodeError` naming split, index and stiffness; they are never stored.
+    Returns the path written (``out_path``, else ``data_dir / dataset_filename(...)``).
+    """
+    split = get_split(split_name)
+    specs = split_episodes(split, limit, base_seed)
+    n = len(specs)
+    data_dir = Path(data_dir) if data_dir is not None else default_data_dir()
+    out_path = (
+        Path(out_path)
+        if out_path is not None
+        else data_dir / dataset_filename(split.name, None if n == split.n_episodes else n)
+    )
+    meta = _metadata(split, n, base_seed, object_model, profile)
+    shard_dir = _shard_dir(data_dir, meta)
+
+    ranges = [(a, min(a + SHARD_EPISODES, n)) for a in range(0, n, SHARD_EPISODES)]
+    shards: dict[int, dict[str, np.ndarray]] = {}
+    for a, b in ranges:
+        arrays = _read_shard(shard_dir / f"{a:05d}-{b:05d}.npz", a, b)
+        if arrays is not None:
+            shards[a] = arrays
+    todo = [(a, b) for a, b in ranges if a not in shards]
+    bar = tqdm(
+        total=n, initial=n - sum(b - a for a, b in todo), unit="ep", desc=f"generate {split.name}", disable=not progress
+    )
+    unstable = []
+    for a, b in todo:
+        results = list(run_episodes(specs[a:b], profile, object_model, workers, on_done=lambda _r: bar.update(1)))
+        bad = [(a + i, r) for i, r in enumerate(results) if not r.stable]
+        if bad:
+            unstable.extend(bad)
+            continue
+        arrays = _episode_arrays(specs[a:b], range(a, b), [r.obs for r in results])
+        write_npz(shard_dir / f"{a:05d}-{b:05d}.npz", arrays)
+        shards[a] = arrays
+    bar.close()
+    if unstable:
+        lines = [
+            f"  split {split.name!r} index {i} k={r.spec.stiffness:g} N/m shape {r.spec.shape}"
+            f" size {r.spec.size}: warnings {r.warnings or 'none'}, finite {r.finite}"
+            for i, r in unstable
+        ]
+        raise UnstableEpisodeError(f"{len(unstable)} unstable episode(s), not stored:\n" + "\n".join(lines))
+
+    merged = {k: np.concatenate([shards[a][k] for a, _ in ranges]) for k in shards[0]}
+    merged["metadata"] = np.array(json.dumps(meta, sort_keys=True))
+    write_npz(out_path, merged)
+    if meta["complete"]:
+        shutil.rmtree(shard_dir, ignore_errors=True)
+    return out_path
+
+
+def read_dataset(path: Path) -> Dataset:
+    """Read and validate a data set file; refuse other schemas or malformed arrays."""
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+    except ValueError as err:
+        raise ValueError(f"{path}: not a grasp-belief data set ({err})") from None
+    if "metadata" not in arrays:
+        raise ValueError(f"{path}: no 'metadata' entry; not a grasp-belief data set")
+    meta = json.loads(str(arrays.pop("metadata")))
+    version = meta.get("schema_version")
+    if version != SCHEMA_VERSION:
+        raise ValueError(f"{path}: schema version {version!r}, this reader expects {SCHEMA_VERSION}; regenerate it")
+    obs = arrays.get("obs")
+    n = meta["episodes"]
+    expected = (n, meta.get("steps", EPISODE_STEPS), OBS_DIM)
+    if obs is None or obs.dtype != np.float32 or obs.shape != expected:
+        got = None if obs is None else (obs.shape, str(obs.dtype))
+        raise ValueError(f"{path}: 'obs' must be float32 of shape {expected}, got {got}")
+    if meta.get("channels") != list(CHANNELS):
+        raise ValueError(f"{path}: channel names differ from this version's {len(CHANNELS)} channels")
+    for name, (tail, dtype) in _LABEL_ARRAYS.items():
+        arr = arrays.get(name)
+        if arr is None or arr.dtype != dtype or arr.shape != (n, *tail):
+            got = None if arr is None else (arr.shape, str(arr.dtype))
+            raise ValueError(f"{path}: {name!r} must be {np.dtype(dtype)} of shape {(n, *tail)}, got {got}")
+    return Dataset(obs=obs, metadata=meta, **{k: arrays[k] for k in _LABEL_ARRAYS})
+
+
+def load_split(
+    name: str,
+    data_dir: Path | None = None,
+    limit: int | None = None,
+    base_seed: int = DEFAULT_SEED,
+    *,
+    generate_missing: bool = False,
+    workers: int | None = None,
+) -> Dataset:
+    """Load a split (or its first ``limit`` episodes) from the cache, optionally generating it.
+
+    A partial file is never returned for the whole split, and a file whose episode count,
+    split or seed disagrees with the request is refused.
+    """
+    split = get_split(name)
+    if limit is not None:
+        split_episodes(split, limit)  # validates limit
+        if limit == split.n_episodes:
+            limit = None
+    data_dir = Path(data_dir) if data_dir is not None else default_data_dir()
+    path = data_dir / dataset_filename(name, limit)
+    if not path.exists():
+        if not generate_missing:
+            raise FileNotFoundError(
+                f"{path} does not exist; run `grasp-belief generate --split {name}"
+                f"{'' if limit is None else f' --limit {limit}'}`"
+            )
+        generate(name, data_dir=data_dir, limit=limit, base_seed=base_seed, workers=workers)
+    ds = read_dataset(path)
+    want = split.n_episodes if limit is None else limit
+    m = ds.metadata
+    if m["split"]["name"] != name or m["episodes"] != want or m["complete"] != (want == split.n_episodes):
+        raise ValueError(
+            f"{path}: holds {m['episodes']} episodes of {m['split']['name']!r}"
+            f" (complete={m['complete']}), expected {want} of {name!r}"
+        )
+    if m["split"] != json.loads(json.dumps(split.to_dict())):
+        raise ValueError(f"{path}: its split definition differs from this version's {name!r}; regenerate it")
+    if m["base_seed"] != base_seed:
+        raise ValueError(f"{path}: generated with seed {m['base_seed']}, expected {base_seed}")
+    return ds

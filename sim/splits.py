@@ -1,0 +1,162 @@
+"""The split registry: every data set of the paper as a named grid, and its episodes.
+
+Episode order is pose-major, then stiffness in a spread-out order, then size, then
+shape, so the first N episodes of any split cover every shape and a spread of k. Each
+episode's randomness derives from (base seed, split family, index, probe) only, so a rerun
+gives the same episodes and ``limit=N`` gives exactly the first N. Noise splits share the
+``iid`` family: the same objects, poses and physics, episode for episode.
+"""
+
+from __future__ import annotations
+
+import zlib
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from sim.constants import POSE_JITTER_ANGLE_DEG, POSE_JITTER_POS, SHAPES
+from sim.episode import EpisodeSpec, Noise
+from sim.scene import Pose
+
+# Stiffness grids (N/m), Sec. 2.4 and 3.1.
+TRAIN_STIFFNESS = tuple(float(k) for k in range(1, 198, 4))  # 1, 5, ..., 197 (50 values)
+TEST_STIFFNESS = tuple(float(k) for k in range(3, 196, 32))  # 3, 35, ..., 195 (7 values)
+# Validation objects: training range, midway between test points and off the training
+# grid (k = 3 mod 4), so nothing tuned on them has seen a test or training object.
+VAL_STIFFNESS = tuple(float(k) for k in range(19, 198, 32))  # 19, 51, ..., 179 (6 values)
+POSES_PER_OBJECT = 10  # Sec. 2.4: 10 random positions/orientations
+
+# Sensor-noise variances, eqs. 14-17 (variance, not standard deviation).
+SMALL_NOISE_VAR = 2e-4
+LARGE_NOISE_VAR = 8e-4
+
+DEFAULT_SEED = 0
+
+
+@dataclass(frozen=True)
+class SplitDef:
+    """One data set: a grid of objects, poses per object, and the sensor noise."""
+
+    name: str
+    family: str  # seed family: splits of one family share objects, poses and physics
+    role: str  # "train", "val" or "test"
+    sizes: tuple[str, ...]
+    stiffness: tuple[float, ...]
+    poses: int = POSES_PER_OBJECT
+    noise: Noise = Noise()
+    shapes: tuple[str, ...] = SHAPES
+
+    @property
+    def n_episodes(self) -> int:
+        """Episodes in the split: poses x stiffnesses x sizes x shapes."""
+        return self.poses * len(self.stiffness) * len(self.sizes) * len(self.shapes)
+
+    def to_dict(self) -> dict:
+        """The definition as plain data (stored in every data-set file)."""
+        return asdict(self)
+
+
+SPLITS: dict[str, SplitDef] = {
+    s.name: s
+    for s in (
+        SplitDef("standard", "standard", "train", ("normal",), TRAIN_STIFFNESS),
+        SplitDef("full", "full", "train", ("normal", "big", "small"), TRAIN_STIFFNESS),
+        SplitDef("val", "val", "val", ("normal",), VAL_STIFFNESS),
+        SplitDef("iid", "iid", "test", ("normal",), TEST_STIFFNESS),
+        SplitDef("bigger", "bigger", "test", ("big",), TEST_STIFFNESS),
+        SplitDef("smaller", "smaller", "test", ("small",), TEST_STIFFNESS),
+        SplitDef("small_noise", "iid", "test", ("normal",), TEST_STIFFNESS, noise=Noise("iid", SMALL_NOISE_VAR)),
+        SplitDef("large_noise", "iid", "test", ("normal",), TEST_STIFFNESS, noise=Noise("iid", LARGE_NOISE_VAR)),
+        # Beyond the paper: the authors' scripts drew one offset per episode; here one per
+        # episode and DoF, with the large-noise variance.
+        SplitDef("offset_noise", "iid", "test", ("normal",), TEST_STIFFNESS, noise=Noise("offset", LARGE_NOISE_VAR)),
+    )
+}
+TEST_SPLITS = tuple(n for n, s in SPLITS.items() if s.role == "test")
+
+
+def get_split(name: str) -> SplitDef:
+    """Look up a split by name."""
+    try:
+        return SPLITS[name]
+    except KeyError:
+        raise ValueError(f"unknown split {name!r}; expected one of {list(SPLITS)}") from None
+
+
+def spread_order(n: int) -> list[int]:
+    """Indices 0..n-1 in farthest-point order (0, n-1, middle, quarters, ...)."""
+    if n <= 0:
+        return []
+    chosen = [0]
+    dist = np.abs(np.arange(n) - 0)
+    while len(chosen) < n:
+        nxt = int(np.argmax(dist))  # ties go to the smallest index
+        chosen.append(nxt)
+        dist = np.minimum(dist, np.abs(np.arange(n) - nxt))
+        dist[chosen] = -1
+    return chosen
+
+
+def episode_seed(family: str, index: int, probe: int = 0, base_seed: int = DEFAULT_SEED) -> int:
+    """The 64-bit seed of one grasp: probe 0 is the split's episode, probes 1.. are re-grasps."""
+    entropy = [int(base_seed), zlib.crc32(family.encode()), int(index), int(probe)]
+    return int(np.random.SeedSequence(entropy).generate_state(1, np.uint64)[0])
+
+
+def sample_pose(rng: np.random.Generator) -> Pose:
+    """Pose jitter (Sec. 2.4): +-5 mm per axis; random axis, angle uniform in [0, 5] deg."""
+    dpos = rng.uniform(-POSE_JITTER_POS, POSE_JITTER_POS, size=3)
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    angle = np.deg2rad(rng.uniform(0.0, POSE_JITTER_ANGLE_DEG))
+    return Pose(dpos=tuple(float(x) for x in dpos), rotvec=tuple(float(x) for x in axis * angle))
+
+
+def pose_rng(seed: int) -> np.random.Generator:
+    """The pose stream of a grasp (independent of its noise stream)."""
+    return np.random.default_rng([seed, 0])
+
+
+@dataclass(frozen=True)
+class EpisodeLabel:
+    """Where an episode sits in its split."""
+
+    index: int
+    shape: str
+    size: str
+    stiffness: float
+
+
+def episode_labels(split: SplitDef) -> list[EpisodeLabel]:
+    """Labels of every episode, in the split's order (pose-major, spread k, size, shape)."""
+    labels = []
+    k_order = spread_order(len(split.stiffness))
+    for _pose in range(split.poses):
+        for ki in k_order:
+            for size in split.sizes:
+                for shape in split.shapes:
+                    labels.append(EpisodeLabel(len(labels), shape, size, split.stiffness[ki]))
+    return labels
+
+
+def grasp_spec(split: SplitDef, label: EpisodeLabel, probe: int = 0, base_seed: int = DEFAULT_SEED) -> EpisodeSpec:
+    """The episode spec of one grasp of an object: its own pose and noise streams."""
+    seed = episode_seed(split.family, label.index, probe, base_seed)
+    return EpisodeSpec(
+        shape=label.shape,
+        size=label.size,
+        stiffness=label.stiffness,
+        pose=sample_pose(pose_rng(seed)),
+        seed=seed,
+        noise=split.noise,
+    )
+
+
+def split_episodes(split: SplitDef, limit: int | None = None, base_seed: int = DEFAULT_SEED) -> list[EpisodeSpec]:
+    """The first ``limit`` (default all) episodes of a split."""
+    n = split.n_episodes
+    if limit is None:
+        limit = n
+    if isinstance(limit, bool) or not isinstance(limit, (int, np.integer)) or not 0 < limit <= n:
+        raise ValueError(f"limit={limit!r} must be an integer in 1..{n} for split {split.name!r}")
+    return [grasp_spec(split, lab, 0, base_seed) for lab in episode_labels(split)[:limit]]

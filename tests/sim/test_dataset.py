@@ -1,0 +1,110 @@
+import hashlib
+import json
+
+import numpy as np
+import pytest
+
+import sim.dataset as dataset
+from sim.dataset import dataset_filename, generate, load_split, read_dataset, write_npz
+from sim.episode import EpisodeSpec, UnstableEpisodeError
+from sim.scene import Pose
+from sim.splits import get_split
+
+
+def _sha(path):
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@pytest.fixture(scope="module")
+def iid3(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("data")
+    return generate("iid", data_dir=folder, limit=3, progress=False)
+
+
+def test_generated_file_holds_labels_and_metadata(iid3):
+    ds = read_dataset(iid3)
+    assert iid3.name == dataset_filename("iid", 3) == "iid.first3.npz"
+    assert ds.obs.shape == (3, 2200, 33) and ds.obs.dtype == np.float32
+    assert list(ds.shape) == [0, 1, 2] and set(ds.size) == {1}
+    m = ds.metadata
+    assert m["schema_version"] == dataset.SCHEMA_VERSION and m["complete"] is False
+    assert m["episodes"] == 3 and m["split_episodes"] == 210 and m["dt"] == 0.001
+    assert m["split"]["name"] == "iid" and len(m["channels"]) == 33
+    assert "summary" not in m and "3 of 210 episodes (partial)" in ds.summary()
+    # A plain numpy reader needs no pickle.
+    with np.load(iid3, allow_pickle=False) as z:
+        assert json.loads(str(z["metadata"]))["mujoco_version"]
+
+
+def test_rerun_gives_identical_bytes_and_resumes_after_an_interruption(iid3, tmp_path, monkeypatch):
+    monkeypatch.setattr(dataset, "SHARD_EPISODES", 2)
+    real = dataset.run_episodes
+    calls = []
+
+    def failing(specs, *args, **kwargs):
+        calls.append(len(specs))
+        if len(calls) == 2:
+            raise KeyboardInterrupt("simulated interruption")
+        return real(specs, *args, **kwargs)
+
+    monkeypatch.setattr(dataset, "run_episodes", failing)
+    with pytest.raises(KeyboardInterrupt):
+        generate("iid", data_dir=tmp_path, limit=3, progress=False)
+    assert not (tmp_path / "iid.first3.npz").exists()
+    assert not list(tmp_path.glob("**/*.tmp*"))
+    calls.clear()
+    monkeypatch.setattr(dataset, "run_episodes", real)
+    spied = []
+
+    def spy(specs, *args, **kwargs):
+        spied.append(len(specs))
+        return real(specs, *args, **kwargs)
+
+    monkeypatch.setattr(dataset, "run_episodes", spy)
+    path = generate("iid", data_dir=tmp_path, limit=3, progress=False)
+    assert spied == [1]  # only the missing shard was simulated
+    assert _sha(path) == _sha(iid3)
+
+
+def test_partial_file_is_never_taken_for_the_whole_split(iid3):
+    with pytest.raises(FileNotFoundError, match="generate --split iid"):
+        load_split("iid", iid3.parent)
+    assert len(load_split("iid", iid3.parent, limit=3)) == 3
+    # A partial file renamed to the whole split's name is refused too.
+    fake = iid3.parent / "fake"
+    fake.mkdir()
+    (fake / "iid.npz").write_bytes(iid3.read_bytes())
+    with pytest.raises(ValueError, match="expected 210"):
+        load_split("iid", fake)
+
+
+def test_reader_refuses_another_schema_or_malformed_arrays(iid3, tmp_path):
+    with np.load(iid3, allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+    meta = json.loads(str(arrays["metadata"]))
+
+    bad_schema = dict(arrays, metadata=np.array(json.dumps({**meta, "schema_version": 99})))
+    write_npz(tmp_path / "a.npz", bad_schema)
+    with pytest.raises(ValueError, match="schema version 99"):
+        read_dataset(tmp_path / "a.npz")
+
+    write_npz(tmp_path / "b.npz", dict(arrays, obs=arrays["obs"][:, :, :30]))
+    with pytest.raises(ValueError, match=r"'obs' must be float32 of shape \(3, 2200, 33\)"):
+        read_dataset(tmp_path / "b.npz")
+
+    write_npz(tmp_path / "c.npz", dict(arrays, stiffness=arrays["stiffness"][:2]))
+    with pytest.raises(ValueError, match="'stiffness'"):
+        read_dataset(tmp_path / "c.npz")
+
+    write_npz(tmp_path / "d.npz", {k: v for k, v in arrays.items() if k != "metadata"})
+    with pytest.raises(ValueError, match="metadata"):
+        read_dataset(tmp_path / "d.npz")
+
+
+def test_unstable_episodes_are_reported_and_not_stored(tmp_path, monkeypatch):
+    split = get_split("iid")
+    unstable = EpisodeSpec("box", "normal", 1e5, Pose(), seed=1)
+    monkeypatch.setattr(dataset, "split_episodes", lambda *a, **k: [unstable])
+    with pytest.raises(UnstableEpisodeError, match=r"split 'iid' index 0 k=100000 N/m"):
+        generate(split.name, data_dir=tmp_path, limit=1, progress=False)
+    assert not list(tmp_path.glob("**/*.npz"))

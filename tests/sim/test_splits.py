@@ -1,0 +1,93 @@
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from sim.constants import SHAPES
+from sim.splits import (
+    SPLITS,
+    TEST_STIFFNESS,
+    TRAIN_STIFFNESS,
+    VAL_STIFFNESS,
+    episode_labels,
+    episode_seed,
+    get_split,
+    split_episodes,
+    spread_order,
+)
+
+
+def test_registry_holds_every_split_of_the_paper_with_its_size():
+    sizes = {name: s.n_episodes for name, s in SPLITS.items()}
+    assert sizes["standard"] == 1500 and sizes["full"] == 4500
+    for name in ("iid", "bigger", "smaller", "small_noise", "large_noise", "offset_noise"):
+        assert sizes[name] == 210
+    assert TRAIN_STIFFNESS[0] == 1 and TRAIN_STIFFNESS[-1] == 197 and len(TRAIN_STIFFNESS) == 50
+    assert TEST_STIFFNESS == (3, 35, 67, 99, 131, 163, 195)
+
+
+def test_val_objects_are_training_distribution_but_on_no_grid():
+    assert set(VAL_STIFFNESS).isdisjoint(TEST_STIFFNESS)
+    assert set(VAL_STIFFNESS).isdisjoint(TRAIN_STIFFNESS)
+    assert min(TRAIN_STIFFNESS) < min(VAL_STIFFNESS) and max(VAL_STIFFNESS) < max(TRAIN_STIFFNESS)
+
+
+def test_every_grid_point_appears_once_per_pose():
+    for split in SPLITS.values():
+        labels = episode_labels(split)
+        keys = [(lab.shape, lab.size, lab.stiffness) for lab in labels]
+        assert len(labels) == split.n_episodes
+        assert len(set(keys)) == split.n_episodes // split.poses
+        assert all(keys.count(k) == split.poses for k in set(keys[:30]))
+
+
+@pytest.mark.parametrize("name", list(SPLITS))
+def test_first_episodes_cover_every_shape_and_a_spread_of_k(name):
+    split = get_split(name)
+    first = episode_labels(split)[: 6 * len(split.sizes)]
+    assert {lab.shape for lab in first} == set(SHAPES)
+    ks = [lab.stiffness for lab in first]
+    assert min(ks) == min(split.stiffness) and max(ks) == max(split.stiffness)
+
+
+@given(st.integers(min_value=1, max_value=80))
+def test_spread_order_is_a_permutation_starting_at_both_ends(n):
+    order = spread_order(n)
+    assert sorted(order) == list(range(n))
+    assert order[: min(n, 2)] == [0, n - 1][: min(n, 2)]
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.sampled_from(["iid", "val", "bigger", "large_noise"]), st.integers(min_value=1, max_value=210))
+def test_limit_gives_exactly_the_first_episodes(name, limit):
+    split = get_split(name)
+    limit = min(limit, split.n_episodes)
+    assert split_episodes(split, limit) == split_episodes(split)[:limit]
+
+
+@pytest.mark.parametrize("bad", [0, -1, 211, 2.5, True])
+def test_bad_limits_are_refused_naming_the_allowed_range(bad):
+    with pytest.raises(ValueError, match=r"1\.\.210"):
+        split_episodes(get_split("iid"), bad)
+
+
+def test_unknown_split_is_refused_with_the_allowed_names():
+    with pytest.raises(ValueError, match=r"unknown split 'test'.*'iid'"):
+        get_split("test")
+
+
+def test_seeds_derive_from_family_index_and_probe_only():
+    assert episode_seed("iid", 3) == episode_seed("iid", 3)
+    seeds = {episode_seed(f, i, p) for f in ("iid", "val") for i in range(50) for p in range(3)}
+    assert len(seeds) == 300
+    iid, noisy = split_episodes(get_split("iid"), 20), split_episodes(get_split("offset_noise"), 20)
+    assert [e.seed for e in iid] == [e.seed for e in noisy]
+    assert [e.pose for e in iid] == [e.pose for e in noisy]
+
+
+def test_pose_jitter_stays_within_the_paper_bounds():
+    specs = split_episodes(get_split("standard"))
+    dpos = np.array([s.pose.dpos for s in specs])
+    angle = np.linalg.norm([s.pose.rotvec for s in specs], axis=1)
+    assert np.abs(dpos).max() <= 0.005 and np.abs(dpos).max() > 0.0045
+    assert angle.max() <= np.deg2rad(5.0) and angle.max() > np.deg2rad(4.5)
