@@ -23,7 +23,8 @@ from sim.objects import OBJECT_MODELS  # noqa: E402
 from sim.splits import DEFAULT_SEED, SPLITS, get_split  # noqa: E402
 
 
-def _common(p: argparse.ArgumentParser, *, out: str | None, data_dir: bool = True) -> None:
+def _common(p: argparse.ArgumentParser, *, out: str | None, data_dir: bool = True,
+            seed_help: str = "base seed of every episode") -> None:
     if out is not None:
         p.add_argument(
             "--out",
@@ -38,7 +39,7 @@ def _common(p: argparse.ArgumentParser, *, out: str | None, data_dir: bool = Tru
             default=None,
             help=f"data-set cache (default: ${'GRASP_BELIEF_DATA'} or {default_data_dir()})",
         )
-    p.add_argument("--seed", type=int, default=DEFAULT_SEED, help="base seed of every episode (default: %(default)s)")
+    p.add_argument("--seed", type=int, default=DEFAULT_SEED, help=f"{seed_help} (default: %(default)s)")
     p.add_argument("--workers", type=int, default=None, help="simulation threads (default: all cores)")
 
 
@@ -84,6 +85,38 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_train(args: argparse.Namespace) -> int:
+    from percept.losses import LOSSES
+    from percept.model import EstimatorConfig
+    from percept.train import TrainConfig, train_on_split
+
+    if args.loss not in LOSSES:
+        raise ValueError(f"unknown loss {args.loss!r}; expected one of {LOSSES}")
+    epochs = None if args.time_budget is not None and args.epochs is None else (args.epochs or 1000)
+    cfg = TrainConfig(
+        loss=args.loss, alpha=args.alpha, lr=args.lr, epochs=epochs, time_budget_min=args.time_budget,
+        seed=args.seed, model=EstimatorConfig(hidden=args.hidden, variance_head=args.loss != "baseline"),
+    )
+    summary = train_on_split(args.split, args.out, cfg, data_dir=args.data_dir, limit=args.limit, resume=args.resume,
+                             device=args.device, workers=args.workers)
+    t = summary["train"]
+    print(f"trained {t['epochs_run']} epochs in {t['elapsed_s'] / 60:.1f} min on {t['device']};"
+          f" best validation loss {t['best_val_loss']:.4f} at epoch {t['best_epoch']}")
+    print(f"wrote {args.out}")
+    return 0
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from percept.evaluation import evaluate_on_split, format_table, write_result
+
+    result = evaluate_on_split(args.model, args.split, data_dir=args.data_dir, limit=args.limit,
+                               reference=not args.no_reference,
+                               n_boot=args.bootstrap, workers=args.workers)
+    print(format_table(result))
+    print(f"wrote {write_result(result, args.out)}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     parser = argparse.ArgumentParser(prog="grasp-belief", description=__doc__.splitlines()[0])
@@ -99,6 +132,29 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("render", help="PNG snapshots of the three shapes and example trajectories")
     _common(p, out="results/render", data_dir=False)
     p.set_defaults(func=_cmd_render)
+
+    p = sub.add_parser("train", help="train the estimator on a split")
+    p.add_argument("--split", default="standard", choices=[n for n, s in SPLITS.items() if s.role == "train"])
+    p.add_argument("--loss", default="nll", help="nll (eq. 10, default), baseline (eq. 13) or beta-nll")
+    p.add_argument("--alpha", type=float, default=1e-3, help="weight of the baseline's squared error (eq. 13)")
+    p.add_argument("--epochs", type=int, default=None, help="epochs (default 1000, or what --time-budget allows)")
+    p.add_argument("--time-budget", type=float, default=None, metavar="MIN", help="fit the schedule into MIN minutes")
+    p.add_argument("--lr", type=float, default=1e-3, help="peak learning rate (default: %(default)s)")
+    p.add_argument("--hidden", type=int, default=256, help="LSTM units (default: %(default)s)")
+    p.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
+    p.add_argument("--limit", type=int, default=None, help="train on the first N episodes only (quick runs)")
+    p.add_argument("--device", default=None, choices=["cpu", "cuda"], help="default: cuda when present")
+    _common(p, out="models/standard", seed_help="training seed: split, initialisation, batches, noise")
+    p.set_defaults(func=_cmd_train)
+
+    p = sub.add_parser("evaluate", help="metrics of a trained model on a split (JSON + table)")
+    p.add_argument("--model", type=Path, default=Path("models/standard"), help="checkpoint folder")
+    p.add_argument("--split", default="iid", choices=list(SPLITS), metavar="NAME", help=f"one of {', '.join(SPLITS)}")
+    p.add_argument("--bootstrap", type=int, default=1000, help="bootstrap resamples (default: %(default)s)")
+    p.add_argument("--no-reference", action="store_true", help="skip the non-neural reference estimator")
+    p.add_argument("--limit", type=int, default=None, help="evaluate the first N episodes only (quick runs)")
+    _common(p, out="results/evaluate")
+    p.set_defaults(func=_cmd_evaluate)
 
     p = sub.add_parser("demo", help="the main job on the shipped default (for now: a small data set and a snapshot)")
     p.add_argument("--limit", type=int, default=6, help="episodes of the iid split to simulate (default: %(default)s)")

@@ -1,0 +1,108 @@
+"""Evaluate a trained estimator on a split: predictions, metrics, the reference estimator."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from percept.checkpoint import load_checkpoint
+from percept.chunking import chunk, chunk_end_times
+from percept.metrics import BOOTSTRAP, Predictions, bootstrap, evaluate
+from percept.model import Estimator
+from percept.reference import ReferenceEstimator
+
+
+@torch.no_grad()
+def predict(model: Estimator, obs: np.ndarray, batch: int = 64, dt: float = 1e-3) -> tuple[np.ndarray, ...]:
+    """mu, var (N, L) and probs (N, L, C) for (N, T, 33) observations, plus chunk times (L,)."""
+    model.eval()
+    device = next(model.parameters()).device
+    mus, vars_, probs = [], [], []
+    for a in range(0, len(obs), batch):
+        x = torch.from_numpy(chunk(np.asarray(obs[a:a + batch], dtype=np.float32), model.config.chunk)).to(device)
+        mu, log_var, logits, _ = model(x)
+        mus.append(mu.double().cpu().numpy())
+        vars_.append(np.exp(log_var.double().cpu().numpy()))
+        probs.append(torch.softmax(logits.double(), -1).cpu().numpy())
+    times = chunk_end_times(obs.shape[1], model.config.chunk, dt)
+    return np.concatenate(mus), np.concatenate(vars_), np.concatenate(probs), times
+
+
+def reference_metrics(ref: ReferenceEstimator, obs: np.ndarray, k: np.ndarray, shape: np.ndarray,
+                      n_boot: int = BOOTSTRAP) -> dict:
+    """MAE, RMSE and shape accuracy of the reference estimator, with bootstrap intervals."""
+    k_hat, s_hat = ref.predict(obs)
+    one = np.ones((len(k), 1))
+    # Reuse the bootstrap over episodes: wrap point predictions as one-chunk Predictions.
+    p = Predictions(k_hat[:, None], one, np.eye(3)[s_hat][:, None], k, shape, np.array([1.0]))
+
+    def fn(q: Predictions) -> dict[str, float]:
+        err = q.k - q.mu[:, -1]
+        return {"mae": float(np.abs(err).mean()), "rmse": float(np.sqrt((err ** 2).mean())),
+                "shape_accuracy": float((q.probs[:, -1].argmax(-1) == q.shape).mean())}
+
+    out = bootstrap(p, fn, n_boot)
+    out["by_stiffness"] = [{"k": float(v), "mae": float(np.abs(k_hat[k == v] - v).mean())} for v in np.unique(k)]
+    return out
+
+
+def evaluate_on_split(model_dir: Path, split: str, *, data_dir: Path | None = None, limit: int | None = None,
+                      reference: bool = True,
+                      n_boot: int = BOOTSTRAP, workers: int | None = None, device: str | None = None) -> dict:
+    """Metrics of a checkpoint on a split (generated into the cache if missing)."""
+    from sim.dataset import load_split
+
+    model, meta = load_checkpoint(model_dir, device or ("cuda" if torch.cuda.is_available() else "cpu"))
+    ds = load_split(split, data_dir, limit, generate_missing=True, workers=workers)
+    mu, var, probs, times = predict(model, ds.obs)
+    result = {"split": split, "complete": ds.metadata["complete"], "model": str(model_dir), "model_fingerprint": meta.get("data_fingerprint"),
+              "metrics": evaluate(Predictions(mu, var, probs, ds.stiffness, ds.shape.astype(int), times),
+                                  n_boot=n_boot)}
+    if reference:
+        data_meta = meta.get("data", {})
+        train_split = data_meta.get("split", "standard")
+        train_limit = None if data_meta.get("complete", True) else data_meta["episodes"]
+        tr = load_split(train_split, data_dir, train_limit, generate_missing=True, workers=workers)
+        ref = ReferenceEstimator.tuned(tr.obs, tr.stiffness, tr.shape.astype(int))
+        result["reference"] = {"trained_on": train_split, "length_scale": ref.length_scale, "ridge": ref.ridge,
+                               **reference_metrics(ref, ds.obs, ds.stiffness, ds.shape.astype(int), n_boot)}
+    return result
+
+
+TABLE_ROWS = (
+    ("mae", "stiffness MAE (N/m)", 1), ("rmse", "stiffness RMSE (N/m)", 1),
+    ("shape_accuracy", "shape accuracy", 3), ("shape_nll", "shape NLL", 3),
+    ("r", "r(sigma, |err|) after 0.75 s", 3), ("r_ref", "r_ref (calibrated, same sigmas)", 3),
+    ("r_ratio", "r / r_ref", 3), ("spearman", "Spearman", 3), ("nll", "Gaussian NLL", 2),
+    ("crps", "CRPS (N/m)", 2), ("mean_z2", "mean z^2", 2), ("ence", "ENCE", 3),
+    ("coverage_50", "coverage 50 %", 3), ("coverage_90", "coverage 90 %", 3), ("coverage_95", "coverage 95 %", 3),
+)
+
+
+def format_table(result: dict) -> str:
+    """A plain-text table of the metrics with their 95 % intervals."""
+    m = result["metrics"]
+    part = "" if result.get("complete", True) else " (first episodes only)"
+    lines = [f"{result['split']}: {m['episodes']} episodes{part}, model {result['model']}"]
+    for key, label, digits in TABLE_ROWS:
+        v = m[key]
+        lines.append(f"  {label:<34s} {v['value']:8.{digits}f}  [{v['lo']:.{digits}f}, {v['hi']:.{digits}f}]")
+    if "reference" in result:
+        r = result["reference"]
+        lines.append(f"  reference (kernel ridge + 1-NN, trained on {r['trained_on']}):")
+        for key in ("mae", "rmse", "shape_accuracy"):
+            v = r[key]
+            lines.append(f"    {key:<32s} {v['value']:8.3f}  [{v['lo']:.3f}, {v['hi']:.3f}]")
+    return "\n".join(lines)
+
+
+def write_result(result: dict, out_dir: Path) -> Path:
+    """Write ``metrics_{split}.json`` into ``out_dir``."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / f"metrics_{result['split']}.json"
+    path.write_text(json.dumps(result, indent=2) + "\n")
+    return path

@@ -1,0 +1,136 @@
+"""The estimator (paper Fig. 5, Table 2): chunked observations -> LSTM -> belief heads.
+
+``mu = MU_SCALE (mu_tilde + 1) / 2`` (eq. 11); ``log sigma^2`` and three shape logits come
+from linear heads after dropout. Input normalisation lives in the module as buffers, so a
+checkpoint carries it:
+
+- ``"time"`` (default): subtract the training episodes' mean trajectory at the same time
+  step, divide by the per-channel standard deviation of what is left. Every episode follows
+  the same command profile, so the raw channels are dominated by the profile itself (about
+  0.25 rad of spread) while stiffness moves a joint by a few hundredths of a radian; the
+  residual exposes that signal. A pilot on 210 standard episodes (hidden 64, 540 steps)
+  reached a stiffness MAE of 20 N/m with it and stayed at the prior (53 N/m) without.
+- ``"channel"``: one mean and standard deviation per channel (the simplest reading of the
+  paper).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import torch
+from torch import nn
+
+from percept.chunking import DEFAULT_CHUNK
+
+OBS_DIM = 33  # y = [q, q_dot, q_cmd] of 11 joints (sim.constants.OBS_DIM; percept reads sim's files)
+N_SHAPES = 3
+MU_SCALE = 200.0  # eq. 11
+MAX_CHUNKS = 44  # 2200 steps / K = 50: the episode length the time normalisation covers
+NORMALISATIONS = ("time", "channel")
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """Architecture of the estimator; stored as JSON beside the weights."""
+
+    chunk: int = DEFAULT_CHUNK
+    obs_dim: int = OBS_DIM
+    hidden: int = 256
+    layers: int = 1
+    dropout: float = 0.5
+    n_shapes: int = N_SHAPES
+    variance_head: bool = True  # False for the eq. 13 baseline
+    mu_scale: float = MU_SCALE
+    normalisation: str = "time"
+    max_chunks: int = MAX_CHUNKS
+
+    def __post_init__(self) -> None:
+        if self.normalisation not in NORMALISATIONS:
+            raise ValueError(f"unknown normalisation {self.normalisation!r}; expected one of {NORMALISATIONS}")
+        for name in ("chunk", "obs_dim", "hidden", "layers", "n_shapes", "max_chunks"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"EstimatorConfig.{name}={v!r} must be an integer >= 1")
+        if not 0.0 <= self.dropout < 1.0:
+            raise ValueError(f"EstimatorConfig.dropout={self.dropout} must lie in [0, 1)")
+        if not (math.isfinite(self.mu_scale) and self.mu_scale > 0):
+            raise ValueError(f"EstimatorConfig.mu_scale={self.mu_scale} must be finite and > 0")
+
+    @property
+    def input_dim(self) -> int:
+        """Length of one chunk vector, 33 K."""
+        return self.chunk * self.obs_dim
+
+    def to_dict(self) -> dict:
+        """Plain data for JSON."""
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> EstimatorConfig:
+        """Inverse of to_dict; unknown keys are refused."""
+        unknown = set(d) - set(cls.__dataclass_fields__)
+        if unknown:
+            raise ValueError(f"unknown EstimatorConfig keys {sorted(unknown)}")
+        return cls(**d)
+
+
+class Estimator(nn.Module):
+    """LSTM over chunks with Gaussian-stiffness and categorical-shape heads."""
+
+    def __init__(self, config: EstimatorConfig = EstimatorConfig()) -> None:
+        super().__init__()
+        self.config = config
+        rows = config.max_chunks if config.normalisation == "time" else 1
+        self.register_buffer("obs_mean", torch.zeros(rows, config.input_dim))
+        self.register_buffer("obs_std", torch.ones(config.obs_dim))
+        self.lstm = nn.LSTM(config.input_dim, config.hidden, num_layers=config.layers, batch_first=True)
+        self.dropout = nn.Dropout(config.dropout)
+        self.mu_head = nn.Linear(config.hidden, 1)
+        self.log_var_head = nn.Linear(config.hidden, 1) if config.variance_head else None
+        self.shape_head = nn.Linear(config.hidden, config.n_shapes)
+
+    def set_normalisation(self, mean: torch.Tensor, std: torch.Tensor) -> None:
+        """Statistics of the training chunks: ``mean`` (max_chunks, 33 K) for ``"time"``
+        normalisation or (33,) for ``"channel"``; ``std`` (33,), floored at 1e-6."""
+        cfg = self.config
+        mean, std = torch.as_tensor(mean, dtype=torch.float32), torch.as_tensor(std, dtype=torch.float32)
+        want = (cfg.max_chunks, cfg.input_dim) if cfg.normalisation == "time" else (cfg.obs_dim,)
+        if mean.shape != want or std.shape != (cfg.obs_dim,):
+            raise ValueError(f"normalisation must have shapes {want} and ({cfg.obs_dim},), got {tuple(mean.shape)}"
+                             f" and {tuple(std.shape)}")
+        if not (torch.isfinite(mean).all() and torch.isfinite(std).all()):
+            raise ValueError("normalisation statistics must be finite")
+        self.obs_mean.copy_(mean.reshape(self.obs_mean.shape) if cfg.normalisation == "time"
+                            else mean.repeat(cfg.chunk)[None])
+        self.obs_std.copy_(std.clamp_min(1e-6))
+
+    def normalise(self, chunks: torch.Tensor, start: int = 0) -> torch.Tensor:
+        """Standardise (B, L, 33 K) chunks whose first chunk is chunk ``start`` of its episode."""
+        cfg = self.config
+        mean = self.obs_mean
+        if cfg.normalisation == "time":
+            stop = start + chunks.shape[-2]
+            if stop > cfg.max_chunks:
+                raise ValueError(f"chunk {stop - 1} is past the {cfg.max_chunks} chunks of the training episodes")
+            mean = mean[start:stop]
+        return (chunks - mean) / self.obs_std.repeat(cfg.chunk)
+
+    def forward(
+        self, chunks: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor] | None = None, start: int = 0
+    ) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:
+        """Map raw chunks (B, L, 33 K) to (mu, log_var, logits, state).
+
+        mu and log_var are (B, L) in N/m and log (N/m)^2, logits (B, L, C); log_var is None
+        without a variance head. ``state`` carries the LSTM across calls (streaming), with
+        ``start`` the episode index of the first chunk given.
+        """
+        if chunks.ndim != 3 or chunks.shape[-1] != self.config.input_dim:
+            raise ValueError(f"chunks must have shape (batch, chunks, {self.config.input_dim}),"
+                             f" got {tuple(chunks.shape)}")
+        h, state = self.lstm(self.normalise(chunks, start), state)
+        h = self.dropout(h)
+        mu = self.config.mu_scale * (self.mu_head(h).squeeze(-1) + 1.0) / 2.0
+        log_var = self.log_var_head(h).squeeze(-1) if self.log_var_head is not None else None
+        return mu, log_var, self.shape_head(h), state

@@ -1,0 +1,311 @@
+"""Training: Adam, mini-batch 64, online noise augmentation, episode-wise 70/30 split.
+
+Recipe (the paper's 50,000 epochs at lr 1e-4 would take about 39 h on 2 CPU cores):
+Adam with weight decay 1e-3 (Table 2), a one-cycle schedule (linear warm-up over the first
+``warmup`` of the run to ``lr``, cosine decay to ``lr * final_lr_ratio``) over a fixed
+number of epochs, and the weights of the epoch with the lowest validation loss (eq. 10,
+noise-free validation episodes) are kept. With ``time_budget_min`` the number of epochs is
+fixed before the first epoch from the measured duration of a few training steps and
+stored, so a resumed run follows the same schedule (use ``epochs`` for a run that must
+give the same bytes on every machine). Gradients are clipped to norm ``clip_norm``; the
+variance head starts at the training prior's log variance and the mean head at the prior
+mean, so the first NLL gradients are those of a calibrated guess.
+
+Augmentation (Sec. 2.4): for each mini-batch draw log10 sigma ~ U(-4, -1) and add
+N(0, sigma^2) to the raw q and q_dot channels (never q_cmd), before normalisation.
+
+Every epoch the full training state (weights, optimiser, schedule, random generator,
+history) is written atomically; ``resume=True`` continues from it to the same result.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from percept.checkpoint import _atomic_write_bytes, save_checkpoint
+from percept.chunking import chunk
+from percept.losses import LOSSES, baseline_loss, beta_nll_ce, nll_ce
+from percept.model import Estimator, EstimatorConfig
+
+SENSED_CHANNELS = 22  # q and q_dot of 11 joints come first in each 33-value sample (sim.constants)
+AUG_LOG10_SIGMA = (-4.0, -1.0)  # Sec. 2.4
+STATE_FILE = "training_state.pt"
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything that defines a training run (stored in the checkpoint)."""
+
+    loss: str = "nll"
+    alpha: float = 1e-3  # baseline (eq. 13) only
+    beta: float = 0.5  # beta-nll only
+    lr: float = 1e-3
+    final_lr_ratio: float = 0.01
+    warmup: float = 0.05
+    clip_norm: float = 5.0
+    weight_decay: float = 1e-3  # Table 2
+    batch_size: int = 64  # Table 2
+    epochs: int | None = 1000
+    time_budget_min: float | None = None
+    val_fraction: float = 0.3  # Sec. 2.4: 70 % / 30 %
+    seed: int = 0
+    augment: bool = True
+    model: EstimatorConfig = field(default_factory=EstimatorConfig)
+
+    def __post_init__(self) -> None:
+        if self.loss not in LOSSES:
+            raise ValueError(f"unknown loss {self.loss!r}; expected one of {LOSSES}")
+        if self.epochs is None and self.time_budget_min is None:
+            raise ValueError("give epochs or time_budget_min")
+        if self.epochs is not None and self.epochs < 1:
+            raise ValueError(f"epochs={self.epochs} must be >= 1")
+        if not 0.0 < self.val_fraction < 1.0:
+            raise ValueError(f"val_fraction={self.val_fraction} must lie in (0, 1)")
+        if (self.loss == "baseline") == self.model.variance_head:
+            raise ValueError("the baseline loss needs model.variance_head=False and the others True")
+
+    def to_dict(self) -> dict:
+        """Plain data for JSON."""
+        return asdict(self)
+
+
+@dataclass
+class TrainingData:
+    """Chunked episodes and labels as tensors."""
+
+    chunks: torch.Tensor  # (N, L, 33 K) float32, raw (not normalised)
+    stiffness: torch.Tensor  # (N,) float32
+    shape: torch.Tensor  # (N,) int64
+    fingerprint: str
+
+
+def fingerprint_arrays(*arrays: np.ndarray) -> str:
+    """SHA-256 over the bytes of the given arrays (identifies a data set's content)."""
+    h = hashlib.sha256()
+    for a in arrays:
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()
+
+
+def prepare(obs: np.ndarray, stiffness: np.ndarray, shape: np.ndarray, k: int) -> TrainingData:
+    """Chunk observations (N, T, 33) and wrap the labels."""
+    obs = np.asarray(obs, dtype=np.float32)
+    if obs.ndim != 3 or obs.shape[2] != 33:
+        raise ValueError(f"obs must have shape (N, T, 33), got {obs.shape}")
+    if len(stiffness) != len(obs) or len(shape) != len(obs):
+        raise ValueError(f"{len(obs)} episodes but {len(stiffness)} stiffness and {len(shape)} shape labels")
+    if not np.isfinite(obs).all():
+        raise ValueError("obs holds non-finite values")
+    return TrainingData(
+        chunks=torch.from_numpy(chunk(obs, k)),
+        stiffness=torch.as_tensor(np.asarray(stiffness), dtype=torch.float32),
+        shape=torch.as_tensor(np.asarray(shape), dtype=torch.int64),
+        fingerprint=fingerprint_arrays(obs, np.asarray(stiffness), np.asarray(shape)),
+    )
+
+
+def split_episodes(n: int, val_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Episode-wise train/validation split (never by chunk: that leaks episodes)."""
+    perm = np.random.default_rng([seed, 7]).permutation(n)
+    n_val = max(1, round(n * val_fraction))
+    return np.sort(perm[n_val:]), np.sort(perm[:n_val])
+
+
+def training_prior(stiffness: np.ndarray, shape: np.ndarray, n_shapes: int) -> dict:
+    """Mean and variance of k and class frequencies of the training episodes."""
+    freq = np.bincount(np.asarray(shape), minlength=n_shapes) / len(shape)
+    return {"k_mean": float(np.mean(stiffness)), "k_var": float(np.var(stiffness)),
+            "shape_probs": [float(p) for p in freq]}
+
+
+def normalisation_stats(chunks: torch.Tensor, cfg: EstimatorConfig) -> tuple[torch.Tensor, torch.Tensor]:
+    """Mean and per-channel std of training chunks (N, L, 33 K) for the model's normalisation."""
+    if cfg.normalisation == "channel":
+        flat = chunks.reshape(-1, cfg.obs_dim)
+        return flat.mean(0), flat.std(0)
+    if chunks.shape[1] != cfg.max_chunks:
+        raise ValueError(f"time normalisation needs episodes of {cfg.max_chunks} chunks, got {chunks.shape[1]}")
+    mean = chunks.mean(0)
+    return mean, (chunks - mean).reshape(-1, cfg.obs_dim).std(0)
+
+
+def _loss(cfg: TrainConfig, out, k, s) -> torch.Tensor:
+    mu, log_var, logits, _ = out
+    kk, ss = k[:, None].expand_as(mu), s[:, None].expand_as(mu)
+    if cfg.loss == "nll":
+        return nll_ce(kk, ss, mu, log_var, logits)
+    if cfg.loss == "beta-nll":
+        return beta_nll_ce(kk, ss, mu, log_var, logits, cfg.beta)
+    return baseline_loss(kk, ss, mu, logits, cfg.alpha)
+
+
+def _noise_mask(model_cfg: EstimatorConfig) -> torch.Tensor:
+    per_sample = torch.zeros(model_cfg.obs_dim)
+    per_sample[:SENSED_CHANNELS] = 1.0
+    return per_sample.repeat(model_cfg.chunk)
+
+
+def lr_factor(step: int, total: int, warmup: float, final_ratio: float) -> float:
+    """One-cycle factor: linear warm-up, then cosine from 1 to ``final_ratio``."""
+    w = max(1, round(warmup * total))
+    if step < w:
+        return (step + 1) / w
+    frac = min(1.0, (step - w) / max(1, total - w))
+    return final_ratio + (1 - final_ratio) * 0.5 * (1 + math.cos(math.pi * frac))
+
+
+@torch.no_grad()
+def evaluate_loss(model: Estimator, cfg: TrainConfig, data: TrainingData, idx: np.ndarray,
+                  device: torch.device, batch: int = 256) -> float:
+    """Mean loss over the episodes ``idx`` (no augmentation, dropout off)."""
+    model.eval()
+    total, count = 0.0, 0
+    for a in range(0, len(idx), batch):
+        b = torch.as_tensor(idx[a:a + batch])
+        x = data.chunks[b].to(device)
+        loss = _loss(cfg, model(x), data.stiffness[b].to(device), data.shape[b].to(device))
+        total += loss.item() * len(b)
+        count += len(b)
+    return total / count
+
+
+def _epochs_for_budget(model: Estimator, cfg: TrainConfig, data: TrainingData, train_idx: np.ndarray,
+                       val_idx: np.ndarray, dev: torch.device, probe_steps: int = 3) -> int:
+    """Epochs that fit ``cfg.time_budget_min``, from timing a few steps on a copy of the model."""
+    import copy
+
+    probe = copy.deepcopy(model).train()
+    opt = torch.optim.Adam(probe.parameters(), lr=0.0)
+    b = torch.as_tensor(train_idx[: cfg.batch_size])
+    x, k, s = data.chunks[b].to(dev), data.stiffness[b].to(dev), data.shape[b].to(dev)
+    t0 = time.perf_counter()
+    for _ in range(probe_steps):
+        loss = _loss(cfg, probe(x), k, s)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    step_s = (time.perf_counter() - t0) / probe_steps
+    steps = math.ceil(len(train_idx) / cfg.batch_size)
+    epoch_s = step_s * (steps + len(val_idx) / cfg.batch_size / 3)  # validation: forward only
+    return max(1, int(cfg.time_budget_min * 60 / epoch_s))
+
+
+def train(data: TrainingData, cfg: TrainConfig, out_dir: Path, *, resume: bool = False,
+          device: str | None = None, progress: bool = True, meta: dict | None = None) -> dict:
+    """Train an estimator; write the best-validation checkpoint to ``out_dir``; return its summary."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    dev = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
+    train_idx, val_idx = split_episodes(len(data.stiffness), cfg.val_fraction, cfg.seed)
+
+    torch.manual_seed(cfg.seed)
+    model = Estimator(cfg.model)
+    model.set_normalisation(*normalisation_stats(data.chunks[torch.as_tensor(train_idx)], cfg.model))
+    prior = training_prior(data.stiffness[train_idx].numpy(), data.shape[train_idx].numpy(), cfg.model.n_shapes)
+    with torch.no_grad():
+        model.mu_head.bias.fill_(2.0 * prior["k_mean"] / cfg.model.mu_scale - 1.0)  # inverse of eq. 11
+        if model.log_var_head is not None:
+            model.log_var_head.bias.fill_(math.log(max(prior["k_var"], 1e-6)))
+    model.to(dev)
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    gen = torch.Generator().manual_seed(cfg.seed)
+    mask = _noise_mask(cfg.model).to(dev)
+    steps_per_epoch = math.ceil(len(train_idx) / cfg.batch_size)
+    st = {"epoch": 0, "epochs": cfg.epochs, "best_val": math.inf, "best_epoch": -1, "history": [],
+          "elapsed_s": 0.0}
+    best_state = None
+
+    state_path = out_dir / STATE_FILE
+    if resume and state_path.exists():
+        saved = torch.load(state_path, map_location="cpu", weights_only=True)
+        if saved["config"] != json.dumps(cfg.to_dict(), sort_keys=True) or saved["fingerprint"] != data.fingerprint:
+            raise ValueError(f"{state_path}: saved run has another config or data set; not resuming")
+        model.load_state_dict(saved["model"])
+        opt.load_state_dict(saved["optimizer"])
+        gen.set_state(saved["generator"])
+        torch.set_rng_state(saved["torch_rng"])  # dropout draws from the global generator
+        if dev.type == "cuda" and "cuda_rng" in saved:
+            torch.cuda.set_rng_state(saved["cuda_rng"], dev)
+        best_state = saved["best_model"]
+        st = json.loads(saved["progress"])
+
+    def save_state() -> None:
+        blob = {"config": json.dumps(cfg.to_dict(), sort_keys=True), "fingerprint": data.fingerprint,
+                "model": model.state_dict(), "optimizer": opt.state_dict(), "generator": gen.get_state(),
+                "best_model": best_state if best_state is not None else model.state_dict(),
+                "progress": json.dumps(st), "torch_rng": torch.get_rng_state()}
+        if dev.type == "cuda":
+            blob["cuda_rng"] = torch.cuda.get_rng_state(dev)
+        _atomic_write_bytes(state_path, lambda p: torch.save(blob, p))
+
+    if st["epochs"] is None:
+        st["epochs"] = _epochs_for_budget(model, cfg, data, train_idx, val_idx, dev)
+        save_state()
+    bar = tqdm(total=st["epochs"], initial=st["epoch"], unit="epoch", desc=f"train {cfg.loss}",
+               disable=not progress)
+    while st["epochs"] is None or st["epoch"] < st["epochs"]:
+        t0 = time.perf_counter()
+        model.train()
+        perm = torch.as_tensor(train_idx)[torch.randperm(len(train_idx), generator=gen)]
+        total = st["epochs"]
+        running = 0.0
+        for i in range(steps_per_epoch):
+            b = perm[i * cfg.batch_size:(i + 1) * cfg.batch_size]
+            x = data.chunks[b].to(dev)
+            if cfg.augment:
+                log_sigma = torch.empty(1).uniform_(*AUG_LOG10_SIGMA, generator=gen).item()
+                noise = torch.randn(x.shape, generator=gen).to(dev)
+                x = x + (10.0 ** log_sigma) * noise * mask
+            for g in opt.param_groups:
+                g["lr"] = cfg.lr * lr_factor(st["epoch"] * steps_per_epoch + i, total * steps_per_epoch,
+                                             cfg.warmup, cfg.final_lr_ratio)
+            loss = _loss(cfg, model(x), data.stiffness[b].to(dev), data.shape[b].to(dev))
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.clip_norm)
+            opt.step()
+            running += loss.item()
+        val = evaluate_loss(model, cfg, data, val_idx, dev)
+        st["elapsed_s"] += time.perf_counter() - t0
+        st["history"].append({"epoch": st["epoch"], "train_loss": running / steps_per_epoch, "val_loss": val})
+        if val < st["best_val"]:
+            st["best_val"], st["best_epoch"] = val, st["epoch"]
+            best_state = {k: v.detach().clone().cpu() for k, v in model.state_dict().items()}
+        st["epoch"] += 1
+        save_state()
+        bar.set_postfix(train=f"{running / steps_per_epoch:.3f}", val=f"{val:.3f}", best=f"{st['best_val']:.3f}")
+        bar.update(1)
+    bar.close()
+
+    model.load_state_dict(best_state)
+    summary = {"train": cfg.to_dict() | {"epochs_run": st["epoch"], "best_epoch": st["best_epoch"],
+                                          "best_val_loss": st["best_val"], "elapsed_s": st["elapsed_s"],
+                                          "device": str(dev), "train_episodes": len(train_idx),
+                                          "val_episodes": len(val_idx)},
+               "prior": prior, "data_fingerprint": data.fingerprint, **(meta or {})}
+    save_checkpoint(out_dir, model.cpu(), summary)
+    (out_dir / "history.json").write_text(json.dumps(st["history"]) + "\n")
+    return summary
+
+
+def train_on_split(split: str, out_dir: Path, cfg: TrainConfig, *, data_dir: Path | None = None,
+                   limit: int | None = None, resume: bool = False, device: str | None = None, workers: int | None = None,
+                   progress: bool = True) -> dict:
+    """Train on a simulated split from the data-set cache (generated first if missing)."""
+    from sim.dataset import load_split
+
+    ds = load_split(split, data_dir, limit, generate_missing=True, workers=workers)
+    data = prepare(ds.obs, ds.stiffness, ds.shape, cfg.model.chunk)
+    meta = {"data": {"split": split, "episodes": len(ds), "complete": ds.metadata["complete"], "schema_version": ds.metadata["schema_version"],
+                     "mujoco_version": ds.metadata["mujoco_version"], "object_model": ds.metadata["object_model"],
+                     "base_seed": ds.metadata["base_seed"]}}
+    return train(data, cfg, out_dir, resume=resume, device=device, progress=progress, meta=meta)

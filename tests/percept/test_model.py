@@ -1,0 +1,73 @@
+import pytest
+import torch
+
+from percept.model import Estimator, EstimatorConfig
+
+
+def _tiny(**kw):
+    return EstimatorConfig(**({"chunk": 5, "hidden": 8, "max_chunks": 7} | kw))
+
+
+def test_forward_shapes_and_eq11_scaling():
+    torch.manual_seed(0)
+    model = Estimator(_tiny()).eval()
+    mu, log_var, logits, _ = model(torch.randn(2, 7, 5 * 33))
+    assert mu.shape == (2, 7) and log_var.shape == (2, 7) and logits.shape == (2, 7, 3)
+    with torch.no_grad():
+        model.mu_head.weight.zero_()
+        model.mu_head.bias.fill_(0.0)
+    mu, *_ = model(torch.randn(1, 3, 5 * 33))
+    torch.testing.assert_close(mu, torch.full((1, 3), 100.0))
+    with pytest.raises(ValueError, match="past the 7 chunks"):
+        model(torch.randn(1, 8, 5 * 33))  # mu_tilde = 0 -> 200 (0 + 1) / 2
+
+
+def test_state_carries_across_calls_like_one_long_sequence():
+    torch.manual_seed(1)
+    model = Estimator(_tiny()).eval()
+    x = torch.randn(1, 6, 5 * 33)
+    full = model(x)
+    model.set_normalisation(torch.randn(7, 165), torch.rand(33) + 0.5)
+    full = model(x)
+    first = model(x[:, :2])
+    rest = model(x[:, 2:], first[3], start=2)
+    torch.testing.assert_close(torch.cat([first[0], rest[0]], 1), full[0])
+    torch.testing.assert_close(torch.cat([first[2], rest[2]], 1), full[2])
+
+
+def test_channel_normalisation_is_applied_per_channel():
+    model = Estimator(_tiny(normalisation="channel"))
+    model.set_normalisation(torch.arange(33.0), torch.full((33,), 2.0))
+    x = torch.arange(33.0).repeat(5)[None, None]
+    assert torch.all(model.normalise(x) == 0.0)
+    assert torch.all(model.normalise(x + 2.0) == 1.0)
+    with pytest.raises(ValueError, match=r"shapes \(33,\) and \(33,\)"):
+        model.set_normalisation(torch.zeros(30), torch.ones(30))
+
+
+def test_time_normalisation_subtracts_the_mean_trajectory_at_the_right_chunk():
+    model = Estimator(_tiny())
+    mean = torch.randn(7, 165)
+    model.set_normalisation(mean, torch.full((33,), 0.5))
+    assert torch.allclose(model.normalise(mean[None]), torch.zeros(1, 7, 165))
+    assert torch.allclose(model.normalise(mean[None, 3:5] + 1.0, start=3), torch.full((1, 2, 165), 2.0))
+    with pytest.raises(ValueError, match=r"\(7, 165\)"):
+        model.set_normalisation(torch.zeros(33), torch.ones(33))
+    with pytest.raises(ValueError, match="unknown normalisation"):
+        EstimatorConfig(normalisation="batch")
+
+
+def test_baseline_has_no_variance_head():
+    mu, log_var, logits, _ = Estimator(EstimatorConfig(chunk=5, hidden=8, variance_head=False))(torch.randn(1, 2, 165))
+    assert log_var is None and mu.shape == (1, 2)
+
+
+def test_bad_input_and_config_are_refused():
+    with pytest.raises(ValueError, match=r"\(batch, chunks, 165\)"):
+        Estimator(_tiny())(torch.randn(1, 2, 160))
+    with pytest.raises(ValueError, match="hidden"):
+        EstimatorConfig(hidden=0)
+    with pytest.raises(ValueError, match="dropout"):
+        EstimatorConfig(dropout=1.0)
+    with pytest.raises(ValueError, match="unknown EstimatorConfig keys"):
+        EstimatorConfig.from_dict({"hiden": 3})

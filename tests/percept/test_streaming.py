@@ -1,0 +1,85 @@
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from percept.checkpoint import load_checkpoint, save_checkpoint
+from percept.model import Estimator, EstimatorConfig
+from percept.streaming import StreamingEstimator, batch_beliefs, shape_entropy
+
+
+@pytest.fixture
+def model():
+    torch.manual_seed(0)
+    m = Estimator(EstimatorConfig(chunk=10, hidden=16, max_chunks=6))
+    m.set_normalisation(torch.randn(6, 330) * 0.1, torch.full((33,), 0.5))
+    return m.eval()
+
+
+def _episode(seed=0, steps=60):
+    return np.random.default_rng(seed).normal(size=(steps, 33)).astype(np.float32)
+
+
+def test_streaming_equals_the_batch_forward_pass(model):
+    obs = _episode()
+    stream = StreamingEstimator(model).run(obs)
+    batch = batch_beliefs(model, obs[None])[0]
+    assert len(stream) == len(batch) == 6
+    for s, b in zip(stream, batch, strict=True):
+        assert s.chunk == b.chunk and s.time == pytest.approx(b.time)
+        assert s.stiffness_mean == pytest.approx(b.stiffness_mean, rel=1e-5)
+        assert s.stiffness_var == pytest.approx(b.stiffness_var, rel=1e-5)
+        np.testing.assert_allclose(s.shape_probs, b.shape_probs, rtol=1e-5)
+    assert [b.time for b in stream] == pytest.approx([0.01, 0.02, 0.03, 0.04, 0.05, 0.06])
+
+
+def test_streaming_is_causal(model):
+    obs = _episode()
+    later = obs.copy()
+    later[35:] += 5.0
+    a, b = StreamingEstimator(model).run(obs), StreamingEstimator(model).run(later)
+    assert a[:3] == b[:3]
+    assert a[3] != b[3]
+
+
+def test_push_emits_only_when_a_chunk_completes(model):
+    est = StreamingEstimator(model)
+    out = [est.push(y) for y in _episode(steps=25)]
+    assert [i for i, b in enumerate(out) if b is not None] == [9, 19]
+
+
+def test_bad_observations_are_refused(model):
+    est = StreamingEstimator(model)
+    with pytest.raises(ValueError, match=r"\(T, 33\)"):
+        est.push(np.zeros(30))
+    bad = _episode()
+    bad[12, 4] = np.nan
+    with pytest.raises(ValueError, match="step 12, channel 4"):
+        est.run(bad)
+    with pytest.raises(ValueError, match="variance head"):
+        StreamingEstimator(Estimator(EstimatorConfig(chunk=10, hidden=16, max_chunks=6, variance_head=False)))
+    with pytest.raises(ValueError, match="past the 6 chunks"):
+        est.run(_episode(steps=70))
+
+
+def test_entropy_is_eq12_in_base_c():
+    assert shape_entropy(np.full(3, 1 / 3)) == pytest.approx(1.0)
+    assert shape_entropy(np.array([1.0, 0.0, 0.0])) == pytest.approx(0.0, abs=1e-12)
+    p = np.array([0.5, 0.3, 0.2])
+    assert shape_entropy(p) == pytest.approx(-(p * np.log(p) / np.log(3)).sum())
+
+
+def test_checkpoint_round_trip_and_mismatch_is_refused(model, tmp_path):
+    save_checkpoint(tmp_path / "m", model, {"prior": {"k_mean": 99.0}})
+    loaded, meta = load_checkpoint(tmp_path / "m")
+    assert meta["prior"]["k_mean"] == 99.0
+    obs = _episode()
+    assert batch_beliefs(loaded, obs[None]) == batch_beliefs(model, obs[None])
+    doc = json.loads((tmp_path / "m" / "config.json").read_text())
+    doc["model"]["hidden"] = 32
+    (tmp_path / "m" / "config.json").write_text(json.dumps(doc))
+    with pytest.raises(ValueError, match="weights do not match config"):
+        load_checkpoint(tmp_path / "m")
+    with pytest.raises(FileNotFoundError, match="not a grasp-belief checkpoint"):
+        load_checkpoint(tmp_path / "nothing")

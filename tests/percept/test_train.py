@@ -1,0 +1,94 @@
+import json
+
+import numpy as np
+import pytest
+import torch
+
+import percept.train as train_mod
+from percept.checkpoint import load_checkpoint
+from percept.model import EstimatorConfig
+from percept.train import TrainConfig, lr_factor, prepare, split_episodes, train
+
+
+def _synthetic(n=24, steps=40, seed=0):
+    """Episodes whose q channels drift at a rate set by k and whose shape sets an offset."""
+    rng = np.random.default_rng(seed)
+    k = rng.uniform(1, 197, n)
+    shape = np.arange(n) % 3
+    t = np.linspace(0, 1, steps)[None, :, None]
+    obs = np.zeros((n, steps, 33), np.float32)
+    obs[:, :, :11] = (1.0 - k[:, None, None] / 200) * t + 0.2 * shape[:, None, None]
+    obs[:, :, 11:22] = (1.0 - k[:, None, None] / 200)
+    obs[:, :, 22:] = t
+    obs += rng.normal(0, 0.01, obs.shape).astype(np.float32)
+    return prepare(obs, k, shape, k=10)
+
+
+def _cfg(**kw):
+    return TrainConfig(**({"epochs": 6, "batch_size": 8, "lr": 3e-3, "model": EstimatorConfig(chunk=10, hidden=16, max_chunks=4),
+                          "seed": 3} | kw))
+
+
+def test_training_lowers_the_loss_and_writes_a_loadable_checkpoint(tmp_path):
+    data = _synthetic()
+    summary = train(data, _cfg(epochs=25), tmp_path / "m", progress=False)
+    hist = json.loads((tmp_path / "m" / "history.json").read_text())
+    assert hist[-1]["train_loss"] < 0.8 * hist[0]["train_loss"]
+    assert summary["train"]["best_val_loss"] < hist[0]["val_loss"]
+    model, meta = load_checkpoint(tmp_path / "m")
+    assert meta["data_fingerprint"] == data.fingerprint
+    assert meta["prior"]["k_var"] > 0 and sum(meta["prior"]["shape_probs"]) == pytest.approx(1.0)
+    assert meta["train"]["train_episodes"] + meta["train"]["val_episodes"] == 24
+
+
+def test_resume_after_an_interruption_gives_the_same_result(tmp_path, monkeypatch):
+    data = _synthetic()
+    train(data, _cfg(), tmp_path / "straight", progress=False)
+
+    real = train_mod.evaluate_loss
+    calls = []
+
+    def interrupt(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 4:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(train_mod, "evaluate_loss", interrupt)
+    with pytest.raises(KeyboardInterrupt):
+        train(data, _cfg(), tmp_path / "resumed", progress=False)
+    monkeypatch.setattr(train_mod, "evaluate_loss", real)
+    train(data, _cfg(), tmp_path / "resumed", resume=True, progress=False)
+    a = torch.load(tmp_path / "straight" / "weights.pt", weights_only=True)
+    b = torch.load(tmp_path / "resumed" / "weights.pt", weights_only=True)
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_resume_refuses_another_config(tmp_path):
+    data = _synthetic()
+    train(data, _cfg(epochs=1), tmp_path / "m", progress=False)
+    with pytest.raises(ValueError, match="another config"):
+        train(data, _cfg(epochs=2, lr=1e-2), tmp_path / "m", resume=True, progress=False)
+
+
+def test_split_is_by_episode_and_seeded():
+    tr, va = split_episodes(100, 0.3, seed=1)
+    assert len(va) == 30 and len(tr) == 70 and not set(tr) & set(va)
+    assert np.array_equal(split_episodes(100, 0.3, seed=1)[1], va)
+
+
+def test_lr_schedule_warms_up_then_decays():
+    f = [lr_factor(s, 100, 0.1, 0.01) for s in range(100)]
+    assert f[0] == pytest.approx(0.1) and f[9] == pytest.approx(1.0)
+    assert all(a >= b for a, b in zip(f[9:], f[10:], strict=False)) and f[-1] == pytest.approx(0.01, abs=2e-3)
+
+
+def test_bad_configs_and_data_are_refused():
+    with pytest.raises(ValueError, match="unknown loss"):
+        TrainConfig(loss="mse")
+    with pytest.raises(ValueError, match="variance_head"):
+        TrainConfig(loss="baseline")
+    with pytest.raises(ValueError, match=r"\(N, T, 33\)"):
+        prepare(np.zeros((2, 10, 30)), [1, 2], [0, 1], k=5)
+    with pytest.raises(ValueError, match="non-finite"):
+        prepare(np.full((2, 10, 33), np.nan), [1, 2], [0, 1], k=5)
