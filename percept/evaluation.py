@@ -22,7 +22,7 @@ def predict(model: Estimator, obs: np.ndarray, batch: int = 64, dt: float = 1e-3
     device = next(model.parameters()).device
     mus, vars_, probs = [], [], []
     for a in range(0, len(obs), batch):
-        x = torch.from_numpy(chunk(np.asarray(obs[a:a + batch], dtype=np.float32), model.config.chunk)).to(device)
+        x = torch.from_numpy(chunk(np.asarray(obs[a : a + batch], dtype=np.float32), model.config.chunk)).to(device)
         mu, log_var, logits, _ = model(x)
         mus.append(mu.double().cpu().numpy())
         vars_.append(np.exp(log_var.double().cpu().numpy()))
@@ -31,8 +31,9 @@ def predict(model: Estimator, obs: np.ndarray, batch: int = 64, dt: float = 1e-3
     return np.concatenate(mus), np.concatenate(vars_), np.concatenate(probs), times
 
 
-def reference_metrics(ref: ReferenceEstimator, obs: np.ndarray, k: np.ndarray, shape: np.ndarray,
-                      n_boot: int = BOOTSTRAP) -> dict:
+def reference_metrics(
+    ref: ReferenceEstimator, obs: np.ndarray, k: np.ndarray, shape: np.ndarray, n_boot: int = BOOTSTRAP
+) -> dict:
     """MAE, RMSE and shape accuracy of the reference estimator, with bootstrap intervals."""
     k_hat, s_hat = ref.predict(obs)
     one = np.ones((len(k), 1))
@@ -41,44 +42,72 @@ def reference_metrics(ref: ReferenceEstimator, obs: np.ndarray, k: np.ndarray, s
 
     def fn(q: Predictions) -> dict[str, float]:
         err = q.k - q.mu[:, -1]
-        return {"mae": float(np.abs(err).mean()), "rmse": float(np.sqrt((err ** 2).mean())),
-                "shape_accuracy": float((q.probs[:, -1].argmax(-1) == q.shape).mean())}
+        return {
+            "mae": float(np.abs(err).mean()),
+            "rmse": float(np.sqrt((err**2).mean())),
+            "shape_accuracy": float((q.probs[:, -1].argmax(-1) == q.shape).mean()),
+        }
 
     out = bootstrap(p, fn, n_boot)
     out["by_stiffness"] = [{"k": float(v), "mae": float(np.abs(k_hat[k == v] - v).mean())} for v in np.unique(k)]
     return out
 
 
-def evaluate_on_split(model_dir: Path, split: str, *, data_dir: Path | None = None, limit: int | None = None,
-                      reference: bool = True,
-                      n_boot: int = BOOTSTRAP, workers: int | None = None, device: str | None = None) -> dict:
+def evaluate_on_split(
+    model_dir: Path,
+    split: str,
+    *,
+    data_dir: Path | None = None,
+    limit: int | None = None,
+    reference: bool = True,
+    n_boot: int = BOOTSTRAP,
+    workers: int | None = None,
+    device: str | None = None,
+) -> dict:
     """Metrics of a checkpoint on a split (generated into the cache if missing)."""
     from sim.dataset import load_split
 
     model, meta = load_checkpoint(model_dir, device or ("cuda" if torch.cuda.is_available() else "cpu"))
     ds = load_split(split, data_dir, limit, generate_missing=True, workers=workers)
     mu, var, probs, times = predict(model, ds.obs)
-    result = {"split": split, "complete": ds.metadata["complete"], "model": str(model_dir), "model_fingerprint": meta.get("data_fingerprint"),
-              "metrics": evaluate(Predictions(mu, var, probs, ds.stiffness, ds.shape.astype(int), times),
-                                  n_boot=n_boot)}
+    result = {
+        "split": split,
+        "complete": ds.metadata["complete"],
+        "model": str(model_dir),
+        "model_fingerprint": meta.get("data_fingerprint"),
+        "metrics": evaluate(Predictions(mu, var, probs, ds.stiffness, ds.shape.astype(int), times), n_boot=n_boot),
+    }
     if reference:
         data_meta = meta.get("data", {})
         train_split = data_meta.get("split", "standard")
         train_limit = None if data_meta.get("complete", True) else data_meta["episodes"]
         tr = load_split(train_split, data_dir, train_limit, generate_missing=True, workers=workers)
         ref = ReferenceEstimator.tuned(tr.obs, tr.stiffness, tr.shape.astype(int))
-        result["reference"] = {"trained_on": train_split, "length_scale": ref.length_scale, "ridge": ref.ridge,
-                               **reference_metrics(ref, ds.obs, ds.stiffness, ds.shape.astype(int), n_boot)}
+        result["reference"] = {
+            "trained_on": train_split,
+            "length_scale": ref.length_scale,
+            "ridge": ref.ridge,
+            **reference_metrics(ref, ds.obs, ds.stiffness, ds.shape.astype(int), n_boot),
+        }
     return result
 
 
 TABLE_ROWS = (
-    ("mae", "stiffness MAE (N/m)", 1), ("rmse", "stiffness RMSE (N/m)", 1),
-    ("shape_accuracy", "shape accuracy", 3), ("shape_nll", "shape NLL", 3),
-    ("r", "r(sigma, |err|) after 0.75 s", 3), ("r_ref", "r_ref (calibrated, same sigmas)", 3),
-    ("r_ratio", "r / r_ref", 3), ("spearman", "Spearman", 3), ("nll", "Gaussian NLL", 2),
-    ("crps", "CRPS (N/m)", 2), ("mean_z2", "mean z^2", 2), ("ence", "ENCE", 3),
-    ("coverage_50", "coverage 50 %", 3), ("coverage_90", "coverage 90 %", 3), ("coverage_95", "coverage 95 %", 3),
+    ("mae", "stiffness MAE (N/m)", 1),
+    ("rmse", "stiffness RMSE (N/m)", 1),
+    ("shape_accuracy", "shape accuracy", 3),
+    ("shape_nll", "shape NLL", 3),
+    ("r", "r(sigma, |err|) after 0.75 s", 3),
+    ("r_ref", "r_ref (calibrated, same sigmas)", 3),
+    ("r_ratio", "r / r_ref", 3),
+    ("spearman", "Spearman", 3),
+    ("nll", "Gaussian NLL", 2),
+    ("crps", "CRPS (N/m)", 2),
+    ("mean_z2", "mean z^2", 2),
+    ("ence", "ENCE", 3),
+    ("coverage_50", "coverage 50 %", 3),
+    ("coverage_90", "coverage 90 %", 3),
+    ("coverage_95", "coverage 95 %", 3),
 )
 
 

@@ -29,8 +29,9 @@ def gaussian_nll(k: torch.Tensor, mu: torch.Tensor, log_var: torch.Tensor) -> to
     return 0.5 * (k - mu) ** 2 * torch.exp(-log_var) + 0.5 * log_var
 
 
-def nll_ce(k: torch.Tensor, shape: torch.Tensor, mu: torch.Tensor, log_var: torch.Tensor,
-           logits: torch.Tensor) -> torch.Tensor:
+def nll_ce(
+    k: torch.Tensor, shape: torch.Tensor, mu: torch.Tensor, log_var: torch.Tensor, logits: torch.Tensor
+) -> torch.Tensor:
     """Eq. 10: mean over all (sample, chunk) pairs of Gaussian NLL + cross-entropy.
 
     Args:
@@ -43,8 +44,14 @@ def nll_ce(k: torch.Tensor, shape: torch.Tensor, mu: torch.Tensor, log_var: torc
     return (gaussian_nll(k, mu, log_var).reshape(-1) + _ce(logits, shape)).mean()
 
 
-def beta_nll_ce(k: torch.Tensor, shape: torch.Tensor, mu: torch.Tensor, log_var: torch.Tensor,
-                logits: torch.Tensor, beta: float = DEFAULT_BETA) -> torch.Tensor:
+def beta_nll_ce(
+    k: torch.Tensor,
+    shape: torch.Tensor,
+    mu: torch.Tensor,
+    log_var: torch.Tensor,
+    logits: torch.Tensor,
+    beta: float = DEFAULT_BETA,
+) -> torch.Tensor:
     """Beta-NLL + cross-entropy; ``beta`` in [0, 1]."""
     if not 0.0 <= beta <= 1.0:
         raise ValueError(f"beta={beta} must lie in [0, 1]")
@@ -52,8 +59,9 @@ def beta_nll_ce(k: torch.Tensor, shape: torch.Tensor, mu: torch.Tensor, log_var:
     return (weight * gaussian_nll(k, mu, log_var)).reshape(-1).add(_ce(logits, shape)).mean()
 
 
-def baseline_loss(k: torch.Tensor, shape: torch.Tensor, mu: torch.Tensor, logits: torch.Tensor,
-                  alpha: float) -> torch.Tensor:
+def baseline_loss(
+    k: torch.Tensor, shape: torch.Tensor, mu: torch.Tensor, logits: torch.Tensor, alpha: float
+) -> torch.Tensor:
     """Eq. 13: mean of ``alpha (k - mu)^2 + CE``."""
     if not alpha > 0.0:
         raise ValueError(f"alpha={alpha} must be > 0")

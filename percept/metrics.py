@@ -107,16 +107,16 @@ def point_metrics(p: Predictions, late_s: float = LATE_S, rng: np.random.Generat
     r = _pearson(s_late, e_late)
     out = {
         "mae": float(np.abs(err).mean()),
-        "rmse": float(np.sqrt((err ** 2).mean())),
+        "rmse": float(np.sqrt((err**2).mean())),
         "shape_accuracy": float((probs.argmax(-1) == p.shape).mean()),
         "shape_nll": float(-np.log(np.clip(probs[np.arange(len(k)), p.shape], 1e-12, 1)).mean()),
         "r": r,
         "spearman": float(stats.spearmanr(s_late, e_late).statistic) if s_late.std() > 0 else float("nan"),
         "r_ref": float(r_ref),
         "r_ratio": float(r / r_ref) if r_ref > 0 else float("nan"),
-        "nll": float((0.5 * np.log(2 * np.pi * var) + err ** 2 / (2 * var)).mean()),
+        "nll": float((0.5 * np.log(2 * np.pi * var) + err**2 / (2 * var)).mean()),
         "crps": float(gaussian_crps(k, mu, sigma).mean()),
-        "mean_z2": float((err ** 2 / var).mean()),
+        "mean_z2": float((err**2 / var).mean()),
         "ence": ence(err, var),
     }
     for level in COVERAGE_LEVELS:
@@ -125,8 +125,9 @@ def point_metrics(p: Predictions, late_s: float = LATE_S, rng: np.random.Generat
     return out
 
 
-def bootstrap(p: Predictions, fn: Callable[[Predictions], dict[str, float]], n: int = BOOTSTRAP,
-              seed: int = 0) -> dict[str, dict[str, float]]:
+def bootstrap(
+    p: Predictions, fn: Callable[[Predictions], dict[str, float]], n: int = BOOTSTRAP, seed: int = 0
+) -> dict[str, dict[str, float]]:
     """``fn`` on all episodes plus its 2.5 / 97.5 % percentiles over episode resamples."""
     value = fn(p)
     rng = np.random.default_rng(seed)
@@ -139,7 +140,7 @@ def bootstrap(p: Predictions, fn: Callable[[Predictions], dict[str, float]], n: 
     for key, v in value.items():
         d = np.asarray(draws[key], dtype=float)
         d = d[np.isfinite(d)]
-        lo, hi = (np.percentile(d, [2.5, 97.5]) if len(d) else (float("nan"), float("nan")))
+        lo, hi = np.percentile(d, [2.5, 97.5]) if len(d) else (float("nan"), float("nan"))
         out[key] = {"value": float(v), "lo": float(lo), "hi": float(hi)}
     return out
 
@@ -152,10 +153,15 @@ def by_stiffness(p: Predictions, late_s: float = LATE_S) -> list[dict[str, float
     rows = []
     for kv in np.unique(p.k):
         m = p.k == kv
-        rows.append({"k": float(kv), "episodes": int(m.sum()),
-                     "mean_sigma": float(np.sqrt(p.var[m][:, late]).mean()),
-                     "mean_entropy": float(ent[m][:, late].mean()),
-                     "mae": float(np.abs(p.k[m] - p.mu[m, -1]).mean())})
+        rows.append(
+            {
+                "k": float(kv),
+                "episodes": int(m.sum()),
+                "mean_sigma": float(np.sqrt(p.var[m][:, late]).mean()),
+                "mean_entropy": float(ent[m][:, late].mean()),
+                "mae": float(np.abs(p.k[m] - p.mu[m, -1]).mean()),
+            }
+        )
     return rows
 
 

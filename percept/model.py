@@ -92,18 +92,24 @@ class Estimator(nn.Module):
         self.shape_head = nn.Linear(config.hidden, config.n_shapes)
 
     def set_normalisation(self, mean: torch.Tensor, std: torch.Tensor) -> None:
-        """Statistics of the training chunks: ``mean`` (max_chunks, 33 K) for ``"time"``
-        normalisation or (33,) for ``"channel"``; ``std`` (33,), floored at 1e-6."""
+        """Set the statistics of the training chunks.
+
+        ``mean`` is (max_chunks, 33 K) for ``"time"`` normalisation or (33,) for
+        ``"channel"``; ``std`` is (33,), floored at 1e-6.
+        """
         cfg = self.config
         mean, std = torch.as_tensor(mean, dtype=torch.float32), torch.as_tensor(std, dtype=torch.float32)
         want = (cfg.max_chunks, cfg.input_dim) if cfg.normalisation == "time" else (cfg.obs_dim,)
         if mean.shape != want or std.shape != (cfg.obs_dim,):
-            raise ValueError(f"normalisation must have shapes {want} and ({cfg.obs_dim},), got {tuple(mean.shape)}"
-                             f" and {tuple(std.shape)}")
+            raise ValueError(
+                f"normalisation must have shapes {want} and ({cfg.obs_dim},), got {tuple(mean.shape)}"
+                f" and {tuple(std.shape)}"
+            )
         if not (torch.isfinite(mean).all() and torch.isfinite(std).all()):
             raise ValueError("normalisation statistics must be finite")
-        self.obs_mean.copy_(mean.reshape(self.obs_mean.shape) if cfg.normalisation == "time"
-                            else mean.repeat(cfg.chunk)[None])
+        self.obs_mean.copy_(
+            mean.reshape(self.obs_mean.shape) if cfg.normalisation == "time" else mean.repeat(cfg.chunk)[None]
+        )
         self.obs_std.copy_(std.clamp_min(1e-6))
 
     def normalise(self, chunks: torch.Tensor, start: int = 0) -> torch.Tensor:
@@ -127,8 +133,9 @@ class Estimator(nn.Module):
         ``start`` the episode index of the first chunk given.
         """
         if chunks.ndim != 3 or chunks.shape[-1] != self.config.input_dim:
-            raise ValueError(f"chunks must have shape (batch, chunks, {self.config.input_dim}),"
-                             f" got {tuple(chunks.shape)}")
+            raise ValueError(
+                f"chunks must have shape (batch, chunks, {self.config.input_dim}), got {tuple(chunks.shape)}"
+            )
         h, state = self.lstm(self.normalise(chunks, start), state)
         h = self.dropout(h)
         mu = self.config.mu_scale * (self.mu_head(h).squeeze(-1) + 1.0) / 2.0

@@ -56,7 +56,7 @@ class ReferenceEstimator:
 
     def _kernel(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         ell = self.length_scale * math.sqrt(a.shape[1])
-        return np.exp(-cdist(a, b, "sqeuclidean") / (2 * ell ** 2))
+        return np.exp(-cdist(a, b, "sqeuclidean") / (2 * ell**2))
 
     def predict(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Stiffness (N/m) and shape index of each episode."""

@@ -107,8 +107,9 @@ def batch_beliefs(model: Estimator, obs: np.ndarray, dt: float = 1e-3) -> list[l
     return [_beliefs(mu[b], log_var[b], logits[b], times) for b in range(obs.shape[0])]
 
 
-def _beliefs(mu: torch.Tensor, log_var: torch.Tensor, logits: torch.Tensor, times: list[float],
-             first: int = 0) -> list[ChunkBelief]:
+def _beliefs(
+    mu: torch.Tensor, log_var: torch.Tensor, logits: torch.Tensor, times: list[float], first: int = 0
+) -> list[ChunkBelief]:
     mu = mu.double().cpu().numpy()
     var = np.exp(log_var.double().cpu().numpy())
     probs = torch.softmax(logits.double(), -1).cpu().numpy()
@@ -116,8 +117,13 @@ def _beliefs(mu: torch.Tensor, log_var: torch.Tensor, logits: torch.Tensor, time
     out = []
     for i, t in enumerate(times):
         if not (np.isfinite(mu[i]) and np.isfinite(var[i]) and var[i] > 0 and np.isfinite(probs[i]).all()):
-            raise FloatingPointError(f"estimator produced a non-finite belief at chunk {first + i}:"
-                                     f" mu={mu[i]}, var={var[i]}, probs={probs[i]}")
-        out.append(ChunkBelief(first + i, float(t), float(mu[i]), float(var[i]),
-                               tuple(float(p) for p in probs[i]), float(ent[i])))
+            raise FloatingPointError(
+                f"estimator produced a non-finite belief at chunk {first + i}:"
+                f" mu={mu[i]}, var={var[i]}, probs={probs[i]}"
+            )
+        out.append(
+            ChunkBelief(
+                first + i, float(t), float(mu[i]), float(var[i]), tuple(float(p) for p in probs[i]), float(ent[i])
+            )
+        )
     return out

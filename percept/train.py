@@ -123,8 +123,11 @@ def split_episodes(n: int, val_fraction: float, seed: int) -> tuple[np.ndarray, 
 def training_prior(stiffness: np.ndarray, shape: np.ndarray, n_shapes: int) -> dict:
     """Mean and variance of k and class frequencies of the training episodes."""
     freq = np.bincount(np.asarray(shape), minlength=n_shapes) / len(shape)
-    return {"k_mean": float(np.mean(stiffness)), "k_var": float(np.var(stiffness)),
-            "shape_probs": [float(p) for p in freq]}
+    return {
+        "k_mean": float(np.mean(stiffness)),
+        "k_var": float(np.var(stiffness)),
+        "shape_probs": [float(p) for p in freq],
+    }
 
 
 def normalisation_stats(chunks: torch.Tensor, cfg: EstimatorConfig) -> tuple[torch.Tensor, torch.Tensor]:
@@ -164,13 +167,14 @@ def lr_factor(step: int, total: int, warmup: float, final_ratio: float) -> float
 
 
 @torch.no_grad()
-def evaluate_loss(model: Estimator, cfg: TrainConfig, data: TrainingData, idx: np.ndarray,
-                  device: torch.device, batch: int = 256) -> float:
+def evaluate_loss(
+    model: Estimator, cfg: TrainConfig, data: TrainingData, idx: np.ndarray, device: torch.device, batch: int = 256
+) -> float:
     """Mean loss over the episodes ``idx`` (no augmentation, dropout off)."""
     model.eval()
     total, count = 0.0, 0
     for a in range(0, len(idx), batch):
-        b = torch.as_tensor(idx[a:a + batch])
+        b = torch.as_tensor(idx[a : a + batch])
         x = data.chunks[b].to(device)
         loss = _loss(cfg, model(x), data.stiffness[b].to(device), data.shape[b].to(device))
         total += loss.item() * len(b)
@@ -178,8 +182,15 @@ def evaluate_loss(model: Estimator, cfg: TrainConfig, data: TrainingData, idx: n
     return total / count
 
 
-def _epochs_for_budget(model: Estimator, cfg: TrainConfig, data: TrainingData, train_idx: np.ndarray,
-                       val_idx: np.ndarray, dev: torch.device, probe_steps: int = 3) -> int:
+def _epochs_for_budget(
+    model: Estimator,
+    cfg: TrainConfig,
+    data: TrainingData,
+    train_idx: np.ndarray,
+    val_idx: np.ndarray,
+    dev: torch.device,
+    probe_steps: int = 3,
+) -> int:
     """Epochs that fit ``cfg.time_budget_min``, from timing a few steps on a copy of the model."""
     import copy
 
@@ -199,8 +210,16 @@ def _epochs_for_budget(model: Estimator, cfg: TrainConfig, data: TrainingData, t
     return max(1, int(cfg.time_budget_min * 60 / epoch_s))
 
 
-def train(data: TrainingData, cfg: TrainConfig, out_dir: Path, *, resume: bool = False,
-          device: str | None = None, progress: bool = True, meta: dict | None = None) -> dict:
+def train(
+    data: TrainingData,
+    cfg: TrainConfig,
+    out_dir: Path,
+    *,
+    resume: bool = False,
+    device: str | None = None,
+    progress: bool = True,
+    meta: dict | None = None,
+) -> dict:
     """Train an estimator; write the best-validation checkpoint to ``out_dir``; return its summary."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -220,8 +239,7 @@ def train(data: TrainingData, cfg: TrainConfig, out_dir: Path, *, resume: bool =
     gen = torch.Generator().manual_seed(cfg.seed)
     mask = _noise_mask(cfg.model).to(dev)
     steps_per_epoch = math.ceil(len(train_idx) / cfg.batch_size)
-    st = {"epoch": 0, "epochs": cfg.epochs, "best_val": math.inf, "best_epoch": -1, "history": [],
-          "elapsed_s": 0.0}
+    st = {"epoch": 0, "epochs": cfg.epochs, "best_val": math.inf, "best_epoch": -1, "history": [], "elapsed_s": 0.0}
     best_state = None
 
     state_path = out_dir / STATE_FILE
@@ -239,10 +257,16 @@ def train(data: TrainingData, cfg: TrainConfig, out_dir: Path, *, resume: bool =
         st = json.loads(saved["progress"])
 
     def save_state() -> None:
-        blob = {"config": json.dumps(cfg.to_dict(), sort_keys=True), "fingerprint": data.fingerprint,
-                "model": model.state_dict(), "optimizer": opt.state_dict(), "generator": gen.get_state(),
-                "best_model": best_state if best_state is not None else model.state_dict(),
-                "progress": json.dumps(st), "torch_rng": torch.get_rng_state()}
+        blob = {
+            "config": json.dumps(cfg.to_dict(), sort_keys=True),
+            "fingerprint": data.fingerprint,
+            "model": model.state_dict(),
+            "optimizer": opt.state_dict(),
+            "generator": gen.get_state(),
+            "best_model": best_state if best_state is not None else model.state_dict(),
+            "progress": json.dumps(st),
+            "torch_rng": torch.get_rng_state(),
+        }
         if dev.type == "cuda":
             blob["cuda_rng"] = torch.cuda.get_rng_state(dev)
         _atomic_write_bytes(state_path, lambda p: torch.save(blob, p))
@@ -250,8 +274,7 @@ def train(data: TrainingData, cfg: TrainConfig, out_dir: Path, *, resume: bool =
     if st["epochs"] is None:
         st["epochs"] = _epochs_for_budget(model, cfg, data, train_idx, val_idx, dev)
         save_state()
-    bar = tqdm(total=st["epochs"], initial=st["epoch"], unit="epoch", desc=f"train {cfg.loss}",
-               disable=not progress)
+    bar = tqdm(total=st["epochs"], initial=st["epoch"], unit="epoch", desc=f"train {cfg.loss}", disable=not progress)
     while st["epochs"] is None or st["epoch"] < st["epochs"]:
         t0 = time.perf_counter()
         model.train()
@@ -259,15 +282,16 @@ def train(data: TrainingData, cfg: TrainConfig, out_dir: Path, *, resume: bool =
         total = st["epochs"]
         running = 0.0
         for i in range(steps_per_epoch):
-            b = perm[i * cfg.batch_size:(i + 1) * cfg.batch_size]
+            b = perm[i * cfg.batch_size : (i + 1) * cfg.batch_size]
             x = data.chunks[b].to(dev)
             if cfg.augment:
                 log_sigma = torch.empty(1).uniform_(*AUG_LOG10_SIGMA, generator=gen).item()
                 noise = torch.randn(x.shape, generator=gen).to(dev)
-                x = x + (10.0 ** log_sigma) * noise * mask
+                x = x + (10.0**log_sigma) * noise * mask
             for g in opt.param_groups:
-                g["lr"] = cfg.lr * lr_factor(st["epoch"] * steps_per_epoch + i, total * steps_per_epoch,
-                                             cfg.warmup, cfg.final_lr_ratio)
+                g["lr"] = cfg.lr * lr_factor(
+                    st["epoch"] * steps_per_epoch + i, total * steps_per_epoch, cfg.warmup, cfg.final_lr_ratio
+                )
             loss = _loss(cfg, model(x), data.stiffness[b].to(dev), data.shape[b].to(dev))
             opt.zero_grad(set_to_none=True)
             loss.backward()
@@ -287,25 +311,52 @@ def train(data: TrainingData, cfg: TrainConfig, out_dir: Path, *, resume: bool =
     bar.close()
 
     model.load_state_dict(best_state)
-    summary = {"train": cfg.to_dict() | {"epochs_run": st["epoch"], "best_epoch": st["best_epoch"],
-                                          "best_val_loss": st["best_val"], "elapsed_s": st["elapsed_s"],
-                                          "device": str(dev), "train_episodes": len(train_idx),
-                                          "val_episodes": len(val_idx)},
-               "prior": prior, "data_fingerprint": data.fingerprint, **(meta or {})}
+    summary = {
+        "train": cfg.to_dict()
+        | {
+            "epochs_run": st["epoch"],
+            "best_epoch": st["best_epoch"],
+            "best_val_loss": st["best_val"],
+            "elapsed_s": st["elapsed_s"],
+            "device": str(dev),
+            "train_episodes": len(train_idx),
+            "val_episodes": len(val_idx),
+        },
+        "prior": prior,
+        "data_fingerprint": data.fingerprint,
+        **(meta or {}),
+    }
     save_checkpoint(out_dir, model.cpu(), summary)
     (out_dir / "history.json").write_text(json.dumps(st["history"]) + "\n")
     return summary
 
 
-def train_on_split(split: str, out_dir: Path, cfg: TrainConfig, *, data_dir: Path | None = None,
-                   limit: int | None = None, resume: bool = False, device: str | None = None, workers: int | None = None,
-                   progress: bool = True) -> dict:
+def train_on_split(
+    split: str,
+    out_dir: Path,
+    cfg: TrainConfig,
+    *,
+    data_dir: Path | None = None,
+    limit: int | None = None,
+    resume: bool = False,
+    device: str | None = None,
+    workers: int | None = None,
+    progress: bool = True,
+) -> dict:
     """Train on a simulated split from the data-set cache (generated first if missing)."""
     from sim.dataset import load_split
 
     ds = load_split(split, data_dir, limit, generate_missing=True, workers=workers)
     data = prepare(ds.obs, ds.stiffness, ds.shape, cfg.model.chunk)
-    meta = {"data": {"split": split, "episodes": len(ds), "complete": ds.metadata["complete"], "schema_version": ds.metadata["schema_version"],
-                     "mujoco_version": ds.metadata["mujoco_version"], "object_model": ds.metadata["object_model"],
-                     "base_seed": ds.metadata["base_seed"]}}
+    meta = {
+        "data": {
+            "split": split,
+            "episodes": len(ds),
+            "complete": ds.metadata["complete"],
+            "schema_version": ds.metadata["schema_version"],
+            "mujoco_version": ds.metadata["mujoco_version"],
+            "object_model": ds.metadata["object_model"],
+            "base_seed": ds.metadata["base_seed"],
+        }
+    }
     return train(data, cfg, out_dir, resume=resume, device=device, progress=progress, meta=meta)

@@ -23,8 +23,9 @@ from sim.objects import OBJECT_MODELS  # noqa: E402
 from sim.splits import DEFAULT_SEED, SPLITS, get_split  # noqa: E402
 
 
-def _common(p: argparse.ArgumentParser, *, out: str | None, data_dir: bool = True,
-            seed_help: str = "base seed of every episode") -> None:
+def _common(
+    p: argparse.ArgumentParser, *, out: str | None, data_dir: bool = True, seed_help: str = "base seed of every episode"
+) -> None:
     if out is not None:
         p.add_argument(
             "--out",
@@ -94,14 +95,29 @@ def _cmd_train(args: argparse.Namespace) -> int:
         raise ValueError(f"unknown loss {args.loss!r}; expected one of {LOSSES}")
     epochs = None if args.time_budget is not None and args.epochs is None else (args.epochs or 1000)
     cfg = TrainConfig(
-        loss=args.loss, alpha=args.alpha, lr=args.lr, epochs=epochs, time_budget_min=args.time_budget,
-        seed=args.seed, model=EstimatorConfig(hidden=args.hidden, variance_head=args.loss != "baseline"),
+        loss=args.loss,
+        alpha=args.alpha,
+        lr=args.lr,
+        epochs=epochs,
+        time_budget_min=args.time_budget,
+        seed=args.seed,
+        model=EstimatorConfig(hidden=args.hidden, variance_head=args.loss != "baseline"),
     )
-    summary = train_on_split(args.split, args.out, cfg, data_dir=args.data_dir, limit=args.limit, resume=args.resume,
-                             device=args.device, workers=args.workers)
+    summary = train_on_split(
+        args.split,
+        args.out,
+        cfg,
+        data_dir=args.data_dir,
+        limit=args.limit,
+        resume=args.resume,
+        device=args.device,
+        workers=args.workers,
+    )
     t = summary["train"]
-    print(f"trained {t['epochs_run']} epochs in {t['elapsed_s'] / 60:.1f} min on {t['device']};"
-          f" best validation loss {t['best_val_loss']:.4f} at epoch {t['best_epoch']}")
+    print(
+        f"trained {t['epochs_run']} epochs in {t['elapsed_s'] / 60:.1f} min on {t['device']};"
+        f" best validation loss {t['best_val_loss']:.4f} at epoch {t['best_epoch']}"
+    )
     print(f"wrote {args.out}")
     return 0
 
@@ -109,9 +125,15 @@ def _cmd_train(args: argparse.Namespace) -> int:
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     from percept.evaluation import evaluate_on_split, format_table, write_result
 
-    result = evaluate_on_split(args.model, args.split, data_dir=args.data_dir, limit=args.limit,
-                               reference=not args.no_reference,
-                               n_boot=args.bootstrap, workers=args.workers)
+    result = evaluate_on_split(
+        args.model,
+        args.split,
+        data_dir=args.data_dir,
+        limit=args.limit,
+        reference=not args.no_reference,
+        n_boot=args.bootstrap,
+        workers=args.workers,
+    )
     print(format_table(result))
     print(f"wrote {write_result(result, args.out)}")
     return 0

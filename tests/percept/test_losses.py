@@ -33,8 +33,12 @@ def test_nll_ce_equals_eq10_on_hand_computed_values():
 def test_baseline_equals_eq13():
     k, shape, mu, _, logits = _example()
     alpha = 1e-3
-    terms = [alpha * 4 + _ce([1, 0, 0], 0), alpha * 4 + _ce([0, 0, 0], 0),
-             alpha * 2500 + _ce([0, 0, 2], 2), alpha * 100 + _ce([0, 1, 0], 2)]
+    terms = [
+        alpha * 4 + _ce([1, 0, 0], 0),
+        alpha * 4 + _ce([0, 0, 0], 0),
+        alpha * 2500 + _ce([0, 0, 2], 2),
+        alpha * 100 + _ce([0, 1, 0], 2),
+    ]
     assert baseline_loss(k, shape, mu, logits, alpha).item() == pytest.approx(sum(terms) / 4, rel=1e-6)
     with pytest.raises(ValueError, match="alpha"):
         baseline_loss(k, shape, mu, logits, 0.0)
@@ -43,7 +47,8 @@ def test_baseline_equals_eq13():
 def test_beta_nll_reduces_to_nll_at_beta_zero_and_reweights_the_mean_gradient():
     k, shape, mu, log_var, logits = _example()
     assert beta_nll_ce(k, shape, mu, log_var, logits, 0.0).item() == pytest.approx(
-        nll_ce(k, shape, mu, log_var, logits).item(), rel=1e-7)
+        nll_ce(k, shape, mu, log_var, logits).item(), rel=1e-7
+    )
     # At beta = 1 the gradient on mu is that of a squared error: (mu - k) / N, whatever sigma.
     mu1 = mu.clone().requires_grad_(True)
     beta_nll_ce(k, shape, mu1, log_var, logits, 1.0).backward()

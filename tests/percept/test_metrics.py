@@ -15,7 +15,7 @@ def _calibrated(n=300, lam=10, seed=0):
     shape = rng.integers(0, 3, n)
     probs = np.full((n, lam, 3), 0.1)
     probs[np.arange(n), :, shape] = 0.8
-    return Predictions(mu, sigma ** 2, probs, k, shape, np.linspace(0.1, 2.2, lam))
+    return Predictions(mu, sigma**2, probs, k, shape, np.linspace(0.1, 2.2, lam))
 
 
 def test_calibrated_predictor_scores_as_calibrated():
@@ -54,6 +54,7 @@ def test_evaluate_gives_intervals_that_contain_the_value():
 @given(st.floats(-50, 50), st.floats(0.5, 40))
 def test_crps_matches_numerical_integration(mu, sigma):
     from scipy import stats
+
     k = 3.0
     x = np.linspace(mu - 12 * sigma - 60, mu + 12 * sigma + 60, 40001)
     integrand = (stats.norm.cdf(x, mu, sigma) - (x >= k)) ** 2

@@ -18,15 +18,25 @@ def _synthetic(n=24, steps=40, seed=0):
     t = np.linspace(0, 1, steps)[None, :, None]
     obs = np.zeros((n, steps, 33), np.float32)
     obs[:, :, :11] = (1.0 - k[:, None, None] / 200) * t + 0.2 * shape[:, None, None]
-    obs[:, :, 11:22] = (1.0 - k[:, None, None] / 200)
+    obs[:, :, 11:22] = 1.0 - k[:, None, None] / 200
     obs[:, :, 22:] = t
     obs += rng.normal(0, 0.01, obs.shape).astype(np.float32)
     return prepare(obs, k, shape, k=10)
 
 
 def _cfg(**kw):
-    return TrainConfig(**({"epochs": 6, "batch_size": 8, "lr": 3e-3, "model": EstimatorConfig(chunk=10, hidden=16, max_chunks=4),
-                          "seed": 3} | kw))
+    return TrainConfig(
+        **(
+            {
+                "epochs": 6,
+                "batch_size": 8,
+                "lr": 3e-3,
+                "model": EstimatorConfig(chunk=10, hidden=16, max_chunks=4),
+                "seed": 3,
+            }
+            | kw
+        )
+    )
 
 
 def test_training_lowers_the_loss_and_writes_a_loadable_checkpoint(tmp_path):

@@ -5,14 +5,47 @@ from scenarios.cli import main
 
 def test_train_then_evaluate_on_a_few_episodes(tmp_path, capsys):
     data, model = tmp_path / "data", tmp_path / "model"
-    argv = ["train", "--split", "standard", "--limit", "6", "--epochs", "2", "--hidden", "8",
-            "--out", str(model), "--data-dir", str(data), "--device", "cpu"]
+    argv = [
+        "train",
+        "--split",
+        "standard",
+        "--limit",
+        "6",
+        "--epochs",
+        "2",
+        "--hidden",
+        "8",
+        "--out",
+        str(model),
+        "--data-dir",
+        str(data),
+        "--device",
+        "cpu",
+    ]
     assert main(argv) == 0
     assert "trained 2 epochs" in capsys.readouterr().out
     meta = json.loads((model / "config.json").read_text())
     assert meta["data"] == meta["data"] | {"split": "standard", "episodes": 6, "complete": False}
-    assert main(["evaluate", "--model", str(model), "--split", "iid", "--limit", "3", "--bootstrap", "20",
-                 "--data-dir", str(data), "--out", str(tmp_path / "eval")]) == 0
+    assert (
+        main(
+            [
+                "evaluate",
+                "--model",
+                str(model),
+                "--split",
+                "iid",
+                "--limit",
+                "3",
+                "--bootstrap",
+                "20",
+                "--data-dir",
+                str(data),
+                "--out",
+                str(tmp_path / "eval"),
+            ]
+        )
+        == 0
+    )
     out = capsys.readouterr().out
     assert "iid: 3 episodes (first episodes only)" in out and "reference (kernel ridge" in out
     result = json.loads((tmp_path / "eval" / "metrics_iid.json").read_text())
@@ -21,6 +54,20 @@ def test_train_then_evaluate_on_a_few_episodes(tmp_path, capsys):
 
 
 def test_evaluate_refuses_a_missing_checkpoint(tmp_path, capsys):
-    assert main(["evaluate", "--model", str(tmp_path / "none"), "--split", "iid", "--limit", "1",
-                 "--data-dir", str(tmp_path)]) == 2
+    assert (
+        main(
+            [
+                "evaluate",
+                "--model",
+                str(tmp_path / "none"),
+                "--split",
+                "iid",
+                "--limit",
+                "1",
+                "--data-dir",
+                str(tmp_path),
+            ]
+        )
+        == 2
+    )
     assert "not a grasp-belief checkpoint" in capsys.readouterr().err
