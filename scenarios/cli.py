@@ -17,6 +17,7 @@ import sys  # noqa: E402
 from collections.abc import Sequence  # noqa: E402
 from pathlib import Path  # noqa: E402
 
+from sim.constants import SHAPES  # noqa: E402
 from sim.dataset import default_data_dir, generate, read_dataset  # noqa: E402
 from sim.episode import UnstableEpisodeError  # noqa: E402
 from sim.objects import OBJECT_MODELS  # noqa: E402
@@ -139,6 +140,26 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_estimate(args: argparse.Namespace) -> int:
+    from percept.checkpoint import load_checkpoint
+    from percept.streaming import StreamingEstimator
+    from percept.user_data import plot_beliefs, read_log, write_beliefs_csv
+
+    model, _ = load_checkpoint(args.model)
+    beliefs = StreamingEstimator(model).run(read_log(args.input))
+    if not beliefs:
+        raise ValueError(f"{args.input}: shorter than one chunk ({model.config.chunk} samples)")
+    last = beliefs[-1]
+    shape = SHAPES[max(range(len(SHAPES)), key=lambda i: last.shape_probs[i])]
+    print(
+        f"{len(beliefs)} beliefs; at t = {last.time:.2f} s: k = {last.stiffness_mean:.1f}"
+        f" +- {last.stiffness_var**0.5:.1f} N/m, shape {shape} (entropy {last.entropy:.3f})"
+    )
+    for p in (write_beliefs_csv(beliefs, args.out / "beliefs.csv"), plot_beliefs(beliefs, args.out / "beliefs.png")):
+        print(f"wrote {p}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     parser = argparse.ArgumentParser(prog="grasp-belief", description=__doc__.splitlines()[0])
@@ -177,6 +198,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--limit", type=int, default=None, help="evaluate the first N episodes only (quick runs)")
     _common(p, out="results/evaluate")
     p.set_defaults(func=_cmd_evaluate)
+
+    p = sub.add_parser("estimate", help="run the estimator on your own (T, 33) log (npz or CSV)")
+    p.add_argument("--model", type=Path, default=Path("models/standard"), help="checkpoint folder")
+    p.add_argument("--input", type=Path, required=True, help=".npz with 'obs' (T, 33) or .csv with named columns")
+    p.add_argument("--out", type=Path, default=Path("results/estimate"), help="output folder (default: %(default)s)")
+    p.set_defaults(func=_cmd_estimate)
 
     p = sub.add_parser("demo", help="the main job on the shipped default (for now: a small data set and a snapshot)")
     p.add_argument("--limit", type=int, default=6, help="episodes of the iid split to simulate (default: %(default)s)")

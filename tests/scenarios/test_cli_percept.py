@@ -71,3 +71,32 @@ def test_evaluate_refuses_a_missing_checkpoint(tmp_path, capsys):
         == 2
     )
     assert "not a grasp-belief checkpoint" in capsys.readouterr().err
+
+
+def test_estimate_runs_on_a_users_log(tmp_path, capsys):
+    import numpy as np
+    import torch
+
+    from percept.checkpoint import save_checkpoint
+    from percept.model import Estimator, EstimatorConfig
+
+    torch.manual_seed(0)
+    save_checkpoint(tmp_path / "m", Estimator(EstimatorConfig(hidden=8)))
+    np.savez(tmp_path / "log.npz", obs=np.random.default_rng(0).normal(size=(2200, 33)).astype(np.float32))
+    assert (
+        main(
+            [
+                "estimate",
+                "--model",
+                str(tmp_path / "m"),
+                "--input",
+                str(tmp_path / "log.npz"),
+                "--out",
+                str(tmp_path / "out"),
+            ]
+        )
+        == 0
+    )
+    assert "44 beliefs; at t = 2.20 s" in capsys.readouterr().out
+    assert len((tmp_path / "out" / "beliefs.csv").read_text().splitlines()) == 45
+    assert (tmp_path / "out" / "beliefs.png").exists()

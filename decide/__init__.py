@@ -1,0 +1,72 @@
+"""Decisions on beliefs: fusion over repeated grasps, the grip rule, costs and re-probe planners.
+
+Works on :class:`Belief` values only (numpy and scipy): importing it loads neither torch nor
+MuJoCo, nor the ``sim``, ``percept`` or ``scenarios`` packages.
+"""
+
+from decide.beliefs import PROB_SUM_TOL, SHAPES, Belief, shape_index
+from decide.fusion import SHAPE_PROB_FLOOR, fuse
+from decide.grip import GripChoice, grip_rule, optimal_window_low, success_probability
+from decide.outcome import (
+    C_FAIL,
+    C_PROBE,
+    DEFAULT_WINDOW,
+    F_HOLD_N,
+    WINDOW_SWEEP,
+    CostConfig,
+    GripConfig,
+    Outcome,
+    contact_force,
+    grip_outcome,
+    realised_cost,
+    realised_reward,
+)
+from decide.planners import (
+    DEFAULT_MAX_PROBES,
+    PLANNERS,
+    Action,
+    ExpectedCostPlanner,
+    FixedProbesPlanner,
+    Grip,
+    OraclePlanner,
+    Planner,
+    Reprobe,
+    ThresholdPlanner,
+    make_planner,
+)
+
+__all__ = [
+    "C_FAIL",
+    "C_PROBE",
+    "DEFAULT_MAX_PROBES",
+    "DEFAULT_WINDOW",
+    "F_HOLD_N",
+    "PLANNERS",
+    "PROB_SUM_TOL",
+    "SHAPES",
+    "SHAPE_PROB_FLOOR",
+    "WINDOW_SWEEP",
+    "Action",
+    "Belief",
+    "CostConfig",
+    "ExpectedCostPlanner",
+    "FixedProbesPlanner",
+    "Grip",
+    "GripChoice",
+    "GripConfig",
+    "OraclePlanner",
+    "Outcome",
+    "Planner",
+    "Reprobe",
+    "ThresholdPlanner",
+    "contact_force",
+    "fuse",
+    "grip_outcome",
+    "grip_rule",
+    "make_planner",
+    "optimal_window_low",
+    "realised_cost",
+    "realised_reward",
+    "shape_index",
+    "success_probability",
+]

@@ -1,0 +1,161 @@
+r"""Bayesian fusion of the beliefs from several grasps of one object.
+
+Each grasp's belief is a posterior: the estimator's training prior times that grasp's
+likelihood. Fusing n grasps multiplies the n posteriors and divides the prior out n - 1
+times, so that it is counted once. Written per grasp, that is the prior times n
+*likelihoods* ``L_i = b_i / prior``; this module works in that form.
+
+Stiffness (information form, for grasp i with mean m_i and variance v_i, prior m_0, v_0)::
+
+    g_i   = max(1/v_i - 1/v_0, 0)             # precision gain of grasp i over the prior
+    eta_i = m_i/v_i - m_0/v_0   if g_i > 0 else 0
+
+A grasp whose variance is at or above the prior's adds no stiffness information (flat
+likelihood) and is left out entirely. The remaining m grasps are pseudo-measurements
+``z_i = eta_i / g_i`` with variance ``r_i = 1 / g_i``. With errors equicorrelated at
+``rho`` (covariance ``Sigma_ij = sqrt(r_i r_j) (rho + (1 - rho) delta_ij)``), generalised
+least squares over them gives, with ``a_i = sqrt(g_i)`` and ``c = rho / (1 + (m - 1) rho)``
+(from ``R^-1 = [I - c 1 1^T] / (1 - rho)`` for the equicorrelation matrix R)::
+
+    Lambda = (sum g_i - c (sum a_i)^2) / (1 - rho)                 # = 1^T Sigma^-1 1
+    H      = (sum eta_i - c (sum a_i) (sum eta_i / a_i)) / (1 - rho)   # = 1^T Sigma^-1 z
+    precision = 1/v_0 + Lambda,   mean = (m_0/v_0 + H) / precision
+
+With rho = 0 this is ``precision = sum 1/v_i - (n - 1)/v_0`` and
+``mean = (sum m_i/v_i - (n - 1) m_0/v_0) / precision`` (all grasps sharper than the prior).
+Without a prior the grasps are the likelihoods themselves: ``g_i = 1/v_i``,
+``eta_i = m_i/v_i`` and no prior term. GLS weights can be negative for a grasp much noisier
+than the rest (``a_i < c sum a``); the fused mean may then leave the range of the grasp means.
+
+Shape (categorical), with every probability floored at :data:`SHAPE_PROB_FLOOR`::
+
+    log post_s = log prior_s + tau sum_i (log p_is - log prior_s),    tau = 1 / (1 + (m_s - 1) rho)
+
+normalised, where m_s counts the grasps whose floored probabilities are not proportional to
+the prior's (the informative ones). Without a prior, the uniform distribution takes the
+prior's place. tau is the effective-sample-size argument: m equicorrelated measurements
+carry the information of ``m / (1 + (m - 1) rho)`` independent ones, and it is exactly the
+factor GLS applies to m equally precise Gaussian grasps. With rho = 0 this is the product of
+the grasps divided by the prior ``n - 1`` times.
+
+All sums use :func:`math.fsum` (exactly rounded), so the result does not depend on the order
+of the grasps, to the last bit.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from collections.abc import Iterable
+
+from decide.beliefs import N_SHAPES, Belief
+
+SHAPE_PROB_FLOOR = 1e-6
+"""Floor on every shape probability before the product, so that confident, conflicting
+grasps (one says p = 0, another p = 1) give a defined posterior (issue 5)."""
+
+_UNIFORM_LOG = (-math.log(N_SHAPES),) * N_SHAPES
+
+
+def fuse(beliefs: Iterable[Belief], prior: Belief | None = None, *, rho: float = 0.0) -> Belief:
+    """Posterior over one object after several grasps (closed forms in the module docstring).
+
+    Args:
+        beliefs: One belief per grasp of the object, at least one, in any order.
+        prior: The estimator's training prior, contained in every grasp's belief; it is
+            divided out ``n - 1`` times. ``None``: the beliefs are independent likelihoods.
+        rho: Correlation of the grasps' stiffness errors, in [0, 1); 0 is independent.
+
+    Returns:
+        The fused belief.
+
+    Raises:
+        TypeError: If ``beliefs`` is not an iterable of :class:`Belief`, or ``prior`` is
+            neither ``None`` nor a :class:`Belief`.
+        ValueError: If ``beliefs`` is empty or ``rho`` is not a number in [0, 1).
+    """
+    grasps = _check_beliefs(beliefs)
+    if prior is not None and not isinstance(prior, Belief):
+        raise TypeError(f"prior must be a Belief or None, got {type(prior).__name__}")
+    rho = _check_rho(rho)
+    mean, var = _fuse_stiffness(grasps, prior, rho)
+    probs = _fuse_shape(grasps, prior, rho)
+    return Belief(mean, var, probs)
+
+
+def _fuse_stiffness(grasps: tuple[Belief, ...], prior: Belief | None, rho: float) -> tuple[float, float]:
+    if prior is None:
+        lam0 = eta0 = 0.0
+    else:
+        lam0 = 1.0 / prior.stiffness_var
+        eta0 = prior.stiffness_mean * lam0
+    gains: list[float] = []
+    infos: list[float] = []
+    for b in grasps:
+        lam = 1.0 / b.stiffness_var
+        g = lam - lam0
+        if g > 0.0:  # at or above the prior's variance: no information (clamped gain)
+            gains.append(g)
+            infos.append(b.stiffness_mean * lam - eta0)
+    m = len(gains)
+    if m == 0:  # only possible with a prior
+        assert prior is not None
+        return prior.stiffness_mean, prior.stiffness_var
+    s2 = math.fsum(gains)
+    t2 = math.fsum(infos)
+    if rho == 0.0 or m == 1:
+        lam_l, info_l = s2, t2
+    else:
+        roots = [math.sqrt(g) for g in gains]
+        s1 = math.fsum(roots)
+        t1 = math.fsum(e / a for e, a in zip(infos, roots, strict=True))
+        c = rho / (1.0 + (m - 1) * rho)
+        lam_l = (s2 - c * s1 * s1) / (1.0 - rho)
+        info_l = (t2 - c * s1 * t1) / (1.0 - rho)
+        # Cauchy-Schwarz bounds Lambda below by sum g / (1 + (m - 1) rho) (equal when all g
+        # are equal); the bound only guards the subtraction against rounding.
+        lam_l = max(lam_l, s2 / (1.0 + (m - 1) * rho))
+    precision = lam0 + lam_l
+    return (eta0 + info_l) / precision, 1.0 / precision
+
+
+def _fuse_shape(grasps: tuple[Belief, ...], prior: Belief | None, rho: float) -> tuple[float, ...]:
+    floor = SHAPE_PROB_FLOOR
+    log = math.log
+    ref = _UNIFORM_LOG if prior is None else tuple(log(p if p > floor else floor) for p in prior.shape_probs)
+    ratios: list[list[float]] = []
+    for b in grasps:
+        lr = [log(p if p > floor else floor) - r for p, r in zip(b.shape_probs, ref, strict=True)]
+        if max(lr) != min(lr):  # proportional to the reference: carries no information
+            ratios.append(lr)
+    m = len(ratios)
+    tau = 1.0 / (1.0 + (m - 1) * rho) if m > 1 else 1.0
+    logs = [r + tau * math.fsum([lr[s] for lr in ratios]) for s, r in enumerate(ref)]
+    top = max(logs)
+    weights = [math.exp(v - top) for v in logs]
+    total = math.fsum(weights)
+    return tuple([w / total for w in weights])
+
+
+def _check_beliefs(beliefs: Iterable[Belief]) -> tuple[Belief, ...]:
+    if isinstance(beliefs, Belief):
+        raise TypeError("beliefs must be a sequence of Belief (one per grasp), got a single Belief; wrap it in a list")
+    try:
+        grasps = tuple(beliefs)
+    except TypeError:
+        raise TypeError(f"beliefs must be an iterable of Belief, got {type(beliefs).__name__}") from None
+    if not grasps:
+        raise ValueError("beliefs is empty: fuse needs at least one grasp's belief")
+    for i, b in enumerate(grasps):
+        if not isinstance(b, Belief):
+            raise TypeError(f"beliefs[{i}] must be a Belief, got {type(b).__name__}: {b!r}")
+    return grasps
+
+
+def _check_rho(rho: float) -> float:
+    if isinstance(rho, bool) or not isinstance(rho, numbers.Real):
+        raise ValueError(f"rho must be a number in [0, 1), got {rho!r}")
+    value = float(rho)
+    if not 0.0 <= value < 1.0:  # also refuses NaN
+        raise ValueError(f"rho must be in [0, 1) (equicorrelation of the grasps' stiffness errors), got {rho!r}")
+    return value

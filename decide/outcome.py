@@ -1,0 +1,190 @@
+"""The one grip-outcome model and the one cost config of the project.
+
+The hand commands a squeeze depth ``d`` (m) beyond first contact; the contact force is
+``k d`` (Hooke's law, paper eq. 18). The grasp holds if ``k d >= F_hold(shape)`` and crushes
+the object if ``k d > W F_hold(shape)``. Equivalently, a depth ``d`` succeeds exactly when the
+true stiffness lies in the window ``[F_hold / d, W F_hold / d]``: a depth chosen from a
+stiffness estimate succeeds while the estimate's relative error stays within ``sqrt(W)``
+(a factor 1.5 for the default W = 2.25). Every reward, metric and planner uses this module.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+
+from decide.beliefs import SHAPES, shape_index
+
+F_HOLD_N: tuple[float, ...] = (0.030, 0.040, 0.025)
+"""Holding force (N) of cylinder / box / sphere, in :data:`SHAPES` order (issue 5)."""
+
+DEFAULT_WINDOW = 2.25
+"""Crush force over holding force, W (issue 5)."""
+
+WINDOW_SWEEP: tuple[float, ...] = (1.5, 2.25, 4.0)
+"""The windows every report sweeps (issue 5)."""
+
+C_PROBE = 0.05
+"""Cost of one probe (grasp), in units of one successful grip (issue 5)."""
+
+C_FAIL = 1.0
+"""Cost of a failed grip, a crush or a drop (issue 5)."""
+
+
+class Outcome(enum.StrEnum):
+    """What a grip does to the object."""
+
+    SUCCESS = "success"
+    CRUSH = "crush"
+    DROP = "drop"
+
+
+@dataclass(frozen=True)
+class GripConfig:
+    """Parameters of the grip-outcome model.
+
+    Attributes:
+        f_hold_n: Holding force (N) per shape, in :data:`SHAPES` order, each finite and > 0.
+        window: Crush-to-hold force ratio W, finite and > 1.
+    """
+
+    f_hold_n: tuple[float, ...] = F_HOLD_N
+    window: float = DEFAULT_WINDOW
+
+    def __post_init__(self) -> None:
+        forces = tuple(float(f) for f in self.f_hold_n)
+        if len(forces) != len(SHAPES):
+            raise ValueError(f"f_hold_n must have one force per shape in {SHAPES}, got {self.f_hold_n!r}")
+        for name, f in zip(SHAPES, forces, strict=True):
+            if not (math.isfinite(f) and f > 0.0):
+                raise ValueError(f"f_hold_n[{name!r}] must be a finite force > 0 (N), got {f!r}")
+        window = float(self.window)
+        if not (math.isfinite(window) and window > 1.0):
+            raise ValueError(f"window must be a finite ratio > 1, got {self.window!r}")
+        object.__setattr__(self, "f_hold_n", forces)
+        object.__setattr__(self, "window", window)
+
+    def f_hold(self, shape: str) -> float:
+        """Holding force (N) of a shape, by name."""
+        return self.f_hold_n[shape_index(shape)]
+
+    def stiffness_window(self, shape: str, depth_m: float) -> tuple[float, float]:
+        """Stiffnesses (N/m) for which a grip at ``depth_m`` succeeds: ``[F_hold / d, W F_hold / d]``."""
+        depth = _check_depth(depth_m)
+        if depth == 0.0:
+            raise ValueError("depth must be > 0 (m) for a finite stiffness window, got 0")
+        low = self.f_hold(shape) / depth
+        return (low, self.window * low)
+
+    def centre_depth(self, stiffness: float, shape: str) -> float:
+        """Depth (m) that puts ``stiffness`` at the log-space middle of its success window.
+
+        That is ``d = sqrt(W) F_hold / k``: the window ``[F/d, W F/d]`` then spans the factor
+        ``sqrt(W)`` on either side of ``k``.
+        """
+        k = _check_stiffness(stiffness)
+        return math.sqrt(self.window) * self.f_hold(shape) / k
+
+
+@dataclass(frozen=True)
+class CostConfig:
+    """Costs shared by the environment's reward, the metrics and the expected-cost planner.
+
+    Attributes:
+        c_probe: Cost of every probe made on an object, the first one included (>= 0).
+        c_fail: Cost of a crush or a drop (>= 0).
+    """
+
+    c_probe: float = C_PROBE
+    c_fail: float = C_FAIL
+
+    def __post_init__(self) -> None:
+        for name in ("c_probe", "c_fail"):
+            value = float(getattr(self, name))
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"{name} must be a finite cost >= 0, got {getattr(self, name)!r}")
+            object.__setattr__(self, name, value)
+
+
+def contact_force(stiffness: float, depth_m: float) -> float:
+    """Contact force (N) of a squeeze ``depth_m`` (m) into an object of ``stiffness`` (N/m): k d (eq. 18)."""
+    return _check_stiffness(stiffness) * _check_depth(depth_m)
+
+
+def grip_outcome(stiffness: float, shape: str, depth_m: float, config: GripConfig | None = None) -> Outcome:
+    """Outcome of a grip at ``depth_m`` on an object of true ``stiffness`` and ``shape``.
+
+    Args:
+        stiffness: True stiffness (N/m), finite and > 0.
+        shape: True shape, one of :data:`SHAPES`.
+        depth_m: Squeeze depth beyond contact (m), finite and >= 0 (0 never holds).
+        config: Outcome parameters (default :class:`GripConfig()`).
+
+    Returns:
+        ``CRUSH`` if ``k d > W F_hold``, else ``SUCCESS`` if ``k d >= F_hold``, else ``DROP``.
+    """
+    cfg = config if config is not None else _DEFAULT_GRIP
+    f_hold = cfg.f_hold(shape)
+    force = contact_force(stiffness, depth_m)
+    if force > cfg.window * f_hold:
+        return Outcome.CRUSH
+    if force >= f_hold:
+        return Outcome.SUCCESS
+    return Outcome.DROP
+
+
+def realised_cost(outcome: Outcome | str, probes_used: int, costs: CostConfig | None = None) -> float:
+    """Cost of one object: ``c_probe`` per probe (every probe, the first included) plus ``c_fail`` on failure.
+
+    Args:
+        outcome: The grip's outcome.
+        probes_used: Number of grasps made on the object before gripping (>= 0).
+        costs: Cost parameters (default :class:`CostConfig()`).
+
+    Returns:
+        ``c_probe * probes_used + c_fail * [outcome is not SUCCESS]``.
+    """
+    cfg = costs if costs is not None else _DEFAULT_COSTS
+    result = Outcome(outcome)
+    n = _check_probes(probes_used)
+    return cfg.c_probe * n + (0.0 if result is Outcome.SUCCESS else cfg.c_fail)
+
+
+def realised_reward(outcome: Outcome | str, probes_used: int, costs: CostConfig | None = None) -> float:
+    """Reward of one object: 1 for a success, minus :func:`realised_cost`.
+
+    Args:
+        outcome: The grip's outcome.
+        probes_used: Number of grasps made on the object before gripping (>= 0).
+        costs: Cost parameters (default :class:`CostConfig()`).
+
+    Returns:
+        ``[success] - c_probe * probes_used - c_fail * [failure]``.
+    """
+    success = 1.0 if Outcome(outcome) is Outcome.SUCCESS else 0.0
+    return success - realised_cost(outcome, probes_used, costs)
+
+
+def _check_stiffness(stiffness: float) -> float:
+    k = float(stiffness)
+    if not (math.isfinite(k) and k > 0.0):
+        raise ValueError(f"stiffness must be a finite number > 0 (N/m), got {stiffness!r}")
+    return k
+
+
+def _check_depth(depth_m: float) -> float:
+    d = float(depth_m)
+    if not (math.isfinite(d) and d >= 0.0):
+        raise ValueError(f"depth must be a finite number >= 0 (m), got {depth_m!r}")
+    return d
+
+
+def _check_probes(probes_used: int) -> int:
+    if isinstance(probes_used, bool) or int(probes_used) != probes_used or probes_used < 0:
+        raise ValueError(f"probes_used must be an integer >= 0, got {probes_used!r}")
+    return int(probes_used)
+
+
+_DEFAULT_GRIP = GripConfig()
+_DEFAULT_COSTS = CostConfig()

@@ -1,0 +1,413 @@
+"""Re-probe planners: after each grasp, grasp the object again or grip it.
+
+Protocol: the closed loop calls ``reset()`` once per object, then, after every probe,
+``decide(belief, probes_used)`` with the *fused* belief of all probes so far (the caller
+fuses, with :func:`decide.fuse` and its own prior and rho: fusion is a separate layer, so a
+planner never re-fuses and cannot disagree with the loop about the posterior) and the number
+of probes made on the object so far (>= 1). The answer is :class:`Reprobe` or
+:class:`Grip`. Every planner grips once ``probes_used`` reaches its maximum.
+
+Built in, by name (:data:`PLANNERS`, :func:`make_planner`): ``single-shot``, ``fixed-2``,
+``fixed-3``, ``fixed-5``, ``threshold``, ``expected-cost`` and ``oracle``. A user's planner
+plugs in as ``"module:Class"``.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from decide.beliefs import Belief
+from decide.grip import best_log_inverse_depth, grip_rule
+from decide.outcome import CostConfig, GripConfig
+
+DEFAULT_MAX_PROBES = 5
+"""Most probes per object: the probe banks hold 5 per object (issue 5)."""
+
+QUADRATURE_NODES = 16
+"""Gauss-Hermite nodes over the next probe's posterior mean (expected-cost planner)."""
+
+
+@dataclass(frozen=True, slots=True)
+class Reprobe:
+    """Grasp the object again (a new pose jitter) before deciding."""
+
+
+@dataclass(frozen=True, slots=True)
+class Grip:
+    """Grip the object, squeezing ``depth_m`` (m) beyond contact."""
+
+    depth_m: float
+
+    def __post_init__(self) -> None:
+        depth = float(self.depth_m)
+        if not 0.0 < depth < math.inf:
+            raise ValueError(f"grip depth must be a finite number > 0 (m), got {self.depth_m!r}")
+        object.__setattr__(self, "depth_m", depth)
+
+
+Action = Reprobe | Grip
+
+
+@runtime_checkable
+class Planner(Protocol):
+    """What the closed loop needs of a planner."""
+
+    def reset(self) -> None:
+        """Forget any per-object state; called before each new object."""
+        ...
+
+    def decide(self, belief: Belief, probes_used: int) -> Reprobe | Grip:
+        """Re-probe or grip, given the fused belief after ``probes_used`` (>= 1) probes."""
+        ...
+
+
+class FixedProbesPlanner:
+    """Probe exactly ``n_probes`` times, then grip at the grip rule's depth.
+
+    Args:
+        n_probes: Probes per object, >= 1 (1 is ``single-shot``).
+        grip: Outcome parameters of the grip rule (default :class:`GripConfig()`).
+    """
+
+    def __init__(self, n_probes: int = 1, *, grip: GripConfig | None = None) -> None:
+        self.n_probes = _check_count(n_probes, "n_probes")
+        self.grip = grip if grip is not None else GripConfig()
+        self.name = "single-shot" if self.n_probes == 1 else f"fixed-{self.n_probes}"
+
+    def reset(self) -> None:
+        """Stateless: nothing to forget."""
+
+    def decide(self, belief: Belief, probes_used: int) -> Reprobe | Grip:
+        """Re-probe until ``n_probes`` probes are made, then grip."""
+        _check_belief(belief)
+        if _check_count(probes_used, "probes_used") < self.n_probes:
+            return Reprobe()
+        return Grip(grip_rule(belief, self.grip).depth_m)
+
+    def __repr__(self) -> str:
+        return f"FixedProbesPlanner(n_probes={self.n_probes})"
+
+
+class ThresholdPlanner:
+    """Re-probe while sigma, entropy or the grip's success probability misses its threshold.
+
+    Checks run cheapest first (sigma, entropy, then the grip rule), up to ``max_probes``.
+
+    Args:
+        max_std: Largest acceptable stiffness standard deviation (N/m); ``inf`` ignores it.
+        max_entropy: Largest acceptable shape entropy (eq. 12, in [0, 1]); 1 ignores it.
+        min_success: Smallest acceptable success probability of the grip rule's depth.
+        max_probes: Grip at this many probes whatever the belief, >= 1.
+        grip: Outcome parameters of the grip rule (default :class:`GripConfig()`).
+    """
+
+    name = "threshold"
+
+    def __init__(
+        self,
+        max_std: float = math.inf,
+        max_entropy: float = 1.0,
+        min_success: float = 0.9,
+        *,
+        max_probes: int = DEFAULT_MAX_PROBES,
+        grip: GripConfig | None = None,
+    ) -> None:
+        self.max_std = float(max_std)
+        self.max_entropy = float(max_entropy)
+        self.min_success = float(min_success)
+        if not self.max_std > 0.0:
+            raise ValueError(f"max_std must be > 0 (N/m), got {max_std!r}")
+        if not 0.0 <= self.max_entropy <= 1.0:
+            raise ValueError(f"max_entropy must be in [0, 1], got {max_entropy!r}")
+        if not 0.0 <= self.min_success <= 1.0:
+            raise ValueError(f"min_success must be a probability in [0, 1], got {min_success!r}")
+        self.max_probes = _check_count(max_probes, "max_probes")
+        self.grip = grip if grip is not None else GripConfig()
+
+    def reset(self) -> None:
+        """Stateless: nothing to forget."""
+
+    def decide(self, belief: Belief, probes_used: int) -> Reprobe | Grip:
+        """Grip when every threshold is met or the maximum is reached, else re-probe."""
+        _check_belief(belief)
+        at_max = _check_count(probes_used, "probes_used") >= self.max_probes
+        if not at_max and (belief.std > self.max_std or belief.entropy > self.max_entropy):
+            return Reprobe()
+        choice = grip_rule(belief, self.grip)
+        if not at_max and choice.p_success < self.min_success:
+            return Reprobe()
+        return Grip(choice.depth_m)
+
+    def __repr__(self) -> str:
+        return (
+            f"ThresholdPlanner(max_std={self.max_std}, max_entropy={self.max_entropy}, "
+            f"min_success={self.min_success}, max_probes={self.max_probes})"
+        )
+
+
+class ExpectedCostPlanner:
+    r"""Re-probe only when the predicted drop in failure cost exceeds the cost of a probe.
+
+    One-step preposterior of the fusion model. After n probes the belief is ``N(mu, s^2)``.
+    The next probe is one more grasp whose likelihood has precision g (below), its error
+    equicorrelated at ``rho`` with the n before; under :func:`decide.fuse`'s GLS with n + 1
+    equally precise grasps (exact then; an approximation when the grasps' variances differ)
+    its precision adds::
+
+        dLambda = g (1 - rho) / ((1 + n rho) (1 + (n - 1) rho))        # = g when rho = 0
+
+    so the posterior variance is ``s'^2 = 1 / (1 / s^2 + dLambda)`` and, before the probe,
+    the posterior mean is distributed ``N(mu, s^2 - s'^2)`` (the preposterior predictive;
+    law of total variance). The shape probabilities are held fixed (the preposterior ignores
+    what the probe would add about shape, so it undervalues a probe when shape is uncertain).
+    With ``P*(m, v)`` the grip rule's success probability::
+
+        drop = c_fail (E_{m ~ N(mu, s^2 - s'^2)}[P*(m, s'^2)] - P*(mu, s^2))
+
+    by Gauss-Hermite quadrature over m, and the planner re-probes iff ``drop > c_probe``.
+    It grips without quadrature when ``c_fail (1 - P*(mu, s^2)) <= c_probe`` (no probe can
+    save more than the whole failure cost), so a near-certain grip is never re-probed.
+
+    g, the likelihood precision of one grasp: from ``probe_var`` when given (the variance of
+    one grasp's belief, as the estimator outputs it): ``g = 1 / probe_var - 1 / prior_var``
+    (``1 / probe_var`` without a prior); else inferred from the belief itself under the
+    equal-precision model: ``g = (1 / s^2 - 1 / prior_var) (1 + (n - 1) rho) / n`` (the first
+    probe's own gain at n = 1). Clamped at 0, as in :func:`decide.fuse`.
+
+    Args:
+        costs: Probe and failure costs (default :class:`CostConfig()`).
+        grip: Outcome parameters of the grip rule (default :class:`GripConfig()`).
+        rho: Equicorrelation of the grasps' stiffness errors, in [0, 1), as given to fuse.
+        prior: The prior given to fuse (None if fuse runs without one).
+        probe_var: Variance of one grasp's belief ((N/m)^2); None infers it (above).
+        max_probes: Grip at this many probes whatever the belief, >= 1.
+        nodes: Gauss-Hermite nodes (default :data:`QUADRATURE_NODES`).
+    """
+
+    name = "expected-cost"
+
+    def __init__(
+        self,
+        costs: CostConfig | None = None,
+        grip: GripConfig | None = None,
+        *,
+        rho: float = 0.0,
+        prior: Belief | None = None,
+        probe_var: float | None = None,
+        max_probes: int = DEFAULT_MAX_PROBES,
+        nodes: int = QUADRATURE_NODES,
+    ) -> None:
+        self.costs = costs if costs is not None else CostConfig()
+        self.grip = grip if grip is not None else GripConfig()
+        self.rho = float(rho)
+        if not 0.0 <= self.rho < 1.0:
+            raise ValueError(f"rho must be in [0, 1), got {rho!r}")
+        if prior is not None and not isinstance(prior, Belief):
+            raise TypeError(f"prior must be a Belief or None, got {type(prior).__name__}")
+        self.prior = prior
+        if probe_var is not None and not 0.0 < float(probe_var) < math.inf:
+            raise ValueError(f"probe_var must be a finite variance > 0 ((N/m)^2) or None, got {probe_var!r}")
+        self.probe_var = None if probe_var is None else float(probe_var)
+        self.max_probes = _check_count(max_probes, "max_probes")
+        n_nodes = _check_count(nodes, "nodes")
+        x, w = np.polynomial.hermite_e.hermegauss(n_nodes)  # weight exp(-x^2 / 2)
+        self._nodes = tuple(float(v) for v in x)
+        self._weights = tuple(float(v) for v in w / w.sum())
+
+    def reset(self) -> None:
+        """Stateless: nothing to forget."""
+
+    def decide(self, belief: Belief, probes_used: int) -> Reprobe | Grip:
+        """Grip unless the expected saving of one more probe exceeds its cost."""
+        _check_belief(belief)
+        n = _check_count(probes_used, "probes_used")
+        cfg = self.grip
+        t, p_now = best_log_inverse_depth(
+            belief.stiffness_mean, belief.std, belief.shape_probs, cfg.f_hold_n, cfg.window
+        )
+        grip = Grip(math.exp(-t))
+        if n >= self.max_probes or self.costs.c_fail * (1.0 - p_now) <= self.costs.c_probe:
+            return grip
+        return Reprobe() if self.expected_drop(belief, n, p_now) > self.costs.c_probe else grip
+
+    def expected_drop(self, belief: Belief, probes_used: int, p_now: float | None = None) -> float:
+        """Predicted drop in failure cost from one more probe (see the class docstring).
+
+        Args:
+            belief: Fused belief after ``probes_used`` probes.
+            probes_used: Probes made so far, >= 1.
+            p_now: The grip rule's success probability under ``belief``, if known.
+
+        Returns:
+            ``c_fail (E[P* after the probe] - P* now)``; ~0 when the probe is uninformative.
+        """
+        cfg = self.grip
+        mu, probs = belief.stiffness_mean, belief.shape_probs
+        if p_now is None:
+            p_now = best_log_inverse_depth(mu, belief.std, probs, cfg.f_hold_n, cfg.window)[1]
+        sd_mean, var_post = self.preposterior(belief, probes_used)
+        if sd_mean == 0.0:
+            return 0.0
+        sd_post = math.sqrt(var_post)
+        expected = 0.0
+        for x, w in zip(self._nodes, self._weights, strict=True):
+            expected += w * best_log_inverse_depth(mu + sd_mean * x, sd_post, probs, cfg.f_hold_n, cfg.window)[1]
+        return self.costs.c_fail * (expected - p_now)
+
+    def preposterior(self, belief: Belief, probes_used: int) -> tuple[float, float]:
+        """The model of the next probe: spread of the next posterior mean, and the next variance.
+
+        Args:
+            belief: Fused belief after ``probes_used`` probes.
+            probes_used: Probes made so far, >= 1.
+
+        Returns:
+            ``(sd, var)``: the next fused mean is ``N(mean, sd^2)`` before the probe, and the
+            next fused variance is ``var`` (``(0, current variance)`` for an uninformative probe).
+        """
+        n = _check_count(probes_used, "probes_used")
+        var = belief.stiffness_var
+        rho = self.rho
+        lam0 = 0.0 if self.prior is None else 1.0 / self.prior.stiffness_var
+        if self.probe_var is not None:
+            gain = 1.0 / self.probe_var - lam0
+        else:
+            gain = (1.0 / var - lam0) * (1.0 + (n - 1) * rho) / n
+        if gain <= 0.0:
+            return 0.0, var
+        d_lambda = gain * (1.0 - rho) / ((1.0 + n * rho) * (1.0 + (n - 1) * rho))
+        var_post = 1.0 / (1.0 / var + d_lambda)
+        return math.sqrt(var * d_lambda * var_post), var_post  # sd = sqrt(var - var_post), no cancellation
+
+    def __repr__(self) -> str:
+        return (
+            f"ExpectedCostPlanner(costs={self.costs}, rho={self.rho}, probe_var={self.probe_var}, "
+            f"max_probes={self.max_probes}, nodes={len(self._nodes)})"
+        )
+
+
+class OraclePlanner:
+    """Knows the true stiffness and shape; grips at once, mid-window in log space.
+
+    The depth ``sqrt(W) F_hold(shape) / k`` puts the true k at the geometric middle of its
+    success window, so the grip always succeeds. It still pays for the first probe (the
+    loop probes before asking). Truth comes from the constructor (kept across ``reset``)
+    or from :meth:`observe_truth` (cleared by ``reset``: call it after ``reset``, per object).
+
+    Args:
+        stiffness: True stiffness (N/m), or None to wait for :meth:`observe_truth`.
+        shape: True shape, one of :data:`decide.SHAPES`.
+        grip: Outcome parameters (default :class:`GripConfig()`).
+    """
+
+    name = "oracle"
+
+    def __init__(
+        self, stiffness: float | None = None, shape: str | None = None, *, grip: GripConfig | None = None
+    ) -> None:
+        self.grip = grip if grip is not None else GripConfig()
+        if (stiffness is None) != (shape is None):
+            raise ValueError("give both stiffness and shape, or neither")
+        self._fixed = None if stiffness is None else self._checked(stiffness, shape)
+        self._truth = self._fixed
+
+    def observe_truth(self, stiffness: float, shape: str) -> None:
+        """Tell the oracle the current object's true stiffness (N/m) and shape."""
+        self._truth = self._checked(stiffness, shape)
+
+    def reset(self) -> None:
+        """Forget the truth given by :meth:`observe_truth` (constructor truth is kept)."""
+        self._truth = self._fixed
+
+    def decide(self, belief: Belief, probes_used: int) -> Reprobe | Grip:
+        """Grip at the true window's log-space middle (the belief is ignored)."""
+        _check_belief(belief)
+        _check_count(probes_used, "probes_used")
+        if self._truth is None:
+            raise RuntimeError("oracle planner has no truth: call observe_truth(stiffness, shape) after reset()")
+        k, shape = self._truth
+        return Grip(self.grip.centre_depth(k, shape))
+
+    def _checked(self, stiffness: float | None, shape: str | None) -> tuple[float, str]:
+        assert stiffness is not None and shape is not None
+        self.grip.f_hold(shape)  # raises on an unknown shape
+        k = float(stiffness)
+        if not 0.0 < k < math.inf:
+            raise ValueError(f"true stiffness must be a finite number > 0 (N/m), got {stiffness!r}")
+        return k, shape
+
+    def __repr__(self) -> str:
+        return f"OraclePlanner(truth={self._truth})"
+
+
+PLANNERS: dict[str, Callable[..., Planner]] = {
+    "single-shot": functools.partial(FixedProbesPlanner, n_probes=1),
+    "fixed-2": functools.partial(FixedProbesPlanner, n_probes=2),
+    "fixed-3": functools.partial(FixedProbesPlanner, n_probes=3),
+    "fixed-5": functools.partial(FixedProbesPlanner, n_probes=5),
+    "threshold": ThresholdPlanner,
+    "expected-cost": ExpectedCostPlanner,
+    "oracle": OraclePlanner,
+}
+"""Built-in planners by name; each value is called with :func:`make_planner`'s keyword arguments."""
+
+
+def make_planner(name_or_spec: str, **kwargs: object) -> Planner:
+    """Build a planner by built-in name or as ``"module:Class"``.
+
+    Args:
+        name_or_spec: A key of :data:`PLANNERS`, or ``"package.module:Class"`` (the class, or
+            any callable returning a planner; dots after the colon walk attributes).
+        **kwargs: Passed to the planner's constructor.
+
+    Returns:
+        The planner (anything with ``reset()`` and ``decide(belief, probes_used)``).
+
+    Raises:
+        ValueError: For an unknown name, or a spec whose module or attribute does not exist.
+        TypeError: If the built object lacks a callable ``decide`` or ``reset``.
+    """
+    if not isinstance(name_or_spec, str):
+        raise TypeError(f"planner must be named by a string, got {type(name_or_spec).__name__}")
+    if name_or_spec in PLANNERS:
+        return PLANNERS[name_or_spec](**kwargs)
+    module_name, colon, attr_path = name_or_spec.partition(":")
+    if not colon or not module_name or not attr_path:
+        raise ValueError(f"unknown planner {name_or_spec!r}: expected one of {sorted(PLANNERS)} or 'module:Class'")
+    try:
+        target: object = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise ValueError(f"planner {name_or_spec!r}: cannot import module {module_name!r} ({exc})") from exc
+    for part in attr_path.split("."):
+        try:
+            target = getattr(target, part)
+        except AttributeError:
+            raise ValueError(f"planner {name_or_spec!r}: {module_name!r} has no attribute {attr_path!r}") from None
+    if not callable(target):
+        raise TypeError(f"planner {name_or_spec!r} is not a class or factory (got {type(target).__name__})")
+    planner = target(**kwargs)
+    for method in ("decide", "reset"):
+        if not callable(getattr(planner, method, None)):
+            raise TypeError(
+                f"planner {name_or_spec!r} builds a {type(planner).__name__} without a {method}() method; "
+                "a planner needs decide(belief, probes_used) -> Reprobe() | Grip(depth_m) and reset()"
+            )
+    return planner  # type: ignore[return-value]
+
+
+def _check_belief(belief: Belief) -> None:
+    if type(belief) is not Belief and not isinstance(belief, Belief):
+        raise TypeError(f"belief must be a Belief, got {type(belief).__name__}")
+
+
+def _check_count(value: int, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+        raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+    return int(value)
