@@ -49,8 +49,47 @@ def _check_obs(obs: np.ndarray, dim: int) -> np.ndarray:
     return obs
 
 
+class _NumpyStep:
+    """One LSTM + heads step in NumPy for a 1-layer model on the CPU.
+
+    Batch-1 steps are dominated by per-call overhead in torch; here the input
+    normalisation is folded into the input weights once (``W' = W_ih / std``, and one bias
+    per chunk index ``b_l = b - W' mean_l``), so a step is two matrix-vector products.
+    """
+
+    def __init__(self, model: Estimator) -> None:
+        cfg = model.config
+        f = lambda t: t.detach().cpu().double().numpy()  # noqa: E731
+        std = np.tile(f(model.obs_std), cfg.chunk)
+        w_ih = f(model.lstm.weight_ih_l0) / std[None, :]
+        bias = f(model.lstm.bias_ih_l0) + f(model.lstm.bias_hh_l0)
+        self.w_ih = w_ih.astype(np.float32)
+        self.bias = (bias[None, :] - f(model.obs_mean) @ w_ih.T).astype(np.float32)  # (rows, 4H)
+        self.w_hh = f(model.lstm.weight_hh_l0).astype(np.float32)
+        heads = [model.mu_head, model.log_var_head, model.shape_head]
+        self.w_out = np.concatenate([f(h.weight) for h in heads]).astype(np.float32)
+        self.b_out = np.concatenate([f(h.bias) for h in heads]).astype(np.float32)
+        self.hidden, self.scale, self.time_rows = cfg.hidden, cfg.mu_scale, cfg.normalisation == "time"
+        self.max_chunks = cfg.max_chunks
+
+    def __call__(self, x: np.ndarray, h: np.ndarray, c: np.ndarray, index: int):
+        if self.time_rows and index >= self.max_chunks:
+            raise ValueError(f"chunk {index} is past the {self.max_chunks} chunks of the training episodes")
+        g = self.w_ih @ x + self.w_hh @ h + self.bias[index if self.time_rows else 0]
+        n = self.hidden
+        i, f_, o = (1.0 / (1.0 + np.exp(-g[a * n:(a + 1) * n])) for a in (0, 1, 3))
+        c = f_ * c + i * np.tanh(g[2 * n:3 * n])
+        h = o * np.tanh(c)
+        out = self.w_out @ h + self.b_out
+        return self.scale * (out[0] + 1.0) / 2.0, out[1], out[2:], h, c
+
+
 class StreamingEstimator:
-    """Feed ``push(y)`` one observation per step; it returns a belief when a chunk completes."""
+    """Feed ``push(y)`` one observation per step; it returns a belief when a chunk completes.
+
+    A 1-layer model on the CPU runs its chunk steps in NumPy (:class:`_NumpyStep`, the same
+    function in float32); anything else runs the torch module with its state carried.
+    """
 
     def __init__(self, model: Estimator, dt: float = 1e-3) -> None:
         if model.log_var_head is None:
@@ -58,12 +97,15 @@ class StreamingEstimator:
         self.model = model.eval()
         self.dt = dt
         self._device = next(model.parameters()).device
+        self._numpy = _NumpyStep(model) if model.config.layers == 1 and self._device.type == "cpu" else None
         self.reset()
 
     def reset(self) -> None:
         """Start a new episode."""
         self._buffer: list[np.ndarray] = []
         self._state = None
+        if self._numpy is not None:
+            self._state = (np.zeros(self.model.config.hidden, np.float32),) * 2
         self._steps = 0
         self._chunks = 0
 
@@ -74,11 +116,17 @@ class StreamingEstimator:
         self._steps += 1
         if len(self._buffer) < self.model.config.chunk:
             return None
-        x = torch.from_numpy(np.concatenate(self._buffer))[None, None].to(self._device)
+        x = np.concatenate(self._buffer)
         self._buffer = []
-        with torch.no_grad():
-            mu, log_var, logits, self._state = self.model(x, self._state, start=self._chunks)
-        belief = _beliefs(mu[0], log_var[0], logits[0], [self._steps * self.dt], first=self._chunks)[0]
+        if self._numpy is not None:
+            mu, log_var, logits, h, c = self._numpy(x, *self._state, self._chunks)
+            self._state = (h, c)
+            mu, log_var, logits = torch.tensor([mu]), torch.tensor([log_var]), torch.from_numpy(logits)[None]
+        else:
+            with torch.no_grad():
+                out = self.model(torch.from_numpy(x)[None, None].to(self._device), self._state, start=self._chunks)
+            mu, log_var, logits, self._state = out[0][0], out[1][0], out[2][0], out[3]
+        belief = _beliefs(mu, log_var, logits, [self._steps * self.dt], first=self._chunks)[0]
         self._chunks += 1
         return belief
 

@@ -76,12 +76,27 @@ def _cmd_render(args: argparse.Namespace) -> int:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
+    from percept.checkpoint import load_checkpoint
+    from percept.streaming import StreamingEstimator
+    from percept.user_data import plot_beliefs
     from sim.render import write_snapshots
 
     folder = args.data_dir or default_data_dir()
     path = generate("iid", data_dir=folder, limit=args.limit, base_seed=args.seed, workers=args.workers)
-    print(read_dataset(path).summary())
+    ds = read_dataset(path)
+    print(ds.summary())
     print(f"data set: {path}")
+    model, _ = load_checkpoint(args.model)
+    stream = StreamingEstimator(model)
+    print(f"estimates of {args.model} at the final chunk (streamed sample by sample):")
+    for i in range(len(ds)):
+        beliefs = stream.run(ds.obs[i])
+        b, shape = beliefs[-1], SHAPES[ds.shape[i]]
+        guess = SHAPES[max(range(len(SHAPES)), key=lambda c: b.shape_probs[c])]
+        print(f"  {shape:>8s} k = {ds.stiffness[i]:5.1f} N/m -> k = {b.stiffness_mean:5.1f} +- "
+              f"{b.stiffness_var**0.5:4.1f}, shape {guess} (p = {max(b.shape_probs):.2f})")
+        if i == 0:
+            print(f"wrote {plot_beliefs(beliefs, args.out / 'beliefs_episode0.png', ds.stiffness[i], shape)}")
     for p in write_snapshots(args.out)[:1]:
         print(f"wrote {p}")
     return 0
@@ -205,8 +220,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=Path("results/estimate"), help="output folder (default: %(default)s)")
     p.set_defaults(func=_cmd_estimate)
 
-    p = sub.add_parser("demo", help="the main job on the shipped default (for now: a small data set and a snapshot)")
+    p = sub.add_parser("demo", help="the main job on the shipped default: simulate grasps, estimate, snapshot")
     p.add_argument("--limit", type=int, default=6, help="episodes of the iid split to simulate (default: %(default)s)")
+    p.add_argument("--model", type=Path, default=Path("models/standard"), help="checkpoint folder")
     _common(p, out="results/demo")
     p.set_defaults(func=_cmd_demo)
     return parser

@@ -83,3 +83,21 @@ def test_checkpoint_round_trip_and_mismatch_is_refused(model, tmp_path):
         load_checkpoint(tmp_path / "m")
     with pytest.raises(FileNotFoundError, match="not a grasp-belief checkpoint"):
         load_checkpoint(tmp_path / "nothing")
+
+
+@pytest.mark.parametrize("normalisation", ["time", "channel"])
+def test_numpy_and_torch_streaming_paths_agree(normalisation):
+    torch.manual_seed(2)
+    m = Estimator(EstimatorConfig(chunk=10, hidden=16, max_chunks=6, normalisation=normalisation)).eval()
+    mean = torch.randn(6, 330) if normalisation == "time" else torch.randn(33)
+    m.set_normalisation(mean * 0.1, torch.rand(33) + 0.5)
+    fast = StreamingEstimator(m)
+    slow = StreamingEstimator(m)
+    slow._numpy = None
+    slow.reset()
+    assert fast._numpy is not None
+    obs = _episode(seed=5)
+    for a, b in zip(fast.run(obs), slow.run(obs), strict=True):
+        assert a.stiffness_mean == pytest.approx(b.stiffness_mean, rel=1e-5)
+        assert a.stiffness_var == pytest.approx(b.stiffness_var, rel=1e-4)
+        np.testing.assert_allclose(a.shape_probs, b.shape_probs, rtol=1e-5)

@@ -54,4 +54,5 @@ def test_demo_runs_the_main_job(tmp_path, capsys):
     assert main(["demo", "--limit", "3", "--data-dir", str(tmp_path / "data"), "--out", str(tmp_path / "out")]) == 0
     out = capsys.readouterr().out
     assert "split 'iid': 3 of 210 episodes" in out
-    assert (tmp_path / "out" / "snapshots.png").exists()
+    assert out.count("N/m -> k =") == 3
+    assert (tmp_path / "out" / "snapshots.png").exists() and (tmp_path / "out" / "beliefs_episode0.png").exists()
