@@ -4,7 +4,10 @@ Works on :class:`Belief` values only (numpy and scipy): importing it loads neith
 MuJoCo, nor the ``sim``, ``percept`` or ``scenarios`` packages.
 """
 
+from decide.bank import ProbeBank, estimate_rho
 from decide.beliefs import PROB_SUM_TOL, SHAPES, Belief, shape_index
+from decide.closed_loop import ObjectResult, run_object, run_policy, summarise
+from decide.env import ENV_ID, RegraspEnv, register
 from decide.fusion import SHAPE_PROB_FLOOR, fuse
 from decide.grip import GripChoice, grip_rule, optimal_window_low, success_probability
 from decide.outcome import (
@@ -34,8 +37,22 @@ from decide.planners import (
     ThresholdPlanner,
     make_planner,
 )
+from decide.sources import BankSource, ObjectTruth, ProbeSource
+
+register()  # grasp_belief/Regrasp-v0 is available as soon as decide is imported
 
 __all__ = [
+    "ENV_ID",
+    "BankSource",
+    "ObjectResult",
+    "ObjectTruth",
+    "ProbeBank",
+    "ProbeSource",
+    "RegraspEnv",
+    "estimate_rho",
+    "run_object",
+    "run_policy",
+    "summarise",
     "C_FAIL",
     "C_PROBE",
     "DEFAULT_MAX_PROBES",

@@ -1,0 +1,151 @@
+"""Probe banks: the beliefs of repeated grasps of many objects, stored for replay.
+
+A bank holds, for ``n`` objects and ``p`` grasps each, every grasp's belief (stiffness mean
+and variance, shape probabilities) and the truth. It is an ``.npz`` (read with
+``allow_pickle=False``) with the arrays
+
+=============  ==============  ============================================================
+``stiffness``  (n,) f8         true k (N/m)
+``shape``      (n,) i1         true shape, index into :data:`decide.SHAPES`
+``mean``       (n, p) f8       grasp j's stiffness mean (N/m)
+``var``        (n, p) f8       grasp j's stiffness variance ((N/m)^2)
+``probs``      (n, p, 3) f8    grasp j's shape probabilities
+``seed``       (n, p) u8       the seed of grasp j (pose and sensor noise)
+``metadata``   () unicode      JSON: schema_version, split, model, model_fingerprint,
+                               probes, prior {k_mean, k_var, shape_probs}, rho, ...
+=============  ==============  ============================================================
+
+Whatever produced the beliefs (the simulator and the estimator) is not needed to read one.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from decide.beliefs import N_SHAPES, SHAPES, Belief
+
+BANK_SCHEMA = 1
+
+
+@dataclass(frozen=True)
+class ProbeBank:
+    """Beliefs of ``probes`` grasps of each of ``len(stiffness)`` objects, plus the truth."""
+
+    stiffness: np.ndarray
+    shape: np.ndarray
+    mean: np.ndarray
+    var: np.ndarray
+    probs: np.ndarray
+    seed: np.ndarray
+    metadata: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        n, p = np.shape(self.mean)
+        for name, want in (("stiffness", (n,)), ("shape", (n,)), ("var", (n, p)), ("probs", (n, p, N_SHAPES)),
+                           ("seed", (n, p))):
+            got = np.shape(getattr(self, name))
+            if got != want:
+                raise ValueError(f"bank array {name!r} must have shape {want}, got {got}")
+        for name in ("stiffness", "mean", "var", "probs"):
+            if not np.isfinite(getattr(self, name)).all():
+                raise ValueError(f"bank array {name!r} holds non-finite values")
+        if np.any(self.var <= 0):
+            raise ValueError("bank variances must be > 0")
+        if np.any((self.shape < 0) | (self.shape >= N_SHAPES)):
+            raise ValueError(f"bank shapes must be indices into {SHAPES}")
+
+    @property
+    def n_objects(self) -> int:
+        """Number of objects."""
+        return int(self.mean.shape[0])
+
+    @property
+    def probes(self) -> int:
+        """Grasps stored per object."""
+        return int(self.mean.shape[1])
+
+    @property
+    def prior(self) -> Belief | None:
+        """The estimator's training prior, if the bank records one."""
+        p = self.metadata.get("prior")
+        if p is None:
+            return None
+        return Belief(p["k_mean"], p["k_var"], tuple(p["shape_probs"]))
+
+    @property
+    def rho(self) -> float:
+        """The stored equicorrelation of grasp errors (0 if none is stored)."""
+        return float(self.metadata.get("rho") or 0.0)
+
+    def belief(self, obj: int, probe: int) -> Belief:
+        """The belief of grasp ``probe`` of object ``obj``."""
+        if not 0 <= obj < self.n_objects:
+            raise IndexError(f"object {obj} out of range 0..{self.n_objects - 1}")
+        if not 0 <= probe < self.probes:
+            raise IndexError(f"probe {probe} out of range: the bank holds {self.probes} grasps per object")
+        return Belief(float(self.mean[obj, probe]), float(self.var[obj, probe]),
+                      tuple(float(x) for x in self.probs[obj, probe]))
+
+    def with_metadata(self, **updates: object) -> ProbeBank:
+        """A copy with metadata entries added or replaced."""
+        return replace(self, metadata={**self.metadata, **updates})
+
+    def save(self, path: Path) -> Path:
+        """Write atomically as .npz (no pickle)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.tmp{os.getpid()}.npz")
+        meta = {"schema_version": BANK_SCHEMA, "shapes": list(SHAPES), **self.metadata}
+        try:
+            np.savez(tmp, stiffness=self.stiffness.astype(np.float64), shape=self.shape.astype(np.int8),
+                     mean=self.mean.astype(np.float64), var=self.var.astype(np.float64),
+                     probs=self.probs.astype(np.float64), seed=self.seed.astype(np.uint64),
+                     metadata=np.array(json.dumps(meta, sort_keys=True)))
+            os.replace(tmp, path)
+        finally:
+            if tmp.exists():
+                tmp.unlink()
+        return path
+
+    @classmethod
+    def load(cls, path: Path) -> ProbeBank:
+        """Read and validate a bank; refuse another schema or shape order."""
+        path = Path(path)
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+        if "metadata" not in arrays:
+            raise ValueError(f"{path}: no 'metadata'; not a probe bank")
+        meta = json.loads(str(arrays.pop("metadata")))
+        if meta.get("schema_version") != BANK_SCHEMA:
+            raise ValueError(f"{path}: bank schema {meta.get('schema_version')!r}, expected {BANK_SCHEMA}")
+        if meta.get("shapes") != list(SHAPES):
+            raise ValueError(f"{path}: shape order {meta.get('shapes')} differs from {list(SHAPES)}")
+        missing = {"stiffness", "shape", "mean", "var", "probs", "seed"} - set(arrays)
+        if missing:
+            raise ValueError(f"{path}: missing bank arrays {sorted(missing)}")
+        return cls(metadata=meta, **{k: arrays[k] for k in ("stiffness", "shape", "mean", "var", "probs", "seed")})
+
+
+def estimate_rho(bank: ProbeBank) -> float:
+    """Within-object correlation of the grasps' standardised stiffness errors.
+
+    ``z_ij = (mean_ij - k_i) / sqrt(var_ij)``; the one-way ANOVA intraclass correlation
+    ``(MSB - MSW) / (MSB + (p - 1) MSW)`` over objects, clipped to [0, 0.95]. This is the
+    equicorrelation :func:`decide.fuse` assumes (``Sigma_ij = sqrt(v_i v_j) rho``): repeated
+    grasps of one object share a bias, so their errors are not independent.
+    """
+    if bank.probes < 2 or bank.n_objects < 2:
+        raise ValueError(f"estimating rho needs >= 2 objects with >= 2 grasps each, got {bank.mean.shape}")
+    z = (bank.mean - bank.stiffness[:, None]) / np.sqrt(bank.var)
+    n, p = z.shape
+    obj_mean = z.mean(1)
+    msb = p * ((obj_mean - z.mean()) ** 2).sum() / (n - 1)
+    msw = ((z - obj_mean[:, None]) ** 2).sum() / (n * (p - 1))
+    rho = (msb - msw) / (msb + (p - 1) * msw) if msb + (p - 1) * msw > 0 else 0.0
+    return float(min(max(rho, 0.0), 0.95)) if math.isfinite(rho) else 0.0

@@ -1,0 +1,107 @@
+"""The closed loop: probe, fuse, ask the planner, grip; and its outcome statistics.
+
+Per object: reset the planner (and tell an oracle the truth), take grasp 0, then repeat
+``fuse -> planner.decide(fused, probes_used)`` until it grips or ``max_probes`` grasps are
+made; a re-probe asked for at the maximum grips at the grip rule's depth instead (the same
+convention as the Gymnasium environment). The grip's outcome follows
+:func:`decide.outcome.grip_outcome`; the cost is ``c_probe`` per grasp plus ``c_fail`` for a
+crush or a drop.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from decide.fusion import fuse
+from decide.grip import grip_rule
+from decide.outcome import CostConfig, GripConfig, Outcome, grip_outcome, realised_cost
+from decide.planners import DEFAULT_MAX_PROBES, Grip, Planner, Reprobe
+from decide.sources import ProbeSource
+
+BOOTSTRAP = 1000
+
+
+@dataclass(frozen=True)
+class ObjectResult:
+    """What happened to one object."""
+
+    obj: int
+    probes: int
+    depth_m: float
+    outcome: Outcome
+    cost: float
+
+
+def run_object(planner: Planner, source: ProbeSource, obj: int, *, grip: GripConfig | None = None,
+               costs: CostConfig | None = None, max_probes: int = DEFAULT_MAX_PROBES) -> ObjectResult:
+    """Run the loop on one object."""
+    grip = grip or GripConfig()
+    costs = costs or CostConfig()
+    limit = max_probes if source.max_probes is None else min(max_probes, source.max_probes)
+    if limit < 1:
+        raise ValueError(f"max_probes={max_probes} must be >= 1")
+    truth = source.truth(obj)
+    planner.reset()
+    if hasattr(planner, "observe_truth"):
+        planner.observe_truth(truth.stiffness, truth.shape)
+    beliefs = []
+    while True:
+        beliefs.append(source.probe(obj, len(beliefs)))
+        fused = fuse(beliefs, source.prior, rho=source.rho)
+        action = planner.decide(fused, len(beliefs))
+        if isinstance(action, Grip):
+            depth = action.depth_m
+            break
+        if not isinstance(action, Reprobe):
+            raise TypeError(f"planner {planner!r} returned {action!r}; expected Reprobe() or Grip(depth_m)")
+        if len(beliefs) >= limit:
+            depth = grip_rule(fused, grip).depth_m
+            break
+    outcome = grip_outcome(truth.stiffness, truth.shape, depth, grip)
+    return ObjectResult(obj, len(beliefs), depth, outcome, realised_cost(outcome, len(beliefs), costs))
+
+
+def run_policy(planner: Planner, source: ProbeSource, objects: Sequence[int] | None = None,
+               **kwargs: object) -> list[ObjectResult]:
+    """Run the loop on every object (or on ``objects``)."""
+    objects = range(source.n_objects) if objects is None else objects
+    return [run_object(planner, source, i, **kwargs) for i in objects]
+
+
+def _rates(probes: np.ndarray, outcome: np.ndarray, cost: np.ndarray) -> dict[str, float]:
+    return {
+        "success": float((outcome == 0).mean()),
+        "crush": float((outcome == 1).mean()),
+        "drop": float((outcome == 2).mean()),
+        "failure": float((outcome != 0).mean()),
+        "mean_probes": float(probes.mean()),
+        "expected_cost": float(cost.mean()),
+    }
+
+
+def summarise(results: Sequence[ObjectResult], n_boot: int = BOOTSTRAP, seed: int = 0) -> dict:
+    """Outcome rates, mean probes and expected cost over objects.
+
+    Each entry is ``{"value", "lo", "hi"}``: the statistic and its 95 % percentile-bootstrap
+    interval over objects. Keys: success, crush, drop, failure, mean_probes, expected_cost.
+    """
+    if not results:
+        raise ValueError("no results to summarise")
+    code = {Outcome.SUCCESS: 0, Outcome.CRUSH: 1, Outcome.DROP: 2}
+    probes = np.array([r.probes for r in results], dtype=float)
+    outcome = np.array([code[r.outcome] for r in results])
+    cost = np.array([r.cost for r in results])
+    value = _rates(probes, outcome, cost)
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, len(results), (n_boot, len(results)))
+    draws = {k: [] for k in value}
+    for row in idx:
+        for k, v in _rates(probes[row], outcome[row], cost[row]).items():
+            draws[k].append(v)
+    out = {k: {"value": v, "lo": float(np.percentile(draws[k], 2.5)), "hi": float(np.percentile(draws[k], 97.5))}
+           for k, v in value.items()}
+    out["objects"] = len(results)
+    return out

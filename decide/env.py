@@ -1,0 +1,121 @@
+"""Gymnasium environment ``grasp_belief/Regrasp-v0``: re-probe or grip, one object per episode.
+
+Observation (Box(6), float32): fused stiffness mean (N/m), its standard deviation (both
+clipped to +-:data:`OBS_STIFFNESS_BOUND`), the three shape probabilities (in
+:data:`decide.SHAPES` order), probes used so far.
+Actions (Discrete(2)): 0 re-probe, 1 grip at the grip rule's depth.
+
+An episode is one object: ``reset`` grasps it once; each re-probe grasps it again and fuses
+(:func:`decide.fuse` with the source's prior and rho). Rewards: ``-c_probe`` for each
+re-probe when it is made; on the grip, 1 for a success, ``-c_fail`` for a crush or a drop,
+and ``-c_probe`` for the first grasp (made at reset, when no reward can be paid), so an
+episode's return equals :func:`decide.outcome.realised_reward`. A re-probe asked for at
+``max_probes`` grips instead (at the grip rule's depth). The episode terminates on the
+grip. Ground truth is only in ``info``. ``reset(options={"object": i})`` picks object i;
+otherwise one is drawn from ``self.np_random``.
+
+The default source is the shipped probe bank :data:`DEFAULT_BANK` (real probes of the iid
+split by the shipped standard model).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from decide.beliefs import Belief
+from decide.fusion import fuse
+from decide.grip import grip_rule
+from decide.outcome import CostConfig, GripConfig, Outcome, grip_outcome
+from decide.planners import DEFAULT_MAX_PROBES
+from decide.sources import BankSource, ProbeSource
+
+ENV_ID = "grasp_belief/Regrasp-v0"
+DEFAULT_BANK = Path(__file__).resolve().parent / "banks" / "iid_standard.npz"
+REPROBE, GRIP = 0, 1
+OBS_STIFFNESS_BOUND = 1000.0  # N/m: observed mean and std are clipped to +-this (training k spans 1-197)
+
+
+class RegraspEnv(gym.Env):
+    """Decide, from the fused belief, whether to grasp an object again or to grip it."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, source: ProbeSource | None = None, *, grip: GripConfig | None = None,
+                 costs: CostConfig | None = None, max_probes: int = DEFAULT_MAX_PROBES) -> None:
+        if source is None:
+            if not DEFAULT_BANK.exists():
+                raise FileNotFoundError(f"default probe bank {DEFAULT_BANK} is missing; pass source=BankSource(...)")
+            source = BankSource(DEFAULT_BANK)
+        self.source = source
+        self.grip = grip or GripConfig()
+        self.costs = costs or CostConfig()
+        limit = max_probes if source.max_probes is None else min(max_probes, source.max_probes)
+        if limit < 1:
+            raise ValueError(f"max_probes={max_probes} must be >= 1")
+        self.max_probes = limit
+        bound = OBS_STIFFNESS_BOUND
+        self.observation_space = spaces.Box(
+            low=np.array([-bound, 0, 0, 0, 0, 1], dtype=np.float32),
+            high=np.array([bound, bound, 1, 1, 1, limit], dtype=np.float32),
+            dtype=np.float32,
+        )
+        self.action_space = spaces.Discrete(2)
+        self._obj = 0
+        self._beliefs: list[Belief] = []
+        self._fused: Belief | None = None
+
+    def _observe(self) -> np.ndarray:
+        b = self._fused
+        obs = np.array([b.stiffness_mean, b.std, *b.shape_probs, len(self._beliefs)], dtype=np.float32)
+        return np.clip(obs, self.observation_space.low, self.observation_space.high)
+
+    def _probe(self) -> None:
+        self._beliefs.append(self.source.probe(self._obj, len(self._beliefs)))
+        self._fused = fuse(self._beliefs, self.source.prior, rho=self.source.rho)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        """Start a new object (``options={"object": i}`` to choose it) and grasp it once."""
+        super().reset(seed=seed)
+        obj = (options or {}).get("object")
+        if obj is None:
+            obj = int(self.np_random.integers(self.source.n_objects))
+        if not 0 <= int(obj) < self.source.n_objects:
+            raise ValueError(f"object {obj} out of range 0..{self.source.n_objects - 1}")
+        self._obj = int(obj)
+        self._beliefs = []
+        self._probe()
+        return self._observe(), self._info()
+
+    def _info(self, **extra: Any) -> dict[str, Any]:
+        truth = self.source.truth(self._obj)
+        return {"object": self._obj, "stiffness": truth.stiffness, "shape": truth.shape,
+                "probes_used": len(self._beliefs), **extra}
+
+    def step(self, action: int):
+        """Re-probe (0) or grip (1); see the module docstring for rewards."""
+        if self._fused is None:
+            raise RuntimeError("call reset() before step()")
+        if not self.action_space.contains(action):
+            raise ValueError(f"action {action!r} must be 0 (re-probe) or 1 (grip)")
+        if int(action) == REPROBE and len(self._beliefs) < self.max_probes:
+            self._probe()
+            return self._observe(), -self.costs.c_probe, False, False, self._info()
+        truth = self.source.truth(self._obj)
+        depth = grip_rule(self._fused, self.grip).depth_m
+        outcome = grip_outcome(truth.stiffness, truth.shape, depth, self.grip)
+        reward = (1.0 if outcome is Outcome.SUCCESS else -self.costs.c_fail) - self.costs.c_probe
+        obs = self._observe()
+        return obs, reward, True, False, self._info(outcome=outcome.value, depth_m=depth)
+
+
+def register() -> None:
+    """Register ``grasp_belief/Regrasp-v0`` with Gymnasium (idempotent)."""
+    if ENV_ID not in gym.registry:
+        gym.register(id=ENV_ID, entry_point="decide.env:RegraspEnv")
+
+
