@@ -47,8 +47,13 @@ class ProbeBank:
 
     def __post_init__(self) -> None:
         n, p = np.shape(self.mean)
-        for name, want in (("stiffness", (n,)), ("shape", (n,)), ("var", (n, p)), ("probs", (n, p, N_SHAPES)),
-                           ("seed", (n, p))):
+        for name, want in (
+            ("stiffness", (n,)),
+            ("shape", (n,)),
+            ("var", (n, p)),
+            ("probs", (n, p, N_SHAPES)),
+            ("seed", (n, p)),
+        ):
             got = np.shape(getattr(self, name))
             if got != want:
                 raise ValueError(f"bank array {name!r} must have shape {want}, got {got}")
@@ -89,8 +94,9 @@ class ProbeBank:
             raise IndexError(f"object {obj} out of range 0..{self.n_objects - 1}")
         if not 0 <= probe < self.probes:
             raise IndexError(f"probe {probe} out of range: the bank holds {self.probes} grasps per object")
-        return Belief(float(self.mean[obj, probe]), float(self.var[obj, probe]),
-                      tuple(float(x) for x in self.probs[obj, probe]))
+        return Belief(
+            float(self.mean[obj, probe]), float(self.var[obj, probe]), tuple(float(x) for x in self.probs[obj, probe])
+        )
 
     def with_metadata(self, **updates: object) -> ProbeBank:
         """A copy with metadata entries added or replaced."""
@@ -103,10 +109,16 @@ class ProbeBank:
         tmp = path.with_name(f".{path.name}.tmp{os.getpid()}.npz")
         meta = {"schema_version": BANK_SCHEMA, "shapes": list(SHAPES), **self.metadata}
         try:
-            np.savez(tmp, stiffness=self.stiffness.astype(np.float64), shape=self.shape.astype(np.int8),
-                     mean=self.mean.astype(np.float64), var=self.var.astype(np.float64),
-                     probs=self.probs.astype(np.float64), seed=self.seed.astype(np.uint64),
-                     metadata=np.array(json.dumps(meta, sort_keys=True)))
+            np.savez(
+                tmp,
+                stiffness=self.stiffness.astype(np.float64),
+                shape=self.shape.astype(np.int8),
+                mean=self.mean.astype(np.float64),
+                var=self.var.astype(np.float64),
+                probs=self.probs.astype(np.float64),
+                seed=self.seed.astype(np.uint64),
+                metadata=np.array(json.dumps(meta, sort_keys=True)),
+            )
             os.replace(tmp, path)
         finally:
             if tmp.exists():
@@ -149,3 +161,22 @@ def estimate_rho(bank: ProbeBank) -> float:
     msw = ((z - obj_mean[:, None]) ** 2).sum() / (n * (p - 1))
     rho = (msb - msw) / (msb + (p - 1) * msw) if msb + (p - 1) * msw > 0 else 0.0
     return float(min(max(rho, 0.0), 0.95)) if math.isfinite(rho) else 0.0
+
+
+def fused_coverage(bank: ProbeBank, n_grasps: int, rho: float, level: float = 0.9) -> float:
+    """Coverage of the fused central ``level`` interval.
+
+    The fraction of objects whose true k lies in it after fusing their first ``n_grasps``
+    grasps with ``rho`` (and the bank's prior).
+    """
+    from decide.fusion import fuse
+
+    if not 1 <= n_grasps <= bank.probes:
+        raise ValueError(f"n_grasps={n_grasps} must be in 1..{bank.probes}")
+    prior = bank.prior
+    hits = 0
+    for i in range(bank.n_objects):
+        fused = fuse([bank.belief(i, j) for j in range(n_grasps)], prior, rho=rho)
+        lo, hi = fused.interval(level)
+        hits += int(lo <= bank.stiffness[i] <= hi)
+    return hits / bank.n_objects

@@ -35,8 +35,15 @@ class ObjectResult:
     cost: float
 
 
-def run_object(planner: Planner, source: ProbeSource, obj: int, *, grip: GripConfig | None = None,
-               costs: CostConfig | None = None, max_probes: int = DEFAULT_MAX_PROBES) -> ObjectResult:
+def run_object(
+    planner: Planner,
+    source: ProbeSource,
+    obj: int,
+    *,
+    grip: GripConfig | None = None,
+    costs: CostConfig | None = None,
+    max_probes: int = DEFAULT_MAX_PROBES,
+) -> ObjectResult:
     """Run the loop on one object."""
     grip = grip or GripConfig()
     costs = costs or CostConfig()
@@ -64,8 +71,9 @@ def run_object(planner: Planner, source: ProbeSource, obj: int, *, grip: GripCon
     return ObjectResult(obj, len(beliefs), depth, outcome, realised_cost(outcome, len(beliefs), costs))
 
 
-def run_policy(planner: Planner, source: ProbeSource, objects: Sequence[int] | None = None,
-               **kwargs: object) -> list[ObjectResult]:
+def run_policy(
+    planner: Planner, source: ProbeSource, objects: Sequence[int] | None = None, **kwargs: object
+) -> list[ObjectResult]:
     """Run the loop on every object (or on ``objects``)."""
     objects = range(source.n_objects) if objects is None else objects
     return [run_object(planner, source, i, **kwargs) for i in objects]
@@ -95,13 +103,19 @@ def summarise(results: Sequence[ObjectResult], n_boot: int = BOOTSTRAP, seed: in
     outcome = np.array([code[r.outcome] for r in results])
     cost = np.array([r.cost for r in results])
     value = _rates(probes, outcome, cost)
+    if n_boot == 0:  # point values only
+        out = {k: {"value": v, "lo": v, "hi": v} for k, v in value.items()}
+        out["objects"] = len(results)
+        return out
     rng = np.random.default_rng(seed)
     idx = rng.integers(0, len(results), (n_boot, len(results)))
     draws = {k: [] for k in value}
     for row in idx:
         for k, v in _rates(probes[row], outcome[row], cost[row]).items():
             draws[k].append(v)
-    out = {k: {"value": v, "lo": float(np.percentile(draws[k], 2.5)), "hi": float(np.percentile(draws[k], 97.5))}
-           for k, v in value.items()}
+    out = {
+        k: {"value": v, "lo": float(np.percentile(draws[k], 2.5)), "hi": float(np.percentile(draws[k], 97.5))}
+        for k, v in value.items()
+    }
     out["objects"] = len(results)
     return out

@@ -36,6 +36,7 @@ from decide.sources import BankSource, ProbeSource
 
 ENV_ID = "grasp_belief/Regrasp-v0"
 DEFAULT_BANK = Path(__file__).resolve().parent / "banks" / "iid_standard.npz"
+DEFAULT_VAL_BANK = Path(__file__).resolve().parent / "banks" / "val_standard.npz"
 REPROBE, GRIP = 0, 1
 OBS_STIFFNESS_BOUND = 1000.0  # N/m: observed mean and std are clipped to +-this (training k spans 1-197)
 
@@ -45,8 +46,14 @@ class RegraspEnv(gym.Env):
 
     metadata = {"render_modes": []}
 
-    def __init__(self, source: ProbeSource | None = None, *, grip: GripConfig | None = None,
-                 costs: CostConfig | None = None, max_probes: int = DEFAULT_MAX_PROBES) -> None:
+    def __init__(
+        self,
+        source: ProbeSource | None = None,
+        *,
+        grip: GripConfig | None = None,
+        costs: CostConfig | None = None,
+        max_probes: int = DEFAULT_MAX_PROBES,
+    ) -> None:
         if source is None:
             if not DEFAULT_BANK.exists():
                 raise FileNotFoundError(f"default probe bank {DEFAULT_BANK} is missing; pass source=BankSource(...)")
@@ -93,8 +100,13 @@ class RegraspEnv(gym.Env):
 
     def _info(self, **extra: Any) -> dict[str, Any]:
         truth = self.source.truth(self._obj)
-        return {"object": self._obj, "stiffness": truth.stiffness, "shape": truth.shape,
-                "probes_used": len(self._beliefs), **extra}
+        return {
+            "object": self._obj,
+            "stiffness": truth.stiffness,
+            "shape": truth.shape,
+            "probes_used": len(self._beliefs),
+            **extra,
+        }
 
     def step(self, action: int):
         """Re-probe (0) or grip (1); see the module docstring for rewards."""
@@ -117,5 +129,3 @@ def register() -> None:
     """Register ``grasp_belief/Regrasp-v0`` with Gymnasium (idempotent)."""
     if ENV_ID not in gym.registry:
         gym.register(id=ENV_ID, entry_point="decide.env:RegraspEnv")
-
-

@@ -23,6 +23,8 @@ from sim.episode import UnstableEpisodeError  # noqa: E402
 from sim.objects import OBJECT_MODELS  # noqa: E402
 from sim.splits import DEFAULT_SEED, SPLITS, get_split  # noqa: E402
 
+PLANNER_NAMES = ("single-shot", "fixed-2", "fixed-3", "fixed-5", "threshold", "expected-cost", "oracle")
+
 
 def _common(
     p: argparse.ArgumentParser, *, out: str | None, data_dir: bool = True, seed_help: str = "base seed of every episode"
@@ -59,6 +61,7 @@ def _cmd_generate(args: argparse.Namespace) -> int:
         base_seed=args.seed,
         workers=args.workers,
         object_model=args.object_model,
+        probe=args.probe,
     )
     print(read_dataset(path).summary())
     print(f"wrote {path}")
@@ -93,8 +96,10 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         beliefs = stream.run(ds.obs[i])
         b, shape = beliefs[-1], SHAPES[ds.shape[i]]
         guess = SHAPES[max(range(len(SHAPES)), key=lambda c: b.shape_probs[c])]
-        print(f"  {shape:>8s} k = {ds.stiffness[i]:5.1f} N/m -> k = {b.stiffness_mean:5.1f} +- "
-              f"{b.stiffness_var**0.5:4.1f}, shape {guess} (p = {max(b.shape_probs):.2f})")
+        print(
+            f"  {shape:>8s} k = {ds.stiffness[i]:5.1f} N/m -> k = {b.stiffness_mean:5.1f} +- "
+            f"{b.stiffness_var**0.5:4.1f}, shape {guess} (p = {max(b.shape_probs):.2f})"
+        )
         if i == 0:
             print(f"wrote {plot_beliefs(beliefs, args.out / 'beliefs_episode0.png', ds.stiffness[i], shape)}")
     for p in write_snapshots(args.out)[:1]:
@@ -175,6 +180,67 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_probe_bank(args: argparse.Namespace) -> int:
+    from scenarios.probes import RHO_PROBES, build_bank
+
+    rho = args.rho
+    if rho is None and args.split != "val":
+        if args.rho_from is not None:
+            from decide import ProbeBank
+
+            rho = ProbeBank.load(args.rho_from).rho
+        else:
+            print(f"estimating rho from a val bank of {RHO_PROBES} grasps per object")
+            rho = build_bank("val", args.model, RHO_PROBES, data_dir=args.data_dir, workers=args.workers).rho
+    bank = build_bank(
+        args.split, args.model, args.probes, data_dir=args.data_dir, workers=args.workers, rho=rho, base_seed=args.seed
+    )
+    path = bank.save(args.out)
+    print(f"{bank.n_objects} objects x {bank.probes} grasps of {args.split!r}, rho = {bank.rho:.3f}; wrote {path}")
+    return 0
+
+
+def _cmd_closed_loop(args: argparse.Namespace) -> int:
+    from decide import BankSource
+    from decide.env import DEFAULT_BANK, DEFAULT_VAL_BANK
+    from decide.outcome import WINDOW_SWEEP
+    from scenarios.closed_loop import POLICIES, compare, coverage_table, equal_budget, format_report, write_report
+
+    policies = POLICIES if args.policies == "all" else tuple(p.strip() for p in args.policies.split(","))
+    val = BankSource(args.val_bank or DEFAULT_VAL_BANK)
+    if args.live is not None:
+        from scenarios.probes import LiveSource
+
+        test = LiveSource(args.split or "iid", args.model, rho=val.bank.rho, n_objects=args.live)
+    elif args.split is not None:
+        from scenarios.probes import build_bank
+
+        bank = build_bank(args.split, args.model, 5, data_dir=args.data_dir, workers=args.workers, rho=val.bank.rho)
+        test = BankSource(bank)
+    else:
+        test = BankSource(args.bank or DEFAULT_BANK)
+    windows = WINDOW_SWEEP if args.window == "all" else (float(args.window),)
+    for w in windows:
+        result = compare(test, val, policies=policies, window=w, n_boot=args.bootstrap)
+        if isinstance(test, BankSource):
+            result["coverage_90"] = coverage_table(test.bank)
+        result["equal_budget"] = equal_budget(result)
+        print(format_report(result))
+        for row in result["equal_budget"]:
+            print(
+                f"  at {row['mean_probes']} probes: {row['policy']} fails {row['fixed_failure']:.3f},"
+                f" threshold {row['threshold_failure']:.3f}"
+            )
+        for row in result.get("coverage_90", []):
+            print(
+                f"  fused 90 % interval coverage after {row['grasps']} grasps: rho=0 {row['rho_0']:.3f},"
+                f" rho={test.rho:.3f} {row['rho_est']:.3f}"
+            )
+        for p in write_report(result, args.out, f"closed_loop_W{w:g}"):
+            print(f"wrote {p}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     parser = argparse.ArgumentParser(prog="grasp-belief", description=__doc__.splitlines()[0])
@@ -184,6 +250,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--split", required=True, choices=list(SPLITS), metavar="NAME", help=f"one of {', '.join(SPLITS)}")
     p.add_argument("--limit", type=int, default=None, help="only the first N episodes of the split")
     p.add_argument("--object-model", default="shell", choices=sorted(OBJECT_MODELS), help="soft-object model")
+    p.add_argument(
+        "--probe",
+        type=int,
+        default=0,
+        help="re-grasp J of the split's objects (fresh pose and noise per object; default 0: the split)",
+    )
     _common(p, out="")
     p.set_defaults(func=_cmd_generate)
 
@@ -219,6 +291,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--input", type=Path, required=True, help=".npz with 'obs' (T, 33) or .csv with named columns")
     p.add_argument("--out", type=Path, default=Path("results/estimate"), help="output folder (default: %(default)s)")
     p.set_defaults(func=_cmd_estimate)
+
+    p = sub.add_parser("probe-bank", help="beliefs of repeated grasps of a split's objects, for replay")
+    p.add_argument("--split", default="iid", choices=list(SPLITS), metavar="NAME", help=f"one of {', '.join(SPLITS)}")
+    p.add_argument("--probes", type=int, default=5, help="grasps per object (default: %(default)s)")
+    p.add_argument("--model", type=Path, default=Path("models/standard"), help="checkpoint folder")
+    p.add_argument("--rho", type=float, default=None, help="equicorrelation to store (default: estimated on val)")
+    p.add_argument("--rho-from", type=Path, default=None, help="take rho from this (val) bank")
+    _common(p, out="results/banks/iid.npz")
+    p.set_defaults(func=_cmd_probe_bank)
+
+    p = sub.add_parser("closed-loop", help="compare decision policies in closed loop")
+    p.add_argument("--bank", type=Path, default=None, help="test bank (default: the shipped iid bank)")
+    p.add_argument("--val-bank", type=Path, default=None, help="validation bank for tuning (default: shipped)")
+    p.add_argument("--split", default=None, choices=list(SPLITS), metavar="NAME", help="build a bank of this split")
+    p.add_argument("--model", type=Path, default=Path("models/standard"), help="checkpoint (with --split/--live)")
+    p.add_argument("--policies", default="all", help=f"'all' or a comma list of {', '.join(PLANNER_NAMES)}")
+    p.add_argument("--window", default="2.25", help="success window W, or 'all' for 1.5, 2.25, 4")
+    p.add_argument("--live", type=int, default=None, metavar="N", help="grasp N objects live instead of a bank")
+    p.add_argument("--bootstrap", type=int, default=1000, help="bootstrap resamples (default: %(default)s)")
+    _common(p, out="results/closed_loop")
+    p.set_defaults(func=_cmd_closed_loop)
 
     p = sub.add_parser("demo", help="the main job on the shipped default: simulate grasps, estimate, snapshot")
     p.add_argument("--limit", type=int, default=6, help="episodes of the iid split to simulate (default: %(default)s)")

@@ -37,7 +37,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from sim.constants import CHANNELS, EPISODE_STEPS, OBS_DELAY_STEPS, OBS_DIM, SHAPES, SIZES, TIMESTEP
-from sim.episode import EpisodeSpec, UnstableEpisodeError, run_episodes
+from sim.episode import EpisodeSpec, UnstableEpisodeError, noisy_observation, run_episodes
 from sim.objects import DEFAULT_OBJECT_MODEL
 from sim.profiles import TABLE1, CommandProfile
 from sim.splits import DEFAULT_SEED, SplitDef, get_split, split_episodes
@@ -107,7 +107,9 @@ class Dataset:
         return "\n".join(lines)
 
 
-def _metadata(split: SplitDef, n: int, base_seed: int, object_model: str, profile: CommandProfile) -> dict:
+def _metadata(
+    split: SplitDef, n: int, base_seed: int, object_model: str, profile: CommandProfile, probe: int = 0
+) -> dict:
     return {
         "schema_version": SCHEMA_VERSION,
         "mujoco_version": mujoco.__version__,
@@ -122,14 +124,20 @@ def _metadata(split: SplitDef, n: int, base_seed: int, object_model: str, profil
         "episodes": n,
         "complete": n == split.n_episodes,
         "base_seed": base_seed,
+        "probe": probe,
         "object_model": object_model,
         "profile": profile.name,
     }
 
 
-def dataset_filename(split: str, limit: int | None = None) -> str:
-    """``{split}.npz`` for a whole split, ``{split}.first{N}.npz`` for its first N episodes."""
-    return f"{split}.npz" if limit is None else f"{split}.first{limit}.npz"
+def dataset_filename(split: str, limit: int | None = None, probe: int = 0) -> str:
+    """File name of a split's data set.
+
+    ``{split}.npz`` for a whole split, ``{split}.first{N}.npz`` for its first N episodes;
+    re-grasp ``j`` of the split's objects adds ``.probe{j}`` (``iid.probe2.npz``).
+    """
+    stem = split if probe == 0 else f"{split}.probe{probe}"
+    return f"{stem}.npz" if limit is None else f"{stem}.first{limit}.npz"
 
 
 def write_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
@@ -166,6 +174,8 @@ def _shard_dir(data_dir: Path, meta: dict) -> Path:
     # Shards are only reused by a run with the same split definition, seed, object model,
     # profile, schema and MuJoCo version.
     key = {k: meta[k] for k in ("schema_version", "mujoco_version", "split", "base_seed", "object_model", "profile")}
+    if meta.get("probe"):
+        key["probe"] = meta["probe"]
     digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:12]
     return data_dir / ".shards" / f"{meta['split']['name']}-{digest}"
 
@@ -192,6 +202,7 @@ def generate(
     object_model: str = DEFAULT_OBJECT_MODEL,
     profile: CommandProfile = TABLE1,
     progress: bool = True,
+    probe: int = 0,
 ) -> Path:
     """Simulate a split (or its first ``limit`` episodes) and write it atomically.
 
@@ -201,15 +212,15 @@ def generate(
     Returns the path written (``out_path``, else ``data_dir / dataset_filename(...)``).
     """
     split = get_split(split_name)
-    specs = split_episodes(split, limit, base_seed)
+    specs = split_episodes(split, limit, base_seed, probe)
     n = len(specs)
     data_dir = Path(data_dir) if data_dir is not None else default_data_dir()
     out_path = (
         Path(out_path)
         if out_path is not None
-        else data_dir / dataset_filename(split.name, None if n == split.n_episodes else n)
+        else data_dir / dataset_filename(split.name, None if n == split.n_episodes else n, probe)
     )
-    meta = _metadata(split, n, base_seed, object_model, profile)
+    meta = _metadata(split, n, base_seed, object_model, profile, probe)
     shard_dir = _shard_dir(data_dir, meta)
 
     ranges = [(a, min(a + SHARD_EPISODES, n)) for a in range(0, n, SHARD_EPISODES)]
@@ -220,10 +231,24 @@ def generate(
             shards[a] = arrays
     todo = [(a, b) for a, b in ranges if a not in shards]
     bar = tqdm(
-        total=n, initial=n - sum(b - a for a, b in todo), unit="ep", desc=f"generate {split.name}", disable=not progress
+        total=n,
+        initial=n - sum(b - a for a, b in todo),
+        unit="ep",
+        desc=f"generate {split.name}" + (f" probe {probe}" if probe else ""),
+        disable=not progress,
     )
     unstable = []
+    clean = _clean_family(split, data_dir, n, base_seed, object_model, profile, probe) if todo else None
+    if clean is not None and not np.array_equal(clean.seed[:n], np.array([s.seed for s in specs], dtype=np.uint64)):
+        clean = None  # not the same episodes after all: simulate
     for a, b in todo:
+        if clean is not None:  # same physics as a stored noise-free split: add the noise only
+            obs = [noisy_observation(clean.obs[i], specs[i]) for i in range(a, b)]
+            arrays = _episode_arrays(specs[a:b], range(a, b), obs)
+            write_npz(shard_dir / f"{a:05d}-{b:05d}.npz", arrays)
+            shards[a] = arrays
+            bar.update(b - a)
+            continue
         results = list(run_episodes(specs[a:b], profile, object_model, workers, on_done=lambda _r: bar.update(1)))
         bad = [(a + i, r) for i, r in enumerate(results) if not r.stable]
         if bad:
@@ -247,6 +272,39 @@ def generate(
     if meta["complete"]:
         shutil.rmtree(shard_dir, ignore_errors=True)
     return out_path
+
+
+def _clean_family(
+    split: SplitDef, data_dir: Path, n: int, base_seed: int, object_model: str, profile: CommandProfile, probe: int
+) -> Dataset | None:
+    """The stored noise-free split a noise split shares its physics with, if it is on disk."""
+    if split.noise.kind == "none" or split.family == split.name:
+        return None
+    try:
+        family = get_split(split.family)
+    except ValueError:
+        return None
+    if family.noise.kind != "none" or family.n_episodes != split.n_episodes:
+        return None
+    for limit in (None, n):
+        path = data_dir / dataset_filename(family.name, None if limit == family.n_episodes else limit, probe)
+        if not path.exists():
+            continue
+        try:
+            ds = read_dataset(path)
+        except ValueError:
+            continue
+        m = ds.metadata
+        if (
+            len(ds) >= n
+            and m["base_seed"] == base_seed
+            and m["object_model"] == object_model
+            and m["profile"] == profile.name
+            and m.get("probe", 0) == probe
+            and m["mujoco_version"] == mujoco.__version__
+        ):
+            return ds
+    return None
 
 
 def read_dataset(path: Path) -> Dataset:
@@ -287,6 +345,7 @@ def load_split(
     *,
     generate_missing: bool = False,
     workers: int | None = None,
+    probe: int = 0,
 ) -> Dataset:
     """Load a split (or its first ``limit`` episodes) from the cache, optionally generating it.
 
@@ -299,14 +358,14 @@ def load_split(
         if limit == split.n_episodes:
             limit = None
     data_dir = Path(data_dir) if data_dir is not None else default_data_dir()
-    path = data_dir / dataset_filename(name, limit)
+    path = data_dir / dataset_filename(name, limit, probe)
     if not path.exists():
         if not generate_missing:
             raise FileNotFoundError(
                 f"{path} does not exist; run `grasp-belief generate --split {name}"
                 f"{'' if limit is None else f' --limit {limit}'}`"
             )
-        generate(name, data_dir=data_dir, limit=limit, base_seed=base_seed, workers=workers)
+        generate(name, data_dir=data_dir, limit=limit, base_seed=base_seed, workers=workers, probe=probe)
     ds = read_dataset(path)
     want = split.n_episodes if limit is None else limit
     m = ds.metadata
@@ -317,6 +376,8 @@ def load_split(
         )
     if m["split"] != json.loads(json.dumps(split.to_dict())):
         raise ValueError(f"{path}: its split definition differs from this version's {name!r}; regenerate it")
+    if m.get("probe", 0) != probe:
+        raise ValueError(f"{path}: holds re-grasp {m.get('probe', 0)}, expected {probe}")
     if m["base_seed"] != base_seed:
         raise ValueError(f"{path}: generated with seed {m['base_seed']}, expected {base_seed}")
     return ds

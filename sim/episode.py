@@ -129,6 +129,17 @@ def add_noise(obs: np.ndarray, noise: Noise, rng: np.random.Generator) -> np.nda
     return out
 
 
+def noisy_observation(clean: np.ndarray, spec: EpisodeSpec) -> np.ndarray:
+    """The stored float32 observation of ``spec`` from its float32 noise-free observation.
+
+    Noise is added to the float32 clean values, so a noise split derived from a stored clean
+    split gives the same bytes as one simulated from scratch.
+    """
+    if spec.noise.kind == "none":
+        return clean
+    return add_noise(clean.astype(np.float64), spec.noise, noise_rng(spec.seed)).astype(np.float32)
+
+
 def noise_rng(seed: int) -> np.random.Generator:
     """The sensor-noise stream of an episode (independent of its pose stream)."""
     return np.random.default_rng([seed, 1])
@@ -172,7 +183,7 @@ def run_episodes(
         finite = bool(np.isfinite(sensed).all())
         obs = None
         if finite and not warnings:
-            obs = add_noise(observations(sensed, q_cmd), spec.noise, noise_rng(spec.seed)).astype(np.float32)
+            obs = noisy_observation(observations(sensed, q_cmd).astype(np.float32), spec)
         return EpisodeResult(spec=spec, obs=obs, warnings=warnings, finite=finite)
 
     # Compile every scene once up front, in this thread (compilation is not thread-safe).

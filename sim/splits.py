@@ -152,11 +152,19 @@ def grasp_spec(split: SplitDef, label: EpisodeLabel, probe: int = 0, base_seed: 
     )
 
 
-def split_episodes(split: SplitDef, limit: int | None = None, base_seed: int = DEFAULT_SEED) -> list[EpisodeSpec]:
-    """The first ``limit`` (default all) episodes of a split."""
+def split_episodes(
+    split: SplitDef, limit: int | None = None, base_seed: int = DEFAULT_SEED, probe: int = 0
+) -> list[EpisodeSpec]:
+    """The first ``limit`` (default all) episodes of a split.
+
+    ``probe = j > 0`` gives the j-th re-grasp of the same objects: each at a fresh pose (and
+    fresh sensor noise) drawn from that object's own seed stream.
+    """
+    if isinstance(probe, bool) or not isinstance(probe, (int, np.integer)) or probe < 0:
+        raise ValueError(f"probe={probe!r} must be an integer >= 0")
     n = split.n_episodes
     if limit is None:
         limit = n
     if isinstance(limit, bool) or not isinstance(limit, (int, np.integer)) or not 0 < limit <= n:
         raise ValueError(f"limit={limit!r} must be an integer in 1..{n} for split {split.name!r}")
-    return [grasp_spec(split, lab, 0, base_seed) for lab in episode_labels(split)[:limit]]
+    return [grasp_spec(split, lab, probe, base_seed) for lab in episode_labels(split)[:limit]]

@@ -17,6 +17,12 @@ def synthetic_bank(n=300, probes=5, rho=0.3, rel_sd=0.25, seed=0) -> ProbeBank:
     mean = k[:, None] + sd * z
     probs = np.full((n, probes, 3), 0.05)
     probs[np.arange(n), :, shape] = 0.9
-    return ProbeBank(stiffness=k, shape=shape.astype(np.int8), mean=mean, var=sd ** 2, probs=probs,
-                     seed=np.arange(n * probes, dtype=np.uint64).reshape(n, probes),
-                     metadata={"split": "synthetic", "prior": PRIOR, "rho": rho, "probes": probes})
+    return ProbeBank(
+        stiffness=k,
+        shape=shape.astype(np.int8),
+        mean=mean,
+        var=sd**2,
+        probs=probs,
+        seed=np.arange(n * probes, dtype=np.uint64).reshape(n, probes),
+        metadata={"split": "synthetic", "prior": PRIOR, "rho": rho, "probes": probes},
+    )

@@ -108,3 +108,18 @@ def test_unstable_episodes_are_reported_and_not_stored(tmp_path, monkeypatch):
     with pytest.raises(UnstableEpisodeError, match=r"split 'iid' index 0 k=100000 N/m"):
         generate(split.name, data_dir=tmp_path, limit=1, progress=False)
     assert not list(tmp_path.glob("**/*.npz"))
+
+
+def test_noise_split_derived_from_stored_iid_equals_one_simulated_from_scratch(iid3, tmp_path, monkeypatch):
+    real = dataset.run_episodes
+    scratch = generate("small_noise", data_dir=tmp_path, limit=3, progress=False)
+
+    def forbidden(*args, **kwargs):
+        raise AssertionError("the noise split should be derived from the stored iid episodes")
+
+    monkeypatch.setattr(dataset, "run_episodes", forbidden)
+    derived = generate("small_noise", data_dir=iid3.parent, limit=3, progress=False)
+    monkeypatch.setattr(dataset, "run_episodes", real)
+    assert _sha(derived) == _sha(scratch)
+    ds, clean = read_dataset(derived), read_dataset(iid3)
+    assert not np.array_equal(ds.obs, clean.obs) and np.array_equal(ds.obs[:, :, 22:], clean.obs[:, :, 22:])

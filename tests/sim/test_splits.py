@@ -91,3 +91,21 @@ def test_pose_jitter_stays_within_the_paper_bounds():
     angle = np.linalg.norm([s.pose.rotvec for s in specs], axis=1)
     assert np.abs(dpos).max() <= 0.005 and np.abs(dpos).max() > 0.0045
     assert angle.max() <= np.deg2rad(5.0) and angle.max() > np.deg2rad(4.5)
+
+
+def test_regrasps_are_the_same_objects_at_fresh_poses_and_seeds():
+    split = get_split("iid")
+    first, again = split_episodes(split, 21), split_episodes(split, 21, probe=2)
+    assert [(e.shape, e.stiffness) for e in first] == [(e.shape, e.stiffness) for e in again]
+    assert all(a.pose != b.pose and a.seed != b.seed for a, b in zip(first, again, strict=True))
+    assert split_episodes(split, 21, probe=2) == again
+    with pytest.raises(ValueError, match="probe=-1"):
+        split_episodes(split, 3, probe=-1)
+
+
+def test_regrasp_files_are_named_apart():
+    from sim.dataset import dataset_filename
+
+    assert dataset_filename("iid", None, 2) == "iid.probe2.npz"
+    assert dataset_filename("iid", 30, 2) == "iid.probe2.first30.npz"
+    assert dataset_filename("iid") == "iid.npz"

@@ -1,0 +1,217 @@
+"""Closed-loop comparison of decision policies on a probe source.
+
+Thresholds are tuned on a validation source only (``val`` bank) and then evaluated on the
+test source. Reports, per policy: success, crush, drop and failure rates, mean probes and
+expected cost with 95 % bootstrap intervals over objects; the threshold planner's curve of
+failure rate against mean probes as its threshold is swept (and fixed-N as points); and the
+fused 90 % interval's coverage after 1, 2, 3, 5 grasps for rho = 0 and the bank's rho.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from decide import (  # noqa: E402
+    PLANNERS,
+    BankSource,
+    CostConfig,
+    GripConfig,
+    ProbeBank,
+    make_planner,
+    run_policy,
+    summarise,
+)
+from decide.bank import fused_coverage  # noqa: E402
+
+POLICIES = ("single-shot", "fixed-2", "fixed-3", "fixed-5", "threshold", "expected-cost", "oracle")
+THRESHOLD_SWEEP = (0.3, 0.5, 0.6, 0.7, 0.8, 0.85, 0.9, 0.93, 0.95, 0.97, 0.98, 0.99, 0.995)
+COVERAGE_GRASPS = (1, 2, 3, 5)
+
+
+def _planner(name: str, source: BankSource, grip: GripConfig, costs: CostConfig, min_success: float | None):
+    if name == "threshold":
+        return make_planner(name, min_success=min_success, max_probes=source.max_probes, grip=grip)
+    if name == "expected-cost":
+        return make_planner(
+            name, costs=costs, grip=grip, rho=source.rho, prior=source.prior, max_probes=source.max_probes
+        )
+    if name.startswith("fixed-") or name in ("single-shot", "oracle"):
+        return make_planner(name, grip=grip)
+    return make_planner(name)
+
+
+def threshold_curve(source: BankSource, grip: GripConfig, costs: CostConfig) -> list[dict]:
+    """Failure rate, mean probes and expected cost of the threshold planner per min_success."""
+    rows = []
+    for t in THRESHOLD_SWEEP:
+        s = summarise(
+            run_policy(_planner("threshold", source, grip, costs, t), source, grip=grip, costs=costs), n_boot=0
+        )
+        rows.append(
+            {
+                "min_success": t,
+                "failure": s["failure"]["value"],
+                "mean_probes": s["mean_probes"]["value"],
+                "expected_cost": s["expected_cost"]["value"],
+            }
+        )
+    return rows
+
+
+def tune_threshold(val: BankSource, grip: GripConfig, costs: CostConfig) -> float:
+    """The min_success with the lowest expected cost on the validation source."""
+    return min(threshold_curve(val, grip, costs), key=lambda r: (r["expected_cost"], r["min_success"]))["min_success"]
+
+
+def compare(
+    test: BankSource,
+    val: BankSource | None,
+    *,
+    policies: tuple[str, ...] = POLICIES,
+    window: float = 2.25,
+    costs: CostConfig | None = None,
+    n_boot: int = 1000,
+) -> dict:
+    """Run every policy on ``test``; thresholds tuned on ``val`` (required for 'threshold')."""
+    costs = costs or CostConfig()
+    grip = GripConfig(window=window)
+    unknown = [p for p in policies if p not in PLANNERS]
+    if unknown:
+        raise ValueError(f"unknown policies {unknown}; expected any of {list(PLANNERS)}")
+    tuned = None
+    if "threshold" in policies:
+        if val is None:
+            raise ValueError("the threshold planner is tuned on a validation bank: give one")
+        tuned = tune_threshold(val, grip, costs)
+    out = {
+        "window": window,
+        "costs": {"c_probe": costs.c_probe, "c_fail": costs.c_fail},
+        "rho": test.rho,
+        "objects": test.n_objects,
+        "max_probes": test.max_probes,
+        "threshold_min_success": tuned,
+        "policies": {},
+    }
+    for name in policies:
+        planner = _planner(name, test, grip, costs, tuned)
+        out["policies"][name] = summarise(run_policy(planner, test, grip=grip, costs=costs), n_boot=n_boot)
+    out["threshold_curve"] = threshold_curve(test, grip, costs)
+    if val is not None:
+        out["threshold_curve_val"] = threshold_curve(val, grip, costs)
+    return out
+
+
+def equal_budget(result: dict) -> list[dict]:
+    """Threshold's failure rate at the mean probes of each fixed-N (interpolated on its curve)."""
+    curve = sorted(result["threshold_curve"], key=lambda r: r["mean_probes"])
+    x = np.array([r["mean_probes"] for r in curve])
+    y = np.array([r["failure"] for r in curve])
+    rows = []
+    for name, n in (("fixed-2", 2), ("fixed-3", 3), ("fixed-5", 5)):
+        if name not in result["policies"] or not x[0] <= n <= x[-1] + 1e-9:
+            continue
+        rows.append(
+            {
+                "policy": name,
+                "mean_probes": n,
+                "fixed_failure": result["policies"][name]["failure"]["value"],
+                "threshold_failure": float(np.interp(n, x, y)),
+            }
+        )
+    return rows
+
+
+def coverage_table(bank: ProbeBank, level: float = 0.9) -> list[dict]:
+    """Fused interval coverage after n grasps for rho = 0 and the bank's rho."""
+    rows = []
+    for n in COVERAGE_GRASPS:
+        if n <= bank.probes:
+            rows.append(
+                {
+                    "grasps": n,
+                    "rho_0": fused_coverage(bank, n, 0.0, level),
+                    "rho_est": fused_coverage(bank, n, bank.rho, level),
+                }
+            )
+    return rows
+
+
+def format_report(result: dict) -> str:
+    """Plain-text table of the comparison."""
+    lines = [
+        f"{result['objects']} objects, W = {result['window']:g}, rho = {result['rho']:.3f},"
+        f" c_probe = {result['costs']['c_probe']:g}, c_fail = {result['costs']['c_fail']:g}"
+        + (
+            f", threshold min_success = {result['threshold_min_success']:g} (tuned on val)"
+            if result["threshold_min_success"] is not None
+            else ""
+        )
+    ]
+    lines.append(
+        f"  {'policy':<14s} {'success':>16s} {'crush':>7s} {'drop':>7s} {'failure':>16s}"
+        f" {'probes':>6s} {'exp. cost':>18s}"
+    )
+    for name, s in result["policies"].items():
+        f = s["failure"]
+        c = s["expected_cost"]
+        lines.append(
+            f"  {name:<14s} {s['success']['value']:7.3f}          {s['crush']['value']:7.3f}"
+            f" {s['drop']['value']:7.3f} {f['value']:6.3f} [{f['lo']:.3f},{f['hi']:.3f}]"
+            f" {s['mean_probes']['value']:6.2f} {c['value']:6.3f} [{c['lo']:.3f},{c['hi']:.3f}]"
+        )
+    return "\n".join(lines)
+
+
+def plot_tradeoff(result: dict, path: Path) -> Path:
+    """Failure rate against mean probes: the threshold sweep as a curve, the others as points."""
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    curve = sorted(result["threshold_curve"], key=lambda r: r["mean_probes"])
+    ax.plot(
+        [r["mean_probes"] for r in curve],
+        [r["failure"] for r in curve],
+        "-o",
+        ms=3,
+        label="threshold (min_success swept)",
+    )
+    for name, s in result["policies"].items():
+        if name == "threshold":
+            continue
+        f = s["failure"]
+        ax.errorbar(
+            s["mean_probes"]["value"],
+            f["value"],
+            yerr=[[f["value"] - f["lo"]], [f["hi"] - f["value"]]],
+            fmt="s",
+            ms=5,
+            capsize=3,
+            label=name,
+        )
+    if "threshold" in result["policies"]:
+        s = result["policies"]["threshold"]
+        ax.plot(s["mean_probes"]["value"], s["failure"]["value"], "*", ms=12, color="k", label="threshold (tuned)")
+    ax.set_xlabel("mean probes per object")
+    ax.set_ylabel("failure rate (crush or drop)")
+    ax.set_title(f"W = {result['window']:g}, {result['objects']} objects")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def write_report(result: dict, out_dir: Path, name: str = "closed_loop") -> list[Path]:
+    """JSON and PNG of one comparison."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    js = out_dir / f"{name}.json"
+    js.write_text(json.dumps(result, indent=2) + "\n")
+    return [js, plot_tradeoff(result, out_dir / f"{name}.png")]

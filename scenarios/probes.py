@@ -1,0 +1,145 @@
+"""Probes from the simulator and the estimator: the live source and probe-bank building.
+
+A probe of object ``i`` (episode ``i`` of a split) is grasp ``j``: ``j = 0`` is the split's
+own episode, ``j >= 1`` a re-grasp at a fresh pose (and fresh sensor noise on the noise
+splits) from the object's own seed stream (:func:`sim.splits.grasp_spec`). Its belief is the
+estimator's output at the final chunk.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import numpy as np
+
+from decide import SHAPES, Belief, ObjectTruth, ProbeBank, estimate_rho
+from percept.checkpoint import WEIGHTS, load_checkpoint
+from percept.evaluation import predict
+from percept.streaming import StreamingEstimator
+from sim.dataset import load_split
+from sim.episode import run_episode
+from sim.splits import DEFAULT_SEED, episode_labels, get_split, grasp_spec
+
+RHO_PROBES = 3  # grasps per validation object used to estimate rho
+
+
+def model_fingerprint(model_dir: Path) -> str:
+    """SHA-256 of a checkpoint's weights file."""
+    return hashlib.sha256((Path(model_dir) / WEIGHTS).read_bytes()).hexdigest()
+
+
+def _prior(meta: dict) -> Belief:
+    p = meta["prior"]
+    return Belief(p["k_mean"], p["k_var"], tuple(p["shape_probs"]))
+
+
+class LiveSource:
+    """A probe source that simulates each grasp and streams it through the estimator."""
+
+    def __init__(
+        self,
+        split: str,
+        model_dir: Path,
+        *,
+        rho: float = 0.0,
+        n_objects: int | None = None,
+        base_seed: int = DEFAULT_SEED,
+    ) -> None:
+        self.split = get_split(split)
+        self.model, meta = load_checkpoint(model_dir)
+        self._prior = _prior(meta)
+        self._labels = episode_labels(self.split)[: n_objects or self.split.n_episodes]
+        self._rho, self._seed = float(rho), base_seed
+        self._stream = StreamingEstimator(self.model)
+
+    @property
+    def n_objects(self) -> int:
+        """Objects: the first episodes of the split."""
+        return len(self._labels)
+
+    @property
+    def max_probes(self) -> None:
+        """Unlimited: every re-grasp is simulated."""
+        return None
+
+    @property
+    def prior(self) -> Belief:
+        """The estimator's training prior."""
+        return self._prior
+
+    @property
+    def rho(self) -> float:
+        """Equicorrelation of grasp errors used for fusion."""
+        return self._rho
+
+    def truth(self, obj: int) -> ObjectTruth:
+        """Stiffness and shape of object ``obj``."""
+        lab = self._labels[obj]
+        return ObjectTruth(lab.stiffness, lab.shape)
+
+    def probe(self, obj: int, probe: int) -> Belief:
+        """Simulate grasp ``probe`` of object ``obj`` and return the final-chunk belief."""
+        result = run_episode(grasp_spec(self.split, self._labels[obj], probe, self._seed))
+        if not result.stable:
+            raise RuntimeError(f"grasp {probe} of object {obj} was unstable: {result.warnings}")
+        b = self._stream.run(result.obs)[-1]
+        return Belief(b.stiffness_mean, b.stiffness_var, b.shape_probs)
+
+
+def build_bank(
+    split: str,
+    model_dir: Path,
+    probes: int,
+    *,
+    data_dir: Path | None = None,
+    workers: int | None = None,
+    rho: float | None = None,
+    base_seed: int = DEFAULT_SEED,
+    limit: int | None = None,
+) -> ProbeBank:
+    """Beliefs of ``probes`` grasps of every object (or the first ``limit``) of ``split``.
+
+    Grasps are simulated into the data-set cache when missing.
+
+    ``rho`` is stored with the bank; None estimates it from this bank's own grasps (use that
+    on the ``val`` split only: thresholds and rho are tuned there, never on a test split).
+    """
+    if probes < 1:
+        raise ValueError(f"probes={probes} must be >= 1")
+    model, meta = load_checkpoint(model_dir)
+    means, vars_, probs, seeds = [], [], [], []
+    truth = None
+    for j in range(probes):
+        ds = load_split(split, data_dir, limit, base_seed=base_seed, generate_missing=True, workers=workers, probe=j)
+        if truth is None:
+            truth = (ds.stiffness, ds.shape)
+        elif not (np.array_equal(truth[0], ds.stiffness) and np.array_equal(truth[1], ds.shape)):
+            raise ValueError(f"re-grasp {j} of {split!r} holds other objects than grasp 0")
+        mu, var, pr, _ = predict(model, ds.obs)
+        means.append(mu[:, -1])
+        vars_.append(var[:, -1])
+        probs.append(pr[:, -1])
+        seeds.append(ds.seed)
+    bank = ProbeBank(
+        stiffness=truth[0],
+        shape=truth[1],
+        mean=np.stack(means, 1),
+        var=np.stack(vars_, 1),
+        probs=np.stack(probs, 1),
+        seed=np.stack(seeds, 1),
+        metadata={
+            "split": split,
+            "model": str(model_dir),
+            "model_fingerprint": model_fingerprint(model_dir),
+            "probes": probes,
+            "prior": meta["prior"],
+            "base_seed": base_seed,
+            "shapes": list(SHAPES),
+            "objects": "all" if limit is None else f"first {limit}",
+        },
+    )
+    est = estimate_rho(bank) if rho is None and probes >= 2 else None
+    return bank.with_metadata(
+        rho=est if rho is None else float(rho), rho_source="estimated from this bank" if rho is None else "given"
+    )

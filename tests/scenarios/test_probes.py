@@ -1,0 +1,55 @@
+import gymnasium as gym
+import pytest
+
+import decide
+from decide import BankSource, ProbeBank
+from decide.env import DEFAULT_BANK, DEFAULT_VAL_BANK
+from scenarios.cli import main
+from scenarios.probes import LiveSource, build_bank, model_fingerprint
+from tests.percept.test_shipped_model import MODEL
+
+
+@pytest.fixture(scope="module")
+def tiny_bank(tmp_path_factory):
+    data = tmp_path_factory.mktemp("data")
+    return build_bank("iid", MODEL, 2, data_dir=data, limit=3), data
+
+
+def test_a_bank_probe_replayed_live_gives_the_same_belief(tiny_bank):
+    bank, _ = tiny_bank
+    assert bank.mean.shape == (3, 2) and bank.metadata["model_fingerprint"] == model_fingerprint(MODEL)
+    live = LiveSource("iid", MODEL, n_objects=3)
+    b, ref = live.probe(2, 1), bank.belief(2, 1)
+    assert b.stiffness_mean == pytest.approx(ref.stiffness_mean, rel=1e-4)
+    assert b.stiffness_var == pytest.approx(ref.stiffness_var, rel=1e-3)
+    assert b.shape_probs == pytest.approx(ref.shape_probs, abs=1e-5)
+    assert live.truth(2).stiffness == bank.stiffness[2]
+
+
+def test_shipped_banks_match_the_shipped_model():
+    for path in (DEFAULT_BANK, DEFAULT_VAL_BANK):
+        bank = ProbeBank.load(path)
+        assert bank.metadata["model_fingerprint"] == model_fingerprint(MODEL)
+        assert 0.0 <= bank.rho < 1.0 and bank.probes >= 3
+    assert ProbeBank.load(DEFAULT_BANK).metadata["split"] == "iid"
+    assert ProbeBank.load(DEFAULT_VAL_BANK).metadata["split"] == "val"
+
+
+def test_the_environment_defaults_to_the_shipped_bank():
+    env = gym.make(decide.ENV_ID)
+    obs, info = env.reset(seed=0)
+    assert obs.shape == (6,) and env.unwrapped.source.n_objects == BankSource(DEFAULT_BANK).n_objects
+
+
+def test_closed_loop_main_job_on_the_shipped_banks(tmp_path, capsys):
+    assert main(["closed-loop", "--out", str(tmp_path), "--bootstrap", "100"]) == 0
+    out = capsys.readouterr().out
+    for name in ("single-shot", "fixed-5", "threshold", "expected-cost", "oracle"):
+        assert f"  {name} " in out
+    assert "tuned on val" in out and "coverage after 3 grasps" in out
+    assert (tmp_path / "closed_loop_W2.25.json").exists() and (tmp_path / "closed_loop_W2.25.png").exists()
+
+
+def test_closed_loop_refuses_unknown_policies(tmp_path, capsys):
+    assert main(["closed-loop", "--policies", "greedy", "--out", str(tmp_path)]) == 2
+    assert "unknown policies ['greedy']" in capsys.readouterr().err
