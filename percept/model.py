@@ -85,6 +85,9 @@ class Estimator(nn.Module):
         rows = config.max_chunks if config.normalisation == "time" else 1
         self.register_buffer("obs_mean", torch.zeros(rows, config.input_dim))
         self.register_buffer("obs_std", torch.ones(config.obs_dim))
+        # log of a per-chunk variance scale fitted after training on held-out objects
+        # (percept.calibration); 0 = the network's own variance.
+        self.register_buffer("log_var_offset", torch.zeros(config.max_chunks))
         self.lstm = nn.LSTM(config.input_dim, config.hidden, num_layers=config.layers, batch_first=True)
         self.dropout = nn.Dropout(config.dropout)
         self.mu_head = nn.Linear(config.hidden, 1)
@@ -139,5 +142,8 @@ class Estimator(nn.Module):
         h, state = self.lstm(self.normalise(chunks, start), state)
         h = self.dropout(h)
         mu = self.config.mu_scale * (self.mu_head(h).squeeze(-1) + 1.0) / 2.0
-        log_var = self.log_var_head(h).squeeze(-1) if self.log_var_head is not None else None
+        log_var = None
+        if self.log_var_head is not None:
+            idx = torch.arange(start, start + chunks.shape[1], device=chunks.device)
+            log_var = self.log_var_head(h).squeeze(-1) + self.log_var_offset[idx.clamp_max(self.config.max_chunks - 1)]
         return mu, log_var, self.shape_head(h), state

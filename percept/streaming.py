@@ -69,6 +69,7 @@ class _NumpyStep:
         heads = [model.mu_head, model.log_var_head, model.shape_head]
         self.w_out = np.concatenate([f(h.weight) for h in heads]).astype(np.float32)
         self.b_out = np.concatenate([f(h.bias) for h in heads]).astype(np.float32)
+        self.log_var_offset = f(model.log_var_offset).astype(np.float32)
         self.hidden, self.scale, self.time_rows = cfg.hidden, cfg.mu_scale, cfg.normalisation == "time"
         self.max_chunks = cfg.max_chunks
 
@@ -77,11 +78,12 @@ class _NumpyStep:
             raise ValueError(f"chunk {index} is past the {self.max_chunks} chunks of the training episodes")
         g = self.w_ih @ x + self.w_hh @ h + self.bias[index if self.time_rows else 0]
         n = self.hidden
-        i, f_, o = (1.0 / (1.0 + np.exp(-g[a * n:(a + 1) * n])) for a in (0, 1, 3))
-        c = f_ * c + i * np.tanh(g[2 * n:3 * n])
+        i, f_, o = (1.0 / (1.0 + np.exp(-g[a * n : (a + 1) * n])) for a in (0, 1, 3))
+        c = f_ * c + i * np.tanh(g[2 * n : 3 * n])
         h = o * np.tanh(c)
         out = self.w_out @ h + self.b_out
-        return self.scale * (out[0] + 1.0) / 2.0, out[1], out[2:], h, c
+        log_var = out[1] + self.log_var_offset[min(index, self.max_chunks - 1)]
+        return self.scale * (out[0] + 1.0) / 2.0, log_var, out[2:], h, c
 
 
 class StreamingEstimator:

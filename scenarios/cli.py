@@ -241,6 +241,31 @@ def _cmd_closed_loop(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_calibrate(args: argparse.Namespace) -> int:
+    from percept.calibration import apply_variance_scale, fit_variance_scale
+    from percept.checkpoint import load_checkpoint, save_checkpoint
+    from sim.dataset import load_split
+
+    if get_split(args.split).role == "test":
+        raise ValueError(f"calibrate on a validation split, not the test split {args.split!r}")
+    model, meta = load_checkpoint(args.model)
+    ds = load_split(args.split, args.data_dir, generate_missing=True, workers=args.workers)
+    fit = fit_variance_scale(model, ds.obs, ds.stiffness)
+    apply_variance_scale(model, fit["scale"])
+    save_checkpoint(
+        args.model,
+        model,
+        {k: v for k, v in meta.items() if k not in ("format_version", "model")}
+        | {"calibration": {"split": args.split, **fit}},
+    )
+    print(
+        f"per-chunk variance scales {min(fit['scale']):.3f} .. {max(fit['scale']):.3f} fitted on"
+        f" {fit['episodes']} {args.split} episodes (final-chunk mean z^2 was {fit['mean_z2_before_final']:.3f});"
+        f" wrote {args.model}"
+    )
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     parser = argparse.ArgumentParser(prog="grasp-belief", description=__doc__.splitlines()[0])
@@ -285,6 +310,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--limit", type=int, default=None, help="evaluate the first N episodes only (quick runs)")
     _common(p, out="results/evaluate")
     p.set_defaults(func=_cmd_evaluate)
+
+    p = sub.add_parser("calibrate", help="fit the variance scale on a validation split (sigma scaling)")
+    p.add_argument("--model", type=Path, default=Path("models/standard"), help="checkpoint folder (updated)")
+    p.add_argument("--split", default="val", choices=list(SPLITS), metavar="NAME", help="validation split")
+    _common(p, out=None)
+    p.set_defaults(func=_cmd_calibrate)
 
     p = sub.add_parser("estimate", help="run the estimator on your own (T, 33) log (npz or CSV)")
     p.add_argument("--model", type=Path, default=Path("models/standard"), help="checkpoint folder")

@@ -52,6 +52,7 @@ class LiveSource:
         self._labels = episode_labels(self.split)[: n_objects or self.split.n_episodes]
         self._rho, self._seed = float(rho), base_seed
         self._stream = StreamingEstimator(self.model)
+        self._cache: dict[tuple[int, int], Belief] = {}  # grasps are deterministic: simulate each once
 
     @property
     def n_objects(self) -> int:
@@ -80,11 +81,14 @@ class LiveSource:
 
     def probe(self, obj: int, probe: int) -> Belief:
         """Simulate grasp ``probe`` of object ``obj`` and return the final-chunk belief."""
-        result = run_episode(grasp_spec(self.split, self._labels[obj], probe, self._seed))
-        if not result.stable:
-            raise RuntimeError(f"grasp {probe} of object {obj} was unstable: {result.warnings}")
-        b = self._stream.run(result.obs)[-1]
-        return Belief(b.stiffness_mean, b.stiffness_var, b.shape_probs)
+        key = (obj, probe)
+        if key not in self._cache:
+            result = run_episode(grasp_spec(self.split, self._labels[obj], probe, self._seed))
+            if not result.stable:
+                raise RuntimeError(f"grasp {probe} of object {obj} was unstable: {result.warnings}")
+            b = self._stream.run(result.obs)[-1]
+            self._cache[key] = Belief(b.stiffness_mean, b.stiffness_var, b.shape_probs)
+        return self._cache[key]
 
 
 def build_bank(

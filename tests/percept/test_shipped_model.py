@@ -11,7 +11,9 @@ from sim.episode import run_episodes
 from sim.splits import get_split, split_episodes
 
 MODEL = Path(__file__).resolve().parents[2] / "models" / "standard"
-TOUCH_S = 0.4  # Table 1: the pre-touch phase ends at 0.4 s
+# Table 1's pre-touch phase runs to 0.4 s, but with the pose jitter some objects sit close
+# enough that the fingers touch them from about 0.3 s (measured: 3 of these 21 episodes).
+TOUCH_S = 0.3
 
 
 @pytest.fixture(scope="module")
@@ -28,7 +30,7 @@ def test_before_touch_the_model_returns_the_prior(shipped):
     (mu, var, probs, times), _, _, meta = shipped
     prior_mean, prior_std = meta["prior"]["k_mean"], np.sqrt(meta["prior"]["k_var"])
     early = times <= TOUCH_S
-    assert early.sum() >= 6
+    assert early.sum() == 6
     assert np.all(np.abs(mu[:, early] - prior_mean) < 0.25 * prior_std)
     assert np.all(np.sqrt(var[:, early]) > 0.7 * prior_std)
     assert np.all(np.abs(probs[:, early] - 1 / 3) < 0.1)

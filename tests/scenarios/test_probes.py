@@ -53,3 +53,9 @@ def test_closed_loop_main_job_on_the_shipped_banks(tmp_path, capsys):
 def test_closed_loop_refuses_unknown_policies(tmp_path, capsys):
     assert main(["closed-loop", "--policies", "greedy", "--out", str(tmp_path)]) == 2
     assert "unknown policies ['greedy']" in capsys.readouterr().err
+
+
+def test_live_closed_loop_runs_on_two_objects(tmp_path, capsys):
+    assert main(["closed-loop", "--live", "2", "--policies", "single-shot,threshold", "--bootstrap", "20",
+                 "--out", str(tmp_path)]) == 0
+    assert "2 objects" in capsys.readouterr().out
