@@ -52,19 +52,19 @@ def _check_obs(obs: np.ndarray, dim: int) -> np.ndarray:
 class _NumpyStep:
     """One LSTM + heads step in NumPy for a 1-layer model on the CPU.
 
-    Batch-1 steps are dominated by per-call overhead in torch; here the input
-    normalisation is folded into the input weights once (``W' = W_ih / std``, and one bias
-    per chunk index ``b_l = b - W' mean_l``), so a step is two matrix-vector products.
+    Batch-1 steps are dominated by per-call overhead in torch; here a step is the explicit
+    normalisation and two matrix-vector products. (Folding 1/std into the weights is not
+    safe: channels that never vary in training, the commands, have std floored at 1e-6 and
+    the folded float32 products cancel catastrophically.)
     """
 
     def __init__(self, model: Estimator) -> None:
         cfg = model.config
         f = lambda t: t.detach().cpu().double().numpy()  # noqa: E731
-        std = np.tile(f(model.obs_std), cfg.chunk)
-        w_ih = f(model.lstm.weight_ih_l0) / std[None, :]
-        bias = f(model.lstm.bias_ih_l0) + f(model.lstm.bias_hh_l0)
-        self.w_ih = w_ih.astype(np.float32)
-        self.bias = (bias[None, :] - f(model.obs_mean) @ w_ih.T).astype(np.float32)  # (rows, 4H)
+        self.inv_std = (1.0 / np.tile(f(model.obs_std), cfg.chunk)).astype(np.float32)
+        self.mean = f(model.obs_mean).astype(np.float32)  # (rows, 33 K)
+        self.w_ih = f(model.lstm.weight_ih_l0).astype(np.float32)
+        self.bias = (f(model.lstm.bias_ih_l0) + f(model.lstm.bias_hh_l0)).astype(np.float32)
         self.w_hh = f(model.lstm.weight_hh_l0).astype(np.float32)
         heads = [model.mu_head, model.log_var_head, model.shape_head]
         self.w_out = np.concatenate([f(h.weight) for h in heads]).astype(np.float32)
@@ -76,9 +76,11 @@ class _NumpyStep:
     def __call__(self, x: np.ndarray, h: np.ndarray, c: np.ndarray, index: int):
         if self.time_rows and index >= self.max_chunks:
             raise ValueError(f"chunk {index} is past the {self.max_chunks} chunks of the training episodes")
-        g = self.w_ih @ x + self.w_hh @ h + self.bias[index if self.time_rows else 0]
+        xn = (x - self.mean[index if self.time_rows else 0]) * self.inv_std
+        g = self.w_ih @ xn + self.w_hh @ h + self.bias
         n = self.hidden
-        i, f_, o = (1.0 / (1.0 + np.exp(-g[a * n : (a + 1) * n])) for a in (0, 1, 3))
+        # sigmoid as 0.5 (1 + tanh(x / 2)): no overflow for large |x|
+        i, f_, o = (0.5 * (1.0 + np.tanh(0.5 * g[a * n : (a + 1) * n])) for a in (0, 1, 3))
         c = f_ * c + i * np.tanh(g[2 * n : 3 * n])
         h = o * np.tanh(c)
         out = self.w_out @ h + self.b_out

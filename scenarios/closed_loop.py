@@ -29,6 +29,7 @@ from decide import (  # noqa: E402
     summarise,
 )
 from decide.bank import fused_coverage  # noqa: E402
+from decide.planners import DEFAULT_MAX_PROBES  # noqa: E402
 
 POLICIES = ("single-shot", "fixed-2", "fixed-3", "fixed-5", "threshold", "expected-cost", "oracle")
 THRESHOLD_SWEEP = (0.3, 0.5, 0.6, 0.7, 0.8, 0.85, 0.9, 0.93, 0.95, 0.97, 0.98, 0.99, 0.995)
@@ -36,11 +37,12 @@ COVERAGE_GRASPS = (1, 2, 3, 5)
 
 
 def _planner(name: str, source: BankSource, grip: GripConfig, costs: CostConfig, min_success: float | None):
+    max_probes = source.max_probes or DEFAULT_MAX_PROBES  # a live source has no limit of its own
     if name == "threshold":
-        return make_planner(name, min_success=min_success, max_probes=source.max_probes, grip=grip)
+        return make_planner(name, min_success=min_success, max_probes=max_probes, grip=grip)
     if name == "expected-cost":
         return make_planner(
-            name, costs=costs, grip=grip, rho=source.rho, prior=source.prior, max_probes=source.max_probes
+            name, costs=costs, grip=grip, rho=source.rho, prior=source.prior, max_probes=max_probes
         )
     if name.startswith("fixed-") or name in ("single-shot", "oracle"):
         return make_planner(name, grip=grip)
