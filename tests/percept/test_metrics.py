@@ -53,12 +53,13 @@ def test_evaluate_gives_intervals_that_contain_the_value():
 @settings(max_examples=40, deadline=None)
 @given(st.floats(-50, 50), st.floats(0.5, 40))
 def test_crps_matches_numerical_integration(mu, sigma):
-    from scipy import stats
+    from scipy import integrate, stats
 
     k = 3.0
-    x = np.linspace(mu - 12 * sigma - 60, mu + 12 * sigma + 60, 40001)
-    integrand = (stats.norm.cdf(x, mu, sigma) - (x >= k)) ** 2
-    assert gaussian_crps(np.array(k), mu, sigma) == pytest.approx(np.trapezoid(integrand, x), rel=2e-3, abs=1e-3)
+    # CRPS = int (F(x) - 1[x >= k])^2 dx, split at the step so each piece is smooth.
+    below = integrate.quad(lambda x: stats.norm.cdf(x, mu, sigma) ** 2, -np.inf, k)[0]
+    above = integrate.quad(lambda x: stats.norm.sf(x, mu, sigma) ** 2, k, np.inf)[0]
+    assert gaussian_crps(np.array(k), mu, sigma) == pytest.approx(below + above, rel=1e-5, abs=1e-7)
 
 
 def test_ence_is_zero_when_rmse_equals_rmv_in_every_bin():
