@@ -78,12 +78,9 @@ def _hinge(body: mujoco.MjsBody, name: str, axis: tuple, rng: tuple) -> None:
         type=mujoco.mjtJoint.mjJNT_HINGE,
         axis=list(axis),
         range=list(rng),
-        damping=[JOINT_DAMPING, 0.0, 0.0] if _DAMPING_IS_VECTOR else JOINT_DAMPING,
+        damping=[JOINT_DAMPING, 0.0, 0.0],  # MuJoCo 4: polynomial damping, (d, 0, 0) is linear
     )
 
-
-# MuJoCo 4 makes joint damping a polynomial 3-vector; keep one code path for both.
-_DAMPING_IS_VECTOR = np.asarray(mujoco.MjSpec().worldbody.add_body().add_joint().damping).size > 1
 
 
 def _tip(body: mujoco.MjsBody, name: str, half_length: float, z: float) -> None:
