@@ -241,6 +241,8 @@ def generate(
     clean = _clean_family(split, data_dir, n, base_seed, object_model, profile, probe) if todo else None
     if clean is not None and not np.array_equal(clean.seed[:n], np.array([s.seed for s in specs], dtype=np.uint64)):
         clean = None  # not the same episodes after all: simulate
+    inner = _contained_split(split, data_dir, base_seed, object_model, profile, probe) if todo else None
+    inner_row = {} if inner is None else {int(seed): row for row, seed in enumerate(inner.seed)}
     for a, b in todo:
         if clean is not None:  # same physics as a stored noise-free split: add the noise only
             obs = [noisy_observation(clean.obs[i], specs[i]) for i in range(a, b)]
@@ -249,12 +251,19 @@ def generate(
             shards[a] = arrays
             bar.update(b - a)
             continue
-        results = list(run_episodes(specs[a:b], profile, object_model, workers, on_done=lambda _r: bar.update(1)))
-        bad = [(a + i, r) for i, r in enumerate(results) if not r.stable]
+        # Episodes of a contained split already on disk are copied, the rest simulated.
+        obs: dict[int, np.ndarray] = {i: inner.obs[inner_row[specs[i].seed]] for i in range(a, b) if specs[i].seed in inner_row}
+        sim_idx = [i for i in range(a, b) if i not in obs]
+        bar.update(len(obs))
+        results = list(
+            run_episodes([specs[i] for i in sim_idx], profile, object_model, workers, on_done=lambda _r: bar.update(1))
+        )
+        bad = [(i, r) for i, r in zip(sim_idx, results, strict=True) if not r.stable]
         if bad:
             unstable.extend(bad)
             continue
-        arrays = _episode_arrays(specs[a:b], range(a, b), [r.obs for r in results])
+        obs.update((i, r.obs) for i, r in zip(sim_idx, results, strict=True))
+        arrays = _episode_arrays(specs[a:b], range(a, b), [obs[i] for i in range(a, b)])
         write_npz(shard_dir / f"{a:05d}-{b:05d}.npz", arrays)
         shards[a] = arrays
     bar.close()
@@ -305,6 +314,39 @@ def _clean_family(
         ):
             return ds
     return None
+
+
+def _matches(ds: Dataset, base_seed: int, object_model: str, profile: CommandProfile, probe: int) -> bool:
+    m = ds.metadata
+    return (
+        m["base_seed"] == base_seed
+        and m["object_model"] == object_model
+        and m["profile"] == profile.name
+        and m.get("probe", 0) == probe
+        and m["mujoco_version"] == mujoco.__version__
+    )
+
+
+def _contained_split(
+    split: SplitDef, data_dir: Path, base_seed: int, object_model: str, profile: CommandProfile, probe: int
+) -> Dataset | None:
+    """The stored split whose episodes ``split`` contains grasp for grasp (``full`` holds ``standard``)."""
+    if split.contains is None:
+        return None
+    inner = get_split(split.contains)
+    complete = data_dir / dataset_filename(inner.name, None, probe)
+    partial = sorted(data_dir.glob(dataset_filename(inner.name, 1, probe).replace(".first1.", ".first*.")))
+    best = None
+    for path in [complete, *partial]:  # episodes are matched by seed, so a partial file helps too
+        if not path.exists():
+            continue
+        try:
+            ds = read_dataset(path)
+        except ValueError:
+            continue
+        if _matches(ds, base_seed, object_model, profile, probe) and (best is None or len(ds) > len(best)):
+            best = ds
+    return best
 
 
 def read_dataset(path: Path) -> Dataset:

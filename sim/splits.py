@@ -9,6 +9,7 @@ gives the same episodes and ``limit=N`` gives exactly the first N. Noise splits 
 
 from __future__ import annotations
 
+import functools
 import zlib
 from dataclasses import asdict, dataclass
 
@@ -45,6 +46,9 @@ class SplitDef:
     poses: int = POSES_PER_OBJECT
     noise: Noise = Noise()
     shapes: tuple[str, ...] = SHAPES
+    # A split whose episodes this one contains, grasp for grasp (same seeds, so the same
+    # poses and physics): ``full`` holds ``standard`` plus the bigger and smaller objects.
+    contains: str | None = None
 
     @property
     def n_episodes(self) -> int:
@@ -53,14 +57,17 @@ class SplitDef:
 
     def to_dict(self) -> dict:
         """The definition as plain data (stored in every data-set file)."""
-        return asdict(self)
+        d = asdict(self)
+        if d["contains"] is None:
+            del d["contains"]  # keeps the stored definition of every other split as it was
+        return d
 
 
 SPLITS: dict[str, SplitDef] = {
     s.name: s
     for s in (
         SplitDef("standard", "standard", "train", ("normal",), TRAIN_STIFFNESS),
-        SplitDef("full", "full", "train", ("normal", "big", "small"), TRAIN_STIFFNESS),
+        SplitDef("full", "full", "train", ("normal", "big", "small"), TRAIN_STIFFNESS, contains="standard"),
         SplitDef("val", "val", "val", ("normal",), VAL_STIFFNESS),
         SplitDef("iid", "iid", "test", ("normal",), TEST_STIFFNESS),
         SplitDef("bigger", "bigger", "test", ("big",), TEST_STIFFNESS),
@@ -125,23 +132,40 @@ class EpisodeLabel:
     shape: str
     size: str
     stiffness: float
+    pose: int = 0  # which of the object's POSES_PER_OBJECT random poses
 
 
 def episode_labels(split: SplitDef) -> list[EpisodeLabel]:
     """Labels of every episode, in the split's order (pose-major, spread k, size, shape)."""
     labels = []
     k_order = spread_order(len(split.stiffness))
-    for _pose in range(split.poses):
+    for pose in range(split.poses):
         for ki in k_order:
             for size in split.sizes:
                 for shape in split.shapes:
-                    labels.append(EpisodeLabel(len(labels), shape, size, split.stiffness[ki]))
+                    labels.append(EpisodeLabel(len(labels), shape, size, split.stiffness[ki], pose))
     return labels
+
+
+def seed_source(split: SplitDef, label: EpisodeLabel) -> tuple[str, int]:
+    """(seed family, index) of an episode: a contained split's episode keeps its own seed."""
+    if split.contains is not None:
+        inner = get_split(split.contains)
+        index = _index_by_object(inner.name).get((label.pose, label.stiffness, label.size, label.shape))
+        if index is not None:
+            return inner.family, index
+    return split.family, label.index
+
+
+@functools.lru_cache(maxsize=None)
+def _index_by_object(name: str) -> dict[tuple[int, float, str, str], int]:
+    return {(lab.pose, lab.stiffness, lab.size, lab.shape): lab.index for lab in episode_labels(get_split(name))}
 
 
 def grasp_spec(split: SplitDef, label: EpisodeLabel, probe: int = 0, base_seed: int = DEFAULT_SEED) -> EpisodeSpec:
     """The episode spec of one grasp of an object: its own pose and noise streams."""
-    seed = episode_seed(split.family, label.index, probe, base_seed)
+    family, index = seed_source(split, label)
+    seed = episode_seed(family, index, probe, base_seed)
     return EpisodeSpec(
         shape=label.shape,
         size=label.size,

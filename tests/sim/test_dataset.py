@@ -123,3 +123,22 @@ def test_noise_split_derived_from_stored_iid_equals_one_simulated_from_scratch(i
     assert _sha(derived) == _sha(scratch)
     ds, clean = read_dataset(derived), read_dataset(iid3)
     assert not np.array_equal(ds.obs, clean.obs) and np.array_equal(ds.obs[:, :, 22:], clean.obs[:, :, 22:])
+
+
+def test_full_split_copies_the_stored_standard_episodes_and_equals_one_simulated_from_scratch(tmp_path, monkeypatch):
+    # full's first 4 episodes: pose 0, k = 1, the three normal shapes (standard's first 3), one big cylinder.
+    scratch = generate("full", data_dir=tmp_path / "scratch", limit=4, progress=False)
+    cache = tmp_path / "cache"
+    standard = generate("standard", data_dir=cache, limit=3, progress=False)
+    real, simulated = dataset.run_episodes, []
+
+    def counting(specs, *args, **kwargs):
+        simulated.extend(specs)
+        return real(specs, *args, **kwargs)
+
+    monkeypatch.setattr(dataset, "run_episodes", counting)
+    derived = generate("full", data_dir=cache, limit=4, progress=False)
+    assert [(s.shape, s.size) for s in simulated] == [("cylinder", "big")]
+    assert _sha(derived) == _sha(scratch)
+    full, std = read_dataset(derived), read_dataset(standard)
+    assert np.array_equal(full.obs[:3], std.obs) and np.array_equal(full.seed[:3], std.seed)

@@ -109,3 +109,16 @@ def test_regrasp_files_are_named_apart():
     assert dataset_filename("iid", None, 2) == "iid.probe2.npz"
     assert dataset_filename("iid", 30, 2) == "iid.probe2.first30.npz"
     assert dataset_filename("iid") == "iid.npz"
+
+
+def test_full_contains_every_standard_grasp_and_only_those():
+    full, standard = get_split("full"), get_split("standard")
+    for probe in (0, 2):
+        inner = {s.seed: s for s in split_episodes(standard, probe=probe)}
+        specs = split_episodes(full, probe=probe)
+        shared = [s for s in specs if s.seed in inner]
+        assert len(shared) == standard.n_episodes and all(inner[s.seed] == s for s in shared)
+        assert {s.size for s in specs if s.seed not in inner} == {"big", "small"}
+        assert len({s.seed for s in specs}) == full.n_episodes
+    # The stored definition of the other splits is unchanged by the new field.
+    assert "contains" not in standard.to_dict() and full.to_dict()["contains"] == "standard"
