@@ -17,7 +17,10 @@ from percept.reference import ReferenceEstimator
 
 @torch.no_grad()
 def predict(model: Estimator, obs: np.ndarray, batch: int = 64, dt: float = 1e-3) -> tuple[np.ndarray, ...]:
-    """mu, var (N, L) and probs (N, L, C) for (N, T, 33) observations, plus chunk times (L,)."""
+    """mu, var (N, L) and probs (N, L, C) for (N, T, 33) observations, plus chunk times (L,).
+
+    var is None for a model without a variance head (the eq. 13 baseline).
+    """
     model.eval()
     device = next(model.parameters()).device
     mus, vars_, probs = [], [], []
@@ -25,10 +28,12 @@ def predict(model: Estimator, obs: np.ndarray, batch: int = 64, dt: float = 1e-3
         x = torch.from_numpy(chunk(np.asarray(obs[a : a + batch], dtype=np.float32), model.config.chunk)).to(device)
         mu, log_var, logits, _ = model(x)
         mus.append(mu.double().cpu().numpy())
-        vars_.append(np.exp(log_var.double().cpu().numpy()))
+        if log_var is not None:
+            vars_.append(np.exp(log_var.double().cpu().numpy()))
         probs.append(torch.softmax(logits.double(), -1).cpu().numpy())
     times = chunk_end_times(obs.shape[1], model.config.chunk, dt)
-    return np.concatenate(mus), np.concatenate(vars_), np.concatenate(probs), times
+    var = np.concatenate(vars_) if vars_ else None
+    return np.concatenate(mus), var, np.concatenate(probs), times
 
 
 def reference_metrics(
@@ -69,6 +74,8 @@ def evaluate_on_split(
 
     model, meta = load_checkpoint(model_dir, device or ("cuda" if torch.cuda.is_available() else "cpu"))
     ds = load_split(split, data_dir, limit, generate_missing=True, workers=workers)
+    if not model.config.variance_head:
+        raise ValueError(f"{model_dir}: a model without a variance head (the eq. 13 baseline) has no sigma to evaluate")
     mu, var, probs, times = predict(model, ds.obs)
     result = {
         "split": split,

@@ -266,6 +266,46 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_paper(args: argparse.Namespace) -> int:
+    from scenarios.baseline_sweep import SweepConfig, quick, run_sweep
+    from scenarios.paper import PaperConfig, run_paper
+
+    command = "grasp-belief " + " ".join(args.argv)
+    models = tuple((p.name, p) for p in args.models) if args.models else None
+    kw = {
+        "out": args.out,
+        "report": args.report,
+        "data_dir": args.data_dir,
+        "workers": args.workers,
+        "command": command,
+    }
+    if args.splits:
+        kw["splits"] = tuple(s.strip() for s in args.splits.split(",") if s.strip())
+    if models:
+        kw["models"] = models
+    if args.baseline_sweep:
+        sweep = SweepConfig(
+            runs_dir=args.sweep_dir, time_budget_min=args.sweep_budget, data_dir=args.data_dir, workers=args.workers
+        )
+        run_sweep(quick(sweep) if args.quick else sweep)
+    kw["sweep"] = args.sweep_dir
+    cfg = PaperConfig.quick(**kw) if args.quick else PaperConfig(**kw)
+    result = run_paper(cfg)
+    for name, m in result["models"].items():
+        for split, s in m["splits"].items():
+            mt = s["metrics"]
+            print(
+                f"{name:>8s} {split:<12s} MAE {mt['mae']['value']:6.1f}  shape {mt['shape_accuracy']['value']:.3f}"
+                f"  r {mt['r']['value']:.3f}  r/r_ref {mt['r_ratio']['value']:.3f}"
+                f"  cov90 {mt['coverage_90']['value']:.3f}"
+                f"  (reference MAE {s['reference']['mae']['value']:.1f})"
+            )
+    for miss in result["missing_models"]:
+        print(f"model {miss['model']!r} not found at {miss['path']}: left out")
+    print(f"wrote {result['report']}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     parser = argparse.ArgumentParser(prog="grasp-belief", description=__doc__.splitlines()[0])
@@ -344,6 +384,23 @@ def build_parser() -> argparse.ArgumentParser:
     _common(p, out="results/closed_loop")
     p.set_defaults(func=_cmd_closed_loop)
 
+    p = sub.add_parser("paper", help="the paper's evaluation on every test split, as a Markdown report with figures")
+    p.add_argument("--report", type=Path, default=None, help="the Markdown file (default: OUT/report.md)")
+    p.add_argument(
+        "--models", type=Path, nargs="+", default=None, help="checkpoint folders (default: models/standard models/full)"
+    )
+    p.add_argument("--splits", default=None, help="comma list of test splits (default: all)")
+    p.add_argument("--quick", action="store_true", help="a few episodes per split: the whole pipeline in minutes")
+    p.add_argument("--baseline-sweep", action="store_true", help="train the eq. 13 baselines first (Figure 8)")
+    p.add_argument(
+        "--sweep-dir", type=Path, default=Path("results/baseline_sweep"), help="baseline runs (default: %(default)s)"
+    )
+    p.add_argument(
+        "--sweep-budget", type=float, default=10.0, metavar="MIN", help="minutes per sweep run (default: %(default)s)"
+    )
+    _common(p, out="results/paper")
+    p.set_defaults(func=_cmd_paper)
+
     p = sub.add_parser("demo", help="the main job on the shipped default: simulate grasps, estimate, snapshot")
     p.add_argument("--limit", type=int, default=6, help="episodes of the iid split to simulate (default: %(default)s)")
     p.add_argument("--model", type=Path, default=Path("models/standard"), help="checkpoint folder")
@@ -355,7 +412,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``grasp-belief`` console script."""
     parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = parser.parse_args(argv)
+    args.argv = argv  # reports name the command that produced them
     try:
         return args.func(args)
     except (ValueError, FileNotFoundError, UnstableEpisodeError) as err:

@@ -41,9 +41,7 @@ def _planner(name: str, source: BankSource, grip: GripConfig, costs: CostConfig,
     if name == "threshold":
         return make_planner(name, min_success=min_success, max_probes=max_probes, grip=grip)
     if name == "expected-cost":
-        return make_planner(
-            name, costs=costs, grip=grip, rho=source.rho, prior=source.prior, max_probes=max_probes
-        )
+        return make_planner(name, costs=costs, grip=grip, rho=source.rho, prior=source.prior, max_probes=max_probes)
     if name.startswith("fixed-") or name in ("single-shot", "oracle"):
         return make_planner(name, grip=grip)
     return make_planner(name)

@@ -252,9 +252,9 @@ def generate(
             bar.update(b - a)
             continue
         # Episodes of a contained split already on disk are copied, the rest simulated.
-        obs: dict[int, np.ndarray] = {i: inner.obs[inner_row[specs[i].seed]] for i in range(a, b) if specs[i].seed in inner_row}
-        sim_idx = [i for i in range(a, b) if i not in obs]
-        bar.update(len(obs))
+        done = {i: inner.obs[inner_row[specs[i].seed]] for i in range(a, b) if specs[i].seed in inner_row}
+        sim_idx = [i for i in range(a, b) if i not in done]
+        bar.update(len(done))
         results = list(
             run_episodes([specs[i] for i in sim_idx], profile, object_model, workers, on_done=lambda _r: bar.update(1))
         )
@@ -262,8 +262,8 @@ def generate(
         if bad:
             unstable.extend(bad)
             continue
-        obs.update((i, r.obs) for i, r in zip(sim_idx, results, strict=True))
-        arrays = _episode_arrays(specs[a:b], range(a, b), [obs[i] for i in range(a, b)])
+        done.update((i, r.obs) for i, r in zip(sim_idx, results, strict=True))
+        arrays = _episode_arrays(specs[a:b], range(a, b), [done[i] for i in range(a, b)])
         write_npz(shard_dir / f"{a:05d}-{b:05d}.npz", arrays)
         shards[a] = arrays
     bar.close()
@@ -401,6 +401,10 @@ def load_split(
             limit = None
     data_dir = Path(data_dir) if data_dir is not None else default_data_dir()
     path = data_dir / dataset_filename(name, limit, probe)
+    whole = data_dir / dataset_filename(name, None, probe)
+    if limit is not None and not path.exists() and whole.exists():
+        # The first episodes of a stored complete split are those a partial run would simulate.
+        return first_episodes(load_split(name, data_dir, None, base_seed, probe=probe), limit)
     if not path.exists():
         if not generate_missing:
             raise FileNotFoundError(
@@ -423,3 +427,15 @@ def load_split(
     if m["base_seed"] != base_seed:
         raise ValueError(f"{path}: generated with seed {m['base_seed']}, expected {base_seed}")
     return ds
+
+
+def first_episodes(ds: Dataset, n: int) -> Dataset:
+    """The first ``n`` episodes of a data set, labelled as a partial split."""
+    if not 0 < n <= len(ds):
+        raise ValueError(f"n={n} must be in 1..{len(ds)}")
+    arrays = {
+        f: getattr(ds, f)[:n]
+        for f in ("obs", "stiffness", "shape", "size", "pose_dpos", "pose_rotvec", "seed", "index")
+    }
+    meta = ds.metadata | {"episodes": n, "complete": n == ds.metadata["split_episodes"]}
+    return Dataset(**arrays, metadata=meta)

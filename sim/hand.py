@@ -82,7 +82,6 @@ def _hinge(body: mujoco.MjsBody, name: str, axis: tuple, rng: tuple) -> None:
     )
 
 
-
 def _tip(body: mujoco.MjsBody, name: str, half_length: float, z: float) -> None:
     tip = body.add_body(name=name, pos=[0, 0, 0])
     tip.add_geom(

@@ -157,7 +157,7 @@ def seed_source(split: SplitDef, label: EpisodeLabel) -> tuple[str, int]:
     return split.family, label.index
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _index_by_object(name: str) -> dict[tuple[int, float, str, str], int]:
     return {(lab.pose, lab.stiffness, lab.size, lab.shape): lab.index for lab in episode_labels(get_split(name))}
 

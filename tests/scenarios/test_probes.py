@@ -56,6 +56,6 @@ def test_closed_loop_refuses_unknown_policies(tmp_path, capsys):
 
 
 def test_live_closed_loop_runs_on_two_objects(tmp_path, capsys):
-    assert main(["closed-loop", "--live", "2", "--policies", "single-shot,threshold", "--bootstrap", "20",
-                 "--out", str(tmp_path)]) == 0
+    argv = ["closed-loop", "--live", "2", "--policies", "single-shot,threshold", "--bootstrap", "20"]
+    assert main([*argv, "--out", str(tmp_path)]) == 0
     assert "2 objects" in capsys.readouterr().out

@@ -142,3 +142,23 @@ def test_full_split_copies_the_stored_standard_episodes_and_equals_one_simulated
     assert _sha(derived) == _sha(scratch)
     full, std = read_dataset(derived), read_dataset(standard)
     assert np.array_equal(full.obs[:3], std.obs) and np.array_equal(full.seed[:3], std.seed)
+
+
+def test_first_episodes_of_a_stored_complete_split_are_sliced_not_simulated(tmp_path, monkeypatch):
+    # A three-episode stand-in for iid: pose 0, k = 3, the three shapes (iid's own first three grasps).
+    from sim.splits import SplitDef
+
+    tiny = SplitDef("iid", "iid", "test", ("normal",), (3.0,), poses=1)
+    monkeypatch.setattr(dataset, "get_split", lambda name: tiny)
+    whole = generate("iid", data_dir=tmp_path, progress=False)
+    assert whole.name == "iid.npz" and read_dataset(whole).metadata["complete"]
+
+    def forbidden(*args, **kwargs):
+        raise AssertionError("the first episodes should come from the stored complete split")
+
+    monkeypatch.setattr(dataset, "generate", forbidden)
+    part = load_split("iid", tmp_path, 2, generate_missing=True)
+    full = read_dataset(whole)
+    assert len(part) == 2 and part.metadata["episodes"] == 2 and part.metadata["complete"] is False
+    assert np.array_equal(part.obs, full.obs[:2]) and np.array_equal(part.seed, full.seed[:2])
+    assert sorted(p.name for p in tmp_path.glob("*.npz")) == ["iid.npz"]
