@@ -39,6 +39,7 @@ from percept.model import Estimator, EstimatorConfig
 SENSED_CHANNELS = 22  # q and q_dot of 11 joints come first in each 33-value sample (sim.constants)
 AUG_LOG10_SIGMA = (-4.0, -1.0)  # Sec. 2.4
 STATE_FILE = "training_state.pt"
+CONSTANT_CHANNEL_STD = 1e-6  # below this a training channel counts as constant (not scaled)
 
 
 @dataclass(frozen=True)
@@ -134,11 +135,18 @@ def normalisation_stats(chunks: torch.Tensor, cfg: EstimatorConfig) -> tuple[tor
     """Mean and per-channel std of training chunks (N, L, 33 K) for the model's normalisation."""
     if cfg.normalisation == "channel":
         flat = chunks.reshape(-1, cfg.obs_dim)
-        return flat.mean(0), flat.std(0)
+        return flat.mean(0), _floor_constant(flat.std(0))
     if chunks.shape[1] != cfg.max_chunks:
         raise ValueError(f"time normalisation needs episodes of {cfg.max_chunks} chunks, got {chunks.shape[1]}")
     mean = chunks.mean(0)
-    return mean, (chunks - mean).reshape(-1, cfg.obs_dim).std(0)
+    return mean, _floor_constant((chunks - mean).reshape(-1, cfg.obs_dim).std(0))
+
+
+def _floor_constant(std: torch.Tensor) -> torch.Tensor:
+    # A channel without variation in training (the commands: every episode follows Table 1)
+    # is only centred: dividing by a near-zero std would turn a user's slightly different
+    # command into a huge input.
+    return torch.where(std < CONSTANT_CHANNEL_STD, torch.ones_like(std), std)
 
 
 def _loss(cfg: TrainConfig, out, k, s) -> torch.Tensor:

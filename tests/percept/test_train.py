@@ -102,3 +102,15 @@ def test_bad_configs_and_data_are_refused():
         prepare(np.zeros((2, 10, 30)), [1, 2], [0, 1], k=5)
     with pytest.raises(ValueError, match="non-finite"):
         prepare(np.full((2, 10, 33), np.nan), [1, 2], [0, 1], k=5)
+
+
+@pytest.mark.parametrize("normalisation", ["time", "channel"])
+def test_constant_channels_are_centred_not_scaled(normalisation):
+    cfg = EstimatorConfig(chunk=2, max_chunks=3, normalisation=normalisation)
+    g = torch.Generator().manual_seed(0)
+    chunks = torch.randn(8, 3, cfg.input_dim, generator=g)
+    const = torch.zeros(cfg.obs_dim, dtype=torch.bool)
+    const[-11:] = True  # the commands: identical in every training episode
+    chunks = torch.where(const.repeat(cfg.chunk), torch.full_like(chunks, 0.3), chunks)
+    _, std = train_mod.normalisation_stats(chunks, cfg)
+    assert torch.all(std[const] == 1.0) and torch.all((std[~const] > 0.5) & (std[~const] < 2.0))
