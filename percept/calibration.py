@@ -1,51 +1,138 @@
-"""Variance recalibration on held-out objects (sigma scaling, Levi et al. 2019, per chunk).
+"""Variance recalibration after training: per chunk, and as a function of the predicted mean.
 
-A network trained by NLL can end up over- or under-confident on objects it has not seen,
-and differently so at different times of the grasp (the shipped model was slightly
-under-confident mid-closing and over-confident at the final chunk). One scale ``s_l`` per
-chunk index on the variance, fitted on a validation split that shares no object with
-training or test, corrects that: under a Gaussian, the maximum-likelihood scale is the mean
-of ``z^2 = (k - mu)^2 / sigma^2`` over the validation episodes at that chunk. It is stored in
-the model as ``log_var_offset[l] = log s_l``, so every consumer (batch, streaming, banks)
-sees it.
+A network trained by NLL can end up over- or under-confident, differently at different times
+of the grasp and for different stiffnesses. The shipped standard model's sigma, for example,
+never fell below about 7 N/m: right for stiff objects, five times too wide for the softest
+(final-chunk mean z^2 of 0.04 at k = 3 N/m), which made the grip rule drop them.
+
+The recalibrated log-variance is::
+
+    log sigma^2 = log sigma_net^2 + o_l + h(mu)
+
+with one offset ``o_l`` per chunk index and ``h`` piecewise linear in the predicted mean
+``mu`` over fixed knots (flat outside them). Both are fitted together by maximum Gaussian
+likelihood on held-out episodes; the problem is convex (``log sigma^2`` is linear in the
+parameters), solved by L-BFGS. With no knots it reduces to sigma scaling per chunk (Levi et
+al. 2019): ``o_l = log mean z^2`` at chunk l. The correction uses only the prediction
+(``mu``), never the truth, so it runs unchanged in streaming; it lives in the model's buffers
+(``log_var_offset``, ``log_var_at_knots``), so batch, streaming and banks all see it.
+
+Which episodes: by default those that training held out of its own split (30 % by episode;
+used only to pick the best epoch): they span the whole training range of k, soft end
+included, which the ``val`` split (k = 19 to 179) does not, and they leave ``val`` untouched
+for tuning the decision layer.
 """
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import torch
+from scipy.optimize import minimize
 
 from percept.evaluation import predict
-from percept.metrics import LATE_S
 from percept.model import Estimator
 
+# Knots of h (N/m): dense at the soft end, where the relative error matters most.
+DEFAULT_VARIANCE_KNOTS = (0.0, 5.0, 10.0, 20.0, 40.0, 70.0, 100.0, 140.0, 200.0)
+KNOT_RIDGE = 1e-6  # pins the constant shared by the offsets and h (otherwise a flat direction)
 
-def fit_variance_scale(model: Estimator, obs: np.ndarray, k: np.ndarray) -> dict:
-    """Per-chunk mean z^2 of the uncalibrated model on held-out episodes (N, T, 33)."""
-    old = model.log_var_offset.clone()
+
+def _hat_basis(mu: np.ndarray, knots: np.ndarray) -> np.ndarray:
+    """(N, len(knots)) weights of piecewise-linear interpolation at ``mu`` (np.interp semantics)."""
+    eye = np.eye(len(knots))
+    return np.stack([np.interp(mu, knots, eye[j]) for j in range(len(knots))], axis=-1)
+
+
+def raw_predictions(model: Estimator, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Predicted means and the network's own log-variances (no calibration) on (N, T, 33) observations."""
+    saved = {n: b.clone() for n, b in model.named_buffers() if n in ("log_var_offset", "log_var_at_knots")}
     with torch.no_grad():
-        model.log_var_offset.zero_()
+        for n in saved:
+            getattr(model, n).zero_()
     try:
         mu, var, _, _ = predict(model, obs)
     finally:
         with torch.no_grad():
-            model.log_var_offset.copy_(old)
-    z2 = (np.asarray(k)[:, None] - mu) ** 2 / var
-    scale = np.ones(model.config.max_chunks)
-    scale[: z2.shape[1]] = z2.mean(0)
-    late = z2[:, -(z2.shape[1] - int(LATE_S / 0.05)) :]
+            for n, b in saved.items():
+                getattr(model, n).copy_(b)
+    return mu, np.log(var)
+
+
+def fit_variance_calibration(
+    model: Estimator, obs: np.ndarray, k: np.ndarray, knots: tuple[float, ...] = DEFAULT_VARIANCE_KNOTS
+) -> dict:
+    """Fit the per-chunk offsets and the mean correction on held-out episodes (N, T, 33)."""
+    k = np.asarray(k, dtype=float)
+    if obs.ndim != 3 or len(obs) != len(k) or len(k) < 2:
+        raise ValueError(f"need (N, T, 33) observations and N >= 2 stiffnesses, got {obs.shape} and {k.shape}")
+    mu, log_var = raw_predictions(model, obs)
+    return fit_log_variance(mu, log_var, k, knots, model.config.max_chunks)
+
+
+def fit_log_variance(
+    mu: np.ndarray, log_var: np.ndarray, k: np.ndarray, knots: tuple[float, ...], max_chunks: int
+) -> dict:
+    """The fit itself, on (N, L) raw means and log-variances and (N,) true stiffnesses."""
+    n, lam = mu.shape
+    e2 = ((k[:, None] - mu) ** 2).ravel()
+    base = log_var.ravel()
+    chunk_idx = np.tile(np.arange(lam), n)
+    kn = np.asarray(knots, dtype=float)
+    basis = _hat_basis(mu.ravel(), kn) if len(kn) else np.zeros((n * lam, 0))
+
+    def nll(theta: np.ndarray) -> tuple[float, np.ndarray]:
+        o, v = theta[:lam], theta[lam:]
+        ell = base + o[chunk_idx] + basis @ v
+        r = e2 * np.exp(-ell)
+        g = 1.0 - r
+        grad = np.concatenate([np.bincount(chunk_idx, g, lam), basis.T @ g]) / len(g)
+        grad[lam:] += 2 * KNOT_RIDGE * v
+        return float((ell + r).mean() + KNOT_RIDGE * (v @ v)), grad
+
+    # Start from per-chunk sigma scaling (the exact answer without knots).
+    o0 = np.log(np.bincount(chunk_idx, e2 * np.exp(-base), lam) / n)
+    res = minimize(nll, np.concatenate([o0, np.zeros(len(kn))]), jac=True, method="L-BFGS-B")
+    if not res.success and not np.isfinite(res.fun):
+        raise RuntimeError(f"variance calibration did not converge: {res.message}")
+    o, v = res.x[:lam], res.x[lam:]
+    offset = np.zeros(max_chunks)
+    offset[:lam] = o
+    offset[lam:] = o[-1]
+    z2_before = e2.reshape(n, lam) * np.exp(-log_var)
+    z2_after = e2.reshape(n, lam) * np.exp(-(log_var + o[None] + (basis @ v).reshape(n, lam)))
     return {
-        "scale": [float(s) for s in scale],
-        "episodes": int(len(k)),
-        "mean_z2_before_final": float(z2[:, -1].mean()),
-        "mean_z2_before_late": float(late.mean()),
+        "log_var_offset": [float(x) for x in offset],
+        "variance_knots": [float(x) for x in kn],
+        "log_var_at_knots": [float(x) for x in v],
+        "episodes": int(n),
+        "mean_z2_final_before": float(z2_before[:, -1].mean()),
+        "mean_z2_final_after": float(z2_after[:, -1].mean()),
+        "nll_before": float((log_var.ravel() + z2_before.ravel()).mean() / 2 + 0.5 * np.log(2 * np.pi)),
+        "nll_after": float(res.fun / 2 + 0.5 * np.log(2 * np.pi)),
     }
 
 
-def apply_variance_scale(model: Estimator, scale: list[float]) -> None:
-    """Store ``log(scale)`` (one per chunk index) as the model's variance offset."""
-    s = np.asarray(scale, dtype=float)
-    if s.shape != tuple(model.log_var_offset.shape) or not (np.isfinite(s).all() and (s > 0).all()):
-        raise ValueError(f"variance scales must be {tuple(model.log_var_offset.shape)} finite values > 0")
+def calibrated(model: Estimator, fit: dict) -> Estimator:
+    """A copy of ``model`` carrying the fitted calibration (its config gains the knots)."""
+    offset = np.asarray(fit["log_var_offset"], dtype=float)
+    values = np.asarray(fit["log_var_at_knots"], dtype=float)
+    knots = tuple(float(x) for x in fit["variance_knots"])
+    if offset.shape != (model.config.max_chunks,) or values.shape != (len(knots),):
+        raise ValueError(
+            f"calibration needs {model.config.max_chunks} offsets and one value per knot,"
+            f" got {offset.shape} and {values.shape} for {len(knots)} knots"
+        )
+    if not (np.isfinite(offset).all() and np.isfinite(values).all()):
+        raise ValueError("calibration values must be finite")
+    out = Estimator(replace(model.config, variance_knots=knots))
+    state = {k: v for k, v in model.state_dict().items() if k not in ("variance_knots", "log_var_at_knots")}
+    missing, unexpected = out.load_state_dict(state, strict=False)
+    if unexpected or set(missing) - {"variance_knots", "log_var_at_knots"}:
+        raise ValueError(f"state does not fit the calibrated model: missing {missing}, unexpected {unexpected}")
     with torch.no_grad():
-        model.log_var_offset.copy_(torch.from_numpy(np.log(s)).float())
+        out.log_var_offset.copy_(torch.from_numpy(offset).float())
+        if knots:
+            out.log_var_at_knots.copy_(torch.from_numpy(values).float())
+    return out.to(next(model.parameters()).device).eval()

@@ -45,6 +45,9 @@ class EstimatorConfig:
     mu_scale: float = MU_SCALE
     normalisation: str = "time"
     max_chunks: int = MAX_CHUNKS
+    # Knots (N/m) of a piecewise-linear log-variance correction in the predicted mean, fitted
+    # after training (percept.calibration); () for none.
+    variance_knots: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         if self.normalisation not in NORMALISATIONS:
@@ -57,6 +60,10 @@ class EstimatorConfig:
             raise ValueError(f"EstimatorConfig.dropout={self.dropout} must lie in [0, 1)")
         if not (math.isfinite(self.mu_scale) and self.mu_scale > 0):
             raise ValueError(f"EstimatorConfig.mu_scale={self.mu_scale} must be finite and > 0")
+        knots = tuple(float(x) for x in self.variance_knots)
+        object.__setattr__(self, "variance_knots", knots)  # JSON gives a list
+        if knots and (len(knots) < 2 or not all(math.isfinite(x) for x in knots) or list(knots) != sorted(set(knots))):
+            raise ValueError(f"EstimatorConfig.variance_knots={knots} must be >= 2 finite, strictly increasing values")
 
     @property
     def input_dim(self) -> int:
@@ -88,6 +95,10 @@ class Estimator(nn.Module):
         # log of a per-chunk variance scale fitted after training on held-out objects
         # (percept.calibration); 0 = the network's own variance.
         self.register_buffer("log_var_offset", torch.zeros(config.max_chunks))
+        if config.variance_knots:
+            # log-variance correction at each knot of the predicted mean (linear between, flat outside)
+            self.register_buffer("variance_knots", torch.tensor(config.variance_knots, dtype=torch.float32))
+            self.register_buffer("log_var_at_knots", torch.zeros(len(config.variance_knots)))
         self.lstm = nn.LSTM(config.input_dim, config.hidden, num_layers=config.layers, batch_first=True)
         self.dropout = nn.Dropout(config.dropout)
         self.mu_head = nn.Linear(config.hidden, 1)
@@ -146,4 +157,15 @@ class Estimator(nn.Module):
         if self.log_var_head is not None:
             idx = torch.arange(start, start + chunks.shape[1], device=chunks.device)
             log_var = self.log_var_head(h).squeeze(-1) + self.log_var_offset[idx.clamp_max(self.config.max_chunks - 1)]
+            if self.config.variance_knots:
+                log_var = log_var + self.mean_correction(mu)
         return mu, log_var, self.shape_head(h), state
+
+    def mean_correction(self, mu: torch.Tensor) -> torch.Tensor:
+        """The calibrated log-variance term at predicted means ``mu`` (np.interp semantics)."""
+        knots, values = self.variance_knots, self.log_var_at_knots
+        x = mu.clamp(knots[0], knots[-1])
+        i = torch.searchsorted(knots, x.contiguous(), right=True).clamp(1, len(knots) - 1)
+        x0, x1 = knots[i - 1], knots[i]
+        w = (x - x0) / (x1 - x0)
+        return values[i - 1] * (1.0 - w) + values[i] * w

@@ -70,6 +70,8 @@ class _NumpyStep:
         self.w_out = np.concatenate([f(h.weight) for h in heads]).astype(np.float32)
         self.b_out = np.concatenate([f(h.bias) for h in heads]).astype(np.float32)
         self.log_var_offset = f(model.log_var_offset).astype(np.float32)
+        self.knots = f(model.variance_knots) if cfg.variance_knots else None
+        self.knot_values = f(model.log_var_at_knots) if cfg.variance_knots else None
         self.hidden, self.scale, self.time_rows = cfg.hidden, cfg.mu_scale, cfg.normalisation == "time"
         self.max_chunks = cfg.max_chunks
 
@@ -85,7 +87,10 @@ class _NumpyStep:
         h = o * np.tanh(c)
         out = self.w_out @ h + self.b_out
         log_var = out[1] + self.log_var_offset[min(index, self.max_chunks - 1)]
-        return self.scale * (out[0] + 1.0) / 2.0, log_var, out[2:], h, c
+        mu = self.scale * (out[0] + 1.0) / 2.0
+        if self.knots is not None:
+            log_var = log_var + np.interp(mu, self.knots, self.knot_values)
+        return mu, log_var, out[2:], h, c
 
 
 class StreamingEstimator:
@@ -106,7 +111,8 @@ class StreamingEstimator:
 
     def reset(self) -> None:
         """Start a new episode."""
-        self._buffer: list[np.ndarray] = []
+        self._buffer = np.empty((self.model.config.chunk, self.model.config.obs_dim), np.float32)
+        self._filled = 0
         self._state = None
         if self._numpy is not None:
             self._state = (np.zeros(self.model.config.hidden, np.float32),) * 2
@@ -115,21 +121,25 @@ class StreamingEstimator:
 
     def push(self, y: np.ndarray) -> ChunkBelief | None:
         """Add one (33,) observation; return the new belief if it completes a chunk."""
-        y = _check_obs(np.asarray(y, dtype=np.float32).reshape(1, -1), self.model.config.obs_dim)[0]
-        self._buffer.append(y)
+        y = np.asarray(y, dtype=np.float32)
+        if y.shape != (self.model.config.obs_dim,) or not np.isfinite(y).all():
+            y = _check_obs(y.reshape(1, -1), self.model.config.obs_dim)[0]  # raises with the reason
+        self._buffer[self._filled] = y
+        self._filled += 1
         self._steps += 1
-        if len(self._buffer) < self.model.config.chunk:
+        if self._filled < self.model.config.chunk:
             return None
-        x = np.concatenate(self._buffer)
-        self._buffer = []
+        x = self._buffer.reshape(-1)
+        self._filled = 0
         if self._numpy is not None:
             mu, log_var, logits, h, c = self._numpy(x, *self._state, self._chunks)
             self._state = (h, c)
-            mu, log_var, logits = torch.tensor([mu]), torch.tensor([log_var]), torch.from_numpy(logits)[None]
+            mu, log_var, logits = np.array([mu], float), np.array([log_var], float), np.asarray(logits, float)[None]
         else:
             with torch.no_grad():
                 out = self.model(torch.from_numpy(x)[None, None].to(self._device), self._state, start=self._chunks)
-            mu, log_var, logits, self._state = out[0][0], out[1][0], out[2][0], out[3]
+            self._state = out[3]
+            mu, log_var, logits = (t[0].double().cpu().numpy() for t in out[:3])
         belief = _beliefs(mu, log_var, logits, [self._steps * self.dt], first=self._chunks)[0]
         self._chunks += 1
         return belief
@@ -154,17 +164,18 @@ def batch_beliefs(model: Estimator, obs: np.ndarray, dt: float = 1e-3) -> list[l
     k, steps = model.config.chunk, obs.shape[1]
     device = next(model.parameters()).device
     with torch.no_grad():
-        mu, log_var, logits, _ = model.eval()(torch.from_numpy(chunk(obs, k)).to(device))
+        out = model.eval()(torch.from_numpy(chunk(obs, k)).to(device))
+    mu, log_var, logits = (t.double().cpu().numpy() for t in out[:3])
     times = [min((i + 1) * k, steps) * dt for i in range(mu.shape[1])]
     return [_beliefs(mu[b], log_var[b], logits[b], times) for b in range(obs.shape[0])]
 
 
 def _beliefs(
-    mu: torch.Tensor, log_var: torch.Tensor, logits: torch.Tensor, times: list[float], first: int = 0
+    mu: np.ndarray, log_var: np.ndarray, logits: np.ndarray, times: list[float], first: int = 0
 ) -> list[ChunkBelief]:
-    mu = mu.double().cpu().numpy()
-    var = np.exp(log_var.double().cpu().numpy())
-    probs = torch.softmax(logits.double(), -1).cpu().numpy()
+    var = np.exp(log_var)
+    z = np.exp(logits - logits.max(-1, keepdims=True))  # softmax in float64
+    probs = z / z.sum(-1, keepdims=True)
     ent = shape_entropy(probs)
     out = []
     for i, t in enumerate(times):

@@ -242,26 +242,36 @@ def _cmd_closed_loop(args: argparse.Namespace) -> int:
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
-    from percept.calibration import apply_variance_scale, fit_variance_scale
+    from percept.calibration import DEFAULT_VARIANCE_KNOTS, calibrated, fit_variance_calibration
     from percept.checkpoint import load_checkpoint, save_checkpoint
+    from percept.train import split_episodes
     from sim.dataset import load_split
 
-    if get_split(args.split).role == "test":
-        raise ValueError(f"calibrate on a validation split, not the test split {args.split!r}")
     model, meta = load_checkpoint(args.model)
-    ds = load_split(args.split, args.data_dir, generate_missing=True, workers=args.workers)
-    fit = fit_variance_scale(model, ds.obs, ds.stiffness)
-    apply_variance_scale(model, fit["scale"])
+    if args.split == "held-out":
+        # The episodes training held out of its own split (they only chose the best epoch).
+        data = meta["data"]
+        ds = load_split(
+            data["split"], args.data_dir, None if data["complete"] else data["episodes"], generate_missing=True
+        )
+        _, held_out = split_episodes(len(ds), meta["train"]["val_fraction"], meta["train"]["seed"])
+        obs, k, source = ds.obs[held_out], ds.stiffness[held_out], f"held-out episodes of {data['split']}"
+    else:
+        if get_split(args.split).role == "test":
+            raise ValueError(f"calibrate on held-out or validation episodes, not the test split {args.split!r}")
+        ds = load_split(args.split, args.data_dir, generate_missing=True, workers=args.workers)
+        obs, k, source = ds.obs, ds.stiffness, args.split
+    fit = fit_variance_calibration(model, obs, k, knots=() if args.no_mean_correction else DEFAULT_VARIANCE_KNOTS)
     save_checkpoint(
         args.model,
-        model,
-        {k: v for k, v in meta.items() if k not in ("format_version", "model")}
-        | {"calibration": {"split": args.split, **fit}},
+        calibrated(model, fit),
+        {key: v for key, v in meta.items() if key not in ("format_version", "model")}
+        | {"calibration": {"split": args.split, "source": source, **fit}},
     )
     print(
-        f"per-chunk variance scales {min(fit['scale']):.3f} .. {max(fit['scale']):.3f} fitted on"
-        f" {fit['episodes']} {args.split} episodes (final-chunk mean z^2 was {fit['mean_z2_before_final']:.3f});"
-        f" wrote {args.model}"
+        f"variance calibration fitted on {fit['episodes']} {source}: NLL {fit['nll_before']:.3f} ->"
+        f" {fit['nll_after']:.3f}, final-chunk mean z^2 {fit['mean_z2_final_before']:.3f} ->"
+        f" {fit['mean_z2_final_after']:.3f}; wrote {args.model}"
     )
     return 0
 
@@ -351,9 +361,16 @@ def build_parser() -> argparse.ArgumentParser:
     _common(p, out="results/evaluate")
     p.set_defaults(func=_cmd_evaluate)
 
-    p = sub.add_parser("calibrate", help="fit the variance scale on a validation split (sigma scaling)")
+    p = sub.add_parser("calibrate", help="recalibrate the variance on held-out episodes (per chunk and by mean)")
     p.add_argument("--model", type=Path, default=Path("models/standard"), help="checkpoint folder (updated)")
-    p.add_argument("--split", default="val", choices=list(SPLITS), metavar="NAME", help="validation split")
+    p.add_argument(
+        "--split",
+        default="held-out",
+        choices=["held-out", *SPLITS],
+        metavar="NAME",
+        help="held-out (the episodes training held out of its split; default) or a validation split",
+    )
+    p.add_argument("--no-mean-correction", action="store_true", help="per-chunk scaling only (no knots)")
     _common(p, out=None)
     p.set_defaults(func=_cmd_calibrate)
 

@@ -394,22 +394,37 @@ def _findings(result: dict, differs: list) -> list[str]:
             f" MAE: {_ci(a, 1)} -> {_ci(b, 1)} N/m."
         )
     for name, m in models.items():
-        beaten = [s for s, v in m["splits"].items() if v["metrics"]["mae"]["value"] > v["reference"]["mae"]["value"]]
-        if beaten:
-            lines.append(
-                f"- `{name}`: the non-neural reference has the lower final-chunk MAE on {', '.join(beaten)}; the LSTM's"
-                " errors concentrate at the stiff end, where a stiff object barely deforms (see the per-k table)."
-            )
+        for split, v in m["splits"].items():
+            ours, ref = v["metrics"]["mae"], v["reference"]["mae"]
+            if ours["lo"] > ref["hi"]:
+                ks = _where_reference_wins(v)
+                lines.append(
+                    f"- `{name}` on {split}: the non-neural reference has the lower final-chunk MAE"
+                    f" ({_ci(ref, 1)} against {_ci(ours, 1)} N/m); it is better at k = {ks} N/m (per-k table)."
+                )
+            elif ref["lo"] > ours["hi"] and split != "iid" and v["reference"]["shape_accuracy"]["value"] < 0.5:
+                lines.append(
+                    f"- `{name}` on {split}: the reference, fitted on noise-free normal-size episodes, breaks down"
+                    f" (MAE {_ci(ref, 1)} N/m, shape accuracy {v['reference']['shape_accuracy']['value']:.2f});"
+                    " the LSTM, trained with the paper's noise augmentation, does not."
+                )
     lines += [
         "",
         "Likely reasons for differences: (1) training here is about 500 epochs on two CPU cores (a time budget),"
         " not the paper's 50,000 on a GPU; (2) the scene is a MuJoCo 4 rebuild (the port notes: the thumb's first"
         " joint is held at its lower limit, the solver is CG), so the trajectories are not the authors'; (3) the"
         " training/validation split is by episode here, by chunk in the authors' scripts (which leaks episodes into"
-        " validation); (4) variances are calibrated per chunk on the val split; (5) with 210 test episodes, r carries"
-        " the bootstrap interval shown, which the paper does not report.",
+        " validation); (4) the variances here are recalibrated after training (per chunk and as a function of the"
+        " predicted mean, on the episodes training held out; percept/calibration.py), which changes r; (5) with 210"
+        " test episodes, r carries the bootstrap interval shown, which the paper does not report.",
     ]
     return lines
+
+
+def _where_reference_wins(split_result: dict) -> str:
+    ours = {r["k"]: r["mae"] for r in split_result["metrics"]["by_stiffness"]}
+    ref = {r["k"]: r["mae"] for r in split_result["reference"]["by_stiffness"]}
+    return ", ".join(f"{k:g}" for k in sorted(ours) if k in ref and ref[k] < ours[k]) or "none"
 
 
 def _fused_section(result: dict) -> list[str]:

@@ -1,32 +1,76 @@
+import json
+
 import numpy as np
 import pytest
 import torch
 
-from percept.calibration import apply_variance_scale, fit_variance_scale
+from percept.calibration import calibrated, fit_log_variance, fit_variance_calibration
+from percept.checkpoint import load_checkpoint, save_checkpoint
 from percept.evaluation import predict
 from percept.model import Estimator, EstimatorConfig
 from percept.streaming import StreamingEstimator
 
 
-def test_per_chunk_scale_makes_mean_z2_one_on_the_fitting_set_and_streams():
+def _model_and_data(n=40):
     torch.manual_seed(0)
     model = Estimator(EstimatorConfig(chunk=10, hidden=8, max_chunks=5)).eval()
     rng = np.random.default_rng(0)
-    obs = rng.normal(size=(40, 50, 33)).astype(np.float32)
-    k = rng.uniform(1, 197, 40)
-    fit = fit_variance_scale(model, obs, k)
-    apply_variance_scale(model, fit["scale"])
-    mu, var, _, _ = predict(model, obs)
+    obs = rng.normal(size=(n, 50, 33)).astype(np.float32)
+    return model, obs, rng.uniform(1, 197, n)
+
+
+def test_without_knots_it_is_per_chunk_sigma_scaling():
+    model, obs, k = _model_and_data()
+    fit = fit_variance_calibration(model, obs, k, knots=())
+    cal = calibrated(model, fit)
+    mu, var, _, _ = predict(cal, obs)
     np.testing.assert_allclose(((k[:, None] - mu) ** 2 / var).mean(0), 1.0, rtol=1e-4)
-    beliefs = StreamingEstimator(model).run(obs[3])
+
+
+def test_mean_correction_fixes_a_variance_that_ignores_stiffness():
+    # A network whose sigma is 5 for everyone, while its real error grows from 0.5 to 10 with k.
+    rng = np.random.default_rng(1)
+    n, lam = 400, 4
+    k = rng.uniform(1, 200, n)
+    spread = 0.5 + 9.5 * (k - 1) / 199
+    mu = k[:, None] + rng.normal(0, spread[:, None], (n, lam))
+    log_var = np.full((n, lam), np.log(25.0))
+    fit = fit_log_variance(mu, log_var, k, (0.0, 50.0, 100.0, 150.0, 200.0), max_chunks=6)
+    assert fit["nll_after"] < fit["nll_before"] - 0.2
+    h = np.array(fit["log_var_at_knots"])
+    assert np.all(np.diff(h) > 0)  # sigma grows with mu
+    sigma = np.exp(0.5 * (np.log(25.0) + fit["log_var_offset"][0] + np.interp([1.0, 200.0], [0, 50, 100, 150, 200], h)))
+    assert 0.3 < sigma[0] < 1.5 and 7 < sigma[1] < 14
+    assert fit["log_var_offset"][4:] == [fit["log_var_offset"][3]] * 2  # chunks past the data take the last
+    assert abs(fit["mean_z2_final_after"] - 1.0) < 0.15
+
+
+def test_calibrated_variances_stream_like_the_batch_pass():
+    model, obs, k = _model_and_data()
+    cal = calibrated(model, fit_variance_calibration(model, obs, k, knots=(0.0, 99.0, 100.0, 101.0, 200.0)))
+    _, var, _, _ = predict(cal, obs)
+    beliefs = StreamingEstimator(cal).run(obs[3])
     assert [b.stiffness_var for b in beliefs] == pytest.approx(list(var[3]), rel=1e-4)
-    # Fitting again on a calibrated model fits the same scales (it starts from the raw variance).
-    assert fit_variance_scale(model, obs, k)["scale"] == pytest.approx(fit["scale"], rel=1e-6)
 
 
-def test_bad_scales_are_refused():
-    model = Estimator(EstimatorConfig(chunk=10, hidden=8, max_chunks=5))
-    with pytest.raises(ValueError, match="finite values > 0"):
-        apply_variance_scale(model, [1.0, 1.0, 0.0, 1.0, 1.0])
-    with pytest.raises(ValueError, match=r"\(5,\)"):
-        apply_variance_scale(model, [1.0])
+def test_calibrated_model_round_trips_through_a_checkpoint_and_refits_from_the_raw_variance(tmp_path):
+    model, obs, k = _model_and_data()
+    fit = fit_variance_calibration(model, obs, k, knots=(0.0, 100.0, 200.0))
+    cal = calibrated(model, fit)
+    save_checkpoint(tmp_path, cal, {"calibration": fit})
+    loaded, meta = load_checkpoint(tmp_path)
+    assert json.loads((tmp_path / "config.json").read_text())["model"]["variance_knots"] == [0.0, 100.0, 200.0]
+    np.testing.assert_allclose(predict(loaded, obs)[1], predict(cal, obs)[1], rtol=1e-6)
+    again = fit_variance_calibration(loaded, obs, k, knots=(0.0, 100.0, 200.0))
+    assert again["log_var_offset"] == pytest.approx(fit["log_var_offset"], abs=1e-4)
+
+
+def test_bad_calibrations_are_refused():
+    model, _, _ = _model_and_data()
+    fit = {"log_var_offset": [0.0] * 5, "variance_knots": [0.0, 1.0], "log_var_at_knots": [0.0]}
+    with pytest.raises(ValueError, match="one value per knot"):
+        calibrated(model, fit)
+    with pytest.raises(ValueError, match="finite"):
+        calibrated(model, fit | {"log_var_at_knots": [0.0, float("nan")]})
+    with pytest.raises(ValueError, match="strictly increasing"):
+        EstimatorConfig(variance_knots=(1.0, 0.0))

@@ -29,7 +29,7 @@ def test_generate_writes_the_first_episodes_to_out(tmp_path, capsys):
     assert main(["generate", "--split", "val", "--limit", "2", "--out", str(tmp_path), "--workers", "2"]) == 0
     ds = read_dataset(tmp_path / "val.first2.npz")
     assert len(ds) == 2 and ds.metadata["split"]["name"] == "val"
-    assert "2 of 180 episodes (partial)" in capsys.readouterr().out
+    assert "2 of 240 episodes (partial)" in capsys.readouterr().out
 
 
 def test_render_writes_snapshots_and_trajectories(tmp_path):
