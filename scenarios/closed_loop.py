@@ -32,7 +32,27 @@ from decide.bank import fused_coverage  # noqa: E402
 from decide.planners import DEFAULT_MAX_PROBES  # noqa: E402
 
 POLICIES = ("single-shot", "fixed-2", "fixed-3", "fixed-5", "threshold", "expected-cost", "oracle")
-THRESHOLD_SWEEP = (0.3, 0.5, 0.6, 0.7, 0.8, 0.85, 0.9, 0.93, 0.95, 0.97, 0.98, 0.99, 0.995)
+# min_success values swept (and tuned over on val); up to 1.0, which re-probes to the maximum
+# (= fixed-5), so the curve spans every budget of the fixed-N policies.
+THRESHOLD_SWEEP = (
+    0.3,
+    0.5,
+    0.6,
+    0.7,
+    0.8,
+    0.85,
+    0.9,
+    0.93,
+    0.95,
+    0.97,
+    0.98,
+    0.99,
+    0.995,
+    0.999,
+    0.9999,
+    0.999999,
+    1.0,
+)
 COVERAGE_GRASPS = (1, 2, 3, 5)
 
 
