@@ -51,6 +51,14 @@ def test_train_then_evaluate_on_a_few_episodes(tmp_path, capsys):
     result = json.loads((tmp_path / "eval" / "metrics_iid.json").read_text())
     assert set(result["metrics"]) >= {"mae", "r", "r_ref", "coverage_90", "mean_z2", "ence", "by_stiffness"}
     assert 0.0 <= result["metrics"]["coverage_90"]["value"] <= 1.0
+    # Recalibrate on the episodes training held out (2 of the 6), then refuse a test split.
+    assert main(["calibrate", "--model", str(model), "--data-dir", str(data)]) == 0
+    assert "fitted on 2 held-out episodes of standard" in capsys.readouterr().out
+    meta = json.loads((model / "config.json").read_text())
+    assert meta["model"]["variance_knots"] and meta["calibration"]["split"] == "held-out"
+    assert meta["data"]["episodes"] == 6 and meta["train"]["epochs_run"] == 2  # the rest of the meta is kept
+    assert main(["calibrate", "--model", str(model), "--split", "iid", "--data-dir", str(data)]) == 2
+    assert "not the test split 'iid'" in capsys.readouterr().err
 
 
 def test_evaluate_refuses_a_missing_checkpoint(tmp_path, capsys):
