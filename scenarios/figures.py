@@ -30,6 +30,11 @@ def _k_colours(k_values: np.ndarray) -> dict[float, tuple]:
     return {float(k): cmap(0.0 if hi == lo else (k - lo) / (hi - lo)) for k in np.unique(k_values)}
 
 
+def _k_colourbar(fig: plt.Figure, ax: np.ndarray, k_values: np.ndarray) -> None:
+    norm = matplotlib.colors.Normalize(float(np.min(k_values)), float(np.max(k_values)))
+    fig.colorbar(matplotlib.cm.ScalarMappable(norm=norm, cmap="viridis"), ax=ax, label="true k (N/m)", shrink=0.8)
+
+
 def _save(fig: plt.Figure, path: Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -126,6 +131,7 @@ def plot_sigma_vs_error(preds: dict[str, Predictions], title: str, path: Path) -
         a.set(title=f"{name}: r = {r:.3f}", xlabel="sigma (N/m)", ylabel="|k - mu| (N/m)")
     for a in ax.flat[n:]:
         a.set_visible(False)
+    _k_colourbar(fig, ax, np.concatenate([p.k for p in preds.values()]))
     fig.suptitle(title)
     return _save(fig, path)
 
