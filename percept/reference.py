@@ -26,12 +26,12 @@ RIDGES = (1e-3, 1e-2, 1e-1, 1.0)
 
 def features(obs: np.ndarray, dt: float = 1e-3) -> np.ndarray:
     """(N, T, 33) observations -> (N, 14 x 22) window means of q and q_dot."""
-    obs = np.asarray(obs, dtype=np.float64)
+    obs = np.asarray(obs)
     a, b = (round(t / dt) for t in CLOSING_S)
     w = round(WINDOW_S / dt)
     if obs.ndim != 3 or obs.shape[1] < b:
         raise ValueError(f"obs must have shape (N, T >= {b}, 33), got {obs.shape}")
-    x = obs[:, a:b, SENSED]
+    x = obs[:, a:b, SENSED].astype(np.float64)  # slice first: the full split is gigabytes in float64
     return x.reshape(len(obs), (b - a) // w, w, x.shape[-1]).mean(2).reshape(len(obs), -1)
 
 
