@@ -1,8 +1,8 @@
 """Estimator speed, measured side by side in one run.
 
-- streaming latency per chunk: one ``StreamingEstimator`` chunk step (batch 1, one
-  thread), median over many chunks, against the 50 ms a chunk spans (the real-time bound)
-  and the 0.3 ms goal; the raw LSTM step alone, for reference;
+- streaming latency: the ``StreamingEstimator`` push that completes a chunk (batch 1, one
+  thread; the 0.3 ms goal), any other push, and a whole chunk's pushes against the 50 ms
+  the chunk spans (the real-time bound); the raw torch LSTM step, for reference;
 - training throughput: sequences (episodes of 44 chunks) per second of a full optimiser
   step at batch 64, on all threads.
 
@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from threadpoolctl import threadpool_limits
 
 from percept.checkpoint import load_checkpoint
 from percept.losses import nll_ce
@@ -34,25 +35,44 @@ def _median_time(fn, repeats: int) -> float:
     return statistics.median(times)
 
 
-def streaming_latency(model: Estimator, chunks: int = 44, episodes: int = 20) -> tuple[float, float]:
-    """Median seconds per emitted belief (push of the chunk's last sample) and per raw LSTM step."""
+def streaming_latency(model: Estimator, chunks: int = 44, episodes: int = 20) -> dict[str, float]:
+    """Median seconds of the push that emits a belief, of the other pushes, of a whole chunk.
+
+    The input product is accumulated as samples arrive, so the chunk-completing push (the
+    latency from a chunk's last sample to its belief) is the figure against the goal; the
+    whole chunk's work (its 50 pushes together) is the load on the 50 ms it spans. The raw
+    torch module step on one chunk is given for reference.
+    """
     torch.set_num_threads(1)
+    threadpool_limits(1)  # NumPy's BLAS too
     est = StreamingEstimator(model)
     k = model.config.chunk
     obs = np.random.default_rng(0).normal(size=(chunks * k, 33)).astype(np.float32)
-    per_chunk = []
+    completing, others, whole = [], [], []
     for _ in range(episodes):
         est.reset()
+        spent = 0.0
         for i, y in enumerate(obs):
             t0 = time.perf_counter()
             est.push(y)
+            dt = time.perf_counter() - t0
+            spent += dt
             if (i + 1) % k == 0:
-                per_chunk.append(time.perf_counter() - t0)
+                completing.append(dt)
+                whole.append(spent)
+                spent = 0.0
+            else:
+                others.append(dt)
+    one_shot = float("nan")
+    if est._numpy is not None:  # the same step with W_ih x done at once, when the chunk completes
+        h = np.zeros(model.config.hidden, np.float32)
+        one_shot = _median_time(lambda: est._numpy(obs[:k].reshape(-1), h, h, 0), 500)
     x = torch.from_numpy(obs[:k].reshape(1, 1, -1))
     state = None
     with torch.no_grad():
         raw = _median_time(lambda: model(x, state, start=0), 500)
-    return statistics.median(per_chunk), raw
+    med = statistics.median
+    return {"completing": med(completing), "other": med(others), "chunk": med(whole), "one_shot": one_shot, "raw": raw}
 
 
 def training_rate(config: EstimatorConfig, batch: int = 64, steps: int = 8) -> float:
@@ -89,13 +109,19 @@ def main() -> None:
     n_params = sum(p.numel() for p in model.parameters())
     rate = training_rate(model.config)
     torch.set_num_threads(threads)
-    per_chunk, raw = streaming_latency(model)
+    lat = streaming_latency(model)
     print(f"{label}: {n_params / 1e6:.2f} M parameters, chunk K={model.config.chunk}, torch {torch.__version__}")
+    print(f"  streaming, chunk-completing push (batch 1)  {lat['completing'] * 1e3:7.3f} ms   (goal <= 0.3 ms)")
+    print(f"  streaming, any other push                   {lat['other'] * 1e6:7.1f} us")
     print(
-        f"  streaming, per chunk (batch 1, 1 thread)   {per_chunk * 1e3:7.3f} ms   (goal <= 0.3 ms;"
-        f" real-time bound {model.config.chunk:g} ms: {model.config.chunk * 1e-3 / per_chunk:,.0f}x faster)"
+        f"  streaming, one whole chunk ({model.config.chunk} pushes)       {lat['chunk'] * 1e3:7.3f} ms"
+        f"   (real-time bound {model.config.chunk:g} ms: {model.config.chunk * 1e-3 / lat['chunk']:,.0f}x faster)"
     )
-    print(f"  raw LSTM + heads step (batch 1, 1 thread)  {raw * 1e3:7.3f} ms")
+    print(
+        f"  NumPy step, W_ih x at once (batch 1)        {lat['one_shot'] * 1e3:7.3f} ms"
+        f"   ({lat['one_shot'] / lat['completing']:.1f}x the chunk-completing push)"
+    )
+    print(f"  raw torch LSTM + heads step (batch 1)       {lat['raw'] * 1e3:7.3f} ms")
     print(
         f"  training, batch 64, {threads} threads          {rate:7.1f} sequences/s"
         f"  ({1050 / rate:.1f} s per epoch of 1,050 episodes)"

@@ -56,6 +56,11 @@ class _NumpyStep:
     normalisation and two matrix-vector products. (Folding 1/std into the weights is not
     safe: channels that never vary in training, the commands, have std floored at 1e-6 and
     the folded float32 products cancel catastrophically.)
+
+    The input product W_ih x, whose 6.7 MB matrix makes a chunk step memory-bound, can also
+    be accumulated sample by sample (:meth:`accumulate`, one 33-column block per sample as it
+    arrives), so the step that completes a chunk is left with W_hh h and the heads alone:
+    the same arithmetic, spread over the 50 ms the chunk spans.
     """
 
     def __init__(self, model: Estimator) -> None:
@@ -74,12 +79,33 @@ class _NumpyStep:
         self.knot_values = f(model.log_var_at_knots) if cfg.variance_knots else None
         self.hidden, self.scale, self.time_rows = cfg.hidden, cfg.mu_scale, cfg.normalisation == "time"
         self.max_chunks = cfg.max_chunks
+        self.chunk, self.obs_dim = cfg.chunk, cfg.obs_dim
+        # W_ih as one contiguous (4H, 33) block per sample slot of a chunk
+        self.w_ih_blocks = np.ascontiguousarray(
+            self.w_ih.reshape(-1, cfg.chunk, cfg.obs_dim).transpose(1, 0, 2), dtype=np.float32
+        )
+        self.inv_std_sample = self.inv_std[: cfg.obs_dim].copy()
 
-    def __call__(self, x: np.ndarray, h: np.ndarray, c: np.ndarray, index: int):
+    def _row(self, index: int) -> int:
         if self.time_rows and index >= self.max_chunks:
             raise ValueError(f"chunk {index} is past the {self.max_chunks} chunks of the training episodes")
-        xn = (x - self.mean[index if self.time_rows else 0]) * self.inv_std
-        g = self.w_ih @ xn + self.w_hh @ h + self.bias
+        return index if self.time_rows else 0
+
+    def accumulate(self, acc: np.ndarray, y: np.ndarray, slot: int, index: int) -> None:
+        """Add sample ``slot`` of chunk ``index`` to the input product ``acc`` (4H,) in place."""
+        d = self.obs_dim
+        mean = self.mean[self._row(index), slot * d : (slot + 1) * d]
+        acc += self.w_ih_blocks[slot] @ ((y - mean) * self.inv_std_sample)
+
+    def finish(self, acc: np.ndarray, h: np.ndarray, c: np.ndarray, index: int):
+        """The chunk step once ``acc`` holds W_ih x of the whole chunk."""
+        return self._cell(acc + self.w_hh @ h + self.bias, c, index)
+
+    def __call__(self, x: np.ndarray, h: np.ndarray, c: np.ndarray, index: int):
+        xn = (x - self.mean[self._row(index)]) * self.inv_std
+        return self._cell(self.w_ih @ xn + self.w_hh @ h + self.bias, c, index)
+
+    def _cell(self, g: np.ndarray, c: np.ndarray, index: int):
         n = self.hidden
         # sigmoid as 0.5 (1 + tanh(x / 2)): no overflow for large |x|
         i, f_, o = (0.5 * (1.0 + np.tanh(0.5 * g[a * n : (a + 1) * n])) for a in (0, 1, 3))
@@ -97,7 +123,8 @@ class StreamingEstimator:
     """Feed ``push(y)`` one observation per step; it returns a belief when a chunk completes.
 
     A 1-layer model on the CPU runs its chunk steps in NumPy (:class:`_NumpyStep`, the same
-    function in float32); anything else runs the torch module with its state carried.
+    function in float32, its input product accumulated as the samples arrive); anything else
+    runs the torch module with its state carried.
     """
 
     def __init__(self, model: Estimator, dt: float = 1e-3) -> None:
@@ -116,6 +143,7 @@ class StreamingEstimator:
         self._state = None
         if self._numpy is not None:
             self._state = (np.zeros(self.model.config.hidden, np.float32),) * 2
+            self._acc = np.zeros(4 * self.model.config.hidden, np.float32)
         self._steps = 0
         self._chunks = 0
 
@@ -124,18 +152,22 @@ class StreamingEstimator:
         y = np.asarray(y, dtype=np.float32)
         if y.shape != (self.model.config.obs_dim,) or not np.isfinite(y).all():
             y = _check_obs(y.reshape(1, -1), self.model.config.obs_dim)[0]  # raises with the reason
-        self._buffer[self._filled] = y
+        if self._numpy is not None:
+            self._numpy.accumulate(self._acc, y, self._filled, self._chunks)
+        else:
+            self._buffer[self._filled] = y
         self._filled += 1
         self._steps += 1
         if self._filled < self.model.config.chunk:
             return None
-        x = self._buffer.reshape(-1)
         self._filled = 0
         if self._numpy is not None:
-            mu, log_var, logits, h, c = self._numpy(x, *self._state, self._chunks)
+            mu, log_var, logits, h, c = self._numpy.finish(self._acc, *self._state, self._chunks)
+            self._acc[:] = 0.0
             self._state = (h, c)
             mu, log_var, logits = np.array([mu], float), np.array([log_var], float), np.asarray(logits, float)[None]
         else:
+            x = self._buffer.reshape(-1)
             with torch.no_grad():
                 out = self.model(torch.from_numpy(x)[None, None].to(self._device), self._state, start=self._chunks)
             self._state = out[3]
