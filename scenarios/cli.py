@@ -62,6 +62,7 @@ def _cmd_generate(args: argparse.Namespace) -> int:
         workers=args.workers,
         object_model=args.object_model,
         probe=args.probe,
+        force=args.force,
     )
     print(read_dataset(path).summary())
     print(f"wrote {path}")
@@ -331,6 +332,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=0,
         help="re-grasp J of the split's objects (fresh pose and noise per object; default 0: the split)",
     )
+    p.add_argument("--force", action="store_true", help="simulate again even if the file already holds this split")
     _common(p, out="")
     p.set_defaults(func=_cmd_generate)
 

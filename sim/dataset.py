@@ -203,8 +203,13 @@ def generate(
     profile: CommandProfile = TABLE1,
     progress: bool = True,
     probe: int = 0,
+    force: bool = False,
 ) -> Path:
     """Simulate a split (or its first ``limit`` episodes) and write it atomically.
+
+    A file at the target path that already holds this data set (the same metadata: split,
+    episodes, seed, object model, profile, probe, MuJoCo version) is kept as it is, unless
+    ``force``, which also discards the saved shards and simulates every episode again.
 
     Work is saved in shards of ``SHARD_EPISODES`` episodes under ``data_dir/.shards``; an
     interrupted run resumes from the shards it finds. Unstable episodes raise
@@ -221,7 +226,13 @@ def generate(
         else data_dir / dataset_filename(split.name, None if n == split.n_episodes else n, probe)
     )
     meta = _metadata(split, n, base_seed, object_model, profile, probe)
+    if not force and _holds(out_path, meta):
+        if progress:
+            print(f"{out_path} already holds this data set; kept (force regenerates it)")
+        return out_path
     shard_dir = _shard_dir(data_dir, meta)
+    if force:
+        shutil.rmtree(shard_dir, ignore_errors=True)  # simulate every episode again
 
     ranges = [(a, min(a + SHARD_EPISODES, n)) for a in range(0, n, SHARD_EPISODES)]
     shards: dict[int, dict[str, np.ndarray]] = {}
@@ -281,6 +292,18 @@ def generate(
     if meta["complete"]:
         shutil.rmtree(shard_dir, ignore_errors=True)
     return out_path
+
+
+def _holds(path: Path, meta: dict) -> bool:
+    """Whether ``path`` is a data set with exactly this metadata (read without the arrays)."""
+    if not path.exists():
+        return False
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            stored = json.loads(str(z["metadata"]))
+    except (OSError, ValueError, KeyError):
+        return False
+    return stored == json.loads(json.dumps(meta, sort_keys=True))
 
 
 def _clean_family(

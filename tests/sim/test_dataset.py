@@ -162,3 +162,23 @@ def test_first_episodes_of_a_stored_complete_split_are_sliced_not_simulated(tmp_
     assert len(part) == 2 and part.metadata["episodes"] == 2 and part.metadata["complete"] is False
     assert np.array_equal(part.obs, full.obs[:2]) and np.array_equal(part.seed, full.seed[:2])
     assert sorted(p.name for p in tmp_path.glob("*.npz")) == ["iid.npz"]
+
+
+def test_a_stored_data_set_is_kept_unless_forced(tmp_path, monkeypatch):
+    path = generate("iid", data_dir=tmp_path, limit=2, progress=False)
+    before = _sha(path)
+    real = dataset.run_episodes
+    spied = []
+
+    def spy(specs, *args, **kwargs):
+        spied.append(len(specs))
+        return real(specs, *args, **kwargs)
+
+    monkeypatch.setattr(dataset, "run_episodes", spy)
+    assert generate("iid", data_dir=tmp_path, limit=2, progress=False) == path
+    assert spied == []  # the same data set is already there: nothing simulated
+    # Another seed is another data set: the file is replaced.
+    generate("iid", data_dir=tmp_path, limit=2, base_seed=1, progress=False)
+    assert spied == [2] and _sha(path) != before
+    generate("iid", data_dir=tmp_path, limit=2, base_seed=1, progress=False, force=True)
+    assert spied == [2, 2]
