@@ -408,9 +408,10 @@ def _findings(result: dict, differs: list) -> list[str]:
                     f" (MAE {_ci(ref, 1)} N/m, shape accuracy {v['reference']['shape_accuracy']['value']:.2f});"
                     " the LSTM, trained with the paper's noise augmentation, does not."
                 )
+    epochs = ", ".join(f"`{n}` {m['epochs']}" for n, m in models.items() if m.get("epochs"))
     lines += [
         "",
-        "Likely reasons for differences: (1) training here is about 500 epochs on two CPU cores (a time budget),"
+        f"Likely reasons for differences: (1) training here runs to a time budget on two CPU cores ({epochs} epochs),"
         " not the paper's 50,000 on a GPU; (2) the scene is a MuJoCo 4 rebuild (the port notes: the thumb's first"
         " joint is held at its lower limit, the solver is CG), so the trajectories are not the authors'; (3) the"
         " training/validation split is by episode here, by chunk in the authors' scripts (which leaks episodes into"
