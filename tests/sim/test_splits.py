@@ -32,6 +32,11 @@ def test_val_objects_are_training_distribution_but_on_no_grid():
     assert min(TRAIN_STIFFNESS) < min(VAL_STIFFNESS) and max(VAL_STIFFNESS) < max(TRAIN_STIFFNESS)
 
 
+def test_val_brackets_the_test_range():
+    # thresholds tuned on val must have seen objects as soft (and as stiff) as the test's
+    assert min(VAL_STIFFNESS) < min(TEST_STIFFNESS) and max(VAL_STIFFNESS) > max(TEST_STIFFNESS)
+
+
 def test_every_grid_point_appears_once_per_pose():
     for split in SPLITS.values():
         labels = episode_labels(split)
