@@ -298,8 +298,8 @@ def _cmd_paper(args: argparse.Namespace) -> int:
         sweep = SweepConfig(
             runs_dir=args.sweep_dir, time_budget_min=args.sweep_budget, data_dir=args.data_dir, workers=args.workers
         )
-        run_sweep(quick(sweep) if args.quick else sweep)
-    kw["sweep"] = args.sweep_dir
+        run_sweep(quick(sweep) if args.quick else sweep)  # finished runs are kept, not trained again
+        kw["sweep"] = args.sweep_dir  # only when asked: a quick report never picks up a full sweep
     cfg = PaperConfig.quick(**kw) if args.quick else PaperConfig(**kw)
     result = run_paper(cfg)
     for name, m in result["models"].items():

@@ -114,6 +114,14 @@ def _git(*args: str) -> str | None:
     return out.stdout.strip()
 
 
+def _shown(path: Path) -> str:
+    """A path as the report shows it: relative to the working folder when inside it."""
+    try:
+        return Path(path).resolve().relative_to(Path.cwd().resolve()).as_posix()
+    except ValueError:
+        return str(path)
+
+
 def provenance(cfg: PaperConfig) -> dict:
     """What produced the report: command, commit, versions (no time stamps: reruns give the same bytes)."""
     commit = _git("rev-parse", "HEAD")
@@ -149,7 +157,7 @@ def evaluate_model(name: str, model_dir: Path, cfg: PaperConfig, fig_dir: Path) 
     ref = ReferenceEstimator.tuned(tr.obs, tr.stiffness, tr.shape.astype(int))
     out: dict = {
         "model": name,
-        "path": str(model_dir),
+        "path": _shown(model_dir),
         "fingerprint": model_fingerprint(model_dir),
         "trained_on": train_split,
         "train_episodes": data_meta.get("episodes"),
@@ -220,7 +228,7 @@ def run_paper(cfg: PaperConfig) -> dict:
     result = {"provenance": provenance(cfg), "models": {}, "missing_models": [], "config": _config_dict(cfg)}
     for name, path in cfg.models:
         if not (Path(path) / "config.json").exists():
-            result["missing_models"].append({"model": name, "path": str(path)})
+            result["missing_models"].append({"model": name, "path": _shown(Path(path))})
             continue
         result["models"][name] = evaluate_model(name, Path(path), cfg, fig_dir)
     if not result["models"]:
