@@ -79,7 +79,7 @@ class _NumpyStep:
         self.knot_values = f(model.log_var_at_knots) if cfg.variance_knots else None
         self.hidden, self.scale, self.time_rows = cfg.hidden, cfg.mu_scale, cfg.normalisation == "time"
         self.max_chunks = cfg.max_chunks
-        self.chunk, self.obs_dim = cfg.chunk, cfg.obs_dim
+        self.obs_dim = cfg.obs_dim
         # W_ih as one contiguous (4H, 33) block per sample slot of a chunk
         self.w_ih_blocks = np.ascontiguousarray(
             self.w_ih.reshape(-1, cfg.chunk, cfg.obs_dim).transpose(1, 0, 2), dtype=np.float32

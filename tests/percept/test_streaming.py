@@ -101,3 +101,19 @@ def test_numpy_and_torch_streaming_paths_agree(normalisation):
         assert a.stiffness_mean == pytest.approx(b.stiffness_mean, rel=1e-5)
         assert a.stiffness_var == pytest.approx(b.stiffness_var, rel=1e-4)
         np.testing.assert_allclose(a.shape_probs, b.shape_probs, rtol=1e-5)
+
+
+def test_accumulated_input_product_equals_the_one_shot_step(model):
+    # the streaming path (W_ih x built sample by sample) and the one-shot step agree
+    from percept.streaming import _NumpyStep
+
+    step = _NumpyStep(model)
+    x = _episode(steps=model.config.chunk)
+    h = np.random.default_rng(1).normal(size=model.config.hidden).astype(np.float32) * 0.1
+    c = np.random.default_rng(2).normal(size=model.config.hidden).astype(np.float32) * 0.1
+    acc = np.zeros(4 * model.config.hidden, np.float32)
+    for slot, y in enumerate(x):
+        step.accumulate(acc, y, slot, 2)
+    streamed, whole = step.finish(acc, h, c, 2), step(x.reshape(-1), h, c, 2)
+    for a, b in zip(streamed, whole, strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5)
