@@ -12,7 +12,9 @@ variance head starts at the training prior's log variance and the mean head at t
 mean, so the first NLL gradients are those of a calibrated guess.
 
 Augmentation (Sec. 2.4): for each mini-batch draw log10 sigma ~ U(-4, -1) and add
-N(0, sigma^2) to the raw q and q_dot channels (never q_cmd), before normalisation.
+N(0, sigma^2) to the raw q and q_dot channels (never q_cmd), before normalisation. The range
+is ``aug_log10_sigma`` (the paper's by default); the test splits' largest noise is
+sigma = 0.028 (variance 8e-4), so an upper end of about -1.5 still covers every test split.
 
 Every epoch the full training state (weights, optimiser, schedule, random generator,
 history) is written atomically; ``resume=True`` continues from it to the same result.
@@ -60,6 +62,7 @@ class TrainConfig:
     val_fraction: float = 0.3  # Sec. 2.4: 70 % / 30 %
     seed: int = 0
     augment: bool = True
+    aug_log10_sigma: tuple[float, float] = AUG_LOG10_SIGMA  # range of log10 sigma (rad, rad/s)
     model: EstimatorConfig = field(default_factory=EstimatorConfig)
 
     def __post_init__(self) -> None:
@@ -71,6 +74,10 @@ class TrainConfig:
             raise ValueError(f"epochs={self.epochs} must be >= 1")
         if not 0.0 < self.val_fraction < 1.0:
             raise ValueError(f"val_fraction={self.val_fraction} must lie in (0, 1)")
+        lo, hi = (float(x) for x in self.aug_log10_sigma)
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+            raise ValueError(f"aug_log10_sigma={self.aug_log10_sigma} must be two finite values, low <= high")
+        object.__setattr__(self, "aug_log10_sigma", (lo, hi))  # JSON gives a list
         if (self.loss == "baseline") == self.model.variance_head:
             raise ValueError("the baseline loss needs model.variance_head=False and the others True")
 
@@ -293,7 +300,7 @@ def train(
             b = perm[i * cfg.batch_size : (i + 1) * cfg.batch_size]
             x = data.chunks[b].to(dev)
             if cfg.augment:
-                log_sigma = torch.empty(1).uniform_(*AUG_LOG10_SIGMA, generator=gen).item()
+                log_sigma = torch.empty(1).uniform_(*cfg.aug_log10_sigma, generator=gen).item()
                 noise = torch.randn(x.shape, generator=gen).to(dev)
                 x = x + (10.0**log_sigma) * noise * mask
             for g in opt.param_groups:

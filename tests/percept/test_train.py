@@ -98,6 +98,8 @@ def test_bad_configs_and_data_are_refused():
         TrainConfig(loss="mse")
     with pytest.raises(ValueError, match="variance_head"):
         TrainConfig(loss="baseline")
+    with pytest.raises(ValueError, match="aug_log10_sigma"):
+        TrainConfig(aug_log10_sigma=(-1.0, -2.0))
     with pytest.raises(ValueError, match=r"\(N, T, 33\)"):
         prepare(np.zeros((2, 10, 30)), [1, 2], [0, 1], k=5)
     with pytest.raises(ValueError, match="non-finite"):
@@ -114,3 +116,13 @@ def test_constant_channels_are_centred_not_scaled(normalisation):
     chunks = torch.where(const.repeat(cfg.chunk), torch.full_like(chunks, 0.3), chunks)
     _, std = train_mod.normalisation_stats(chunks, cfg)
     assert torch.all(std[const] == 1.0) and torch.all((std[~const] > 0.5) & (std[~const] < 2.0))
+
+
+def test_the_augmentation_range_sets_the_training_noise(tmp_path):
+    # Noise far above the signal (sigma = 3 rad) must cost training loss; a range of 1e-4 rad must not.
+    data = _synthetic()
+    losses = {}
+    for name, rng in (("quiet", (-4.0, -4.0)), ("loud", (0.5, 0.5))):
+        train(data, _cfg(epochs=12, aug_log10_sigma=rng), tmp_path / name, progress=False)
+        losses[name] = json.loads((tmp_path / name / "history.json").read_text())[-1]["train_loss"]
+    assert losses["loud"] > losses["quiet"] + 0.5
