@@ -13,6 +13,7 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import argparse  # noqa: E402
+import math  # noqa: E402
 import sys  # noqa: E402
 from collections.abc import Sequence  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -111,7 +112,10 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 def _cmd_train(args: argparse.Namespace) -> int:
     from percept.losses import LOSSES
     from percept.model import EstimatorConfig
-    from percept.train import TrainConfig, train_on_split
+    from percept.train import AUG_LOG10_SIGMA, TrainConfig, train_on_split
+
+    if not (math.isfinite(args.augment_max_sigma) and args.augment_max_sigma > 0):
+        raise ValueError(f"--augment-max-sigma must be a finite value > 0 (rad), got {args.augment_max_sigma}")
 
     if args.loss not in LOSSES:
         raise ValueError(f"unknown loss {args.loss!r}; expected one of {LOSSES}")
@@ -119,7 +123,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
     cfg = TrainConfig(
         loss=args.loss,
         alpha=args.alpha,
+        beta=args.beta,
         lr=args.lr,
+        aug_log10_sigma=(AUG_LOG10_SIGMA[0], math.log10(args.augment_max_sigma)),
         epochs=epochs,
         time_budget_min=args.time_budget,
         seed=args.seed,
@@ -205,7 +211,14 @@ def _cmd_closed_loop(args: argparse.Namespace) -> int:
     from decide import BankSource
     from decide.env import DEFAULT_BANK, DEFAULT_VAL_BANK
     from decide.outcome import WINDOW_SWEEP
-    from scenarios.closed_loop import POLICIES, compare, coverage_table, equal_budget, format_report, write_report
+    from scenarios.closed_loop import (
+        POLICIES,
+        compare,
+        coverage_table,
+        equal_budget,
+        format_report,
+        write_report,
+    )
 
     policies = POLICIES if args.policies == "all" else tuple(p.strip() for p in args.policies.split(","))
     val = BankSource(args.val_bank or DEFAULT_VAL_BANK)
@@ -222,7 +235,7 @@ def _cmd_closed_loop(args: argparse.Namespace) -> int:
         test = BankSource(args.bank or DEFAULT_BANK)
     windows = WINDOW_SWEEP if args.window == "all" else (float(args.window),)
     for w in windows:
-        result = compare(test, val, policies=policies, window=w, n_boot=args.bootstrap)
+        result = compare(test, val, policies=policies, window=w, n_boot=args.bootstrap, tune=args.tune)
         if isinstance(test, BankSource):
             result["coverage_90"] = coverage_table(test.bank)
         result["equal_budget"] = equal_budget(result)
@@ -344,6 +357,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--split", default="standard", choices=[n for n, s in SPLITS.items() if s.role == "train"])
     p.add_argument("--loss", default="nll", help="nll (eq. 10, default), baseline (eq. 13) or beta-nll")
     p.add_argument("--alpha", type=float, default=1e-3, help="weight of the baseline's squared error (eq. 13)")
+    p.add_argument("--beta", type=float, default=0.5, help="beta of the beta-nll loss (default: %(default)s)")
+    p.add_argument(
+        "--augment-max-sigma",
+        type=float,
+        default=0.1,
+        metavar="RAD",
+        help="largest noise sigma of the augmentation, log-uniform from 1e-4 (Sec. 2.4; default: %(default)s)",
+    )
     p.add_argument("--epochs", type=int, default=None, help="epochs (default 1000, or what --time-budget allows)")
     p.add_argument("--time-budget", type=float, default=None, metavar="MIN", help="fit the schedule into MIN minutes")
     p.add_argument("--lr", type=float, default=1e-3, help="peak learning rate (default: %(default)s)")
@@ -399,6 +420,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--policies", default="all", help=f"'all' or a comma list of {', '.join(PLANNER_NAMES)}")
     p.add_argument("--window", default="2.25", help="success window W, or 'all' for 1.5, 2.25, 4")
     p.add_argument("--live", type=int, default=None, metavar="N", help="grasp N objects live instead of a bank")
+    p.add_argument(
+        "--tune",
+        default="failure",
+        help="tune threshold on val for the lowest 'failure' rate (fewest probes among ties, default) or 'cost'",
+    )
     p.add_argument("--bootstrap", type=int, default=1000, help="bootstrap resamples (default: %(default)s)")
     _common(p, out="results/closed_loop")
     p.set_defaults(func=_cmd_closed_loop)

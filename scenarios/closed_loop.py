@@ -54,6 +54,10 @@ THRESHOLD_SWEEP = (
     1.0,
 )
 COVERAGE_GRASPS = (1, 2, 3, 5)
+# How the threshold planner is tuned on val. "failure": the lowest failure rate, ties broken by
+# fewer mean probes (the planner is the reliability-first design-card rule; cost is what
+# expected-cost optimises). "cost": the lowest expected cost under the shared CostConfig.
+TUNING_OBJECTIVES = ("failure", "cost")
 
 
 def _planner(name: str, source: BankSource, grip: GripConfig, costs: CostConfig, min_success: float | None):
@@ -85,9 +89,13 @@ def threshold_curve(source: BankSource, grip: GripConfig, costs: CostConfig) -> 
     return rows
 
 
-def tune_threshold(val: BankSource, grip: GripConfig, costs: CostConfig) -> float:
-    """The min_success with the lowest expected cost on the validation source."""
-    return min(threshold_curve(val, grip, costs), key=lambda r: (r["expected_cost"], r["min_success"]))["min_success"]
+def tune_threshold(val: BankSource, grip: GripConfig, costs: CostConfig, objective: str = "failure") -> float:
+    """The min_success the validation source prefers under ``objective`` (see TUNING_OBJECTIVES)."""
+    if objective not in TUNING_OBJECTIVES:
+        raise ValueError(f"unknown tuning objective {objective!r}; expected one of {TUNING_OBJECTIVES}")
+    curve = threshold_curve(val, grip, costs)
+    fields = ("expected_cost", "min_success") if objective == "cost" else ("failure", "mean_probes", "min_success")
+    return min(curve, key=lambda r: tuple(r[f] for f in fields))["min_success"]
 
 
 def compare(
@@ -98,6 +106,7 @@ def compare(
     window: float = 2.25,
     costs: CostConfig | None = None,
     n_boot: int = 1000,
+    tune: str = "failure",
 ) -> dict:
     """Run every policy on ``test``; thresholds tuned on ``val`` (required for 'threshold')."""
     costs = costs or CostConfig()
@@ -109,7 +118,7 @@ def compare(
     if "threshold" in policies:
         if val is None:
             raise ValueError("the threshold planner is tuned on a validation bank: give one")
-        tuned = tune_threshold(val, grip, costs)
+        tuned = tune_threshold(val, grip, costs, tune)
     out = {
         "window": window,
         "costs": {"c_probe": costs.c_probe, "c_fail": costs.c_fail},
@@ -117,6 +126,7 @@ def compare(
         "objects": test.n_objects,
         "max_probes": test.max_probes,
         "threshold_min_success": tuned,
+        "threshold_tuned_for": tune if tuned is not None else None,
         "policies": {},
     }
     for name in policies:
@@ -169,7 +179,8 @@ def format_report(result: dict) -> str:
         f"{result['objects']} objects, W = {result['window']:g}, rho = {result['rho']:.3f},"
         f" c_probe = {result['costs']['c_probe']:g}, c_fail = {result['costs']['c_fail']:g}"
         + (
-            f", threshold min_success = {result['threshold_min_success']:g} (tuned on val)"
+            f", threshold min_success = {result['threshold_min_success']:g}"
+            f" (tuned on val for {result.get('threshold_tuned_for', 'cost')})"
             if result["threshold_min_success"] is not None
             else ""
         )

@@ -1,0 +1,46 @@
+import pytest
+
+from decide import BankSource, CostConfig, GripConfig
+from scenarios.cli import main
+from scenarios.closed_loop import TUNING_OBJECTIVES, compare, threshold_curve, tune_threshold
+from tests.decide.banks import synthetic_bank
+
+
+@pytest.fixture(scope="module")
+def val():
+    return BankSource(synthetic_bank(n=80, probes=4, rho=0.0, rel_sd=0.3, seed=1))
+
+
+@pytest.mark.parametrize("objective", TUNING_OBJECTIVES)
+def test_tuning_picks_the_best_setting_of_its_objective(val, objective):
+    grip, costs = GripConfig(), CostConfig()
+    curve = threshold_curve(val, grip, costs)
+    row = next(r for r in curve if r["min_success"] == tune_threshold(val, grip, costs, objective))
+    if objective == "cost":
+        assert row["expected_cost"] == min(r["expected_cost"] for r in curve)
+    else:
+        best = min(r["failure"] for r in curve)
+        assert row["failure"] == best
+        assert row["mean_probes"] == min(r["mean_probes"] for r in curve if r["failure"] == best)
+
+
+def test_failure_tuning_reprobes_where_probes_help(val):
+    # Independent, wide grasps: more probes lower the failure rate, so the failure-first
+    # setting asks for more probes than the cost-first one.
+    grip, costs = GripConfig(), CostConfig()
+    curve = {r["min_success"]: r for r in threshold_curve(val, grip, costs)}
+    by_failure = curve[tune_threshold(val, grip, costs, "failure")]
+    by_cost = curve[tune_threshold(val, grip, costs, "cost")]
+    assert by_failure["failure"] < curve[0.3]["failure"]
+    assert by_failure["mean_probes"] >= by_cost["mean_probes"]
+
+
+def test_an_unknown_tuning_objective_is_refused(val):
+    with pytest.raises(ValueError, match="unknown tuning objective 'probes'"):
+        compare(val, val, policies=("threshold",), n_boot=0, tune="probes")
+
+
+def test_the_cli_reports_what_threshold_was_tuned_for(tmp_path, capsys):
+    argv = ["closed-loop", "--policies", "single-shot,threshold", "--bootstrap", "0", "--tune", "cost"]
+    assert main([*argv, "--out", str(tmp_path)]) == 0
+    assert "(tuned on val for cost)" in capsys.readouterr().out
