@@ -227,9 +227,12 @@ def _cmd_closed_loop(args: argparse.Namespace) -> int:
 
         test = LiveSource(args.split or "iid", args.model, rho=val.bank.rho, n_objects=args.live)
     elif args.split is not None:
+        from scenarios.closed_loop import BANK_PROBES
         from scenarios.probes import build_bank
 
-        bank = build_bank(args.split, args.model, 5, data_dir=args.data_dir, workers=args.workers, rho=val.bank.rho)
+        bank = build_bank(
+            args.split, args.model, BANK_PROBES, data_dir=args.data_dir, workers=args.workers, rho=val.bank.rho
+        )
         test = BankSource(bank)
     else:
         test = BankSource(args.bank or DEFAULT_BANK)

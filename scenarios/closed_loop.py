@@ -22,6 +22,7 @@ from decide import (  # noqa: E402
     PLANNERS,
     BankSource,
     CostConfig,
+    FixedProbesPlanner,
     GripConfig,
     ProbeBank,
     make_planner,
@@ -54,6 +55,9 @@ THRESHOLD_SWEEP = (
     1.0,
 )
 COVERAGE_GRASPS = (1, 2, 3, 5)
+# Grasps per object in the shipped banks (and those the CLI builds): headroom above fixed-5, so
+# that threshold held to fixed-5's mean budget can still give some objects more probes.
+BANK_PROBES = 10
 # How the threshold planner is tuned on val. "failure": the lowest failure rate, ties broken by
 # fewer mean probes (the planner is the reliability-first design-card rule; cost is what
 # expected-cost optimises). "cost": the lowest expected cost under the shared CostConfig.
@@ -132,6 +136,9 @@ def compare(
     for name in policies:
         planner = _planner(name, test, grip, costs, tuned)
         out["policies"][name] = summarise(run_policy(planner, test, grip=grip, costs=costs), n_boot=n_boot)
+    if test.max_probes is not None:  # the all-probes bound: fuse every grasp the source holds, then grip
+        bound = FixedProbesPlanner(test.max_probes, grip=grip)
+        out["all_probes"] = summarise(run_policy(bound, test, grip=grip, costs=costs), n_boot=n_boot)
     out["threshold_curve"] = threshold_curve(test, grip, costs)
     if val is not None:
         out["threshold_curve_val"] = threshold_curve(val, grip, costs)
@@ -196,6 +203,12 @@ def format_report(result: dict) -> str:
             f"  {name:<14s} {s['success']['value']:7.3f}          {s['crush']['value']:7.3f}"
             f" {s['drop']['value']:7.3f} {f['value']:6.3f} [{f['lo']:.3f},{f['hi']:.3f}]"
             f" {s['mean_probes']['value']:6.2f} {c['value']:6.3f} [{c['lo']:.3f},{c['hi']:.3f}]"
+        )
+    if "all_probes" in result:
+        f = result["all_probes"]["failure"]
+        lines.append(
+            f"  all-probes bound (fuse all {result['max_probes']}, then grip): failure"
+            f" {f['value']:.3f} [{f['lo']:.3f},{f['hi']:.3f}]"
         )
     return "\n".join(lines)
 

@@ -44,3 +44,8 @@ def test_the_cli_reports_what_threshold_was_tuned_for(tmp_path, capsys):
     argv = ["closed-loop", "--policies", "single-shot,threshold", "--bootstrap", "0", "--tune", "cost"]
     assert main([*argv, "--out", str(tmp_path)]) == 0
     assert "(tuned on val for cost)" in capsys.readouterr().out
+
+
+def test_the_all_probes_bound_fuses_every_grasp_of_the_source(val):
+    result = compare(val, val, policies=("single-shot",), n_boot=0)
+    assert result["all_probes"]["mean_probes"]["value"] == val.max_probes == 4
