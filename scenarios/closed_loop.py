@@ -64,8 +64,17 @@ BANK_PROBES = 10
 TUNING_OBJECTIVES = ("failure", "cost")
 
 
+def _limit(source: BankSource) -> int:
+    """Probes an object may get: all a bank holds; a live source has no limit of its own."""
+    return source.max_probes or DEFAULT_MAX_PROBES
+
+
+def _run(planner, source: BankSource, grip: GripConfig, costs: CostConfig) -> list:
+    return run_policy(planner, source, grip=grip, costs=costs, max_probes=_limit(source))
+
+
 def _planner(name: str, source: BankSource, grip: GripConfig, costs: CostConfig, min_success: float | None):
-    max_probes = source.max_probes or DEFAULT_MAX_PROBES  # a live source has no limit of its own
+    max_probes = _limit(source)
     if name == "threshold":
         return make_planner(name, min_success=min_success, max_probes=max_probes, grip=grip)
     if name == "expected-cost":
@@ -79,9 +88,7 @@ def threshold_curve(source: BankSource, grip: GripConfig, costs: CostConfig) -> 
     """Failure rate, mean probes and expected cost of the threshold planner per min_success."""
     rows = []
     for t in THRESHOLD_SWEEP:
-        s = summarise(
-            run_policy(_planner("threshold", source, grip, costs, t), source, grip=grip, costs=costs), n_boot=0
-        )
+        s = summarise(_run(_planner("threshold", source, grip, costs, t), source, grip, costs), n_boot=0)
         rows.append(
             {
                 "min_success": t,
@@ -135,10 +142,10 @@ def compare(
     }
     for name in policies:
         planner = _planner(name, test, grip, costs, tuned)
-        out["policies"][name] = summarise(run_policy(planner, test, grip=grip, costs=costs), n_boot=n_boot)
+        out["policies"][name] = summarise(_run(planner, test, grip, costs), n_boot=n_boot)
     if test.max_probes is not None:  # the all-probes bound: fuse every grasp the source holds, then grip
         bound = FixedProbesPlanner(test.max_probes, grip=grip)
-        out["all_probes"] = summarise(run_policy(bound, test, grip=grip, costs=costs), n_boot=n_boot)
+        out["all_probes"] = summarise(_run(bound, test, grip, costs), n_boot=n_boot)
     out["threshold_curve"] = threshold_curve(test, grip, costs)
     if val is not None:
         out["threshold_curve_val"] = threshold_curve(val, grip, costs)

@@ -46,6 +46,9 @@ def test_the_cli_reports_what_threshold_was_tuned_for(tmp_path, capsys):
     assert "(tuned on val for cost)" in capsys.readouterr().out
 
 
-def test_the_all_probes_bound_fuses_every_grasp_of_the_source(val):
-    result = compare(val, val, policies=("single-shot",), n_boot=0)
-    assert result["all_probes"]["mean_probes"]["value"] == val.max_probes == 4
+def test_every_grasp_a_bank_holds_is_available_to_the_planners():
+    # More grasps than the planners' default maximum (5): the bound and the swept threshold use all.
+    bank = BankSource(synthetic_bank(n=20, probes=7, rho=0.0, seed=2))
+    result = compare(bank, bank, policies=("single-shot",), n_boot=0)
+    assert result["all_probes"]["mean_probes"]["value"] == 7
+    assert max(r["mean_probes"] for r in result["threshold_curve"]) == 7
