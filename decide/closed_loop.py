@@ -119,3 +119,21 @@ def summarise(results: Sequence[ObjectResult], n_boot: int = BOOTSTRAP, seed: in
     }
     out["objects"] = len(results)
     return out
+
+
+def paired_cost_difference(
+    a: Sequence[ObjectResult], b: Sequence[ObjectResult], n_boot: int = BOOTSTRAP, seed: int = 0
+) -> dict[str, float]:
+    """Mean per-object cost of ``a`` minus that of ``b`` on the same objects, with a paired bootstrap.
+
+    Resampling objects (not the two policies separately) keeps what the objects share, so the
+    interval is much narrower than the difference of two independent intervals.
+    Returns ``{"value", "lo", "hi"}`` (95 % percentile interval).
+    """
+    if not a or [r.obj for r in a] != [r.obj for r in b]:
+        raise ValueError(f"need results on the same objects in the same order, got {len(a)} and {len(b)}")
+    d = np.array([x.cost - y.cost for x, y in zip(a, b, strict=True)])
+    if n_boot == 0:
+        return {"value": float(d.mean()), "lo": float(d.mean()), "hi": float(d.mean())}
+    means = d[np.random.default_rng(seed).integers(0, len(d), (n_boot, len(d)))].mean(1)
+    return {"value": float(d.mean()), "lo": float(np.percentile(means, 2.5)), "hi": float(np.percentile(means, 97.5))}

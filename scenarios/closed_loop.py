@@ -26,6 +26,7 @@ from decide import (  # noqa: E402
     GripConfig,
     ProbeBank,
     make_planner,
+    paired_cost_difference,
     run_policy,
     summarise,
 )
@@ -140,13 +141,22 @@ def compare(
         "threshold_tuned_for": tune if tuned is not None else None,
         "policies": {},
     }
+    runs = {}
     for name in policies:
-        planner = _planner(name, test, grip, costs, tuned)
-        out["policies"][name] = summarise(_run(planner, test, grip, costs), n_boot=n_boot)
+        runs[name] = _run(_planner(name, test, grip, costs, tuned), test, grip, costs)
+        out["policies"][name] = summarise(runs[name], n_boot=n_boot)
     if test.max_probes is not None:  # the all-probes bound: fuse every grasp the source holds, then grip
         bound = FixedProbesPlanner(test.max_probes, grip=grip)
         out["all_probes"] = summarise(_run(bound, test, grip, costs), n_boot=n_boot)
     out["threshold_curve"] = threshold_curve(test, grip, costs)
+    if "expected-cost" in runs:
+        # The threshold setting cheapest on the test objects themselves: the hardest bar.
+        best = min(out["threshold_curve"], key=lambda r: (r["expected_cost"], r["min_success"]))["min_success"]
+        thr = _run(_planner("threshold", test, grip, costs, best), test, grip, costs)
+        out["expected_cost_vs_best_threshold"] = {
+            "min_success": best,
+            "difference": paired_cost_difference(runs["expected-cost"], thr, n_boot=n_boot),
+        }
     if val is not None:
         out["threshold_curve_val"] = threshold_curve(val, grip, costs)
     return out
@@ -216,6 +226,13 @@ def format_report(result: dict) -> str:
         lines.append(
             f"  all-probes bound (fuse all {result['max_probes']}, then grip): failure"
             f" {f['value']:.3f} [{f['lo']:.3f},{f['hi']:.3f}]"
+        )
+    if "expected_cost_vs_best_threshold" in result:
+        e = result["expected_cost_vs_best_threshold"]
+        d = e["difference"]
+        lines.append(
+            f"  expected-cost minus the cheapest threshold on these objects (min_success {e['min_success']:g}):"
+            f" {d['value']:+.3f} [{d['lo']:+.3f},{d['hi']:+.3f}] per object (paired)"
         )
     return "\n".join(lines)
 

@@ -1,6 +1,16 @@
 import pytest
 
-from decide import BankSource, Grip, Outcome, Reprobe, make_planner, run_object, run_policy, summarise
+from decide import (
+    BankSource,
+    Grip,
+    Outcome,
+    Reprobe,
+    make_planner,
+    paired_cost_difference,
+    run_object,
+    run_policy,
+    summarise,
+)
 from tests.decide.banks import synthetic_bank
 
 
@@ -56,3 +66,22 @@ def test_threshold_planner_spends_probes_where_they_are_needed(source):
     probes = [r.probes for r in res]
     assert 1 < sum(probes) / len(probes) < 5 and min(probes) == 1
     assert isinstance(make_planner("threshold").decide(source.probe(0, 0), 5), Grip)
+
+
+def test_paired_cost_difference_of_a_policy_with_itself_is_zero_and_mismatches_are_refused(source):
+    single = run_policy(make_planner("single-shot"), source)
+    d = paired_cost_difference(single, single, n_boot=100)
+    assert d == {"value": 0.0, "lo": 0.0, "hi": 0.0}
+    with pytest.raises(ValueError, match="same objects"):
+        paired_cost_difference(single, single[1:])
+
+
+def test_paired_cost_difference_is_narrower_than_the_unpaired_intervals(source):
+    # fixed-2 grips from the same first grasp plus one more: the costs are strongly paired.
+    single = run_policy(make_planner("single-shot"), source)
+    two = run_policy(make_planner("fixed-2"), source)
+    d = paired_cost_difference(two, single, n_boot=400)
+    a, b = summarise(two, n_boot=400)["expected_cost"], summarise(single, n_boot=400)["expected_cost"]
+    assert d["value"] == pytest.approx(a["value"] - b["value"])
+    assert d["lo"] <= d["value"] <= d["hi"]
+    assert d["hi"] - d["lo"] < (a["hi"] - a["lo"]) + (b["hi"] - b["lo"])

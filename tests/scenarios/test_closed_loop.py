@@ -52,3 +52,12 @@ def test_every_grasp_a_bank_holds_is_available_to_the_planners():
     result = compare(bank, bank, policies=("single-shot",), n_boot=0)
     assert result["all_probes"]["mean_probes"]["value"] == 7
     assert max(r["mean_probes"] for r in result["threshold_curve"]) == 7
+
+
+def test_expected_cost_is_compared_paired_with_the_cheapest_threshold(val):
+    result = compare(val, val, policies=("expected-cost",), n_boot=50)
+    e = result["expected_cost_vs_best_threshold"]
+    cheapest = min(result["threshold_curve"], key=lambda r: (r["expected_cost"], r["min_success"]))
+    assert e["min_success"] == cheapest["min_success"]
+    ec = result["policies"]["expected-cost"]["expected_cost"]["value"]
+    assert e["difference"]["value"] == pytest.approx(ec - cheapest["expected_cost"])
