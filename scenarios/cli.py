@@ -222,18 +222,21 @@ def _cmd_closed_loop(args: argparse.Namespace) -> int:
 
     policies = POLICIES if args.policies == "all" else tuple(p.strip() for p in args.policies.split(","))
     val = BankSource(args.val_bank or DEFAULT_VAL_BANK)
-    if args.live is not None:
-        from scenarios.probes import LiveSource
-
-        test = LiveSource(args.split or "iid", args.model, rho=val.bank.rho, n_objects=args.live)
-    elif args.split is not None:
+    if args.live is not None or args.split is not None:
         from scenarios.closed_loop import BANK_PROBES
-        from scenarios.probes import build_bank
+        from scenarios.probes import LiveSource, build_bank, model_fingerprint
 
-        bank = build_bank(
-            args.split, args.model, BANK_PROBES, data_dir=args.data_dir, workers=args.workers, rho=val.bank.rho
-        )
-        test = BankSource(bank)
+        if args.val_bank is None and val.bank.metadata.get("model_fingerprint") != model_fingerprint(args.model):
+            # Tune and take rho on the beliefs of the estimator the test objects get.
+            print(f"building a val bank of {BANK_PROBES} grasps per object with {args.model}")
+            val = BankSource(build_bank("val", args.model, BANK_PROBES, data_dir=args.data_dir, workers=args.workers))
+        if args.live is not None:
+            test = LiveSource(args.split or "iid", args.model, rho=val.bank.rho, n_objects=args.live)
+        else:
+            bank = build_bank(
+                args.split, args.model, BANK_PROBES, data_dir=args.data_dir, workers=args.workers, rho=val.bank.rho
+            )
+            test = BankSource(bank)
     else:
         test = BankSource(args.bank or DEFAULT_BANK)
     windows = WINDOW_SWEEP if args.window == "all" else (float(args.window),)

@@ -61,3 +61,21 @@ def test_expected_cost_is_compared_paired_with_the_cheapest_threshold(val):
     assert e["min_success"] == cheapest["min_success"]
     ec = result["policies"]["expected-cost"]["expected_cost"]["value"]
     assert e["difference"]["value"] == pytest.approx(ec - cheapest["expected_cost"])
+
+
+def test_a_model_other_than_the_shipped_one_is_tuned_on_its_own_val_bank(tmp_path, capsys, monkeypatch):
+    import scenarios.probes as probes
+
+    built = []
+
+    def fake_build(split, model, n, **kw):
+        built.append((split, n, kw.get("rho")))
+        return synthetic_bank(n=12, probes=n, rho=0.25 if split == "val" else 0.1, seed=len(built))
+
+    monkeypatch.setattr(probes, "build_bank", fake_build)
+    monkeypatch.setattr(probes, "model_fingerprint", lambda model: "another model")
+    argv = ["closed-loop", "--split", "iid", "--policies", "single-shot,threshold", "--bootstrap", "0"]
+    assert main([*argv, "--out", str(tmp_path)]) == 0
+    # val first (its rho then goes to the test bank), both with the comparison's grasps per object
+    assert [(s, n) for s, n, _ in built] == [("val", 10), ("iid", 10)] and built[1][2] == 0.25
+    assert "building a val bank" in capsys.readouterr().out
