@@ -50,6 +50,7 @@ def reference_metrics(
         return {
             "mae": float(np.abs(err).mean()),
             "rmse": float(np.sqrt((err**2).mean())),
+            "rel_mae": float((np.abs(err) / q.k).mean()),
             "shape_accuracy": float((q.probs[:, -1].argmax(-1) == q.shape).mean()),
         }
 
@@ -102,6 +103,7 @@ def evaluate_on_split(
 TABLE_ROWS = (
     ("mae", "stiffness MAE (N/m)", 1),
     ("rmse", "stiffness RMSE (N/m)", 1),
+    ("rel_mae", "relative error |k - mu| / k", 3),
     ("shape_accuracy", "shape accuracy", 3),
     ("shape_nll", "shape NLL", 3),
     ("r", "r(sigma, |err|) after 0.75 s", 3),
@@ -129,7 +131,7 @@ def format_table(result: dict) -> str:
     if "reference" in result:
         r = result["reference"]
         lines.append(f"  reference (kernel ridge + 1-NN, trained on {r['trained_on']}):")
-        for key in ("mae", "rmse", "shape_accuracy"):
+        for key in ("mae", "rmse", "rel_mae", "shape_accuracy"):
             v = r[key]
             lines.append(f"    {key:<32s} {v['value']:8.3f}  [{v['lo']:.3f}, {v['hi']:.3f}]")
     return "\n".join(lines)

@@ -9,6 +9,8 @@ Keys of :func:`evaluate` (fractions in [0, 1], stiffness in N/m; each an
 
 =====================  =====================================================================
 ``mae``, ``rmse``      final-chunk stiffness error
+``rel_mae``            final-chunk mean |k - mu| / k: the error a grip window (a force ratio)
+                       sees, which weights the soft objects that ``mae`` hardly registers
 ``shape_accuracy``     final-chunk argmax accuracy
 ``shape_nll``          final-chunk -log p(true shape)
 ``r``, ``spearman``    Table 3: correlation of sigma with |k - mu| over all chunks after
@@ -65,6 +67,8 @@ class Predictions:
                 raise ValueError(f"{name} holds non-finite values")
         if np.any(np.asarray(self.var) <= 0):
             raise ValueError("var must be > 0 everywhere")
+        if np.any(np.asarray(self.k) <= 0):
+            raise ValueError("k (true stiffness) must be > 0 N/m everywhere")
 
     def take(self, idx: np.ndarray) -> Predictions:
         """The predictions of episodes ``idx`` (with repeats, for the bootstrap)."""
@@ -108,6 +112,7 @@ def point_metrics(p: Predictions, late_s: float = LATE_S, rng: np.random.Generat
     out = {
         "mae": float(np.abs(err).mean()),
         "rmse": float(np.sqrt((err**2).mean())),
+        "rel_mae": float((np.abs(err) / k).mean()),
         "shape_accuracy": float((probs.argmax(-1) == p.shape).mean()),
         "shape_nll": float(-np.log(np.clip(probs[np.arange(len(k)), p.shape], 1e-12, 1)).mean()),
         "r": r,

@@ -41,6 +41,19 @@ def test_mae_and_rmse_use_the_final_chunk():
     mu[:, -1] = p.k + np.array([1.0, -2.0, 3.0, -4.0])
     m = point_metrics(Predictions(mu, p.var, p.probs, p.k, p.shape, p.times))
     assert m["mae"] == pytest.approx(2.5) and m["rmse"] == pytest.approx(np.sqrt(7.5))
+    assert m["rel_mae"] == pytest.approx(np.mean(np.array([1.0, 2.0, 3.0, 4.0]) / p.k))
+
+
+def test_the_relative_error_weights_the_soft_objects():
+    # The same 1 N/m error on a 2 N/m and on a 200 N/m object: equal MAE, 100x the relative error.
+    p = _calibrated(n=2, lam=2)
+    k = np.array([2.0, 200.0])
+    for i, rel in ((0, 0.5), (1, 0.005)):
+        mu = np.stack([k, k]).T.copy()
+        mu[:, -1] = k
+        mu[i, -1] += 1.0
+        m = point_metrics(Predictions(mu, p.var, p.probs, k, p.shape, p.times))
+        assert m["mae"] == pytest.approx(0.5) and m["rel_mae"] == pytest.approx(rel / 2)
 
 
 def test_evaluate_gives_intervals_that_contain_the_value():
@@ -76,3 +89,5 @@ def test_bad_predictions_are_refused():
         Predictions(p.mu, p.var, p.probs, p.k[:3], p.shape, p.times)
     with pytest.raises(ValueError, match="non-finite"):
         Predictions(p.mu * np.nan, p.var, p.probs, p.k, p.shape, p.times)
+    with pytest.raises(ValueError, match="must be > 0 N/m"):
+        Predictions(p.mu, p.var, p.probs, -p.k, p.shape, p.times)
