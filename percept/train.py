@@ -74,6 +74,8 @@ class TrainConfig:
             raise ValueError(f"epochs={self.epochs} must be >= 1")
         if not 0.0 < self.val_fraction < 1.0:
             raise ValueError(f"val_fraction={self.val_fraction} must lie in (0, 1)")
+        if not 0.0 <= self.beta <= 1.0:
+            raise ValueError(f"beta={self.beta} must lie in [0, 1]")
         lo, hi = (float(x) for x in self.aug_log10_sigma)
         if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
             raise ValueError(f"aug_log10_sigma={self.aug_log10_sigma} must be two finite values, low <= high")

@@ -101,13 +101,22 @@ def threshold_curve(source: BankSource, grip: GripConfig, costs: CostConfig) -> 
     return rows
 
 
-def tune_threshold(val: BankSource, grip: GripConfig, costs: CostConfig, objective: str = "failure") -> float:
-    """The min_success the validation source prefers under ``objective`` (see TUNING_OBJECTIVES)."""
+def _check_objective(objective: str) -> None:
     if objective not in TUNING_OBJECTIVES:
         raise ValueError(f"unknown tuning objective {objective!r}; expected one of {TUNING_OBJECTIVES}")
-    curve = threshold_curve(val, grip, costs)
+
+
+def best_setting(curve: list[dict], objective: str) -> float:
+    """The min_success of a threshold curve that ``objective`` prefers (see TUNING_OBJECTIVES)."""
+    _check_objective(objective)
     fields = ("expected_cost", "min_success") if objective == "cost" else ("failure", "mean_probes", "min_success")
     return min(curve, key=lambda r: tuple(r[f] for f in fields))["min_success"]
+
+
+def tune_threshold(val: BankSource, grip: GripConfig, costs: CostConfig, objective: str = "failure") -> float:
+    """The min_success the validation source prefers under ``objective``."""
+    _check_objective(objective)
+    return best_setting(threshold_curve(val, grip, costs), objective)
 
 
 def compare(
@@ -126,11 +135,11 @@ def compare(
     unknown = [p for p in policies if p not in PLANNERS]
     if unknown:
         raise ValueError(f"unknown policies {unknown}; expected any of {list(PLANNERS)}")
-    tuned = None
-    if "threshold" in policies:
-        if val is None:
-            raise ValueError("the threshold planner is tuned on a validation bank: give one")
-        tuned = tune_threshold(val, grip, costs, tune)
+    _check_objective(tune)
+    if "threshold" in policies and val is None:
+        raise ValueError("the threshold planner is tuned on a validation bank: give one")
+    val_curve = threshold_curve(val, grip, costs) if val is not None else None
+    tuned = best_setting(val_curve, tune) if "threshold" in policies else None
     out = {
         "window": window,
         "costs": {"c_probe": costs.c_probe, "c_fail": costs.c_fail},
@@ -151,14 +160,14 @@ def compare(
     out["threshold_curve"] = threshold_curve(test, grip, costs)
     if "expected-cost" in runs:
         # The threshold setting cheapest on the test objects themselves: the hardest bar.
-        best = min(out["threshold_curve"], key=lambda r: (r["expected_cost"], r["min_success"]))["min_success"]
+        best = best_setting(out["threshold_curve"], "cost")
         thr = _run(_planner("threshold", test, grip, costs, best), test, grip, costs)
         out["expected_cost_vs_best_threshold"] = {
             "min_success": best,
             "difference": paired_cost_difference(runs["expected-cost"], thr, n_boot=n_boot),
         }
-    if val is not None:
-        out["threshold_curve_val"] = threshold_curve(val, grip, costs)
+    if val_curve is not None:
+        out["threshold_curve_val"] = val_curve
     return out
 
 

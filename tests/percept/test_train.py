@@ -98,6 +98,8 @@ def test_bad_configs_and_data_are_refused():
         TrainConfig(loss="mse")
     with pytest.raises(ValueError, match="variance_head"):
         TrainConfig(loss="baseline")
+    with pytest.raises(ValueError, match=r"beta=1.5 must lie in \[0, 1\]"):
+        TrainConfig(loss="beta-nll", beta=1.5)
     with pytest.raises(ValueError, match="aug_log10_sigma"):
         TrainConfig(aug_log10_sigma=(-1.0, -2.0))
     with pytest.raises(ValueError, match=r"\(N, T, 33\)"):

@@ -35,9 +35,10 @@ def test_failure_tuning_reprobes_where_probes_help(val):
     assert by_failure["mean_probes"] >= by_cost["mean_probes"]
 
 
-def test_an_unknown_tuning_objective_is_refused(val):
+@pytest.mark.parametrize("policies", [("threshold",), ("single-shot",)])
+def test_an_unknown_tuning_objective_is_refused(val, policies):
     with pytest.raises(ValueError, match="unknown tuning objective 'probes'"):
-        compare(val, val, policies=("threshold",), n_boot=0, tune="probes")
+        compare(val, val, policies=policies, n_boot=0, tune="probes")
 
 
 def test_the_cli_reports_what_threshold_was_tuned_for(tmp_path, capsys):
