@@ -11,6 +11,11 @@ give the same bytes on every machine). Gradients are clipped to norm ``clip_norm
 variance head starts at the training prior's log variance and the mean head at the prior
 mean, so the first NLL gradients are those of a calibrated guess.
 
+With ``ema_decay`` an exponential moving average of the weights (Polyak averaging, torch's
+``AveragedModel``) is updated after every optimiser step; validation, the choice of the best
+epoch and the checkpoint then use the averaged weights, which smooths out the step-to-step
+noise that dropout, augmentation and the peak learning rate put into a single iterate.
+
 Augmentation (Sec. 2.4): for each mini-batch draw log10 sigma ~ U(-4, -1) and add
 N(0, sigma^2) to the raw q and q_dot channels (never q_cmd), before normalisation. The range
 is ``aug_log10_sigma`` (the paper's by default); the test splits' largest noise is
@@ -31,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from tqdm.auto import tqdm
 
 from percept.checkpoint import _atomic_write_bytes, save_checkpoint
@@ -62,6 +68,7 @@ class TrainConfig:
     val_fraction: float = 0.3  # Sec. 2.4: 70 % / 30 %
     seed: int = 0
     augment: bool = True
+    ema_decay: float | None = None  # weight averaging per step; None trains and keeps the raw iterate
     aug_log10_sigma: tuple[float, float] = AUG_LOG10_SIGMA  # range of log10 sigma (rad, rad/s)
     model: EstimatorConfig = field(default_factory=EstimatorConfig)
 
@@ -76,6 +83,8 @@ class TrainConfig:
             raise ValueError(f"val_fraction={self.val_fraction} must lie in (0, 1)")
         if not 0.0 <= self.beta <= 1.0:
             raise ValueError(f"beta={self.beta} must lie in [0, 1]")
+        if self.ema_decay is not None and not 0.0 < self.ema_decay < 1.0:
+            raise ValueError(f"ema_decay={self.ema_decay} must lie in (0, 1) or be None")
         lo, hi = (float(x) for x in self.aug_log10_sigma)
         if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
             raise ValueError(f"aug_log10_sigma={self.aug_log10_sigma} must be two finite values, low <= high")
@@ -253,6 +262,12 @@ def train(
             model.log_var_head.bias.fill_(math.log(max(prior["k_var"], 1e-6)))
     model.to(dev)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    ema = (
+        AveragedModel(model, multi_avg_fn=get_ema_multi_avg_fn(cfg.ema_decay), use_buffers=True)
+        if cfg.ema_decay is not None
+        else None
+    )
+    kept = model if ema is None else ema.module  # the weights validated and checkpointed
     gen = torch.Generator().manual_seed(cfg.seed)
     mask = _noise_mask(cfg.model).to(dev)
     steps_per_epoch = math.ceil(len(train_idx) / cfg.batch_size)
@@ -270,6 +285,8 @@ def train(
         torch.set_rng_state(saved["torch_rng"])  # dropout draws from the global generator
         if dev.type == "cuda" and "cuda_rng" in saved:
             torch.cuda.set_rng_state(saved["cuda_rng"], dev)
+        if ema is not None:
+            ema.load_state_dict(saved["ema"])
         best_state = saved["best_model"]
         st = json.loads(saved["progress"])
 
@@ -280,10 +297,12 @@ def train(
             "model": model.state_dict(),
             "optimizer": opt.state_dict(),
             "generator": gen.get_state(),
-            "best_model": best_state if best_state is not None else model.state_dict(),
+            "best_model": best_state if best_state is not None else kept.state_dict(),
             "progress": json.dumps(st),
             "torch_rng": torch.get_rng_state(),
         }
+        if ema is not None:
+            blob["ema"] = ema.state_dict()
         if dev.type == "cuda":
             blob["cuda_rng"] = torch.cuda.get_rng_state(dev)
         _atomic_write_bytes(state_path, lambda p: torch.save(blob, p))
@@ -314,13 +333,15 @@ def train(
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.clip_norm)
             opt.step()
+            if ema is not None:
+                ema.update_parameters(model)
             running += loss.item()
-        val = evaluate_loss(model, cfg, data, val_idx, dev)
+        val = evaluate_loss(kept, cfg, data, val_idx, dev)
         st["elapsed_s"] += time.perf_counter() - t0
         st["history"].append({"epoch": st["epoch"], "train_loss": running / steps_per_epoch, "val_loss": val})
         if val < st["best_val"]:
             st["best_val"], st["best_epoch"] = val, st["epoch"]
-            best_state = {k: v.detach().clone().cpu() for k, v in model.state_dict().items()}
+            best_state = {k: v.detach().clone().cpu() for k, v in kept.state_dict().items()}
         st["epoch"] += 1
         save_state()
         bar.set_postfix(train=f"{running / steps_per_epoch:.3f}", val=f"{val:.3f}", best=f"{st['best_val']:.3f}")

@@ -126,6 +126,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         beta=args.beta,
         lr=args.lr,
         aug_log10_sigma=(AUG_LOG10_SIGMA[0], math.log10(args.augment_max_sigma)),
+        ema_decay=args.ema,
         epochs=epochs,
         time_budget_min=args.time_budget,
         seed=args.seed,
@@ -370,6 +371,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=0.1,
         metavar="RAD",
         help="largest noise sigma of the augmentation, log-uniform from 1e-4 (Sec. 2.4; default: %(default)s)",
+    )
+    p.add_argument(
+        "--ema",
+        type=float,
+        default=None,
+        metavar="DECAY",
+        help="keep an exponential moving average of the weights with this per-step decay (default: off)",
     )
     p.add_argument("--epochs", type=int, default=None, help="epochs (default 1000, or what --time-budget allows)")
     p.add_argument("--time-budget", type=float, default=None, metavar="MIN", help="fit the schedule into MIN minutes")

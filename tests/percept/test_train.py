@@ -128,3 +128,33 @@ def test_the_augmentation_range_sets_the_training_noise(tmp_path):
         train(data, _cfg(epochs=12, aug_log10_sigma=rng), tmp_path / name, progress=False)
         losses[name] = json.loads((tmp_path / name / "history.json").read_text())[-1]["train_loss"]
     assert losses["loud"] > losses["quiet"] + 0.5
+
+
+def test_weight_averaging_keeps_the_average_and_resumes_to_the_same_bytes(tmp_path, monkeypatch):
+    data = _synthetic()
+    raw = train(data, _cfg(), tmp_path / "raw", progress=False)
+    avg = train(data, _cfg(ema_decay=0.9), tmp_path / "avg", progress=False)
+    a = torch.load(tmp_path / "raw" / "weights.pt", weights_only=True)
+    b = torch.load(tmp_path / "avg" / "weights.pt", weights_only=True)
+    assert a.keys() == b.keys() and not torch.equal(a["mu_head.weight"], b["mu_head.weight"])
+    assert avg["train"]["ema_decay"] == 0.9 and raw["train"]["ema_decay"] is None
+    # the normalisation buffers are constants: averaging leaves them as they were
+    assert all(torch.equal(a[k], b[k]) for k in ("obs_mean", "obs_std"))
+
+    real, calls = train_mod.evaluate_loss, []
+
+    def interrupt(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(train_mod, "evaluate_loss", interrupt)
+    with pytest.raises(KeyboardInterrupt):
+        train(data, _cfg(ema_decay=0.9), tmp_path / "resumed", progress=False)
+    monkeypatch.setattr(train_mod, "evaluate_loss", real)
+    train(data, _cfg(ema_decay=0.9), tmp_path / "resumed", resume=True, progress=False)
+    c = torch.load(tmp_path / "resumed" / "weights.pt", weights_only=True)
+    assert all(torch.equal(b[k], c[k]) for k in b)
+    with pytest.raises(ValueError, match=r"ema_decay=1.0 must lie in \(0, 1\)"):
+        TrainConfig(ema_decay=1.0)
