@@ -6,7 +6,14 @@ MuJoCo, nor the ``sim``, ``percept`` or ``scenarios`` packages.
 
 from decide.bank import ProbeBank, estimate_rho
 from decide.beliefs import PROB_SUM_TOL, SHAPES, Belief, shape_index
-from decide.closed_loop import ObjectResult, paired_cost_difference, run_object, run_policy, summarise
+from decide.closed_loop import (
+    ObjectResult,
+    paired_cost_difference,
+    reprobe_value_check,
+    run_object,
+    run_policy,
+    summarise,
+)
 from decide.env import ENV_ID, RegraspEnv, register
 from decide.fusion import SHAPE_PROB_FLOOR, fuse
 from decide.grip import GripChoice, grip_rule, optimal_window_low, success_probability
@@ -54,6 +61,7 @@ __all__ = [
     "run_policy",
     "summarise",
     "paired_cost_difference",
+    "reprobe_value_check",
     "C_FAIL",
     "C_PROBE",
     "DEFAULT_MAX_PROBES",

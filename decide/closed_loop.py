@@ -137,3 +137,67 @@ def paired_cost_difference(
         return {"value": float(d.mean()), "lo": float(d.mean()), "hi": float(d.mean())}
     means = d[np.random.default_rng(seed).integers(0, len(d), (n_boot, len(d)))].mean(1)
     return {"value": float(d.mean()), "lo": float(np.percentile(means, 2.5)), "hi": float(np.percentile(means, 97.5))}
+
+
+def reprobe_value_check(
+    planner: Planner,
+    source: ProbeSource,
+    *,
+    probes_used: int = 1,
+    grip: GripConfig | None = None,
+    costs: CostConfig | None = None,
+    n_boot: int = BOOTSTRAP,
+    seed: int = 0,
+) -> dict:
+    """The value of one more probe as a planner predicts it, against what the source realises.
+
+    For every object, after ``probes_used`` grasps fused: the predicted drop in failure cost
+    (``planner.expected_drop``, the expected-cost planner's preposterior) and the realised
+    one, ``c_fail (fail(grip now) - fail(grip after one more grasp))`` with the grip rule's
+    depth both times. Averaged over all objects, and over those the planner re-probes at that
+    point (the decisions that cost it a probe); the realised means carry 95 % bootstrap
+    intervals over objects. A preposterior that over-values probes shows ``predicted`` above
+    the interval, one that under-values them below it.
+
+    Returns:
+        ``{"probes_used", "all": {...}, "reprobed": {...}}``, each part with ``objects``,
+        ``predicted`` (mean) and ``realised`` (``{"value", "lo", "hi"}``; None when empty).
+    """
+    if not callable(getattr(planner, "expected_drop", None)):
+        raise TypeError(f"planner {planner!r} has no expected_drop(belief, probes_used): nothing to check")
+    grip = grip or GripConfig()
+    costs = costs or CostConfig()
+    if probes_used < 1:
+        raise ValueError(f"probes_used={probes_used} must be >= 1")
+    if source.max_probes is not None and source.max_probes < probes_used + 1:
+        raise ValueError(f"the source holds {source.max_probes} grasps per object; the check needs {probes_used + 1}")
+    predicted, realised, reprobed = [], [], []
+    for obj in range(source.n_objects):
+        truth = source.truth(obj)
+        beliefs = [source.probe(obj, j) for j in range(probes_used + 1)]
+        now = fuse(beliefs[:probes_used], source.prior, rho=source.rho)
+        after = fuse(beliefs, source.prior, rho=source.rho)
+        fails = [
+            grip_outcome(truth.stiffness, truth.shape, grip_rule(b, grip).depth_m, grip) != Outcome.SUCCESS
+            for b in (now, after)
+        ]
+        planner.reset()
+        predicted.append(planner.expected_drop(now, probes_used))
+        realised.append(costs.c_fail * (float(fails[0]) - float(fails[1])))
+        reprobed.append(isinstance(planner.decide(now, probes_used), Reprobe))
+    predicted, realised, reprobed = np.array(predicted), np.array(realised), np.array(reprobed)
+    rng = np.random.default_rng(seed)
+
+    def part(mask: np.ndarray) -> dict:
+        r = realised[mask]
+        if len(r) == 0:
+            return {"objects": 0, "predicted": None, "realised": None}
+        value = float(r.mean())
+        if n_boot == 0:
+            interval = {"value": value, "lo": value, "hi": value}
+        else:
+            means = r[rng.integers(0, len(r), (n_boot, len(r)))].mean(1)
+            interval = {"value": value, "lo": float(np.percentile(means, 2.5)), "hi": float(np.percentile(means, 97.5))}
+        return {"objects": int(len(r)), "predicted": float(predicted[mask].mean()), "realised": interval}
+
+    return {"probes_used": probes_used, "all": part(np.ones(len(realised), bool)), "reprobed": part(reprobed)}

@@ -27,6 +27,7 @@ from decide import (  # noqa: E402
     ProbeBank,
     make_planner,
     paired_cost_difference,
+    reprobe_value_check,
     run_policy,
     summarise,
 )
@@ -166,6 +167,9 @@ def compare(
             "min_success": best,
             "difference": paired_cost_difference(runs["expected-cost"], thr, n_boot=n_boot),
         }
+        if test.max_probes is None or test.max_probes >= 2:
+            ec = _planner("expected-cost", test, grip, costs, None)
+            out["expected_cost_value_check"] = reprobe_value_check(ec, test, grip=grip, costs=costs, n_boot=n_boot)
     if val_curve is not None:
         out["threshold_curve_val"] = val_curve
     return out
@@ -243,6 +247,16 @@ def format_report(result: dict) -> str:
             f"  expected-cost minus the cheapest threshold on these objects (min_success {e['min_success']:g}):"
             f" {d['value']:+.3f} [{d['lo']:+.3f},{d['hi']:+.3f}] per object (paired)"
         )
+    if "expected_cost_value_check" in result:
+        v = result["expected_cost_value_check"]
+        for label, key in (("every object", "all"), ("the ones it re-probes", "reprobed")):
+            part = v[key]
+            if part["objects"]:
+                r = part["realised"]
+                lines.append(
+                    f"  expected-cost's value of a 2nd grasp, {label} ({part['objects']}):"
+                    f" predicted {part['predicted']:.3f}, realised {r['value']:+.3f} [{r['lo']:+.3f},{r['hi']:+.3f}]"
+                )
     return "\n".join(lines)
 
 

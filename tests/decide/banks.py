@@ -26,3 +26,35 @@ def synthetic_bank(n=300, probes=5, rho=0.3, rel_sd=0.25, seed=0) -> ProbeBank:
         seed=np.arange(n * probes, dtype=np.uint64).reshape(n, probes),
         metadata={"split": "synthetic", "prior": PRIOR, "rho": rho, "probes": probes},
     )
+
+
+def bayesian_bank(n=1000, probes=2, rho=0.0, noise_sd=40.0, seed=0) -> ProbeBank:
+    """Beliefs that are exact posteriors: k from the prior, one Gaussian likelihood per grasp.
+
+    k ~ N(100, 25^2) (the mass below 0 is 3e-5, so a Gaussian over k is the right posterior),
+    grasp j measures k + e_ij with e_ij = noise_sd (sqrt(rho) u_i + sqrt(1 - rho) v_ij), and
+    its belief is the prior times that grasp's likelihood; the shape is known (p = 0.998).
+    """
+    rng = np.random.default_rng(seed)
+    k_mean, k_var = 100.0, 625.0
+    k = np.maximum(rng.normal(k_mean, np.sqrt(k_var), n), 1.0)
+    shape = rng.integers(0, len(SHAPES), n)
+    e = noise_sd * (np.sqrt(rho) * rng.normal(size=(n, 1)) + np.sqrt(1 - rho) * rng.normal(size=(n, probes)))
+    var = 1.0 / (1.0 / k_var + 1.0 / noise_sd**2)
+    mean = var * (k_mean / k_var + (k[:, None] + e) / noise_sd**2)
+    probs = np.full((n, probes, 3), 0.001)
+    probs[np.arange(n), :, shape] = 0.998
+    return ProbeBank(
+        stiffness=k,
+        shape=shape.astype(np.int8),
+        mean=mean,
+        var=np.full((n, probes), var),
+        probs=probs,
+        seed=np.arange(n * probes, dtype=np.uint64).reshape(n, probes),
+        metadata={
+            "split": "synthetic-bayesian",
+            "prior": {"k_mean": k_mean, "k_var": k_var, "shape_probs": [1 / 3, 1 / 3, 1 / 3]},
+            "rho": rho,
+            "probes": probes,
+        },
+    )

@@ -3,15 +3,17 @@ import pytest
 from decide import (
     BankSource,
     Grip,
+    GripConfig,
     Outcome,
     Reprobe,
     make_planner,
     paired_cost_difference,
+    reprobe_value_check,
     run_object,
     run_policy,
     summarise,
 )
-from tests.decide.banks import synthetic_bank
+from tests.decide.banks import bayesian_bank, synthetic_bank
 
 
 @pytest.fixture(scope="module")
@@ -85,3 +87,34 @@ def test_paired_cost_difference_is_narrower_than_the_unpaired_intervals(source):
     assert d["value"] == pytest.approx(a["value"] - b["value"])
     assert d["lo"] <= d["value"] <= d["hi"]
     assert d["hi"] - d["lo"] < (a["hi"] - a["lo"]) + (b["hi"] - b["lo"])
+
+
+def _value_check(true_rho, planner_rho, n=2000):
+    # Beliefs that are exact posteriors, so a matching preposterior is exact too; a tight grip
+    # window (W = 1.5) makes a second grasp worth more than c_probe for some objects.
+    src = BankSource(bayesian_bank(n=n, probes=2, rho=true_rho, seed=5))
+    grip = GripConfig(window=1.5)
+    ec = make_planner("expected-cost", rho=planner_rho, prior=src.prior, max_probes=2, grip=grip)
+    return reprobe_value_check(ec, src, grip=grip, n_boot=300)
+
+
+def test_the_preposterior_of_a_matching_model_predicts_the_realised_value_of_a_probe():
+    v = _value_check(true_rho=0.3, planner_rho=0.3)["all"]
+    r = v["realised"]
+    assert v["objects"] == 2000 and r["value"] > 0.01  # a second grasp does save grips here
+    assert r["lo"] <= v["predicted"] <= r["hi"]
+
+
+def test_a_preposterior_that_ignores_shared_errors_over_values_the_probe():
+    # The grasps share 90 % of their error; a planner told they are independent expects more.
+    v = _value_check(true_rho=0.9, planner_rho=0.0)
+    assert v["all"]["predicted"] > v["all"]["realised"]["hi"]
+    assert v["reprobed"]["objects"] > 0 and v["reprobed"]["predicted"] > 0.05  # it only re-probes above c_probe
+
+
+def test_the_value_check_refuses_what_it_cannot_check(source):
+    with pytest.raises(TypeError, match="expected_drop"):
+        reprobe_value_check(make_planner("single-shot"), source)
+    one = BankSource(synthetic_bank(n=5, probes=1))
+    with pytest.raises(ValueError, match="holds 1 grasps per object; the check needs 2"):
+        reprobe_value_check(make_planner("expected-cost"), one)
