@@ -17,7 +17,9 @@ epoch and the checkpoint then use the averaged weights, which smooths out the st
 noise that dropout, augmentation and the peak learning rate put into a single iterate.
 
 Augmentation (Sec. 2.4): for each mini-batch draw log10 sigma ~ U(-4, -1) and add
-N(0, sigma^2) to the raw q and q_dot channels (never q_cmd), before normalisation. The range
+N(0, sigma^2) to the raw q and q_dot channels (never q_cmd), before normalisation; with
+``aug_per="episode"`` each episode of the batch draws its own sigma instead, so every batch
+mixes near-clean and noisy episodes. The range
 is ``aug_log10_sigma`` (the paper's by default); the test splits' largest noise is
 sigma = 0.028 (variance 8e-4), so an upper end of about -1.5 still covers every test split.
 
@@ -46,6 +48,7 @@ from percept.model import Estimator, EstimatorConfig
 
 SENSED_CHANNELS = 22  # q and q_dot of 11 joints come first in each 33-value sample (sim.constants)
 AUG_LOG10_SIGMA = (-4.0, -1.0)  # Sec. 2.4
+AUG_PER = ("batch", "episode")  # one noise level per mini-batch (Sec. 2.4) or per episode
 STATE_FILE = "training_state.pt"
 CONSTANT_CHANNEL_STD = 1e-6  # below this a training channel counts as constant (not scaled)
 
@@ -70,6 +73,7 @@ class TrainConfig:
     augment: bool = True
     ema_decay: float | None = None  # weight averaging per step; None trains and keeps the raw iterate
     aug_log10_sigma: tuple[float, float] = AUG_LOG10_SIGMA  # range of log10 sigma (rad, rad/s)
+    aug_per: str = "batch"  # what shares one noise level: "batch" (the paper) or "episode"
     model: EstimatorConfig = field(default_factory=EstimatorConfig)
 
     def __post_init__(self) -> None:
@@ -83,6 +87,8 @@ class TrainConfig:
             raise ValueError(f"val_fraction={self.val_fraction} must lie in (0, 1)")
         if not 0.0 <= self.beta <= 1.0:
             raise ValueError(f"beta={self.beta} must lie in [0, 1]")
+        if self.aug_per not in AUG_PER:
+            raise ValueError(f"unknown aug_per {self.aug_per!r}; expected one of {AUG_PER}")
         if self.ema_decay is not None and not 0.0 < self.ema_decay < 1.0:
             raise ValueError(f"ema_decay={self.ema_decay} must lie in (0, 1) or be None")
         lo, hi = (float(x) for x in self.aug_log10_sigma)
@@ -181,6 +187,21 @@ def _noise_mask(model_cfg: EstimatorConfig) -> torch.Tensor:
     per_sample = torch.zeros(model_cfg.obs_dim)
     per_sample[:SENSED_CHANNELS] = 1.0
     return per_sample.repeat(model_cfg.chunk)
+
+
+def augment(x: torch.Tensor, cfg: TrainConfig, gen: torch.Generator, mask: torch.Tensor) -> torch.Tensor:
+    """Chunks (B, L, 33 K) plus the online sensor noise of Sec. 2.4 on the masked channels.
+
+    log10 sigma ~ U(cfg.aug_log10_sigma), one draw per batch or per episode (``cfg.aug_per``);
+    the draws come from ``gen`` so a seeded run adds the same noise every time.
+    """
+    if cfg.aug_per == "batch":
+        sigma = 10.0 ** torch.empty(1).uniform_(*cfg.aug_log10_sigma, generator=gen).item()
+    else:
+        log_sigma = torch.empty(len(x), 1, 1, dtype=torch.float64).uniform_(*cfg.aug_log10_sigma, generator=gen)
+        sigma = (10.0**log_sigma).float().to(x.device)
+    noise = torch.randn(x.shape, generator=gen).to(x.device)
+    return x + sigma * noise * mask
 
 
 def lr_factor(step: int, total: int, warmup: float, final_ratio: float) -> float:
@@ -321,9 +342,7 @@ def train(
             b = perm[i * cfg.batch_size : (i + 1) * cfg.batch_size]
             x = data.chunks[b].to(dev)
             if cfg.augment:
-                log_sigma = torch.empty(1).uniform_(*cfg.aug_log10_sigma, generator=gen).item()
-                noise = torch.randn(x.shape, generator=gen).to(dev)
-                x = x + (10.0**log_sigma) * noise * mask
+                x = augment(x, cfg, gen, mask)
             for g in opt.param_groups:
                 g["lr"] = cfg.lr * lr_factor(
                     st["epoch"] * steps_per_epoch + i, total * steps_per_epoch, cfg.warmup, cfg.final_lr_ratio

@@ -127,6 +127,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         lr=args.lr,
         aug_log10_sigma=(AUG_LOG10_SIGMA[0], math.log10(args.augment_max_sigma)),
         ema_decay=args.ema,
+        aug_per=args.augment_per,
         epochs=epochs,
         time_budget_min=args.time_budget,
         seed=args.seed,
@@ -371,6 +372,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=0.1,
         metavar="RAD",
         help="largest noise sigma of the augmentation, log-uniform from 1e-4 (Sec. 2.4; default: %(default)s)",
+    )
+    p.add_argument(
+        "--augment-per",
+        default="batch",
+        choices=["batch", "episode"],
+        help="one noise level per mini-batch (the paper, default) or per episode",
     )
     p.add_argument(
         "--ema",

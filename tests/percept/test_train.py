@@ -158,3 +158,22 @@ def test_weight_averaging_keeps_the_average_and_resumes_to_the_same_bytes(tmp_pa
     assert all(torch.equal(b[k], c[k]) for k in b)
     with pytest.raises(ValueError, match=r"ema_decay=1.0 must lie in \(0, 1\)"):
         TrainConfig(ema_decay=1.0)
+
+
+@pytest.mark.parametrize("per", ["batch", "episode"])
+def test_the_noise_level_is_shared_by_the_batch_or_drawn_per_episode(per):
+    cfg = _cfg(aug_per=per, aug_log10_sigma=(-3.0, 0.0))
+    mask = train_mod._noise_mask(cfg.model)
+    x = torch.zeros(32, cfg.model.max_chunks, cfg.model.input_dim)
+    noisy = train_mod.augment(x, cfg, torch.Generator().manual_seed(1), mask)
+    sensed = noisy[..., mask.bool()].reshape(32, -1)
+    assert torch.all(noisy[..., ~mask.bool()] == 0)  # the commands are never noised
+    spread = (sensed.std(1).max() / sensed.std(1).min()).item()
+    if per == "batch":
+        assert spread < 1.3  # one sigma: the episodes differ by sampling only
+    else:
+        assert spread > 10.0  # sigmas from 1e-3 to 1 rad
+    again = train_mod.augment(x, cfg, torch.Generator().manual_seed(1), mask)
+    assert torch.equal(noisy, again)
+    with pytest.raises(ValueError, match="unknown aug_per 'chunk'"):
+        TrainConfig(aug_per="chunk")
