@@ -66,11 +66,16 @@ def evaluate_on_split(
     data_dir: Path | None = None,
     limit: int | None = None,
     reference: bool = True,
+    reference_noise: tuple[float, float] | None = None,
     n_boot: int = BOOTSTRAP,
     workers: int | None = None,
     device: str | None = None,
 ) -> dict:
-    """Metrics of a checkpoint on a split (generated into the cache if missing)."""
+    """Metrics of a checkpoint on a split (generated into the cache if missing).
+
+    With ``reference_noise`` (a log10 sigma range) a second reference is fitted on noisy
+    replicas of the training features (``result["reference_augmented"]``).
+    """
     from sim.dataset import load_split
 
     model, meta = load_checkpoint(model_dir, device or ("cuda" if torch.cuda.is_available() else "cpu"))
@@ -90,13 +95,16 @@ def evaluate_on_split(
         train_split = data_meta.get("split", "standard")
         train_limit = None if data_meta.get("complete", True) else data_meta["episodes"]
         tr = load_split(train_split, data_dir, train_limit, generate_missing=True, workers=workers)
-        ref = ReferenceEstimator.tuned(tr.obs, tr.stiffness, tr.shape.astype(int))
-        result["reference"] = {
-            "trained_on": train_split,
-            "length_scale": ref.length_scale,
-            "ridge": ref.ridge,
-            **reference_metrics(ref, ds.obs, ds.stiffness, ds.shape.astype(int), n_boot),
-        }
+        variants = {"reference": None} | ({"reference_augmented": reference_noise} if reference_noise else {})
+        for key, noise in variants.items():
+            ref = ReferenceEstimator.tuned(tr.obs, tr.stiffness, tr.shape.astype(int), train_noise=noise)
+            result[key] = {
+                "trained_on": train_split,
+                "train_noise_log10_sigma": None if noise is None else [float(v) for v in noise],
+                "length_scale": ref.length_scale,
+                "ridge": ref.ridge,
+                **reference_metrics(ref, ds.obs, ds.stiffness, ds.shape.astype(int), n_boot),
+            }
     return result
 
 
@@ -128,9 +136,13 @@ def format_table(result: dict) -> str:
     for key, label, digits in TABLE_ROWS:
         v = m[key]
         lines.append(f"  {label:<34s} {v['value']:8.{digits}f}  [{v['lo']:.{digits}f}, {v['hi']:.{digits}f}]")
-    if "reference" in result:
-        r = result["reference"]
-        lines.append(f"  reference (kernel ridge + 1-NN, trained on {r['trained_on']}):")
+    for name in ("reference", "reference_augmented"):
+        if name not in result:
+            continue
+        r = result[name]
+        noise = r.get("train_noise_log10_sigma")
+        how = "noise-free" if noise is None else f"with noise, log10 sigma in [{noise[0]:g}, {noise[1]:g}]"
+        lines.append(f"  reference (kernel ridge + 1-NN, trained on {r['trained_on']} {how}):")
         for key in ("mae", "rmse", "rel_mae", "shape_accuracy"):
             v = r[key]
             lines.append(f"    {key:<32s} {v['value']:8.3f}  [{v['lo']:.3f}, {v['hi']:.3f}]")

@@ -6,6 +6,14 @@ ridge regression (RBF kernel) on log k; shape: the nearest training episode. The
 width and ridge strength are chosen on a held-out 30 % of the training episodes, then the
 model is refitted on all of them. It sees the whole closing phase, so it is compared with
 the estimator's final-chunk output.
+
+Fitted on noise-free training features it is a specialist for clean data. With
+``train_noise`` it is fitted instead on ``copies`` noisy replicas of every training episode,
+each with its own sensor noise level drawn as the estimator's augmentation draws it
+(log10 sigma uniform on the range, on q and q_dot): the like-for-like reference for an
+estimator trained to be robust to noise. The window mean of i.i.d. N(0, sigma^2) noise over w
+samples is N(0, sigma^2 / w), so the replicas are drawn on the features directly (exact in
+distribution, without materialising noisy trajectories).
 """
 
 from __future__ import annotations
@@ -35,16 +43,39 @@ def features(obs: np.ndarray, dt: float = 1e-3) -> np.ndarray:
     return x.reshape(len(obs), (b - a) // w, w, x.shape[-1]).mean(2).reshape(len(obs), -1)
 
 
+def noisy_features(
+    x: np.ndarray, log10_sigma: tuple[float, float], copies: int, rng: np.random.Generator, dt: float = 1e-3
+) -> np.ndarray:
+    """``copies`` noisy replicas of window features (N, F), stacked copy-major.
+
+    Each replica of each episode is what its q and q_dot window means would have been with
+    white noise of its own sigma on every sample (log10 sigma ~ U(log10_sigma)).
+    """
+    lo, hi = log10_sigma
+    if not (np.isfinite(lo) and np.isfinite(hi) and lo <= hi) or copies < 1:
+        raise ValueError(f"need a finite range low <= high and copies >= 1, got {log10_sigma} and {copies}")
+    w = round(WINDOW_S / dt)
+    sigma = 10.0 ** rng.uniform(lo, hi, (copies, len(x), 1))
+    return (x[None] + sigma / math.sqrt(w) * rng.standard_normal((copies, *x.shape))).reshape(-1, x.shape[1])
+
+
 @dataclass
 class ReferenceEstimator:
     """Kernel ridge on log k plus 1-nearest-neighbour shape, fitted by :meth:`fit`."""
 
     length_scale: float = 1.0
     ridge: float = 1e-2
+    train_noise: tuple[float, float] | None = None  # log10 sigma range of the noisy replicas; None: clean
+    copies: int = 4
+    seed: int = 0
 
     def fit(self, obs: np.ndarray, k: np.ndarray, shape: np.ndarray) -> ReferenceEstimator:
-        """Fit on training episodes (features from ``obs``)."""
+        """Fit on training episodes (features from ``obs``; noisy replicas with ``train_noise``)."""
         x = features(obs)
+        k, shape = np.asarray(k, dtype=float), np.asarray(shape)
+        if self.train_noise is not None:
+            x = noisy_features(x, self.train_noise, self.copies, np.random.default_rng([self.seed, 13]))
+            k, shape = np.tile(k, self.copies), np.tile(shape, self.copies)
         self._mean, self._std = x.mean(0), x.std(0) + 1e-9
         self._x = (x - self._mean) / self._std
         self._shape = np.asarray(shape)
@@ -66,16 +97,26 @@ class ReferenceEstimator:
         return k, self._shape[nearest]
 
     @classmethod
-    def tuned(cls, obs: np.ndarray, k: np.ndarray, shape: np.ndarray, seed: int = 0) -> ReferenceEstimator:
-        """Choose length scale and ridge on a held-out 30 % of episodes, then refit on all."""
+    def tuned(
+        cls,
+        obs: np.ndarray,
+        k: np.ndarray,
+        shape: np.ndarray,
+        seed: int = 0,
+        train_noise: tuple[float, float] | None = None,
+    ) -> ReferenceEstimator:
+        """Choose length scale and ridge on a held-out 30 % of episodes, then refit on all.
+
+        The held-out episodes are noise-free either way (as the estimator's validation is).
+        """
         perm = np.random.default_rng([seed, 11]).permutation(len(k))
         n_val = max(1, round(0.3 * len(k)))
         va, tr = perm[:n_val], perm[n_val:]
         best = None
         for ell in LENGTH_SCALES:
             for lam in RIDGES:
-                est = cls(ell, lam).fit(obs[tr], k[tr], shape[tr])
+                est = cls(ell, lam, train_noise, seed=seed).fit(obs[tr], k[tr], shape[tr])
                 mae = np.abs(est.predict(obs[va])[0] - k[va]).mean()
                 if best is None or mae < best[0]:
                     best = (mae, ell, lam)
-        return cls(best[1], best[2]).fit(obs, k, shape)
+        return cls(best[1], best[2], train_noise, seed=seed).fit(obs, k, shape)

@@ -154,6 +154,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     from percept.evaluation import evaluate_on_split, format_table, write_result
+    from percept.train import AUG_LOG10_SIGMA
 
     result = evaluate_on_split(
         args.model,
@@ -161,6 +162,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         data_dir=args.data_dir,
         limit=args.limit,
         reference=not args.no_reference,
+        reference_noise=None if args.no_reference else AUG_LOG10_SIGMA,
         n_boot=args.bootstrap,
         workers=args.workers,
     )
@@ -400,7 +402,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", type=Path, default=Path("models/standard"), help="checkpoint folder")
     p.add_argument("--split", default="iid", choices=list(SPLITS), metavar="NAME", help=f"one of {', '.join(SPLITS)}")
     p.add_argument("--bootstrap", type=int, default=1000, help="bootstrap resamples (default: %(default)s)")
-    p.add_argument("--no-reference", action="store_true", help="skip the non-neural reference estimator")
+    p.add_argument(
+        "--no-reference",
+        action="store_true",
+        help="skip the non-neural reference estimators (fitted on noise-free and on noisy training features)",
+    )
     p.add_argument("--limit", type=int, default=None, help="evaluate the first N episodes only (quick runs)")
     _common(p, out="results/evaluate")
     p.set_defaults(func=_cmd_evaluate)

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from percept.reference import ReferenceEstimator, features
+from percept.reference import ReferenceEstimator, features, noisy_features
 
 
 def _episodes(n, seed):
@@ -37,3 +37,27 @@ def test_reference_recovers_a_learnable_signal():
 def test_short_episodes_are_refused():
     with pytest.raises(ValueError, match="T >= 1800"):
         features(np.zeros((1, 100, 33)))
+
+
+def test_noisy_replicas_carry_the_window_mean_of_white_noise():
+    # Window means of N(0, sigma^2) samples over 100 ms (100 samples) have sd sigma / 10.
+    x = np.zeros((4000, 3))
+    rep = noisy_features(x, (-2.0, -2.0), copies=2, rng=np.random.default_rng(0))
+    assert rep.shape == (8000, 3)
+    assert rep.std() == pytest.approx(1e-2 / 10, rel=0.03)
+    rep = noisy_features(x, (-3.0, -1.0), copies=1, rng=np.random.default_rng(0))
+    per_episode = rep.std(1)
+    assert per_episode.max() / per_episode.min() > 20  # each replica draws its own sigma
+    with pytest.raises(ValueError, match="low <= high"):
+        noisy_features(x, (-1.0, -3.0), copies=1, rng=np.random.default_rng(0))
+
+
+def test_a_reference_fitted_on_noisy_replicas_holds_up_under_noise():
+    obs, k, shape = _episodes(150, 0)
+    test_obs, test_k, _ = _episodes(40, 1)
+    noisy_obs = test_obs + np.random.default_rng(2).normal(0, 0.05, test_obs.shape)
+    clean = ReferenceEstimator.tuned(obs, k, shape)
+    robust = ReferenceEstimator.tuned(obs, k, shape, train_noise=(-2.0, -1.0))
+    assert robust.train_noise == (-2.0, -1.0) and len(robust._x) == 4 * 150
+    err = [np.abs(est.predict(noisy_obs)[0] - test_k).mean() for est in (clean, robust)]
+    assert err[1] < 0.3 * err[0]  # measured: 49 N/m clean-fitted, 1.3 N/m fitted on replicas
