@@ -12,6 +12,12 @@ checkpoint carries it:
   reached a stiffness MAE of 20 N/m with it and stayed at the prior (53 N/m) without.
 - ``"channel"``: one mean and standard deviation per channel (the simplest reading of the
   paper).
+
+``pool`` (default 1, the paper) averages each chunk's normalised samples in groups of
+``pool`` before the LSTM, so a chunk of K samples enters as K / pool averaged samples: a
+33 K / pool input (10x fewer input weights at pool = 10) that also averages out sensor noise.
+It is a linear map with tied weights, so :meth:`Estimator.input_weight` gives the equivalent
+(4 H, 33 K) matrix that streaming uses sample by sample.
 """
 
 from __future__ import annotations
@@ -45,6 +51,7 @@ class EstimatorConfig:
     mu_scale: float = MU_SCALE
     normalisation: str = "time"
     max_chunks: int = MAX_CHUNKS
+    pool: int = 1  # samples averaged into one LSTM input sample within a chunk (1: the paper's 33 K input)
     # Knots (N/m) of a piecewise-linear log-variance correction in the predicted mean, fitted
     # after training (percept.calibration); () for none.
     variance_knots: tuple[float, ...] = ()
@@ -52,10 +59,12 @@ class EstimatorConfig:
     def __post_init__(self) -> None:
         if self.normalisation not in NORMALISATIONS:
             raise ValueError(f"unknown normalisation {self.normalisation!r}; expected one of {NORMALISATIONS}")
-        for name in ("chunk", "obs_dim", "hidden", "layers", "n_shapes", "max_chunks"):
+        for name in ("chunk", "obs_dim", "hidden", "layers", "n_shapes", "max_chunks", "pool"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"EstimatorConfig.{name}={v!r} must be an integer >= 1")
+        if self.chunk % self.pool:
+            raise ValueError(f"EstimatorConfig.pool={self.pool} must divide the chunk length {self.chunk}")
         if not 0.0 <= self.dropout < 1.0:
             raise ValueError(f"EstimatorConfig.dropout={self.dropout} must lie in [0, 1)")
         if not (math.isfinite(self.mu_scale) and self.mu_scale > 0):
@@ -69,6 +78,11 @@ class EstimatorConfig:
     def input_dim(self) -> int:
         """Length of one chunk vector, 33 K."""
         return self.chunk * self.obs_dim
+
+    @property
+    def lstm_input_dim(self) -> int:
+        """Length of the LSTM's input per chunk, 33 K / pool."""
+        return self.input_dim // self.pool
 
     def to_dict(self) -> dict:
         """Plain data for JSON."""
@@ -99,7 +113,7 @@ class Estimator(nn.Module):
             # log-variance correction at each knot of the predicted mean (linear between, flat outside)
             self.register_buffer("variance_knots", torch.tensor(config.variance_knots, dtype=torch.float32))
             self.register_buffer("log_var_at_knots", torch.zeros(len(config.variance_knots)))
-        self.lstm = nn.LSTM(config.input_dim, config.hidden, num_layers=config.layers, batch_first=True)
+        self.lstm = nn.LSTM(config.lstm_input_dim, config.hidden, num_layers=config.layers, batch_first=True)
         self.dropout = nn.Dropout(config.dropout)
         self.mu_head = nn.Linear(config.hidden, 1)
         self.log_var_head = nn.Linear(config.hidden, 1) if config.variance_head else None
@@ -137,6 +151,22 @@ class Estimator(nn.Module):
             mean = mean[start:stop]
         return (chunks - mean) / self.obs_std.repeat(cfg.chunk)
 
+    def pooled(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, L, 33 K) normalised chunks -> (B, L, 33 K / pool): means of ``pool`` consecutive samples."""
+        cfg = self.config
+        if cfg.pool == 1:
+            return x
+        return x.reshape(*x.shape[:-1], cfg.chunk // cfg.pool, cfg.pool, cfg.obs_dim).mean(-2).flatten(-2)
+
+    def input_weight(self) -> torch.Tensor:
+        """The (4 H, 33 K) matrix W with ``W x = W_ih pooled(x)`` for a normalised chunk ``x``."""
+        cfg = self.config
+        w = self.lstm.weight_ih_l0
+        if cfg.pool == 1:
+            return w
+        groups = w.reshape(w.shape[0], cfg.chunk // cfg.pool, 1, cfg.obs_dim) / cfg.pool
+        return groups.expand(-1, -1, cfg.pool, -1).reshape(w.shape[0], cfg.input_dim)
+
     def forward(
         self, chunks: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor] | None = None, start: int = 0
     ) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:
@@ -150,7 +180,7 @@ class Estimator(nn.Module):
             raise ValueError(
                 f"chunks must have shape (batch, chunks, {self.config.input_dim}), got {tuple(chunks.shape)}"
             )
-        h, state = self.lstm(self.normalise(chunks, start), state)
+        h, state = self.lstm(self.pooled(self.normalise(chunks, start)), state)
         h = self.dropout(h)
         mu = self.config.mu_scale * (self.mu_head(h).squeeze(-1) + 1.0) / 2.0
         log_var = None

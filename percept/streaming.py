@@ -68,7 +68,7 @@ class _NumpyStep:
         f = lambda t: t.detach().cpu().double().numpy()  # noqa: E731
         self.inv_std = (1.0 / np.tile(f(model.obs_std), cfg.chunk)).astype(np.float32)
         self.mean = f(model.obs_mean).astype(np.float32)  # (rows, 33 K)
-        self.w_ih = f(model.lstm.weight_ih_l0).astype(np.float32)
+        self.w_ih = f(model.input_weight()).astype(np.float32)  # (4H, 33 K), pooling folded in
         self.bias = (f(model.lstm.bias_ih_l0) + f(model.lstm.bias_hh_l0)).astype(np.float32)
         self.w_hh = f(model.lstm.weight_hh_l0).astype(np.float32)
         heads = [model.mu_head, model.log_var_head, model.shape_head]

@@ -131,7 +131,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         epochs=epochs,
         time_budget_min=args.time_budget,
         seed=args.seed,
-        model=EstimatorConfig(hidden=args.hidden, variance_head=args.loss != "baseline"),
+        model=EstimatorConfig(hidden=args.hidden, pool=args.pool, variance_head=args.loss != "baseline"),
     )
     summary = train_on_split(
         args.split,
@@ -392,6 +392,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--time-budget", type=float, default=None, metavar="MIN", help="fit the schedule into MIN minutes")
     p.add_argument("--lr", type=float, default=1e-3, help="peak learning rate (default: %(default)s)")
     p.add_argument("--hidden", type=int, default=256, help="LSTM units (default: %(default)s)")
+    p.add_argument(
+        "--pool",
+        type=int,
+        default=1,
+        help="average each chunk's samples in groups of this many before the LSTM (default 1: the paper's input)",
+    )
     p.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
     p.add_argument("--limit", type=int, default=None, help="train on the first N episodes only (quick runs)")
     p.add_argument("--device", default=None, choices=["cpu", "cuda"], help="default: cuda when present")

@@ -71,3 +71,16 @@ def test_bad_input_and_config_are_refused():
         EstimatorConfig(dropout=1.0)
     with pytest.raises(ValueError, match="unknown EstimatorConfig keys"):
         EstimatorConfig.from_dict({"hiden": 3})
+
+
+def test_pooled_input_averages_samples_and_equals_its_expanded_weight():
+    m = Estimator(_tiny(pool=5)).eval()
+    assert m.lstm.input_size == 33  # a chunk of 5 samples enters as their mean
+    x = torch.randn(3, 2, 165)
+    pooled = m.pooled(x)
+    assert torch.allclose(pooled, x.reshape(3, 2, 5, 33).mean(2))
+    w = m.input_weight()
+    assert w.shape == (4 * 8, 165)
+    assert torch.allclose(x @ w.T, pooled @ m.lstm.weight_ih_l0.T, atol=1e-6)
+    with pytest.raises(ValueError, match="pool=3 must divide the chunk length 5"):
+        _tiny(pool=3)

@@ -9,10 +9,10 @@ from percept.model import Estimator, EstimatorConfig
 from percept.streaming import StreamingEstimator, batch_beliefs, shape_entropy
 
 
-@pytest.fixture
-def model():
+@pytest.fixture(params=[1, 5], ids=["paper-input", "pooled-input"])
+def model(request):
     torch.manual_seed(0)
-    m = Estimator(EstimatorConfig(chunk=10, hidden=16, max_chunks=6))
+    m = Estimator(EstimatorConfig(chunk=10, hidden=16, max_chunks=6, pool=request.param))
     m.set_normalisation(torch.randn(6, 330) * 0.1, torch.full((33,), 0.5))
     return m.eval()
 
@@ -85,10 +85,11 @@ def test_checkpoint_round_trip_and_mismatch_is_refused(model, tmp_path):
         load_checkpoint(tmp_path / "nothing")
 
 
-@pytest.mark.parametrize("normalisation", ["time", "channel"])
-def test_numpy_and_torch_streaming_paths_agree(normalisation):
+@pytest.mark.parametrize(("normalisation", "pool"), [("time", 1), ("channel", 1), ("time", 2)])
+def test_numpy_and_torch_streaming_paths_agree(normalisation, pool):
     torch.manual_seed(2)
-    m = Estimator(EstimatorConfig(chunk=10, hidden=16, max_chunks=6, normalisation=normalisation)).eval()
+    cfg = EstimatorConfig(chunk=10, hidden=16, max_chunks=6, normalisation=normalisation, pool=pool)
+    m = Estimator(cfg).eval()
     mean = torch.randn(6, 330) if normalisation == "time" else torch.randn(33)
     m.set_normalisation(mean * 0.1, torch.rand(33) + 0.5)
     fast = StreamingEstimator(m)
