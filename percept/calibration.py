@@ -1,4 +1,4 @@
-"""Variance recalibration after training: per chunk, and as a function of the predicted mean.
+"""Recalibration after training: the mean's bias, and the variance per chunk and by mean.
 
 A network trained by NLL can end up over- or under-confident, differently at different times
 of the grasp and for different stiffnesses. The shipped standard model's sigma, for example,
@@ -16,6 +16,17 @@ parameters), solved by L-BFGS. With no knots it reduces to sigma scaling per chu
 al. 2019): ``o_l = log mean z^2`` at chunk l. The correction uses only the prediction
 (``mu``), never the truth, so it runs unchanged in streaming; it lives in the model's buffers
 (``log_var_offset``, ``log_var_at_knots``), so batch, streaming and banks all see it.
+
+Before the variance, an optional shift of the mean corrects the network's systematic error
+as a function of its own prediction::
+
+    mu = mu_net + b(mu_net)
+
+with ``b`` piecewise linear over fixed knots, fitted by least squares to the final chunk's
+residuals ``k - mu_net`` (the chunk a grip uses): ``mu_net + b(mu_net)`` estimates E[k | mu_net].
+The pooled-input model, for one, put every soft object about 2 N/m too stiff (k = 2 read as
+4.2, a factor 2 for a relative grip window) in held-out, ``val`` and ``iid`` alike. The
+variance is then fitted to the residuals of the shifted mean, which is what a user sees.
 
 Which episodes: by default those that training held out of its own split (30 % by episode;
 used only to pick the best epoch): they span the whole training range of k, soft end
@@ -36,6 +47,8 @@ from percept.model import Estimator
 
 # Knots of h (N/m): dense at the soft end, where the relative error matters most.
 DEFAULT_VARIANCE_KNOTS = (0.0, 5.0, 10.0, 20.0, 40.0, 70.0, 100.0, 140.0, 200.0)
+DEFAULT_MEAN_KNOTS = DEFAULT_VARIANCE_KNOTS  # the same grid for the mean's shift b
+CALIBRATION_BUFFERS = ("log_var_offset", "log_var_at_knots", "mean_shift_at_knots")
 KNOT_RIDGE = 1e-6  # pins the constant shared by the offsets and h (otherwise a flat direction)
 
 
@@ -46,8 +59,8 @@ def _hat_basis(mu: np.ndarray, knots: np.ndarray) -> np.ndarray:
 
 
 def raw_predictions(model: Estimator, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Predicted means and the network's own log-variances (no calibration) on (N, T, 33) observations."""
-    saved = {n: b.clone() for n, b in model.named_buffers() if n in ("log_var_offset", "log_var_at_knots")}
+    """The network's own means and log-variances (no calibration) on (N, T, 33) observations."""
+    saved = {n: b.clone() for n, b in model.named_buffers() if n in CALIBRATION_BUFFERS}
     with torch.no_grad():
         for n in saved:
             getattr(model, n).zero_()
@@ -61,14 +74,41 @@ def raw_predictions(model: Estimator, obs: np.ndarray) -> tuple[np.ndarray, np.n
 
 
 def fit_variance_calibration(
-    model: Estimator, obs: np.ndarray, k: np.ndarray, knots: tuple[float, ...] = DEFAULT_VARIANCE_KNOTS
+    model: Estimator,
+    obs: np.ndarray,
+    k: np.ndarray,
+    knots: tuple[float, ...] = DEFAULT_VARIANCE_KNOTS,
+    mean_knots: tuple[float, ...] = DEFAULT_MEAN_KNOTS,
 ) -> dict:
-    """Fit the per-chunk offsets and the mean correction on held-out episodes (N, T, 33)."""
+    """Fit the mean's shift, then the per-chunk offsets and h(mu), on held-out episodes (N, T, 33).
+
+    ``mean_knots=()`` leaves the mean as the network gives it.
+    """
     k = np.asarray(k, dtype=float)
     if obs.ndim != 3 or len(obs) != len(k) or len(k) < 2:
         raise ValueError(f"need (N, T, 33) observations and N >= 2 stiffnesses, got {obs.shape} and {k.shape}")
     mu, log_var = raw_predictions(model, obs)
-    return fit_log_variance(mu, log_var, k, knots, model.config.max_chunks)
+    shift = fit_mean_shift(mu[:, -1], k, mean_knots)
+    mu_shifted = mu + np.interp(mu, mean_knots, shift) if mean_knots else mu
+    fit = fit_log_variance(mu_shifted, log_var, k, knots, model.config.max_chunks)
+    return fit | {
+        "mean_knots": [float(x) for x in mean_knots],
+        "mean_shift_at_knots": [float(x) for x in shift],
+        "mae_final_before": float(np.abs(mu[:, -1] - k).mean()),
+        "mae_final_after": float(np.abs(mu_shifted[:, -1] - k).mean()),
+    }
+
+
+def fit_mean_shift(mu: np.ndarray, k: np.ndarray, knots: tuple[float, ...], ridge: float = KNOT_RIDGE) -> np.ndarray:
+    """Values of b at ``knots`` minimising sum (k - mu - b(mu))^2 over (N,) means.
+
+    A tiny ridge keeps knots without data at 0.
+    """
+    if not knots:
+        return np.zeros(0)
+    basis = _hat_basis(np.asarray(mu, dtype=float), np.asarray(knots, dtype=float))
+    gram = basis.T @ basis + ridge * len(mu) * np.eye(len(knots))
+    return np.linalg.solve(gram, basis.T @ (np.asarray(k, dtype=float) - mu))
 
 
 def fit_log_variance(
@@ -126,13 +166,22 @@ def calibrated(model: Estimator, fit: dict) -> Estimator:
         )
     if not (np.isfinite(offset).all() and np.isfinite(values).all()):
         raise ValueError("calibration values must be finite")
-    out = Estimator(replace(model.config, variance_knots=knots))
-    state = {k: v for k, v in model.state_dict().items() if k not in ("variance_knots", "log_var_at_knots")}
+    mean_knots = tuple(float(x) for x in fit.get("mean_knots", ()))
+    shift = np.asarray(fit.get("mean_shift_at_knots", ()), dtype=float)
+    if shift.shape != (len(mean_knots),) or not np.isfinite(shift).all():
+        raise ValueError(
+            f"the mean shift needs one finite value per knot, got {shift.shape} for {len(mean_knots)} knots"
+        )
+    out = Estimator(replace(model.config, variance_knots=knots, mean_knots=mean_knots))
+    replaced = {"variance_knots", "log_var_at_knots", "mean_knots", "mean_shift_at_knots"}
+    state = {k: v for k, v in model.state_dict().items() if k not in replaced}
     missing, unexpected = out.load_state_dict(state, strict=False)
-    if unexpected or set(missing) - {"variance_knots", "log_var_at_knots"}:
+    if unexpected or set(missing) - replaced:
         raise ValueError(f"state does not fit the calibrated model: missing {missing}, unexpected {unexpected}")
     with torch.no_grad():
         out.log_var_offset.copy_(torch.from_numpy(offset).float())
         if knots:
             out.log_var_at_knots.copy_(torch.from_numpy(values).float())
+        if mean_knots:
+            out.mean_shift_at_knots.copy_(torch.from_numpy(shift).float())
     return out.to(next(model.parameters()).device).eval()

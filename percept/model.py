@@ -55,6 +55,9 @@ class EstimatorConfig:
     # Knots (N/m) of a piecewise-linear log-variance correction in the predicted mean, fitted
     # after training (percept.calibration); () for none.
     variance_knots: tuple[float, ...] = ()
+    # Knots (N/m) of a piecewise-linear shift of the predicted mean, mu += b(mu), fitted after
+    # training on held-out episodes (percept.calibration); () for none.
+    mean_knots: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         if self.normalisation not in NORMALISATIONS:
@@ -69,10 +72,13 @@ class EstimatorConfig:
             raise ValueError(f"EstimatorConfig.dropout={self.dropout} must lie in [0, 1)")
         if not (math.isfinite(self.mu_scale) and self.mu_scale > 0):
             raise ValueError(f"EstimatorConfig.mu_scale={self.mu_scale} must be finite and > 0")
-        knots = tuple(float(x) for x in self.variance_knots)
-        object.__setattr__(self, "variance_knots", knots)  # JSON gives a list
-        if knots and (len(knots) < 2 or not all(math.isfinite(x) for x in knots) or list(knots) != sorted(set(knots))):
-            raise ValueError(f"EstimatorConfig.variance_knots={knots} must be >= 2 finite, strictly increasing values")
+        for name in ("variance_knots", "mean_knots"):
+            knots = tuple(float(x) for x in getattr(self, name))
+            object.__setattr__(self, name, knots)  # JSON gives a list
+            if knots and (
+                len(knots) < 2 or not all(math.isfinite(x) for x in knots) or list(knots) != sorted(set(knots))
+            ):
+                raise ValueError(f"EstimatorConfig.{name}={knots} must be >= 2 finite, strictly increasing values")
 
     @property
     def input_dim(self) -> int:
@@ -113,6 +119,10 @@ class Estimator(nn.Module):
             # log-variance correction at each knot of the predicted mean (linear between, flat outside)
             self.register_buffer("variance_knots", torch.tensor(config.variance_knots, dtype=torch.float32))
             self.register_buffer("log_var_at_knots", torch.zeros(len(config.variance_knots)))
+        if config.mean_knots:
+            # shift of the predicted mean at each knot of the network's own mean (linear between, flat outside)
+            self.register_buffer("mean_knots", torch.tensor(config.mean_knots, dtype=torch.float32))
+            self.register_buffer("mean_shift_at_knots", torch.zeros(len(config.mean_knots)))
         self.lstm = nn.LSTM(config.lstm_input_dim, config.hidden, num_layers=config.layers, batch_first=True)
         self.dropout = nn.Dropout(config.dropout)
         self.mu_head = nn.Linear(config.hidden, 1)
@@ -183,6 +193,8 @@ class Estimator(nn.Module):
         h, state = self.lstm(self.pooled(self.normalise(chunks, start)), state)
         h = self.dropout(h)
         mu = self.config.mu_scale * (self.mu_head(h).squeeze(-1) + 1.0) / 2.0
+        if self.config.mean_knots:
+            mu = mu + _interp(mu, self.mean_knots, self.mean_shift_at_knots)
         log_var = None
         if self.log_var_head is not None:
             idx = torch.arange(start, start + chunks.shape[1], device=chunks.device)
@@ -193,9 +205,13 @@ class Estimator(nn.Module):
 
     def mean_correction(self, mu: torch.Tensor) -> torch.Tensor:
         """The calibrated log-variance term at predicted means ``mu`` (np.interp semantics)."""
-        knots, values = self.variance_knots, self.log_var_at_knots
-        x = mu.clamp(knots[0], knots[-1])
-        i = torch.searchsorted(knots, x.contiguous(), right=True).clamp(1, len(knots) - 1)
-        x0, x1 = knots[i - 1], knots[i]
-        w = (x - x0) / (x1 - x0)
-        return values[i - 1] * (1.0 - w) + values[i] * w
+        return _interp(mu, self.variance_knots, self.log_var_at_knots)
+
+
+def _interp(x: torch.Tensor, knots: torch.Tensor, values: torch.Tensor) -> torch.Tensor:
+    """Piecewise-linear interpolation of ``values`` at ``x`` (np.interp semantics: flat outside)."""
+    x = x.clamp(knots[0], knots[-1])
+    i = torch.searchsorted(knots, x.contiguous(), right=True).clamp(1, len(knots) - 1)
+    x0, x1 = knots[i - 1], knots[i]
+    w = (x - x0) / (x1 - x0)
+    return values[i - 1] * (1.0 - w) + values[i] * w

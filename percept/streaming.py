@@ -77,6 +77,8 @@ class _NumpyStep:
         self.log_var_offset = f(model.log_var_offset).astype(np.float32)
         self.knots = f(model.variance_knots) if cfg.variance_knots else None
         self.knot_values = f(model.log_var_at_knots) if cfg.variance_knots else None
+        self.mean_knots = f(model.mean_knots) if cfg.mean_knots else None
+        self.mean_shift = f(model.mean_shift_at_knots) if cfg.mean_knots else None
         self.hidden, self.scale, self.time_rows = cfg.hidden, cfg.mu_scale, cfg.normalisation == "time"
         self.max_chunks = cfg.max_chunks
         self.obs_dim = cfg.obs_dim
@@ -114,6 +116,8 @@ class _NumpyStep:
         out = self.w_out @ h + self.b_out
         log_var = out[1] + self.log_var_offset[min(index, self.max_chunks - 1)]
         mu = self.scale * (out[0] + 1.0) / 2.0
+        if self.mean_knots is not None:
+            mu = mu + np.float32(np.interp(mu, self.mean_knots, self.mean_shift))
         if self.knots is not None:
             log_var = log_var + np.interp(mu, self.knots, self.knot_values)
         return mu, log_var, out[2:], h, c

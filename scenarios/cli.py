@@ -266,7 +266,7 @@ def _cmd_closed_loop(args: argparse.Namespace) -> int:
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
-    from percept.calibration import DEFAULT_VARIANCE_KNOTS, calibrated, fit_variance_calibration
+    from percept.calibration import DEFAULT_MEAN_KNOTS, DEFAULT_VARIANCE_KNOTS, calibrated, fit_variance_calibration
     from percept.checkpoint import load_checkpoint, save_checkpoint
     from percept.train import split_episodes
     from sim.dataset import load_split
@@ -285,7 +285,13 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
             raise ValueError(f"calibrate on held-out or validation episodes, not the test split {args.split!r}")
         ds = load_split(args.split, args.data_dir, generate_missing=True, workers=args.workers)
         obs, k, source = ds.obs, ds.stiffness, args.split
-    fit = fit_variance_calibration(model, obs, k, knots=() if args.no_mean_correction else DEFAULT_VARIANCE_KNOTS)
+    fit = fit_variance_calibration(
+        model,
+        obs,
+        k,
+        knots=() if args.no_mean_correction else DEFAULT_VARIANCE_KNOTS,
+        mean_knots=() if args.no_mean_shift else DEFAULT_MEAN_KNOTS,
+    )
     save_checkpoint(
         args.model,
         calibrated(model, fit),
@@ -293,7 +299,8 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
         | {"calibration": {"split": args.split, "source": source, **fit}},
     )
     print(
-        f"variance calibration fitted on {fit['episodes']} {source}: NLL {fit['nll_before']:.3f} ->"
+        f"calibration fitted on {fit['episodes']} {source}: final-chunk MAE {fit['mae_final_before']:.2f} ->"
+        f" {fit['mae_final_after']:.2f} N/m (mean shift), NLL {fit['nll_before']:.3f} ->"
         f" {fit['nll_after']:.3f}, final-chunk mean z^2 {fit['mean_z2_final_before']:.3f} ->"
         f" {fit['mean_z2_final_after']:.3f}; wrote {args.model}"
     )
@@ -426,7 +433,8 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="NAME",
         help="held-out (the episodes training held out of its split; default) or a validation split",
     )
-    p.add_argument("--no-mean-correction", action="store_true", help="per-chunk scaling only (no knots)")
+    p.add_argument("--no-mean-correction", action="store_true", help="variance: per-chunk scaling only (no knots)")
+    p.add_argument("--no-mean-shift", action="store_true", help="leave the predicted mean as the network gives it")
     _common(p, out=None)
     p.set_defaults(func=_cmd_calibrate)
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from percept.calibration import calibrated, fit_log_variance, fit_variance_calibration
+from percept.calibration import calibrated, fit_log_variance, fit_mean_shift, fit_variance_calibration
 from percept.checkpoint import load_checkpoint, save_checkpoint
 from percept.evaluation import predict
 from percept.model import Estimator, EstimatorConfig
@@ -74,3 +74,36 @@ def test_bad_calibrations_are_refused():
         calibrated(model, fit | {"log_var_at_knots": [0.0, float("nan")]})
     with pytest.raises(ValueError, match="strictly increasing"):
         EstimatorConfig(variance_knots=(1.0, 0.0))
+
+
+def test_the_mean_shift_removes_a_bias_that_depends_on_the_prediction():
+    # Soft objects read 2 N/m too stiff, stiff ones 10 N/m too soft; the shift learns both.
+    rng = np.random.default_rng(3)
+    k = rng.uniform(1, 200, 3000)
+    mu = k + np.interp(k, [0, 20, 150, 200], [2.0, 2.0, 0.0, -10.0]) + rng.normal(0, 0.5, k.size)
+    knots = (0.0, 5.0, 10.0, 20.0, 40.0, 70.0, 100.0, 140.0, 200.0)
+    b = fit_mean_shift(mu, k, knots)
+    corrected = mu + np.interp(mu, knots, b)
+    assert np.abs(corrected - k).mean() < 0.25 * np.abs(mu - k).mean()
+    assert b[1] == pytest.approx(-2.0, abs=0.3) and b[-1] == pytest.approx(10.0, abs=1.5)
+    assert not fit_mean_shift(mu, k, ()).size
+
+
+def test_a_shifted_model_streams_like_the_batch_pass_and_round_trips(tmp_path):
+    model, obs, k = _model_and_data()
+    fit = fit_variance_calibration(model, obs, k, knots=(0.0, 100.0, 200.0), mean_knots=(0.0, 50.0, 100.0, 200.0))
+    assert fit["mae_final_after"] < fit["mae_final_before"]  # least squares on the final chunk
+    cal = calibrated(model, fit)
+    raw_mu = predict(model, obs)[0]
+    mu, var, _, _ = predict(cal, obs)
+    np.testing.assert_allclose(mu, raw_mu + np.interp(raw_mu, (0, 50, 100, 200), fit["mean_shift_at_knots"]), rtol=1e-5)
+    beliefs = StreamingEstimator(cal).run(obs[3])
+    assert [b.stiffness_mean for b in beliefs] == pytest.approx(list(mu[3]), rel=1e-5)
+    assert [b.stiffness_var for b in beliefs] == pytest.approx(list(var[3]), rel=1e-4)
+    save_checkpoint(tmp_path, cal, {"calibration": fit})
+    loaded, _ = load_checkpoint(tmp_path)
+    np.testing.assert_allclose(predict(loaded, obs)[0], mu, rtol=1e-6)
+    again = fit_variance_calibration(loaded, obs, k, knots=(0.0, 100.0, 200.0), mean_knots=(0.0, 50.0, 100.0, 200.0))
+    assert again["mean_shift_at_knots"] == pytest.approx(fit["mean_shift_at_knots"], abs=1e-4)  # refits from raw
+    with pytest.raises(ValueError, match="one finite value per knot"):
+        calibrated(model, fit | {"mean_shift_at_knots": [0.0]})
