@@ -15,16 +15,22 @@ def synthetic_bank(n=300, probes=5, rho=0.3, rel_sd=0.25, seed=0) -> ProbeBank:
     sd = rel_sd * k[:, None] * np.ones((n, probes))
     z = np.sqrt(rho) * rng.normal(size=(n, 1)) + np.sqrt(1 - rho) * rng.normal(size=(n, probes))
     mean = k[:, None] + sd * z
-    probs = np.full((n, probes, 3), 0.05)
-    probs[np.arange(n), :, shape] = 0.9
+    return _bank(k, shape, mean, sd**2, 0.9, {"split": "synthetic", "prior": PRIOR, "rho": rho})
+
+
+def _bank(k, shape, mean, var, p_true, metadata) -> ProbeBank:
+    """A bank whose every grasp puts probability ``p_true`` on the true shape."""
+    n, probes = mean.shape
+    probs = np.full((n, probes, 3), (1 - p_true) / 2)
+    probs[np.arange(n), :, shape] = p_true
     return ProbeBank(
         stiffness=k,
         shape=shape.astype(np.int8),
         mean=mean,
-        var=sd**2,
+        var=np.broadcast_to(var, mean.shape).copy(),
         probs=probs,
         seed=np.arange(n * probes, dtype=np.uint64).reshape(n, probes),
-        metadata={"split": "synthetic", "prior": PRIOR, "rho": rho, "probes": probes},
+        metadata=metadata | {"probes": probes},
     )
 
 
@@ -42,19 +48,5 @@ def bayesian_bank(n=1000, probes=2, rho=0.0, noise_sd=40.0, seed=0) -> ProbeBank
     e = noise_sd * (np.sqrt(rho) * rng.normal(size=(n, 1)) + np.sqrt(1 - rho) * rng.normal(size=(n, probes)))
     var = 1.0 / (1.0 / k_var + 1.0 / noise_sd**2)
     mean = var * (k_mean / k_var + (k[:, None] + e) / noise_sd**2)
-    probs = np.full((n, probes, 3), 0.001)
-    probs[np.arange(n), :, shape] = 0.998
-    return ProbeBank(
-        stiffness=k,
-        shape=shape.astype(np.int8),
-        mean=mean,
-        var=np.full((n, probes), var),
-        probs=probs,
-        seed=np.arange(n * probes, dtype=np.uint64).reshape(n, probes),
-        metadata={
-            "split": "synthetic-bayesian",
-            "prior": {"k_mean": k_mean, "k_var": k_var, "shape_probs": [1 / 3, 1 / 3, 1 / 3]},
-            "rho": rho,
-            "probes": probes,
-        },
-    )
+    prior = {"k_mean": k_mean, "k_var": k_var, "shape_probs": [1 / 3, 1 / 3, 1 / 3]}
+    return _bank(k, shape, mean, var, 0.998, {"split": "synthetic-bayesian", "prior": prior, "rho": rho})

@@ -51,26 +51,29 @@ def test_training_lowers_the_loss_and_writes_a_loadable_checkpoint(tmp_path):
     assert meta["train"]["train_episodes"] + meta["train"]["val_episodes"] == 24
 
 
-def test_resume_after_an_interruption_gives_the_same_result(tmp_path, monkeypatch):
-    data = _synthetic()
-    train(data, _cfg(), tmp_path / "straight", progress=False)
-
-    real = train_mod.evaluate_loss
-    calls = []
+def _interrupted_then_resumed(data, cfg, out, monkeypatch, at_epoch):
+    """Train, kill the run at the validation of ``at_epoch``, resume it; return its weights."""
+    real, calls = train_mod.evaluate_loss, []
 
     def interrupt(*args, **kwargs):
         calls.append(1)
-        if len(calls) == 4:
+        if len(calls) == at_epoch:
             raise KeyboardInterrupt
         return real(*args, **kwargs)
 
     monkeypatch.setattr(train_mod, "evaluate_loss", interrupt)
     with pytest.raises(KeyboardInterrupt):
-        train(data, _cfg(), tmp_path / "resumed", progress=False)
+        train(data, cfg, out, progress=False)
     monkeypatch.setattr(train_mod, "evaluate_loss", real)
-    train(data, _cfg(), tmp_path / "resumed", resume=True, progress=False)
+    train(data, cfg, out, resume=True, progress=False)
+    return torch.load(out / "weights.pt", weights_only=True)
+
+
+def test_resume_after_an_interruption_gives_the_same_result(tmp_path, monkeypatch):
+    data = _synthetic()
+    train(data, _cfg(), tmp_path / "straight", progress=False)
+    b = _interrupted_then_resumed(data, _cfg(), tmp_path / "resumed", monkeypatch, at_epoch=4)
     a = torch.load(tmp_path / "straight" / "weights.pt", weights_only=True)
-    b = torch.load(tmp_path / "resumed" / "weights.pt", weights_only=True)
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
 
 
@@ -141,20 +144,7 @@ def test_weight_averaging_keeps_the_average_and_resumes_to_the_same_bytes(tmp_pa
     # the normalisation buffers are constants: averaging leaves them as they were
     assert all(torch.equal(a[k], b[k]) for k in ("obs_mean", "obs_std"))
 
-    real, calls = train_mod.evaluate_loss, []
-
-    def interrupt(*args, **kwargs):
-        calls.append(1)
-        if len(calls) == 3:
-            raise KeyboardInterrupt
-        return real(*args, **kwargs)
-
-    monkeypatch.setattr(train_mod, "evaluate_loss", interrupt)
-    with pytest.raises(KeyboardInterrupt):
-        train(data, _cfg(ema_decay=0.9), tmp_path / "resumed", progress=False)
-    monkeypatch.setattr(train_mod, "evaluate_loss", real)
-    train(data, _cfg(ema_decay=0.9), tmp_path / "resumed", resume=True, progress=False)
-    c = torch.load(tmp_path / "resumed" / "weights.pt", weights_only=True)
+    c = _interrupted_then_resumed(data, _cfg(ema_decay=0.9), tmp_path / "resumed", monkeypatch, at_epoch=3)
     assert all(torch.equal(b[k], c[k]) for k in b)
     with pytest.raises(ValueError, match=r"ema_decay=1.0 must lie in \(0, 1\)"):
         TrainConfig(ema_decay=1.0)
