@@ -133,10 +133,16 @@ def paired_cost_difference(
     if not a or [r.obj for r in a] != [r.obj for r in b]:
         raise ValueError(f"need results on the same objects in the same order, got {len(a)} and {len(b)}")
     d = np.array([x.cost - y.cost for x, y in zip(a, b, strict=True)])
+    return _mean_interval(d, n_boot, np.random.default_rng(seed))
+
+
+def _mean_interval(values: np.ndarray, n_boot: int, rng: np.random.Generator) -> dict[str, float]:
+    """Mean of per-object values and its 95 % percentile-bootstrap interval over objects."""
+    value = float(values.mean())
     if n_boot == 0:
-        return {"value": float(d.mean()), "lo": float(d.mean()), "hi": float(d.mean())}
-    means = d[np.random.default_rng(seed).integers(0, len(d), (n_boot, len(d)))].mean(1)
-    return {"value": float(d.mean()), "lo": float(np.percentile(means, 2.5)), "hi": float(np.percentile(means, 97.5))}
+        return {"value": value, "lo": value, "hi": value}
+    means = values[rng.integers(0, len(values), (n_boot, len(values)))].mean(1)
+    return {"value": value, "lo": float(np.percentile(means, 2.5)), "hi": float(np.percentile(means, 97.5))}
 
 
 def reprobe_value_check(
@@ -189,15 +195,9 @@ def reprobe_value_check(
     rng = np.random.default_rng(seed)
 
     def part(mask: np.ndarray) -> dict:
-        r = realised[mask]
-        if len(r) == 0:
+        if not mask.any():
             return {"objects": 0, "predicted": None, "realised": None}
-        value = float(r.mean())
-        if n_boot == 0:
-            interval = {"value": value, "lo": value, "hi": value}
-        else:
-            means = r[rng.integers(0, len(r), (n_boot, len(r)))].mean(1)
-            interval = {"value": value, "lo": float(np.percentile(means, 2.5)), "hi": float(np.percentile(means, 97.5))}
-        return {"objects": int(len(r)), "predicted": float(predicted[mask].mean()), "realised": interval}
+        interval = _mean_interval(realised[mask], n_boot, rng)
+        return {"objects": int(mask.sum()), "predicted": float(predicted[mask].mean()), "realised": interval}
 
     return {"probes_used": probes_used, "all": part(np.ones(len(realised), bool)), "reprobed": part(reprobed)}

@@ -13,6 +13,7 @@ from percept.chunking import chunk, chunk_end_times
 from percept.metrics import BOOTSTRAP, Predictions, bootstrap, evaluate
 from percept.model import Estimator
 from percept.reference import ReferenceEstimator
+from percept.train import AUG_LOG10_SIGMA
 
 
 @torch.no_grad()
@@ -66,15 +67,16 @@ def evaluate_on_split(
     data_dir: Path | None = None,
     limit: int | None = None,
     reference: bool = True,
-    reference_noise: tuple[float, float] | None = None,
+    augmented_reference: bool = False,
     n_boot: int = BOOTSTRAP,
     workers: int | None = None,
     device: str | None = None,
 ) -> dict:
     """Metrics of a checkpoint on a split (generated into the cache if missing).
 
-    With ``reference_noise`` (a log10 sigma range) a second reference is fitted on noisy
-    replicas of the training features (``result["reference_augmented"]``).
+    With ``augmented_reference`` a second reference is fitted on noisy replicas of the
+    training features, with the noise range the checkpoint's own training augmentation used
+    (``result["reference_augmented"]``): the like-for-like reference for that model.
     """
     from sim.dataset import load_split
 
@@ -95,7 +97,9 @@ def evaluate_on_split(
         train_split = data_meta.get("split", "standard")
         train_limit = None if data_meta.get("complete", True) else data_meta["episodes"]
         tr = load_split(train_split, data_dir, train_limit, generate_missing=True, workers=workers)
-        variants = {"reference": None} | ({"reference_augmented": reference_noise} if reference_noise else {})
+        variants = {"reference": None}
+        if augmented_reference:
+            variants["reference_augmented"] = tuple(meta.get("train", {}).get("aug_log10_sigma", AUG_LOG10_SIGMA))
         for key, noise in variants.items():
             ref = ReferenceEstimator.tuned(tr.obs, tr.stiffness, tr.shape.astype(int), train_noise=noise)
             result[key] = {

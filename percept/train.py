@@ -7,7 +7,8 @@ number of epochs, and the weights of the epoch with the lowest validation loss (
 noise-free validation episodes) are kept. With ``time_budget_min`` the number of epochs is
 fixed before the first epoch from the measured duration of a few training steps and
 stored, so a resumed run follows the same schedule (use ``epochs`` for a run that must
-give the same bytes on every machine). Gradients are clipped to norm ``clip_norm``; the
+give the same bytes when repeated; a different number of CPU threads sums in another order
+and parts from it by float rounding). Gradients are clipped to norm ``clip_norm``; the
 variance head starts at the training prior's log variance and the mean head at the prior
 mean, so the first NLL gradients are those of a calibrated guess.
 

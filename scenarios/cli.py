@@ -154,7 +154,6 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     from percept.evaluation import evaluate_on_split, format_table, write_result
-    from percept.train import AUG_LOG10_SIGMA
 
     result = evaluate_on_split(
         args.model,
@@ -162,7 +161,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         data_dir=args.data_dir,
         limit=args.limit,
         reference=not args.no_reference,
-        reference_noise=None if args.no_reference else AUG_LOG10_SIGMA,
+        augmented_reference=not args.no_reference,
         n_boot=args.bootstrap,
         workers=args.workers,
     )

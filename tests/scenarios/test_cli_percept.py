@@ -51,6 +51,10 @@ def test_train_then_evaluate_on_a_few_episodes(tmp_path, capsys):
     result = json.loads((tmp_path / "eval" / "metrics_iid.json").read_text())
     assert set(result["metrics"]) >= {"mae", "r", "r_ref", "coverage_90", "mean_z2", "ence", "by_stiffness"}
     assert 0.0 <= result["metrics"]["coverage_90"]["value"] <= 1.0
+    # the second reference is fitted with the noise range this model's own training used
+    trained = json.loads((model / "config.json").read_text())["train"]["aug_log10_sigma"]
+    assert result["reference_augmented"]["train_noise_log10_sigma"] == trained
+    assert result["reference"]["train_noise_log10_sigma"] is None and "with noise, log10 sigma" in out
     # Recalibrate on the episodes training held out (2 of the 6), then refuse a test split.
     assert main(["calibrate", "--model", str(model), "--data-dir", str(data)]) == 0
     assert "fitted on 2 held-out episodes of standard" in capsys.readouterr().out
