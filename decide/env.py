@@ -36,7 +36,7 @@ from decide.sources import BankSource, ProbeSource
 
 ENV_ID = "grasp_belief/Regrasp-v0"
 DEFAULT_BANK = Path(__file__).resolve().parent / "banks" / "iid_standard.npz"
-DEFAULT_VAL_BANK = Path(__file__).resolve().parent / "banks" / "val_standard.npz"
+DEFAULT_VAL_BANK = Path(__file__).resolve().parent / "banks" / "val_log_standard.npz"
 REPROBE, GRIP = 0, 1
 OBS_STIFFNESS_BOUND = 1000.0  # N/m: observed mean and std are clipped to +-this (training k spans 1-197)
 

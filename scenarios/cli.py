@@ -22,7 +22,7 @@ from sim.constants import SHAPES  # noqa: E402
 from sim.dataset import default_data_dir, generate, read_dataset  # noqa: E402
 from sim.episode import UnstableEpisodeError  # noqa: E402
 from sim.objects import OBJECT_MODELS  # noqa: E402
-from sim.splits import DEFAULT_SEED, SPLITS, get_split  # noqa: E402
+from sim.splits import DEFAULT_SEED, SPLITS, TUNING_SPLIT, get_split  # noqa: E402
 
 PLANNER_NAMES = ("single-shot", "fixed-2", "fixed-3", "fixed-5", "threshold", "expected-cost", "oracle")
 
@@ -194,14 +194,14 @@ def _cmd_probe_bank(args: argparse.Namespace) -> int:
     from scenarios.probes import RHO_PROBES, build_bank
 
     rho = args.rho
-    if rho is None and args.split != "val":
+    if rho is None and get_split(args.split).role != "val":
         if args.rho_from is not None:
             from decide import ProbeBank
 
             rho = ProbeBank.load(args.rho_from).rho
         else:
-            print(f"estimating rho from a val bank of {RHO_PROBES} grasps per object")
-            rho = build_bank("val", args.model, RHO_PROBES, data_dir=args.data_dir, workers=args.workers).rho
+            print(f"estimating rho from a {TUNING_SPLIT} bank of {RHO_PROBES} grasps per object")
+            rho = build_bank(TUNING_SPLIT, args.model, RHO_PROBES, data_dir=args.data_dir, workers=args.workers).rho
     bank = build_bank(
         args.split, args.model, args.probes, data_dir=args.data_dir, workers=args.workers, rho=rho, base_seed=args.seed
     )
@@ -231,8 +231,10 @@ def _cmd_closed_loop(args: argparse.Namespace) -> int:
 
         if args.val_bank is None and val.bank.metadata.get("model_fingerprint") != model_fingerprint(args.model):
             # Tune and take rho on the beliefs of the estimator the test objects get.
-            print(f"building a val bank of {BANK_PROBES} grasps per object with {args.model}")
-            val = BankSource(build_bank("val", args.model, BANK_PROBES, data_dir=args.data_dir, workers=args.workers))
+            print(f"building a {args.val_split} bank of {BANK_PROBES} grasps per object with {args.model}")
+            val = BankSource(
+                build_bank(args.val_split, args.model, BANK_PROBES, data_dir=args.data_dir, workers=args.workers)
+            )
         if args.live is not None:
             test = LiveSource(args.split or "iid", args.model, rho=val.bank.rho, n_objects=args.live)
         else:
@@ -455,6 +457,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("closed-loop", help="compare decision policies in closed loop")
     p.add_argument("--bank", type=Path, default=None, help="test bank (default: the shipped iid bank)")
     p.add_argument("--val-bank", type=Path, default=None, help="validation bank for tuning (default: shipped)")
+    p.add_argument(
+        "--val-split",
+        default=TUNING_SPLIT,
+        choices=[n for n, s in SPLITS.items() if s.role == "val"],
+        help="validation split of the tuning bank built with --split/--live (default: %(default)s)",
+    )
     p.add_argument("--split", default=None, choices=list(SPLITS), metavar="NAME", help="build a bank of this split")
     p.add_argument("--model", type=Path, default=Path("models/standard"), help="checkpoint (with --split/--live)")
     p.add_argument("--policies", default="all", help=f"'all' or a comma list of {', '.join(PLANNER_NAMES)}")

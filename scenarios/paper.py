@@ -31,7 +31,7 @@ from scenarios.baseline_sweep import plot_sweep
 from scenarios.closed_loop import coverage_table
 from scenarios.probes import RHO_PROBES, build_bank, model_fingerprint
 from sim.dataset import load_split
-from sim.splits import TEST_SPLITS, get_split
+from sim.splits import TEST_SPLITS, TUNING_SPLIT, get_split
 
 REPO = Path(__file__).resolve().parents[1]
 MODELS_DIR = REPO / "models"
@@ -205,8 +205,10 @@ def evaluate_model(name: str, model_dir: Path, cfg: PaperConfig, fig_dir: Path) 
 
 
 def fused_coverage(model_dir: Path, cfg: PaperConfig) -> dict:
-    """Rho from the val bank, then the fused 90 % coverage after n iid grasps for rho = 0 and rho."""
-    val = build_bank("val", model_dir, RHO_PROBES, data_dir=cfg.data_dir, workers=cfg.workers, limit=cfg.fused_limit)
+    """Rho from the tuning split's bank, then the fused 90 % coverage after n iid grasps for rho = 0 and rho."""
+    val = build_bank(
+        TUNING_SPLIT, model_dir, RHO_PROBES, data_dir=cfg.data_dir, workers=cfg.workers, limit=cfg.fused_limit
+    )
     rho = estimate_rho(val)
     bank = build_bank(
         "iid", model_dir, cfg.fused_probes, data_dir=cfg.data_dir, workers=cfg.workers, rho=rho, limit=cfg.fused_limit
@@ -214,7 +216,7 @@ def fused_coverage(model_dir: Path, cfg: PaperConfig) -> dict:
     rows = [r | {"rho": rho} for r in coverage_table(bank)]
     return {
         "rho": rho,
-        "rho_from": f"val, {val.n_objects} objects x {RHO_PROBES} grasps",
+        "rho_from": f"{TUNING_SPLIT}, {val.n_objects} objects x {RHO_PROBES} grasps",
         "objects": bank.n_objects,
         "rows": rows,
     }

@@ -29,6 +29,12 @@ TEST_STIFFNESS = tuple(float(k) for k in range(3, 196, 32))  # 3, 35, ..., 195 (
 # given error in N/m is the largest relative error; an end object at k = 7 left val's cost
 # curve flat where the test's k = 3 objects needed more probes).
 VAL_STIFFNESS = (2.0, *(float(k) for k in range(19, 198, 32)), 196.0)  # 2, 19, 51, ..., 179, 196 (8 values)
+# Validation objects for the decision layer, spaced evenly in log k (ratio about 1.9, 2 to 196
+# N/m, none on the training or test grid): the grip window is a factor of stiffness (issue 5,
+# W = 2.25), so how hard a grip is depends on log k. On VAL_STIFFNESS's linear grid only the
+# k = 2 objects fail, and no number of grasps saves them (read at 3 N/m on every grasp): a
+# threshold tuned there sees a flat failure curve. Here 4 and 7.5 N/m sit between.
+VAL_LOG_STIFFNESS = (2.0, 4.0, 7.5, 14.5, 27.5, 52.5, 102.0, 196.0)
 POSES_PER_OBJECT = 10  # Sec. 2.4: 10 random positions/orientations
 
 # Sensor-noise variances, eqs. 14-17 (variance, not standard deviation).
@@ -73,6 +79,7 @@ SPLITS: dict[str, SplitDef] = {
         SplitDef("standard", "standard", "train", ("normal",), TRAIN_STIFFNESS),
         SplitDef("full", "full", "train", ("normal", "big", "small"), TRAIN_STIFFNESS, contains="standard"),
         SplitDef("val", "val", "val", ("normal",), VAL_STIFFNESS),
+        SplitDef("val_log", "val_log", "val", ("normal",), VAL_LOG_STIFFNESS),
         SplitDef("iid", "iid", "test", ("normal",), TEST_STIFFNESS),
         SplitDef("bigger", "bigger", "test", ("big",), TEST_STIFFNESS),
         SplitDef("smaller", "smaller", "test", ("small",), TEST_STIFFNESS),
@@ -84,6 +91,8 @@ SPLITS: dict[str, SplitDef] = {
     )
 }
 TEST_SPLITS = tuple(n for n, s in SPLITS.items() if s.role == "test")
+# The split that the decision layer's rho and planner thresholds are tuned on (issue 5).
+TUNING_SPLIT = "val_log"
 
 
 def get_split(name: str) -> SplitDef:

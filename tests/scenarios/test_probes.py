@@ -6,6 +6,7 @@ from decide import BankSource, ProbeBank
 from decide.env import DEFAULT_BANK, DEFAULT_VAL_BANK
 from scenarios.cli import main
 from scenarios.probes import LiveSource, build_bank, model_fingerprint
+from sim.splits import TUNING_SPLIT
 from tests.percept.test_shipped_model import MODEL
 
 
@@ -32,7 +33,7 @@ def test_shipped_banks_match_the_shipped_model():
         assert bank.metadata["model_fingerprint"] == model_fingerprint(MODEL)
         assert 0.0 <= bank.rho < 1.0 and bank.probes >= 3
     assert ProbeBank.load(DEFAULT_BANK).metadata["split"] == "iid"
-    assert ProbeBank.load(DEFAULT_VAL_BANK).metadata["split"] == "val"
+    assert ProbeBank.load(DEFAULT_VAL_BANK).metadata["split"] == TUNING_SPLIT
 
 
 def test_the_environment_defaults_to_the_shipped_bank():
@@ -46,7 +47,7 @@ def test_closed_loop_main_job_on_the_shipped_banks(tmp_path, capsys):
     out = capsys.readouterr().out
     for name in ("single-shot", "fixed-5", "threshold", "expected-cost", "oracle"):
         assert f"  {name} " in out
-    assert "tuned on val" in out and "coverage after 3 grasps" in out
+    assert f"tuned on {TUNING_SPLIT}" in out and "claims success" in out and "coverage after 3 grasps" in out
     assert (tmp_path / "closed_loop_W2.25.json").exists() and (tmp_path / "closed_loop_W2.25.png").exists()
 
 

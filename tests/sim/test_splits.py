@@ -4,10 +4,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sim.constants import SHAPES
+from sim.episode import Noise
 from sim.splits import (
     SPLITS,
     TEST_STIFFNESS,
     TRAIN_STIFFNESS,
+    TUNING_SPLIT,
+    VAL_LOG_STIFFNESS,
     VAL_STIFFNESS,
     episode_labels,
     episode_seed,
@@ -34,7 +37,19 @@ def test_val_objects_are_training_distribution_but_on_no_grid():
 
 def test_val_brackets_the_test_range():
     # thresholds tuned on val must have seen objects as soft (and as stiff) as the test's
-    assert min(VAL_STIFFNESS) < min(TEST_STIFFNESS) and max(VAL_STIFFNESS) > max(TEST_STIFFNESS)
+    for grid in (VAL_STIFFNESS, VAL_LOG_STIFFNESS):
+        assert min(grid) < min(TEST_STIFFNESS) and max(grid) > max(TEST_STIFFNESS)
+
+
+def test_the_tuning_split_is_a_validation_split_spaced_evenly_in_log_stiffness():
+    split = get_split(TUNING_SPLIT)
+    assert split.role == "val" and split.stiffness == VAL_LOG_STIFFNESS and split.noise == Noise()
+    assert set(VAL_LOG_STIFFNESS).isdisjoint(TEST_STIFFNESS) and set(VAL_LOG_STIFFNESS).isdisjoint(TRAIN_STIFFNESS)
+    ratios = np.diff(np.log(VAL_LOG_STIFFNESS))
+    assert np.all(ratios > 0) and ratios.max() / ratios.min() < 1.2  # a log grid, not a linear one
+    assert np.diff(np.log(VAL_STIFFNESS)).max() / np.diff(np.log(VAL_STIFFNESS)).min() > 5
+    # its own seed family: none of its grasps repeats a val (or test) grasp
+    assert split.family not in {s.family for n, s in SPLITS.items() if n != TUNING_SPLIT}
 
 
 def test_every_grid_point_appears_once_per_pose():
