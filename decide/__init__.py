@@ -12,6 +12,7 @@ from decide.closed_loop import (
     reprobe_value_check,
     run_object,
     run_policy,
+    success_reliability,
     summarise,
 )
 from decide.env import ENV_ID, RegraspEnv, register
@@ -62,6 +63,7 @@ __all__ = [
     "summarise",
     "paired_cost_difference",
     "reprobe_value_check",
+    "success_reliability",
     "C_FAIL",
     "C_PROBE",
     "DEFAULT_MAX_PROBES",

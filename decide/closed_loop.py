@@ -201,3 +201,58 @@ def reprobe_value_check(
         return {"objects": int(mask.sum()), "predicted": float(predicted[mask].mean()), "realised": interval}
 
     return {"probes_used": probes_used, "all": part(np.ones(len(realised), bool)), "reprobed": part(reprobed)}
+
+
+RELIABILITY_EDGES = (0.0, 0.5, 0.7, 0.8, 0.9, 0.95, 0.99, 0.999, 1.0)
+"""Bin edges of the grip rule's success probability in :func:`success_reliability`."""
+
+
+def success_reliability(
+    source: ProbeSource,
+    *,
+    probes_used: int = 1,
+    grip: GripConfig | None = None,
+    edges: Sequence[float] = RELIABILITY_EDGES,
+) -> dict:
+    """How far the grip rule's success probability can be trusted: predicted against realised.
+
+    For every object, the first ``probes_used`` grasps are fused and gripped at the grip
+    rule's depth; objects are binned by the success probability the rule claims, and each
+    bin's realised success rate is set beside its mean claim. A threshold planner acts on
+    this number, so a bin whose realised rate sits far below its claim is a set of failures
+    that no threshold setting can single out without re-probing the objects around it.
+
+    Returns:
+        ``{"probes_used", "brier", "bins": [{"lo", "hi", "objects", "predicted", "realised"}]}``
+        (``predicted``/``realised`` None for an empty bin; ``hi`` is inclusive in the last bin).
+    """
+    grip = grip or GripConfig()
+    if probes_used < 1:
+        raise ValueError(f"probes_used={probes_used} must be >= 1")
+    if source.max_probes is not None and source.max_probes < probes_used:
+        raise ValueError(f"the source holds {source.max_probes} grasps per object; asked for {probes_used}")
+    e = np.asarray(edges, float)
+    if e.ndim != 1 or len(e) < 2 or np.any(np.diff(e) <= 0) or e[0] < 0.0 or e[-1] > 1.0:
+        raise ValueError(f"edges must be increasing probabilities in [0, 1], got {tuple(edges)}")
+    claimed, success = [], []
+    for obj in range(source.n_objects):
+        truth = source.truth(obj)
+        fused = fuse([source.probe(obj, j) for j in range(probes_used)], source.prior, rho=source.rho)
+        choice = grip_rule(fused, grip)
+        claimed.append(choice.p_success)
+        success.append(grip_outcome(truth.stiffness, truth.shape, choice.depth_m, grip) == Outcome.SUCCESS)
+    claimed, success = np.array(claimed), np.array(success, float)
+    which = np.clip(np.searchsorted(e, claimed, side="right") - 1, 0, len(e) - 2)
+    bins = []
+    for b in range(len(e) - 1):
+        m = which == b
+        bins.append(
+            {
+                "lo": float(e[b]),
+                "hi": float(e[b + 1]),
+                "objects": int(m.sum()),
+                "predicted": float(claimed[m].mean()) if m.any() else None,
+                "realised": float(success[m].mean()) if m.any() else None,
+            }
+        )
+    return {"probes_used": probes_used, "brier": float(np.mean((claimed - success) ** 2)), "bins": bins}

@@ -29,6 +29,7 @@ from decide import (  # noqa: E402
     paired_cost_difference,
     reprobe_value_check,
     run_policy,
+    success_reliability,
     summarise,
 )
 from decide.bank import fused_coverage  # noqa: E402
@@ -56,13 +57,18 @@ THRESHOLD_SWEEP = (
     0.999999,
     1.0,
 )
+# The threshold planner's maximum (the design card's "up to a maximum") is tuned on val with
+# min_success: small maxima stop the planner spending a long run of probes on objects no
+# number of grasps saves. The source's own limit is always added (the curve the plot shows).
+THRESHOLD_MAX_PROBES = (2, 3, 5)
 COVERAGE_GRASPS = (1, 2, 3, 5)
 # Grasps per object in the shipped banks (and those the CLI builds): headroom above fixed-5, so
 # that threshold held to fixed-5's mean budget can still give some objects more probes.
 BANK_PROBES = 10
-# How the threshold planner is tuned on val. "failure": the lowest failure rate, ties broken by
-# fewer mean probes (the planner is the reliability-first design-card rule; cost is what
-# expected-cost optimises). "cost": the lowest expected cost under the shared CostConfig.
+# How the threshold planner is tuned on val, over min_success x max_probes. "failure": the
+# lowest failure rate, ties broken by fewer mean probes (the planner is the reliability-first
+# design-card rule; cost is what expected-cost optimises). "cost": the lowest expected cost
+# under the shared CostConfig.
 TUNING_OBJECTIVES = ("failure", "cost")
 
 
@@ -75,10 +81,17 @@ def _run(planner, source: BankSource, grip: GripConfig, costs: CostConfig) -> li
     return run_policy(planner, source, grip=grip, costs=costs, max_probes=_limit(source))
 
 
-def _planner(name: str, source: BankSource, grip: GripConfig, costs: CostConfig, min_success: float | None):
+def _planner(
+    name: str,
+    source: BankSource,
+    grip: GripConfig,
+    costs: CostConfig,
+    min_success: float | None,
+    threshold_max: int | None = None,
+):
     max_probes = _limit(source)
     if name == "threshold":
-        return make_planner(name, min_success=min_success, max_probes=max_probes, grip=grip)
+        return make_planner(name, min_success=min_success, max_probes=threshold_max or max_probes, grip=grip)
     if name == "expected-cost":
         return make_planner(name, costs=costs, grip=grip, rho=source.rho, prior=source.prior, max_probes=max_probes)
     if name.startswith("fixed-") or name in ("single-shot", "oracle"):
@@ -86,14 +99,21 @@ def _planner(name: str, source: BankSource, grip: GripConfig, costs: CostConfig,
     return make_planner(name)
 
 
-def threshold_curve(source: BankSource, grip: GripConfig, costs: CostConfig) -> list[dict]:
-    """Failure rate, mean probes and expected cost of the threshold planner per min_success."""
+def threshold_curve(
+    source: BankSource, grip: GripConfig, costs: CostConfig, max_probes: int | None = None
+) -> list[dict]:
+    """Failure rate, mean probes and expected cost of the threshold planner per min_success.
+
+    ``max_probes`` is the planner's maximum (default: every grasp the source holds).
+    """
+    limit = _limit(source) if max_probes is None else min(int(max_probes), _limit(source))
     rows = []
     for t in THRESHOLD_SWEEP:
-        s = summarise(_run(_planner("threshold", source, grip, costs, t), source, grip, costs), n_boot=0)
+        s = summarise(_run(_planner("threshold", source, grip, costs, t, limit), source, grip, costs), n_boot=0)
         rows.append(
             {
                 "min_success": t,
+                "max_probes": limit,
                 "failure": s["failure"]["value"],
                 "mean_probes": s["mean_probes"]["value"],
                 "expected_cost": s["expected_cost"]["value"],
@@ -102,22 +122,31 @@ def threshold_curve(source: BankSource, grip: GripConfig, costs: CostConfig) -> 
     return rows
 
 
+def threshold_grid(source: BankSource, grip: GripConfig, costs: CostConfig) -> list[dict]:
+    """:func:`threshold_curve` for every maximum of THRESHOLD_MAX_PROBES and the source's own."""
+    limits = sorted({min(m, _limit(source)) for m in THRESHOLD_MAX_PROBES} | {_limit(source)})
+    return [row for m in limits for row in threshold_curve(source, grip, costs, m)]
+
+
 def _check_objective(objective: str) -> None:
     if objective not in TUNING_OBJECTIVES:
         raise ValueError(f"unknown tuning objective {objective!r}; expected one of {TUNING_OBJECTIVES}")
 
 
-def best_setting(curve: list[dict], objective: str) -> float:
-    """The min_success of a threshold curve that ``objective`` prefers (see TUNING_OBJECTIVES)."""
+def best_setting(curve: list[dict], objective: str) -> tuple[float, int]:
+    """The (min_success, max_probes) of a threshold grid that ``objective`` prefers (TUNING_OBJECTIVES)."""
     _check_objective(objective)
-    fields = ("expected_cost", "min_success") if objective == "cost" else ("failure", "mean_probes", "min_success")
-    return min(curve, key=lambda r: tuple(r[f] for f in fields))["min_success"]
+    first = ("expected_cost",) if objective == "cost" else ("failure", "mean_probes")
+    row = min(curve, key=lambda r: (*(r[f] for f in first), r["min_success"], r["max_probes"]))
+    return row["min_success"], row["max_probes"]
 
 
-def tune_threshold(val: BankSource, grip: GripConfig, costs: CostConfig, objective: str = "failure") -> float:
-    """The min_success the validation source prefers under ``objective``."""
+def tune_threshold(
+    val: BankSource, grip: GripConfig, costs: CostConfig, objective: str = "failure"
+) -> tuple[float, int]:
+    """The (min_success, max_probes) the validation source prefers under ``objective``."""
     _check_objective(objective)
-    return best_setting(threshold_curve(val, grip, costs), objective)
+    return best_setting(threshold_grid(val, grip, costs), objective)
 
 
 def compare(
@@ -139,8 +168,8 @@ def compare(
     _check_objective(tune)
     if "threshold" in policies and val is None:
         raise ValueError("the threshold planner is tuned on a validation bank: give one")
-    val_curve = threshold_curve(val, grip, costs) if val is not None else None
-    tuned = best_setting(val_curve, tune) if "threshold" in policies else None
+    val_grid = threshold_grid(val, grip, costs) if val is not None else None
+    tuned, tuned_max = best_setting(val_grid, tune) if "threshold" in policies else (None, None)
     out = {
         "window": window,
         "costs": {"c_probe": costs.c_probe, "c_fail": costs.c_fail},
@@ -148,30 +177,40 @@ def compare(
         "objects": test.n_objects,
         "max_probes": test.max_probes,
         "threshold_min_success": tuned,
+        "threshold_max_probes": tuned_max,
         "threshold_tuned_for": tune if tuned is not None else None,
+        "threshold_tuned_on": val.bank.metadata.get("split", "val") if tuned is not None else None,
         "policies": {},
     }
     runs = {}
     for name in policies:
-        runs[name] = _run(_planner(name, test, grip, costs, tuned), test, grip, costs)
+        runs[name] = _run(_planner(name, test, grip, costs, tuned, tuned_max), test, grip, costs)
         out["policies"][name] = summarise(runs[name], n_boot=n_boot)
     if test.max_probes is not None:  # the all-probes bound: fuse every grasp the source holds, then grip
         bound = FixedProbesPlanner(test.max_probes, grip=grip)
         out["all_probes"] = summarise(_run(bound, test, grip, costs), n_boot=n_boot)
     out["threshold_curve"] = threshold_curve(test, grip, costs)
+    out["success_reliability"] = success_reliability(test, grip=grip)
     if "expected-cost" in runs:
-        # The threshold setting cheapest on the test objects themselves: the hardest bar.
-        best = best_setting(out["threshold_curve"], "cost")
-        thr = _run(_planner("threshold", test, grip, costs, best), test, grip, costs)
-        out["expected_cost_vs_best_threshold"] = {
-            "min_success": best,
-            "difference": paired_cost_difference(runs["expected-cost"], thr, n_boot=n_boot),
-        }
+        # The threshold setting (min_success and maximum) cheapest on the test objects
+        # themselves: the hardest bar; and, per maximum, the cheapest min_success.
+        grid = threshold_grid(test, grip, costs)
+
+        def versus(rows: list[dict]) -> dict:
+            best, best_max = best_setting(rows, "cost")
+            thr = _run(_planner("threshold", test, grip, costs, best, best_max), test, grip, costs)
+            diff = paired_cost_difference(runs["expected-cost"], thr, n_boot=n_boot)
+            return {"min_success": best, "max_probes": best_max, "difference": diff}
+
+        out["expected_cost_vs_best_threshold"] = versus(grid)
+        out["expected_cost_vs_best_threshold_per_max"] = [
+            versus([r for r in grid if r["max_probes"] == m]) for m in sorted({r["max_probes"] for r in grid})
+        ]
         if test.max_probes is None or test.max_probes >= 2:
             ec = _planner("expected-cost", test, grip, costs, None)
             out["expected_cost_value_check"] = reprobe_value_check(ec, test, grip=grip, costs=costs, n_boot=n_boot)
-    if val_curve is not None:
-        out["threshold_curve_val"] = val_curve
+    if val_grid is not None:
+        out["threshold_grid_val"] = val_grid
     return out
 
 
@@ -217,7 +256,8 @@ def format_report(result: dict) -> str:
         f" c_probe = {result['costs']['c_probe']:g}, c_fail = {result['costs']['c_fail']:g}"
         + (
             f", threshold min_success = {result['threshold_min_success']:g}"
-            f" (tuned on val for {result.get('threshold_tuned_for', 'cost')})"
+            f" up to {result['threshold_max_probes']} probes"
+            f" (tuned on {result.get('threshold_tuned_on', 'val')} for {result.get('threshold_tuned_for', 'cost')})"
             if result["threshold_min_success"] is not None
             else ""
         )
@@ -240,13 +280,26 @@ def format_report(result: dict) -> str:
             f"  all-probes bound (fuse all {result['max_probes']}, then grip): failure"
             f" {f['value']:.3f} [{f['lo']:.3f},{f['hi']:.3f}]"
         )
+    if "success_reliability" in result:
+        bins = [b for b in result["success_reliability"]["bins"] if b["objects"]]
+        lines.append(
+            "  after one grasp the grip rule claims success (realised, objects): "
+            + ", ".join(f"{b['predicted']:.3f} ({b['realised']:.3f}, {b['objects']})" for b in bins)
+        )
     if "expected_cost_vs_best_threshold" in result:
         e = result["expected_cost_vs_best_threshold"]
         d = e["difference"]
         lines.append(
-            f"  expected-cost minus the cheapest threshold on these objects (min_success {e['min_success']:g}):"
+            f"  expected-cost minus the cheapest threshold on these objects"
+            f" (min_success {e['min_success']:g}, up to {e['max_probes']}):"
             f" {d['value']:+.3f} [{d['lo']:+.3f},{d['hi']:+.3f}] per object (paired)"
         )
+        for e in result.get("expected_cost_vs_best_threshold_per_max", []):
+            d = e["difference"]
+            lines.append(
+                f"    against the cheapest min_success up to {e['max_probes']} probes ({e['min_success']:g}):"
+                f" {d['value']:+.3f} [{d['lo']:+.3f},{d['hi']:+.3f}]"
+            )
     if "expected_cost_value_check" in result:
         v = result["expected_cost_value_check"]
         for label, key in (("every object", "all"), ("the ones it re-probes", "reprobed")):

@@ -1,3 +1,6 @@
+import dataclasses
+
+import numpy as np
 import pytest
 
 from decide import (
@@ -11,6 +14,7 @@ from decide import (
     reprobe_value_check,
     run_object,
     run_policy,
+    success_reliability,
     summarise,
 )
 from tests.decide.banks import bayesian_bank, synthetic_bank
@@ -118,3 +122,33 @@ def test_the_value_check_refuses_what_it_cannot_check(source):
     one = BankSource(synthetic_bank(n=5, probes=1))
     with pytest.raises(ValueError, match="holds 1 grasps per object; the check needs 2"):
         reprobe_value_check(make_planner("expected-cost"), one)
+
+
+def _reliability(shrink: float) -> dict:
+    bank = bayesian_bank(n=2000, probes=1, seed=9)
+    bank = dataclasses.replace(bank, var=bank.var / shrink)  # shrink > 1: an overconfident estimator
+    return success_reliability(BankSource(bank), grip=GripConfig(window=1.5))
+
+
+def test_exact_posteriors_claim_the_success_rate_they_realise():
+    rel = _reliability(shrink=1.0)
+    full = [b for b in rel["bins"] if b["objects"] >= 100]
+    assert sum(b["objects"] for b in rel["bins"]) == 2000 and len(full) >= 2
+    for b in full:  # within 4 binomial standard errors
+        se = np.sqrt(b["predicted"] * (1 - b["predicted"]) / b["objects"])
+        assert abs(b["realised"] - b["predicted"]) < 4 * se + 1e-3
+        assert b["lo"] <= b["predicted"] <= b["hi"]
+
+
+def test_an_overconfident_estimator_claims_more_success_than_it_gets():
+    honest, over = _reliability(shrink=1.0), _reliability(shrink=9.0)
+    claimed = sum(b["predicted"] * b["objects"] for b in over["bins"] if b["objects"]) / 2000
+    realised = sum(b["realised"] * b["objects"] for b in over["bins"] if b["objects"]) / 2000
+    assert claimed - realised > 0.2 and over["brier"] > honest["brier"]
+
+
+def test_the_reliability_table_refuses_bad_bins_and_missing_grasps(source):
+    with pytest.raises(ValueError, match="increasing probabilities"):
+        success_reliability(source, edges=(0.0, 0.9, 0.5, 1.0))
+    with pytest.raises(ValueError, match="holds 5 grasps per object; asked for 6"):
+        success_reliability(source, probes_used=6)

@@ -2,7 +2,8 @@ import pytest
 
 from decide import BankSource, CostConfig, GripConfig
 from scenarios.cli import main
-from scenarios.closed_loop import TUNING_OBJECTIVES, compare, threshold_curve, tune_threshold
+from scenarios.closed_loop import TUNING_OBJECTIVES, compare, threshold_grid, tune_threshold
+from sim.splits import TUNING_SPLIT
 from tests.decide.banks import synthetic_bank
 
 
@@ -14,8 +15,9 @@ def val():
 @pytest.mark.parametrize("objective", TUNING_OBJECTIVES)
 def test_tuning_picks_the_best_setting_of_its_objective(val, objective):
     grip, costs = GripConfig(), CostConfig()
-    curve = threshold_curve(val, grip, costs)
-    row = next(r for r in curve if r["min_success"] == tune_threshold(val, grip, costs, objective))
+    curve = threshold_grid(val, grip, costs)
+    tuned = tune_threshold(val, grip, costs, objective)
+    row = next(r for r in curve if (r["min_success"], r["max_probes"]) == tuned)
     if objective == "cost":
         assert row["expected_cost"] == min(r["expected_cost"] for r in curve)
     else:
@@ -28,10 +30,10 @@ def test_failure_tuning_reprobes_where_probes_help(val):
     # Independent, wide grasps: more probes lower the failure rate, so the failure-first
     # setting asks for more probes than the cost-first one.
     grip, costs = GripConfig(), CostConfig()
-    curve = {r["min_success"]: r for r in threshold_curve(val, grip, costs)}
+    curve = {(r["min_success"], r["max_probes"]): r for r in threshold_grid(val, grip, costs)}
     by_failure = curve[tune_threshold(val, grip, costs, "failure")]
     by_cost = curve[tune_threshold(val, grip, costs, "cost")]
-    assert by_failure["failure"] < curve[0.3]["failure"]
+    assert by_failure["failure"] < curve[(0.3, 4)]["failure"]
     assert by_failure["mean_probes"] >= by_cost["mean_probes"]
 
 
@@ -44,7 +46,7 @@ def test_an_unknown_tuning_objective_is_refused(val, policies):
 def test_the_cli_reports_what_threshold_was_tuned_for(tmp_path, capsys):
     argv = ["closed-loop", "--policies", "single-shot,threshold", "--bootstrap", "0", "--tune", "cost"]
     assert main([*argv, "--out", str(tmp_path)]) == 0
-    assert "(tuned on val for cost)" in capsys.readouterr().out
+    assert f"(tuned on {TUNING_SPLIT} for cost)" in capsys.readouterr().out
 
 
 def test_every_grasp_a_bank_holds_is_available_to_the_planners():
@@ -53,6 +55,7 @@ def test_every_grasp_a_bank_holds_is_available_to_the_planners():
     result = compare(bank, bank, policies=("single-shot",), n_boot=0)
     assert result["all_probes"]["mean_probes"]["value"] == 7
     assert max(r["mean_probes"] for r in result["threshold_curve"]) == 7
+    assert {r["max_probes"] for r in threshold_grid(bank, GripConfig(), CostConfig())} == {2, 3, 5, 7}
 
 
 def test_expected_cost_is_compared_paired_with_the_cheapest_threshold(val):
@@ -71,12 +74,15 @@ def test_a_model_other_than_the_shipped_one_is_tuned_on_its_own_val_bank(tmp_pat
 
     def fake_build(split, model, n, **kw):
         built.append((split, n, kw.get("rho")))
-        return synthetic_bank(n=12, probes=n, rho=0.25 if split == "val" else 0.1, seed=len(built))
+        return synthetic_bank(n=12, probes=n, rho=0.25 if split == TUNING_SPLIT else 0.1, seed=len(built))
 
     monkeypatch.setattr(probes, "build_bank", fake_build)
     monkeypatch.setattr(probes, "model_fingerprint", lambda model: "another model")
     argv = ["closed-loop", "--split", "iid", "--policies", "single-shot,threshold", "--bootstrap", "0"]
     assert main([*argv, "--out", str(tmp_path)]) == 0
-    # val first (its rho then goes to the test bank), both with the comparison's grasps per object
-    assert [(s, n) for s, n, _ in built] == [("val", 10), ("iid", 10)] and built[1][2] == 0.25
-    assert "building a val bank" in capsys.readouterr().out
+    # the tuning split first (its rho then goes to the test bank), both with the comparison's grasps
+    assert [(s, n) for s, n, _ in built] == [(TUNING_SPLIT, 10), ("iid", 10)] and built[1][2] == 0.25
+    assert f"building a {TUNING_SPLIT} bank" in capsys.readouterr().out
+    built.clear()
+    assert main([*argv, "--val-split", "val", "--out", str(tmp_path)]) == 0
+    assert [s for s, _, _ in built] == ["val", "iid"] and built[1][2] == 0.1
