@@ -190,11 +190,11 @@ def compare(
         bound = FixedProbesPlanner(test.max_probes, grip=grip)
         out["all_probes"] = summarise(_run(bound, test, grip, costs), n_boot=n_boot)
     out["threshold_curve"] = threshold_curve(test, grip, costs)
+    out["threshold_grid"] = grid = threshold_grid(test, grip, costs)
     out["success_reliability"] = success_reliability(test, grip=grip)
     if "expected-cost" in runs:
         # The threshold setting (min_success and maximum) cheapest on the test objects
         # themselves: the hardest bar; and, per maximum, the cheapest min_success.
-        grid = threshold_grid(test, grip, costs)
 
         def versus(rows: list[dict]) -> dict:
             best, best_max = best_setting(rows, "cost")
@@ -316,14 +316,17 @@ def format_report(result: dict) -> str:
 def plot_tradeoff(result: dict, path: Path) -> Path:
     """Failure rate against mean probes: the threshold sweep as a curve, the others as points."""
     fig, ax = plt.subplots(figsize=(5.5, 4))
-    curve = sorted(result["threshold_curve"], key=lambda r: r["mean_probes"])
-    ax.plot(
-        [r["mean_probes"] for r in curve],
-        [r["failure"] for r in curve],
-        "-o",
-        ms=3,
-        label="threshold (min_success swept)",
-    )
+    rows = result.get("threshold_grid", result["threshold_curve"])
+    for m in sorted({r.get("max_probes") for r in rows}, key=lambda m: m or 0):
+        curve = sorted((r for r in rows if r.get("max_probes") == m), key=lambda r: r["mean_probes"])
+        ax.plot(
+            [r["mean_probes"] for r in curve],
+            [r["failure"] for r in curve],
+            "-o",
+            ms=2.5,
+            lw=1,
+            label=f"threshold up to {m} (min_success swept)" if m else "threshold (min_success swept)",
+        )
     for name, s in result["policies"].items():
         if name == "threshold":
             continue
