@@ -2,7 +2,7 @@
 
 Microseconds per ``fuse`` (1, 3 and 5 grasps, rho = 0 and the bank's rho), per ``threshold``
 decision and per ``expected-cost`` decision, on real beliefs from a probe bank, and seconds
-for the whole closed-loop comparison (every policy, threshold tuning on val, sweeps,
+for the whole closed-loop comparison (every policy, threshold tuning on val_log, sweeps,
 bootstrap) on that bank.
 
     python benchmarks/bench_decide.py [--bank decide/banks/iid_standard.npz] [--val-bank ...]

@@ -449,8 +449,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--split", default="iid", choices=list(SPLITS), metavar="NAME", help=f"one of {', '.join(SPLITS)}")
     p.add_argument("--probes", type=int, default=5, help="grasps per object (default: %(default)s)")
     p.add_argument("--model", type=Path, default=Path("models/standard"), help="checkpoint folder")
-    p.add_argument("--rho", type=float, default=None, help="equicorrelation to store (default: estimated on val)")
-    p.add_argument("--rho-from", type=Path, default=None, help="take rho from this (val) bank")
+    p.add_argument("--rho", type=float, default=None, help="equicorrelation to store (default: estimated on val_log)")
+    p.add_argument("--rho-from", type=Path, default=None, help="take rho from this (validation) bank")
     _common(p, out="results/banks/iid.npz")
     p.set_defaults(func=_cmd_probe_bank)
 

@@ -442,7 +442,7 @@ def _fused_section(result: dict) -> list[str]:
     lines = ["## Coverage after n fused grasps (iid)", ""]
     lines.append(
         "Repeated grasps of one object share a bias, so fusing them as independent (rho = 0) is overconfident;"
-        " rho is the within-object error correlation estimated on the val bank (decide.estimate_rho)."
+        " rho is the within-object error correlation estimated on the val_log bank (decide.estimate_rho)."
     )
     for name, m in result["models"].items():
         fz = m["fused"]
