@@ -71,11 +71,19 @@ class TrainConfig:
     time_budget_min: float | None = None
     val_fraction: float = 0.3  # Sec. 2.4: 70 % / 30 %
     seed: int = 0
+    # Seed of the 70/30 split alone (None: ``seed``). Members of an ensemble that share it hold
+    # out the same episodes, so the ensemble can be calibrated on episodes none of them saw.
+    split_seed: int | None = None
     augment: bool = True
     ema_decay: float | None = None  # weight averaging per step; None trains and keeps the raw iterate
     aug_log10_sigma: tuple[float, float] = AUG_LOG10_SIGMA  # range of log10 sigma (rad, rad/s)
     aug_per: str = "batch"  # what shares one noise level: "batch" (the paper) or "episode"
     model: EstimatorConfig = field(default_factory=EstimatorConfig)
+
+    @property
+    def episode_split_seed(self) -> int:
+        """The seed of the train/validation split by episode."""
+        return self.seed if self.split_seed is None else self.split_seed
 
     def __post_init__(self) -> None:
         if self.loss not in LOSSES:
@@ -272,7 +280,7 @@ def train(
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     dev = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
-    train_idx, val_idx = split_episodes(len(data.stiffness), cfg.val_fraction, cfg.seed)
+    train_idx, val_idx = split_episodes(len(data.stiffness), cfg.val_fraction, cfg.episode_split_seed)
 
     torch.manual_seed(cfg.seed)
     model = Estimator(cfg.model)

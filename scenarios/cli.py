@@ -131,6 +131,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         epochs=epochs,
         time_budget_min=args.time_budget,
         seed=args.seed,
+        split_seed=args.split_seed,
         model=EstimatorConfig(hidden=args.hidden, pool=args.pool, variance_head=args.loss != "baseline"),
     )
     summary = train_on_split(
@@ -279,7 +280,9 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
         ds = load_split(
             data["split"], args.data_dir, None if data["complete"] else data["episodes"], generate_missing=True
         )
-        _, held_out = split_episodes(len(ds), meta["train"]["val_fraction"], meta["train"]["seed"])
+        train = meta["train"]
+        split_seed = train["seed"] if train.get("split_seed") is None else train["split_seed"]
+        _, held_out = split_episodes(len(ds), train["val_fraction"], split_seed)
         obs, k, source = ds.obs[held_out], ds.stiffness[held_out], f"held-out episodes of {data['split']}"
     else:
         if get_split(args.split).role == "test":
@@ -405,6 +408,12 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=1,
         help="average each chunk's samples in groups of this many before the LSTM (default 1: the paper's input)",
+    )
+    p.add_argument(
+        "--split-seed",
+        type=int,
+        default=None,
+        help="seed of the 70/30 split by episode alone (default: --seed); ensemble members share one",
     )
     p.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
     p.add_argument("--limit", type=int, default=None, help="train on the first N episodes only (quick runs)")

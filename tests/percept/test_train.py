@@ -167,3 +167,20 @@ def test_the_noise_level_is_shared_by_the_batch_or_drawn_per_episode(per):
     assert torch.equal(noisy, again)
     with pytest.raises(ValueError, match="unknown aug_per 'chunk'"):
         TrainConfig(aug_per="chunk")
+
+
+def test_ensemble_members_can_share_the_held_out_episodes(tmp_path, monkeypatch):
+    real, seen = train_mod.split_episodes, []
+
+    def record(n, fraction, seed):
+        seen.append(seed)
+        return real(n, fraction, seed)
+
+    monkeypatch.setattr(train_mod, "split_episodes", record)
+    data = _synthetic()
+    weights = []
+    for i, cfg in enumerate((_cfg(epochs=1, seed=3), _cfg(epochs=1, seed=4, split_seed=3), _cfg(epochs=1, seed=4))):
+        train(data, cfg, tmp_path / str(i), progress=False)
+        weights.append(torch.load(tmp_path / str(i) / "weights.pt", weights_only=True))
+    assert seen == [3, 3, 4]  # the split follows split_seed, else seed
+    assert not torch.equal(weights[0]["lstm.weight_ih_l0"], weights[1]["lstm.weight_ih_l0"])  # own initialisation
