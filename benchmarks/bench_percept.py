@@ -21,6 +21,7 @@ import torch
 from threadpoolctl import threadpool_limits
 
 from percept.checkpoint import load_checkpoint
+from percept.ensemble import Ensemble
 from percept.losses import nll_ce
 from percept.model import Estimator, EstimatorConfig
 from percept.streaming import StreamingEstimator
@@ -64,9 +65,11 @@ def streaming_latency(model: Estimator, chunks: int = 44, episodes: int = 20) ->
             else:
                 others.append(dt)
     one_shot = float("nan")
-    if est._numpy is not None:  # the same step with W_ih x done at once, when the chunk completes
-        h = np.zeros(model.config.hidden, np.float32)
-        one_shot = _median_time(lambda: est._numpy(obs[:k].reshape(-1), h, h, 0), 500)
+    if est._numpy is not None:  # the same step with W_ih x done at once, when the chunk completes (every member)
+        hs = [np.zeros(step.hidden, np.float32) for step in est._numpy]
+        one_shot = _median_time(
+            lambda: [step(obs[:k].reshape(-1), h, h, 0) for step, h in zip(est._numpy, hs, strict=True)], 500
+        )
     x = torch.from_numpy(obs[:k].reshape(1, 1, -1))
     state = None
     with torch.no_grad():
@@ -107,7 +110,8 @@ def main() -> None:
         model = Estimator(EstimatorConfig(hidden=args.hidden or 256)).eval()
         label = f"fresh model, hidden {model.config.hidden}"
     n_params = sum(p.numel() for p in model.parameters())
-    rate = training_rate(model.config)
+    # an ensemble's members train one at a time: the rate is one member's
+    rate = training_rate(model.config.members[0] if isinstance(model, Ensemble) else model.config)
     torch.set_num_threads(threads)
     lat = streaming_latency(model)
     print(f"{label}: {n_params / 1e6:.2f} M parameters, chunk K={model.config.chunk}, torch {torch.__version__}")

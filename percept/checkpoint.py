@@ -13,6 +13,7 @@ from pathlib import Path
 
 import torch
 
+from percept.ensemble import Ensemble, EnsembleConfig, is_ensemble_config
 from percept.model import Estimator, EstimatorConfig
 
 FORMAT_VERSION = 1
@@ -30,7 +31,7 @@ def _atomic_write_bytes(path: Path, write) -> None:
             tmp.unlink()
 
 
-def save_checkpoint(folder: Path, model: Estimator, meta: dict | None = None) -> Path:
+def save_checkpoint(folder: Path, model: Estimator | Ensemble, meta: dict | None = None) -> Path:
     """Write ``model`` and ``meta`` (JSON-serialisable) into ``folder``; return the folder."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -42,8 +43,8 @@ def save_checkpoint(folder: Path, model: Estimator, meta: dict | None = None) ->
     return folder
 
 
-def load_checkpoint(folder: Path, device: str | torch.device = "cpu") -> tuple[Estimator, dict]:
-    """Load an estimator and its metadata; refuse a config that does not fit the weights."""
+def load_checkpoint(folder: Path, device: str | torch.device = "cpu") -> tuple[Estimator | Ensemble, dict]:
+    """Load an estimator (or an ensemble of them) and its metadata; refuse a config that does not fit the weights."""
     folder = Path(folder)
     for name in (CONFIG, WEIGHTS):
         if not (folder / name).is_file():
@@ -51,7 +52,10 @@ def load_checkpoint(folder: Path, device: str | torch.device = "cpu") -> tuple[E
     doc = json.loads((folder / CONFIG).read_text())
     if doc.get("format_version") != FORMAT_VERSION:
         raise ValueError(f"{folder}: checkpoint format {doc.get('format_version')!r}, expected {FORMAT_VERSION}")
-    model = Estimator(EstimatorConfig.from_dict(doc["model"]))
+    if is_ensemble_config(doc["model"]):
+        model = Ensemble(EnsembleConfig.from_dict(doc["model"]))
+    else:
+        model = Estimator(EstimatorConfig.from_dict(doc["model"]))
     state = torch.load(folder / WEIGHTS, map_location="cpu", weights_only=True)
     try:
         model.load_state_dict(state, strict=True)

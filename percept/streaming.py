@@ -14,6 +14,7 @@ import numpy as np
 import torch
 
 from percept.chunking import chunk
+from percept.ensemble import Ensemble
 from percept.model import Estimator
 
 
@@ -123,21 +124,35 @@ class _NumpyStep:
         return mu, log_var, out[2:], h, c
 
 
+def _mixture_np(mu: np.ndarray, log_var: np.ndarray, logits: np.ndarray, log_scale: float):
+    """:func:`percept.ensemble.mixture` for one chunk in NumPy (members on axis 0)."""
+    m = mu.mean()
+    var = np.exp(log_var).mean() + ((mu - m) ** 2).mean()
+    z = logits - logits.max(-1, keepdims=True)
+    p = (np.exp(z) / np.exp(z).sum(-1, keepdims=True)).mean(0)
+    return m, np.log(var) + log_scale, np.log(p)
+
+
 class StreamingEstimator:
     """Feed ``push(y)`` one observation per step; it returns a belief when a chunk completes.
 
     A 1-layer model on the CPU runs its chunk steps in NumPy (:class:`_NumpyStep`, the same
     function in float32, its input product accumulated as the samples arrive); anything else
-    runs the torch module with its state carried.
+    runs the torch module with its state carried. An :class:`~percept.ensemble.Ensemble`
+    steps every member and mixes their beliefs per chunk.
     """
 
-    def __init__(self, model: Estimator, dt: float = 1e-3) -> None:
+    def __init__(self, model: Estimator | Ensemble, dt: float = 1e-3) -> None:
         if model.log_var_head is None:
             raise ValueError("streaming needs a model with a variance head (not the eq. 13 baseline)")
         self.model = model.eval()
         self.dt = dt
         self._device = next(model.parameters()).device
-        self._numpy = _NumpyStep(model) if model.config.layers == 1 and self._device.type == "cpu" else None
+        self._ensemble = isinstance(model, Ensemble)
+        members = list(model.members) if self._ensemble else [model]
+        numpy_ok = all(m.config.layers == 1 for m in members) and self._device.type == "cpu"
+        self._numpy = [_NumpyStep(m) for m in members] if numpy_ok else None
+        self._log_scale = float(model.log_var_scale) if self._ensemble else 0.0
         self.reset()
 
     def reset(self) -> None:
@@ -146,8 +161,8 @@ class StreamingEstimator:
         self._filled = 0
         self._state = None
         if self._numpy is not None:
-            self._state = (np.zeros(self.model.config.hidden, np.float32),) * 2
-            self._acc = np.zeros(4 * self.model.config.hidden, np.float32)
+            self._state = [(np.zeros(s.hidden, np.float32),) * 2 for s in self._numpy]
+            self._acc = [np.zeros(4 * s.hidden, np.float32) for s in self._numpy]
         self._steps = 0
         self._chunks = 0
 
@@ -157,7 +172,8 @@ class StreamingEstimator:
         if y.shape != (self.model.config.obs_dim,) or not np.isfinite(y).all():
             y = _check_obs(y.reshape(1, -1), self.model.config.obs_dim)[0]  # raises with the reason
         if self._numpy is not None:
-            self._numpy.accumulate(self._acc, y, self._filled, self._chunks)
+            for step, acc in zip(self._numpy, self._acc, strict=True):
+                step.accumulate(acc, y, self._filled, self._chunks)
         else:
             self._buffer[self._filled] = y
         self._filled += 1
@@ -166,9 +182,16 @@ class StreamingEstimator:
             return None
         self._filled = 0
         if self._numpy is not None:
-            mu, log_var, logits, h, c = self._numpy.finish(self._acc, *self._state, self._chunks)
-            self._acc[:] = 0.0
-            self._state = (h, c)
+            outs = []
+            for i, (step, acc) in enumerate(zip(self._numpy, self._acc, strict=True)):
+                mu, log_var, logits, h, c = step.finish(acc, *self._state[i], self._chunks)
+                acc[:] = 0.0
+                self._state[i] = (h, c)
+                outs.append((float(mu), float(log_var), np.asarray(logits, float)))
+            if self._ensemble:
+                mu, log_var, logits = _mixture_np(*(np.array(x) for x in zip(*outs, strict=True)), self._log_scale)
+            else:
+                mu, log_var, logits = outs[0]
             mu, log_var, logits = np.array([mu], float), np.array([log_var], float), np.asarray(logits, float)[None]
         else:
             x = self._buffer.reshape(-1)

@@ -267,23 +267,38 @@ def _cmd_closed_loop(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_calibrate(args: argparse.Namespace) -> int:
-    from percept.calibration import DEFAULT_MEAN_KNOTS, DEFAULT_VARIANCE_KNOTS, calibrated, fit_variance_calibration
-    from percept.checkpoint import load_checkpoint, save_checkpoint
+def _held_out_split(meta: dict) -> tuple[str, int | None, float, int]:
+    """(split, episodes or None for all, val_fraction, split seed) of a training run's hold-out."""
+    data, train = meta["data"], meta["train"]
+    split_seed = train["seed"] if train.get("split_seed") is None else train["split_seed"]
+    return data["split"], None if data["complete"] else data["episodes"], train["val_fraction"], split_seed
+
+
+def _held_out(meta: dict, data_dir: Path | None):
+    """Observations, stiffness and a description of the episodes training held out of its split."""
     from percept.train import split_episodes
     from sim.dataset import load_split
 
+    split, limit, fraction, seed = _held_out_split(meta)
+    ds = load_split(split, data_dir, limit, generate_missing=True)
+    _, held_out = split_episodes(len(ds), fraction, seed)
+    return ds.obs[held_out], ds.stiffness[held_out], f"held-out episodes of {split}"
+
+
+def _cmd_calibrate(args: argparse.Namespace) -> int:
+    from percept.calibration import DEFAULT_MEAN_KNOTS, DEFAULT_VARIANCE_KNOTS, calibrated, fit_variance_calibration
+    from percept.checkpoint import load_checkpoint, save_checkpoint
+    from percept.ensemble import Ensemble
+    from sim.dataset import load_split
+
     model, meta = load_checkpoint(args.model)
+    if isinstance(model, Ensemble):
+        raise ValueError(
+            f"{args.model} is an ensemble: calibrate each member, then rebuild it with grasp-belief ensemble"
+        )
     if args.split == "held-out":
         # The episodes training held out of its own split (they only chose the best epoch).
-        data = meta["data"]
-        ds = load_split(
-            data["split"], args.data_dir, None if data["complete"] else data["episodes"], generate_missing=True
-        )
-        train = meta["train"]
-        split_seed = train["seed"] if train.get("split_seed") is None else train["split_seed"]
-        _, held_out = split_episodes(len(ds), train["val_fraction"], split_seed)
-        obs, k, source = ds.obs[held_out], ds.stiffness[held_out], f"held-out episodes of {data['split']}"
+        obs, k, source = _held_out(meta, args.data_dir)
     else:
         if get_split(args.split).role == "test":
             raise ValueError(f"calibrate on held-out or validation episodes, not the test split {args.split!r}")
@@ -307,6 +322,50 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
         f" {fit['mae_final_after']:.2f} N/m (mean shift), NLL {fit['nll_before']:.3f} ->"
         f" {fit['nll_after']:.3f}, final-chunk mean z^2 {fit['mean_z2_final_before']:.3f} ->"
         f" {fit['mean_z2_final_after']:.3f}; wrote {args.model}"
+    )
+    return 0
+
+
+def _cmd_ensemble(args: argparse.Namespace) -> int:
+    from percept.checkpoint import load_checkpoint, save_checkpoint
+    from percept.ensemble import Ensemble, fit_ensemble_scale
+    from percept.evaluation import predict
+
+    loaded = [load_checkpoint(m) for m in args.members]
+    if any(isinstance(m, Ensemble) for m, _ in loaded):
+        raise ValueError("ensemble members must be single estimators, not ensembles")
+    metas = [meta for _, meta in loaded]
+    for name, key in (("held-out episodes", _held_out_split), ("training prior", lambda m: m["prior"])):
+        values = [key(m) for m in metas]
+        if any(v != values[0] for v in values[1:]):
+            raise ValueError(
+                f"members differ in their {name} ({values}): train them on the same split with the same"
+                " --split-seed, so that the ensemble is calibrated on episodes none of them trained on"
+            )
+    ens = Ensemble.of([m for m, _ in loaded])
+    obs, k, source = _held_out(metas[0], args.data_dir)
+    mu, var, _, _ = predict(ens, obs)
+    log_scale = fit_ensemble_scale(mu[:, -1], var[:, -1], k)
+    ens.log_var_scale.fill_(log_scale)
+    meta = {key: v for key, v in metas[0].items() if key not in ("format_version", "model", "calibration")}
+    meta |= {
+        "members": [
+            {"path": str(p), "train": m["train"], "calibration": m.get("calibration")}
+            for p, m in zip(args.members, metas, strict=True)
+        ],
+        "calibration": {
+            "split": "held-out",
+            "source": source,
+            "episodes": int(len(k)),
+            "log_var_scale": log_scale,
+            "mean_z2_final_before": math.exp(log_scale),
+            "mae_final": float(abs(k - mu[:, -1]).mean()),
+        },
+    }
+    save_checkpoint(args.out, ens, meta)
+    print(
+        f"ensemble of {len(loaded)} on {len(k)} {source}: final-chunk MAE {meta['calibration']['mae_final']:.2f} N/m,"
+        f" mean z^2 {math.exp(log_scale):.3f} -> 1 (variance x {math.exp(log_scale):.3f}); wrote {args.out}"
     )
     return 0
 
@@ -447,6 +506,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-mean-shift", action="store_true", help="leave the predicted mean as the network gives it")
     _common(p, out=None)
     p.set_defaults(func=_cmd_calibrate)
+
+    p = sub.add_parser("ensemble", help="mix trained estimators into one, calibrated on their shared held-out episodes")
+    p.add_argument("--members", type=Path, nargs="+", required=True, help="checkpoint folders of the members")
+    _common(p, out="models/ensemble")
+    p.set_defaults(func=_cmd_ensemble)
 
     p = sub.add_parser("estimate", help="run the estimator on your own (T, 33) log (npz or CSV)")
     p.add_argument("--model", type=Path, default=Path("models/standard"), help="checkpoint folder")

@@ -1,5 +1,7 @@
 import json
 
+import pytest
+
 from scenarios.cli import main
 
 
@@ -112,3 +114,33 @@ def test_estimate_runs_on_a_users_log(tmp_path, capsys):
     assert "44 beliefs; at t = 2.20 s" in capsys.readouterr().out
     assert len((tmp_path / "out" / "beliefs.csv").read_text().splitlines()) == 45
     assert (tmp_path / "out" / "beliefs.png").exists()
+
+
+def test_an_ensemble_is_built_from_members_that_share_their_held_out_episodes(tmp_path, capsys):
+    from percept.checkpoint import load_checkpoint
+    from percept.ensemble import Ensemble
+
+    data = tmp_path / "data"
+    common = ["--limit", "6", "--epochs", "1", "--hidden", "8", "--data-dir", str(data), "--device", "cpu"]
+    for name, seeds in (("a", ["--seed", "1", "--split-seed", "0"]), ("b", ["--seed", "2", "--split-seed", "0"])):
+        assert (
+            main(["train", "--split", "standard", *common, *seeds, "--pool", "5", "--out", str(tmp_path / name)]) == 0
+        )
+    assert main(["train", "--split", "standard", *common, "--seed", "3", "--out", str(tmp_path / "c")]) == 0
+    capsys.readouterr()
+    ens = tmp_path / "ens"
+    argv = ["ensemble", "--members", str(tmp_path / "a"), str(tmp_path / "b"), "--data-dir", str(data)]
+    assert main([*argv, "--out", str(ens)]) == 0
+    assert "ensemble of 2 on 2 held-out episodes of standard" in capsys.readouterr().out
+    model, meta = load_checkpoint(ens)
+    assert isinstance(model, Ensemble) and len(meta["members"]) == 2
+    assert meta["calibration"]["log_var_scale"] == pytest.approx(float(model.log_var_scale)) and meta["prior"]
+    evaluate = ["evaluate", "--model", str(ens), "--split", "iid", "--limit", "3", "--bootstrap", "0", "--no-reference"]
+    assert main([*evaluate, "--data-dir", str(data), "--out", str(tmp_path / "eval")]) == 0
+    assert "iid: 3 episodes" in capsys.readouterr().out
+    # a member that held out other episodes is refused, and so is recalibrating the ensemble
+    bad = ["ensemble", "--members", str(tmp_path / "a"), str(tmp_path / "c"), "--data-dir", str(data)]
+    assert main([*bad, "--out", str(tmp_path / "bad")]) == 2
+    assert "differ in their held-out episodes" in capsys.readouterr().err
+    assert main(["calibrate", "--model", str(ens), "--data-dir", str(data)]) == 2
+    assert "is an ensemble: calibrate each member" in capsys.readouterr().err

@@ -1,0 +1,111 @@
+import numpy as np
+import pytest
+import torch
+
+from percept.checkpoint import load_checkpoint, save_checkpoint
+from percept.ensemble import Ensemble, EnsembleConfig, fit_ensemble_scale
+from percept.evaluation import predict
+from percept.model import Estimator, EstimatorConfig
+from percept.streaming import StreamingEstimator, batch_beliefs
+
+
+def _member(seed: int, pool: int = 1, hidden: int = 16) -> Estimator:
+    torch.manual_seed(seed)
+    m = Estimator(EstimatorConfig(chunk=10, hidden=hidden, max_chunks=6, pool=pool))
+    m.set_normalisation(torch.randn(6, 330) * 0.1, torch.rand(33) + 0.5)
+    with torch.no_grad():  # spread the members' means so that their disagreement is visible
+        m.mu_head.bias.fill_(0.3 * seed - 0.2)
+    return m.eval()
+
+
+@pytest.fixture
+def ensemble() -> Ensemble:
+    ens = Ensemble.of([_member(1), _member(2, pool=5, hidden=8)])
+    ens.log_var_scale.fill_(np.log(0.8))
+    return ens
+
+
+def _obs(n=3, steps=60, seed=0):
+    return np.random.default_rng(seed).normal(size=(n, steps, 33)).astype(np.float32)
+
+
+def test_the_ensemble_is_the_moment_matched_mixture_of_its_members(ensemble):
+    obs = _obs()
+    mu, var, probs, _ = predict(ensemble, obs)
+    parts = [predict(m, obs) for m in ensemble.members]
+    mus = np.stack([p[0] for p in parts])
+    want_mu = mus.mean(0)
+    want_var = 0.8 * (np.stack([p[1] for p in parts]).mean(0) + ((mus - want_mu) ** 2).mean(0))
+    np.testing.assert_allclose(mu, want_mu, rtol=1e-5)
+    np.testing.assert_allclose(var, want_var, rtol=1e-4)
+    np.testing.assert_allclose(probs, np.stack([p[2] for p in parts]).mean(0), rtol=1e-5)
+    assert np.all(var > 0.8 * np.stack([p[1] for p in parts]).mean(0))  # disagreement widens the belief
+
+
+def test_an_ensemble_of_one_is_its_member():
+    m = _member(3)
+    a, b = predict(Ensemble.of([m]), _obs()), predict(m, _obs())
+    for x, y in zip(a[:3], b[:3], strict=True):
+        np.testing.assert_allclose(x, y, rtol=1e-5)
+
+
+def test_streaming_the_ensemble_equals_its_batch_forward_pass_and_is_causal(ensemble):
+    obs = _obs(n=1)[0]
+    stream = StreamingEstimator(ensemble)
+    assert stream._numpy is not None and len(stream._numpy) == 2
+    streamed, batch = stream.run(obs), batch_beliefs(ensemble, obs[None])[0]
+    assert len(streamed) == len(batch) == 6
+    for s, b in zip(streamed, batch, strict=True):
+        assert s.stiffness_mean == pytest.approx(b.stiffness_mean, rel=1e-5)
+        assert s.stiffness_var == pytest.approx(b.stiffness_var, rel=1e-4)
+        np.testing.assert_allclose(s.shape_probs, b.shape_probs, rtol=1e-5)
+    later = obs.copy()
+    later[35:] += 5.0
+    changed = stream.run(later)
+    assert [b.stiffness_mean for b in changed[:3]] == [b.stiffness_mean for b in streamed[:3]]
+    assert changed[4].stiffness_mean != streamed[4].stiffness_mean
+
+
+def test_the_torch_streaming_path_agrees_for_an_ensemble(ensemble):
+    slow = StreamingEstimator(ensemble)
+    slow._numpy = None
+    slow.reset()
+    obs = _obs(n=1, seed=4)[0]
+    for a, b in zip(StreamingEstimator(ensemble).run(obs), slow.run(obs), strict=True):
+        assert a.stiffness_mean == pytest.approx(b.stiffness_mean, rel=1e-5)
+        assert a.stiffness_var == pytest.approx(b.stiffness_var, rel=1e-4)
+
+
+def test_an_ensemble_checkpoint_round_trips_and_a_mismatch_is_refused(ensemble, tmp_path):
+    save_checkpoint(tmp_path / "e", ensemble, {"note": "x"})
+    loaded, meta = load_checkpoint(tmp_path / "e")
+    assert isinstance(loaded, Ensemble) and meta["note"] == "x" and len(loaded.members) == 2
+    for x, y in zip(predict(loaded, _obs())[:3], predict(ensemble, _obs())[:3], strict=True):
+        np.testing.assert_array_equal(x, y)
+    other = Ensemble.of([_member(1), _member(2, pool=5, hidden=12)])
+    torch.save(other.state_dict(), tmp_path / "e" / "weights.pt")
+    with pytest.raises(ValueError, match="weights do not match config"):
+        load_checkpoint(tmp_path / "e")
+
+
+def test_members_that_disagree_on_the_chunk_step_are_refused():
+    with pytest.raises(ValueError, match="disagree on chunk"):
+        EnsembleConfig((EstimatorConfig(chunk=10), EstimatorConfig(chunk=50)))
+    with pytest.raises(ValueError, match="variance head"):
+        EnsembleConfig((EstimatorConfig(variance_head=False),))
+    with pytest.raises(ValueError, match="only 'ensemble'"):
+        EnsembleConfig.from_dict({"ensemble": [], "extra": 1})
+
+
+def test_the_scale_makes_mean_z2_one_and_refuses_bad_input():
+    rng = np.random.default_rng(0)
+    k = rng.uniform(1, 200, 500)
+    var = np.full(500, 4.0)
+    mu = k + rng.normal(0, 3.0, 500)  # errors 1.5x wider than var claims
+    log_s = fit_ensemble_scale(mu, var, k)
+    assert np.mean((k - mu) ** 2 / (var * np.exp(log_s))) == pytest.approx(1.0)
+    assert np.exp(log_s) == pytest.approx(2.25, rel=0.15)
+    with pytest.raises(ValueError, match="var > 0"):
+        fit_ensemble_scale(mu, -var, k)
+    with pytest.raises(ValueError, match="matching 1-D"):
+        fit_ensemble_scale(mu[:3], var, k)
