@@ -48,11 +48,36 @@ class EnsembleConfig:
         if not members[0].variance_head:
             raise ValueError("ensemble members need a variance head (not the eq. 13 baseline)")
 
-    def __getattr__(self, name: str):
-        # chunk, obs_dim, input_dim, ...: what every member shares (checked above)
-        if name in SHARED_FIELDS or name == "input_dim":
-            return getattr(self.members[0], name)
-        raise AttributeError(name)
+    # What every member shares (checked above), for code that takes either kind of model.
+    @property
+    def chunk(self) -> int:
+        """Samples per chunk, K."""
+        return self.members[0].chunk
+
+    @property
+    def obs_dim(self) -> int:
+        """Values per observation, 33."""
+        return self.members[0].obs_dim
+
+    @property
+    def input_dim(self) -> int:
+        """Length of one chunk vector, 33 K."""
+        return self.members[0].input_dim
+
+    @property
+    def n_shapes(self) -> int:
+        """Shape classes."""
+        return self.members[0].n_shapes
+
+    @property
+    def max_chunks(self) -> int:
+        """Chunks the time normalisation covers."""
+        return self.members[0].max_chunks
+
+    @property
+    def variance_head(self) -> bool:
+        """Always True (checked above)."""
+        return self.members[0].variance_head
 
     def to_dict(self) -> dict:
         """Plain data for JSON."""

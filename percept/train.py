@@ -83,7 +83,7 @@ class TrainConfig:
     @property
     def episode_split_seed(self) -> int:
         """The seed of the train/validation split by episode."""
-        return self.seed if self.split_seed is None else self.split_seed
+        return episode_split_seed(self.to_dict())
 
     def __post_init__(self) -> None:
         if self.loss not in LOSSES:
@@ -145,6 +145,11 @@ def prepare(obs: np.ndarray, stiffness: np.ndarray, shape: np.ndarray, k: int) -
         shape=torch.as_tensor(np.asarray(shape), dtype=torch.int64),
         fingerprint=fingerprint_arrays(obs, np.asarray(stiffness), np.asarray(shape)),
     )
+
+
+def episode_split_seed(train: dict) -> int:
+    """The split seed of a training config as plain data (a checkpoint's ``train`` entry)."""
+    return train["seed"] if train.get("split_seed") is None else train["split_seed"]
 
 
 def split_episodes(n: int, val_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:

@@ -269,9 +269,15 @@ def _cmd_closed_loop(args: argparse.Namespace) -> int:
 
 def _held_out_split(meta: dict) -> tuple[str, int | None, float, int]:
     """(split, episodes or None for all, val_fraction, split seed) of a training run's hold-out."""
+    from percept.train import episode_split_seed
+
     data, train = meta["data"], meta["train"]
-    split_seed = train["seed"] if train.get("split_seed") is None else train["split_seed"]
-    return data["split"], None if data["complete"] else data["episodes"], train["val_fraction"], split_seed
+    return (
+        data["split"],
+        None if data["complete"] else data["episodes"],
+        train["val_fraction"],
+        episode_split_seed(train),
+    )
 
 
 def _held_out(meta: dict, data_dir: Path | None):
@@ -509,7 +515,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("ensemble", help="mix trained estimators into one, calibrated on their shared held-out episodes")
     p.add_argument("--members", type=Path, nargs="+", required=True, help="checkpoint folders of the members")
-    _common(p, out="models/ensemble")
+    _common(p, out="results/ensemble")
     p.set_defaults(func=_cmd_ensemble)
 
     p = sub.add_parser("estimate", help="run the estimator on your own (T, 33) log (npz or CSV)")

@@ -189,8 +189,8 @@ def compare(
     if test.max_probes is not None:  # the all-probes bound: fuse every grasp the source holds, then grip
         bound = FixedProbesPlanner(test.max_probes, grip=grip)
         out["all_probes"] = summarise(_run(bound, test, grip, costs), n_boot=n_boot)
-    out["threshold_curve"] = threshold_curve(test, grip, costs)
     out["threshold_grid"] = grid = threshold_grid(test, grip, costs)
+    out["threshold_curve"] = [r for r in grid if r["max_probes"] == _limit(test)]  # up to all the source holds
     out["success_reliability"] = success_reliability(test, grip=grip)
     if "expected-cost" in runs:
         # The threshold setting (min_success and maximum) cheapest on the test objects
@@ -202,10 +202,12 @@ def compare(
             diff = paired_cost_difference(runs["expected-cost"], thr, n_boot=n_boot)
             return {"min_success": best, "max_probes": best_max, "difference": diff}
 
-        out["expected_cost_vs_best_threshold"] = versus(grid)
-        out["expected_cost_vs_best_threshold_per_max"] = [
-            versus([r for r in grid if r["max_probes"] == m]) for m in sorted({r["max_probes"] for r in grid})
-        ]
+        per_max = {
+            m: versus([r for r in grid if r["max_probes"] == m]) for m in sorted({r["max_probes"] for r in grid})
+        }
+        # the grid's cheapest setting is the cheapest of its own maximum's curve
+        out["expected_cost_vs_best_threshold"] = per_max[best_setting(grid, "cost")[1]]
+        out["expected_cost_vs_best_threshold_per_max"] = list(per_max.values())
         if test.max_probes is None or test.max_probes >= 2:
             ec = _planner("expected-cost", test, grip, costs, None)
             out["expected_cost_value_check"] = reprobe_value_check(ec, test, grip=grip, costs=costs, n_boot=n_boot)

@@ -60,11 +60,20 @@ def test_every_grasp_a_bank_holds_is_available_to_the_planners():
 
 def test_expected_cost_is_compared_paired_with_the_cheapest_threshold(val):
     result = compare(val, val, policies=("expected-cost",), n_boot=50)
-    e = result["expected_cost_vs_best_threshold"]
-    cheapest = min(result["threshold_curve"], key=lambda r: (r["expected_cost"], r["min_success"]))
-    assert e["min_success"] == cheapest["min_success"]
     ec = result["policies"]["expected-cost"]["expected_cost"]["value"]
-    assert e["difference"]["value"] == pytest.approx(ec - cheapest["expected_cost"])
+
+    def check(e, rows):
+        cheapest = min(rows, key=lambda r: (r["expected_cost"], r["min_success"], r["max_probes"]))
+        assert (e["min_success"], e["max_probes"]) == (cheapest["min_success"], cheapest["max_probes"])
+        assert e["difference"]["value"] == pytest.approx(ec - cheapest["expected_cost"])
+
+    grid = result["threshold_grid"]
+    check(result["expected_cost_vs_best_threshold"], grid)  # the cheapest over min_success x maximum
+    per_max = result["expected_cost_vs_best_threshold_per_max"]
+    assert [e["max_probes"] for e in per_max] == [2, 3, 4]
+    for e in per_max:
+        check(e, [r for r in grid if r["max_probes"] == e["max_probes"]])
+    assert result["threshold_curve"] == [r for r in grid if r["max_probes"] == 4]
 
 
 def test_a_model_other_than_the_shipped_one_is_tuned_on_its_own_val_bank(tmp_path, capsys, monkeypatch):
