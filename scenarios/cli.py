@@ -292,6 +292,8 @@ def _held_out(meta: dict, data_dir: Path | None):
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from percept.calibration import DEFAULT_MEAN_KNOTS, DEFAULT_VARIANCE_KNOTS, calibrated, fit_variance_calibration
     from percept.checkpoint import load_checkpoint, save_checkpoint
     from percept.ensemble import Ensemble
@@ -302,14 +304,24 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
         raise ValueError(
             f"{args.model} is an ensemble: calibrate each member, then rebuild it with grasp-belief ensemble"
         )
+    if args.probes < 1:
+        raise ValueError(f"--probes must be at least 1 (grasps per object), got {args.probes}")
     if args.split == "held-out":
+        if args.probes != 1:
+            raise ValueError(f"held-out episodes have no re-grasps: --probes must be 1 with them, got {args.probes}")
         # The episodes training held out of its own split (they only chose the best epoch).
         obs, k, source = _held_out(meta, args.data_dir)
     else:
         if get_split(args.split).role == "test":
             raise ValueError(f"calibrate on held-out or validation episodes, not the test split {args.split!r}")
-        ds = load_split(args.split, args.data_dir, generate_missing=True, workers=args.workers)
-        obs, k, source = ds.obs, ds.stiffness, args.split
+        # Re-grasps of the same objects (fresh pose jitter) add episodes off the training grid.
+        sets = [
+            load_split(args.split, args.data_dir, generate_missing=True, workers=args.workers, probe=j)
+            for j in range(args.probes)
+        ]
+        obs = np.concatenate([ds.obs for ds in sets])
+        k = np.concatenate([ds.stiffness for ds in sets])
+        source = args.split if args.probes == 1 else f"{args.split}, {args.probes} grasps per object"
     fit = fit_variance_calibration(
         model,
         obs,
@@ -510,6 +522,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--no-mean-correction", action="store_true", help="variance: per-chunk scaling only (no knots)")
     p.add_argument("--no-mean-shift", action="store_true", help="leave the predicted mean as the network gives it")
+    p.add_argument(
+        "--probes",
+        type=int,
+        default=1,
+        help="grasps per object of a validation split to fit on (its re-grasps; default: 1, the split itself)",
+    )
     _common(p, out=None)
     p.set_defaults(func=_cmd_calibrate)
 
