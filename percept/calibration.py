@@ -28,6 +28,10 @@ The pooled-input model, for one, put every soft object about 2 N/m too stiff (k 
 4.2, a factor 2 for a relative grip window) in held-out, ``val`` and ``iid`` alike. The
 variance is then fitted to the residuals of the shifted mean, which is what a user sees.
 
+A model already calibrated can be rescaled instead (:func:`fit_rescale`): every variance
+times one factor, fitted on other episodes (for example a validation split's re-grasps, off
+the training grid of k), keeping the shape of the calibration it has.
+
 Which episodes: by default those that training held out of its own split (30 % by episode;
 used only to pick the best epoch): they span the whole training range of k, soft end
 included, which the ``val`` split (k = 19 to 179) does not, and they leave ``val`` untouched
@@ -42,6 +46,7 @@ import numpy as np
 import torch
 from scipy.optimize import minimize
 
+from percept.ensemble import fit_variance_factor
 from percept.evaluation import predict
 from percept.model import Estimator
 
@@ -184,4 +189,36 @@ def calibrated(model: Estimator, fit: dict) -> Estimator:
             out.log_var_at_knots.copy_(torch.from_numpy(values).float())
         if mean_knots:
             out.mean_shift_at_knots.copy_(torch.from_numpy(shift).float())
+    return out.to(next(model.parameters()).device).eval()
+
+
+def fit_rescale(model: Estimator, obs: np.ndarray, k: np.ndarray) -> dict:
+    """One variance factor for a (calibrated) model: final-chunk mean z^2 = 1 on (N, T, 33) episodes.
+
+    Returns the factor and the model's per-chunk offsets with its log added, ready for
+    :func:`rescaled`.
+    """
+    k = np.asarray(k, dtype=float)
+    if obs.ndim != 3 or len(obs) != len(k) or len(k) < 2:
+        raise ValueError(f"need (N, T, 33) observations and N >= 2 stiffnesses, got {obs.shape} and {k.shape}")
+    mu, var, _, _ = predict(model, obs)
+    log_s = fit_variance_factor(mu[:, -1], var[:, -1], k)
+    return {
+        "variance_factor": float(np.exp(log_s)),
+        "log_var_offset": [float(x) for x in model.log_var_offset.detach().cpu().numpy() + log_s],
+        "episodes": int(len(k)),
+        "mean_z2_final_before": float(np.exp(log_s)),
+        "mae_final": float(np.abs(mu[:, -1] - k).mean()),
+    }
+
+
+def rescaled(model: Estimator, fit: dict) -> Estimator:
+    """A copy of ``model`` whose per-chunk offsets are those of a :func:`fit_rescale`."""
+    offset = np.asarray(fit["log_var_offset"], dtype=float)
+    if offset.shape != (model.config.max_chunks,) or not np.isfinite(offset).all():
+        raise ValueError(f"rescaling needs {model.config.max_chunks} finite offsets, got shape {offset.shape}")
+    out = Estimator(model.config)
+    out.load_state_dict(model.state_dict())
+    with torch.no_grad():
+        out.log_var_offset.copy_(torch.from_numpy(offset).float())
     return out.to(next(model.parameters()).device).eval()

@@ -9,7 +9,7 @@ mixture of their beliefs becomes one Gaussian and one categorical (Lakshminaraya
     p = mean_i p_i
 
 ``s = exp(log_var_scale)`` is one variance factor fitted on episodes that no member trained
-on (:func:`fit_ensemble_scale`): members that each match their own held-out errors are
+on (:func:`fit_variance_factor`): members that each match their own held-out errors are
 jointly under-confident once their disagreement is added (measured in docs/experiments).
 The ensemble has the estimator's interface (``config.chunk``, ``forward`` returning mu,
 log_var, logits and a state), so evaluation, streaming and checkpoints take either.
@@ -144,10 +144,11 @@ def mixture(mu: torch.Tensor, log_var: torch.Tensor, logits: torch.Tensor, log_s
     return m, var.log() + log_scale, log_p
 
 
-def fit_ensemble_scale(mu: np.ndarray, var: np.ndarray, k: np.ndarray) -> float:
+def fit_variance_factor(mu: np.ndarray, var: np.ndarray, k: np.ndarray) -> float:
     """The log variance factor, log s, that gives final-chunk mean z^2 = 1 on these episodes.
 
-    ``mu`` and ``var`` are the unscaled mixture's final-chunk outputs (N,), ``k`` the truth.
+    ``mu`` and ``var`` are the unscaled outputs (N,) of the final chunk (a mixture's, or one
+    estimator's), ``k`` the truth; s is the maximum-likelihood factor, their mean z^2.
     """
     mu, var, k = (np.asarray(a, float) for a in (mu, var, k))
     if not (mu.shape == var.shape == k.shape and mu.ndim == 1 and len(mu) >= 2):

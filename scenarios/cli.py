@@ -294,7 +294,14 @@ def _held_out(meta: dict, data_dir: Path | None):
 def _cmd_calibrate(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from percept.calibration import DEFAULT_MEAN_KNOTS, DEFAULT_VARIANCE_KNOTS, calibrated, fit_variance_calibration
+    from percept.calibration import (
+        DEFAULT_MEAN_KNOTS,
+        DEFAULT_VARIANCE_KNOTS,
+        calibrated,
+        fit_rescale,
+        fit_variance_calibration,
+        rescaled,
+    )
     from percept.checkpoint import load_checkpoint, save_checkpoint
     from percept.ensemble import Ensemble
     from sim.dataset import load_split
@@ -322,6 +329,25 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
         obs = np.concatenate([ds.obs for ds in sets])
         k = np.concatenate([ds.stiffness for ds in sets])
         source = args.split if args.probes == 1 else f"{args.split}, {args.probes} grasps per object"
+    if args.rescale:
+        fit = fit_rescale(model, obs, k)
+        previous = meta.get("calibration") or {}
+        record = previous | {
+            "log_var_offset": fit["log_var_offset"],
+            "rescale": {key: v for key, v in fit.items() if key != "log_var_offset"}
+            | {"split": args.split, "source": source}
+            | ({"previous_rescale": previous["rescale"]} if "rescale" in previous else {}),
+        }
+        save_checkpoint(
+            args.model,
+            rescaled(model, fit),
+            {key: v for key, v in meta.items() if key not in ("format_version", "model")} | {"calibration": record},
+        )
+        print(
+            f"variance factor {fit['variance_factor']:.3f} fitted on {fit['episodes']} {source}"
+            f" (their final-chunk mean z^2; MAE {fit['mae_final']:.2f} N/m); wrote {args.model}"
+        )
+        return 0
     fit = fit_variance_calibration(
         model,
         obs,
@@ -346,7 +372,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
 
 def _cmd_ensemble(args: argparse.Namespace) -> int:
     from percept.checkpoint import load_checkpoint, save_checkpoint
-    from percept.ensemble import Ensemble, fit_ensemble_scale
+    from percept.ensemble import Ensemble, fit_variance_factor
     from percept.evaluation import predict
 
     loaded = [load_checkpoint(m) for m in args.members]
@@ -363,7 +389,7 @@ def _cmd_ensemble(args: argparse.Namespace) -> int:
     ens = Ensemble.of([m for m, _ in loaded])
     obs, k, source = _held_out(metas[0], args.data_dir)
     mu, var, _, _ = predict(ens, obs)
-    log_scale = fit_ensemble_scale(mu[:, -1], var[:, -1], k)
+    log_scale = fit_variance_factor(mu[:, -1], var[:, -1], k)
     ens.log_var_scale.fill_(log_scale)
     meta = {key: v for key, v in metas[0].items() if key not in ("format_version", "model", "calibration")}
     meta |= {
@@ -527,6 +553,11 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=1,
         help="grasps per object of a validation split to fit on (its re-grasps; default: 1, the split itself)",
+    )
+    p.add_argument(
+        "--rescale",
+        action="store_true",
+        help="keep the model's calibration and multiply every variance by one factor fitted on these episodes",
     )
     _common(p, out=None)
     p.set_defaults(func=_cmd_calibrate)

@@ -4,7 +4,14 @@ import numpy as np
 import pytest
 import torch
 
-from percept.calibration import calibrated, fit_log_variance, fit_mean_shift, fit_variance_calibration
+from percept.calibration import (
+    calibrated,
+    fit_log_variance,
+    fit_mean_shift,
+    fit_rescale,
+    fit_variance_calibration,
+    rescaled,
+)
 from percept.checkpoint import load_checkpoint, save_checkpoint
 from percept.evaluation import predict
 from percept.model import Estimator, EstimatorConfig
@@ -107,3 +114,33 @@ def test_a_shifted_model_streams_like_the_batch_pass_and_round_trips(tmp_path):
     assert again["mean_shift_at_knots"] == pytest.approx(fit["mean_shift_at_knots"], abs=1e-4)  # refits from raw
     with pytest.raises(ValueError, match="one finite value per knot"):
         calibrated(model, fit | {"mean_shift_at_knots": [0.0]})
+
+
+def test_rescaling_multiplies_every_variance_by_the_fitted_factor_and_keeps_the_rest(tmp_path):
+    model, obs, k = _model_and_data()
+    cal = calibrated(model, fit_variance_calibration(model, obs[:20], k[:20], knots=(0.0, 100.0, 200.0)))
+    mu0, var0, p0, _ = predict(cal, obs)
+    fit = fit_rescale(cal, obs[20:], k[20:])
+    out = rescaled(cal, fit)
+    mu1, var1, p1, _ = predict(out, obs)
+    np.testing.assert_array_equal(mu1, mu0)
+    np.testing.assert_array_equal(p1, p0)
+    np.testing.assert_allclose(var1 / var0, fit["variance_factor"], rtol=1e-5)
+    z2 = ((k[20:] - mu1[20:, -1]) ** 2 / var1[20:, -1]).mean()
+    assert z2 == pytest.approx(1.0, rel=1e-5)
+    assert fit["variance_factor"] == pytest.approx(((k[20:] - mu0[20:, -1]) ** 2 / var0[20:, -1]).mean(), rel=1e-6)
+    # streaming sees the factor too, and it survives a checkpoint
+    beliefs = StreamingEstimator(out).run(obs[25])
+    assert [b.stiffness_var for b in beliefs] == pytest.approx(list(var1[25]), rel=1e-4)
+    save_checkpoint(tmp_path, out, {"calibration": fit})
+    np.testing.assert_allclose(predict(load_checkpoint(tmp_path)[0], obs)[1], var1, rtol=1e-6)
+
+
+def test_bad_rescales_are_refused():
+    model, obs, k = _model_and_data()
+    with pytest.raises(ValueError, match="finite offsets"):
+        rescaled(model, {"log_var_offset": [0.0] * 4})
+    with pytest.raises(ValueError, match="finite offsets"):
+        rescaled(model, {"log_var_offset": [0.0] * 4 + [float("inf")]})
+    with pytest.raises(ValueError, match="N >= 2 stiffnesses"):
+        fit_rescale(model, obs, k[:3])

@@ -3,7 +3,7 @@ import pytest
 import torch
 
 from percept.checkpoint import load_checkpoint, save_checkpoint
-from percept.ensemble import Ensemble, EnsembleConfig, fit_ensemble_scale
+from percept.ensemble import Ensemble, EnsembleConfig, fit_variance_factor
 from percept.evaluation import predict
 from percept.model import Estimator, EstimatorConfig
 from percept.streaming import StreamingEstimator, batch_beliefs
@@ -102,10 +102,10 @@ def test_the_scale_makes_mean_z2_one_and_refuses_bad_input():
     k = rng.uniform(1, 200, 500)
     var = np.full(500, 4.0)
     mu = k + rng.normal(0, 3.0, 500)  # errors 1.5x wider than var claims
-    log_s = fit_ensemble_scale(mu, var, k)
+    log_s = fit_variance_factor(mu, var, k)
     assert np.mean((k - mu) ** 2 / (var * np.exp(log_s))) == pytest.approx(1.0)
     assert np.exp(log_s) == pytest.approx(2.25, rel=0.15)
     with pytest.raises(ValueError, match="var > 0"):
-        fit_ensemble_scale(mu, -var, k)
+        fit_variance_factor(mu, -var, k)
     with pytest.raises(ValueError, match="matching 1-D"):
-        fit_ensemble_scale(mu[:3], var, k)
+        fit_variance_factor(mu[:3], var, k)

@@ -65,6 +65,20 @@ def test_train_then_evaluate_on_a_few_episodes(tmp_path, capsys):
     assert meta["data"]["episodes"] == 6 and meta["train"]["epochs_run"] == 2  # the rest of the meta is kept
     assert main(["calibrate", "--model", str(model), "--split", "iid", "--data-dir", str(data)]) == 2
     assert "not the test split 'iid'" in capsys.readouterr().err
+    # One variance factor on the held-out episodes keeps the calibration; a second one is 1.
+    knots = meta["model"]["variance_knots"]
+    assert main(["calibrate", "--model", str(model), "--rescale", "--data-dir", str(data)]) == 0
+    assert "fitted on 2 held-out episodes of standard (their final-chunk mean z^2" in capsys.readouterr().out
+    first = json.loads((model / "config.json").read_text())["calibration"]["rescale"]
+    assert main(["calibrate", "--model", str(model), "--rescale", "--data-dir", str(data)]) == 0
+    assert "variance factor 1.000 fitted on 2 held-out episodes" in capsys.readouterr().out
+    meta = json.loads((model / "config.json").read_text())
+    assert meta["model"]["variance_knots"] == knots and meta["calibration"]["split"] == "held-out"
+    assert meta["calibration"]["rescale"]["previous_rescale"] == first
+    assert main(["calibrate", "--model", str(model), "--probes", "3", "--data-dir", str(data)]) == 2
+    assert "held-out episodes have no re-grasps" in capsys.readouterr().err
+    assert main(["calibrate", "--model", str(model), "--split", "val", "--probes", "0", "--data-dir", str(data)]) == 2
+    assert "--probes must be at least 1" in capsys.readouterr().err
 
 
 def test_evaluate_refuses_a_missing_checkpoint(tmp_path, capsys):
