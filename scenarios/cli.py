@@ -255,7 +255,7 @@ def _cmd_closed_loop(args: argparse.Namespace) -> int:
         for row in result["equal_budget"]:
             print(
                 f"  at {row['mean_probes']} probes: {row['policy']} fails {row['fixed_failure']:.3f},"
-                f" threshold {row['threshold_failure']:.3f}"
+                f" threshold {row['threshold_failure']:.3f} (up to {row['threshold_max_probes']} probes)"
             )
         for row in result.get("coverage_90", []):
             print(

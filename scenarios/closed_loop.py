@@ -217,22 +217,39 @@ def compare(
 
 
 def equal_budget(result: dict) -> list[dict]:
-    """Threshold's failure rate at the mean probes of each fixed-N (interpolated on its curve)."""
-    curve = sorted(result["threshold_curve"], key=lambda r: r["mean_probes"])
-    x = np.array([r["mean_probes"] for r in curve])
-    y = np.array([r["failure"] for r in curve])
+    """Threshold's lowest failure rate at the mean probes of each fixed-N, over its maxima.
+
+    Each maximum's curve (min_success swept) is interpolated at N where it reaches N; the row
+    keeps the maximum whose curve fails least there (a tie keeps the smaller maximum).
+    """
+    grid = result.get("threshold_grid") or result["threshold_curve"]
+    by_max: dict[int | None, list[dict]] = {}
+    for row in grid:
+        by_max.setdefault(row.get("max_probes"), []).append(row)
     rows = []
     for name, n in (("fixed-2", 2), ("fixed-3", 3), ("fixed-5", 5)):
-        if name not in result["policies"] or not x[0] <= n <= x[-1] + 1e-9:
+        if name not in result["policies"]:
             continue
-        rows.append(
-            {
-                "policy": name,
-                "mean_probes": n,
-                "fixed_failure": result["policies"][name]["failure"]["value"],
-                "threshold_failure": float(np.interp(n, x, y)),
-            }
-        )
+        best = None
+        for max_probes, curve in sorted(by_max.items(), key=lambda kv: (kv[0] is None, kv[0] or 0)):
+            curve = sorted(curve, key=lambda r: r["mean_probes"])
+            x = np.array([r["mean_probes"] for r in curve])
+            y = np.array([r["failure"] for r in curve])
+            if not x[0] <= n <= x[-1] + 1e-9:
+                continue
+            failure = float(np.interp(n, x, y))
+            if best is None or failure < best[0] - 1e-12:
+                best = (failure, max_probes)
+        if best is not None:
+            rows.append(
+                {
+                    "policy": name,
+                    "mean_probes": n,
+                    "fixed_failure": result["policies"][name]["failure"]["value"],
+                    "threshold_failure": best[0],
+                    "threshold_max_probes": best[1],
+                }
+            )
     return rows
 
 

@@ -2,7 +2,7 @@ import pytest
 
 from decide import BankSource, CostConfig, GripConfig
 from scenarios.cli import main
-from scenarios.closed_loop import TUNING_OBJECTIVES, compare, threshold_grid, tune_threshold
+from scenarios.closed_loop import TUNING_OBJECTIVES, compare, equal_budget, threshold_grid, tune_threshold
 from sim.splits import TUNING_SPLIT
 from tests.decide.banks import synthetic_bank
 
@@ -95,3 +95,21 @@ def test_a_model_other_than_the_shipped_one_is_tuned_on_its_own_val_bank(tmp_pat
     built.clear()
     assert main([*argv, "--val-split", "val", "--out", str(tmp_path)]) == 0
     assert [s for s, _, _ in built] == ["val", "iid"] and built[1][2] == 0.1
+
+
+def test_equal_budget_reads_each_maximum_at_the_budget_and_keeps_the_best():
+    def row(max_probes, probes, failure):
+        return {"max_probes": max_probes, "min_success": 0.9, "mean_probes": probes, "failure": failure}
+
+    fixed = {name: {"failure": {"value": v}} for name, v in (("fixed-2", 0.10), ("fixed-3", 0.08), ("fixed-5", 0.06))}
+    grid = [row(2, 1.0, 0.3), row(2, 2.0, 0.1)]  # reaches 2 probes only
+    grid += [row(3, 1.0, 0.3), row(3, 1.5, 0.12), row(3, 2.5, 0.04), row(3, 3.0, 0.05)]
+    rows = equal_budget({"policies": fixed, "threshold_grid": grid})
+    assert [r["policy"] for r in rows] == ["fixed-2", "fixed-3"]  # no curve reaches 5 probes
+    two, three = rows
+    # at 2: maximum 2 ends at 0.10, maximum 3 interpolates to 0.08 between 1.5 and 2.5
+    assert two["threshold_max_probes"] == 3 and two["threshold_failure"] == pytest.approx(0.08)
+    assert three["threshold_max_probes"] == 3 and three["threshold_failure"] == pytest.approx(0.05)
+    assert two["fixed_failure"] == 0.10
+    # without a fixed-N policy in the comparison there is nothing to set the budget by
+    assert equal_budget({"policies": {}, "threshold_grid": grid}) == []
