@@ -146,6 +146,17 @@ def _touch_episode(p: Predictions) -> int:
     return int(np.flatnonzero(p.shape == shape)[0]) if np.any(p.shape == shape) else 0
 
 
+def _calibration_text(cal: dict) -> str | None:
+    """Where a checkpoint's calibration was fitted, and any variance factor on top of it."""
+    if not cal:
+        return None
+    text = str(cal.get("split"))
+    if "rescale" in cal:
+        r = cal["rescale"]
+        text += f", variances x {r['variance_factor']:.3f} fitted on {r['source']}"
+    return text
+
+
 def evaluate_model(name: str, model_dir: Path, cfg: PaperConfig, fig_dir: Path) -> dict:
     """Metrics, reference, figures and fused coverage of one model on every split of ``cfg``."""
     model, meta = load_checkpoint(model_dir, "cuda" if torch.cuda.is_available() else "cpu")
@@ -162,7 +173,7 @@ def evaluate_model(name: str, model_dir: Path, cfg: PaperConfig, fig_dir: Path) 
         "trained_on": train_split,
         "train_episodes": data_meta.get("episodes"),
         "epochs": meta.get("train", {}).get("epochs_run"),
-        "calibrated_on": meta.get("calibration", {}).get("split"),
+        "calibrated_on": _calibration_text(meta.get("calibration") or {}),
         "reference": {
             "trained_on": train_split,
             "episodes": len(tr),

@@ -86,3 +86,12 @@ def test_baseline_sweep_trains_every_alpha_then_resumes_without_training(data_di
 
     monkeypatch.setattr(sweep, "train_on_split", forbidden)
     assert run_sweep(cfg, progress=False) == first
+
+
+def test_the_report_names_where_the_variance_was_calibrated_and_rescaled():
+    from scenarios.paper import _calibration_text
+
+    assert _calibration_text({}) is None
+    assert _calibration_text({"split": "held-out"}) == "held-out"
+    cal = {"split": "held-out", "rescale": {"variance_factor": 1.1031, "source": "val_log, 10 grasps per object"}}
+    assert _calibration_text(cal) == "held-out, variances x 1.103 fitted on val_log, 10 grasps per object"
