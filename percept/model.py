@@ -18,6 +18,13 @@ checkpoint carries it:
 33 K / pool input (10x fewer input weights at pool = 10) that also averages out sensor noise.
 It is a linear map with tied weights, so :meth:`Estimator.input_weight` gives the equivalent
 (4 H, 33 K) matrix that streaming uses sample by sample.
+
+``stiffness_space="log"`` (beyond the paper) reads eq. 11 in log k: the heads give the mean
+``m = log(MU_SCALE) (mu_tilde + 1) / 2`` and the log-variance of log k, a lognormal belief,
+and the model returns its mean and variance in N/m (:func:`stiffness_moments`), so everything
+downstream sees the same Gaussian belief; training then takes eq. 10's NLL in log k
+(:func:`percept.losses.nll_ce` with ``space="log"``). The grip window is a factor of k, and a
+head in log k spends its resolution on relative error.
 """
 
 from __future__ import annotations
@@ -35,6 +42,7 @@ N_SHAPES = 3
 MU_SCALE = 200.0  # eq. 11
 MAX_CHUNKS = 44  # 2200 steps / K = 50: the episode length the time normalisation covers
 NORMALISATIONS = ("time", "channel")
+STIFFNESS_SPACES = ("linear", "log")  # what the mean head is linear in: k (eq. 11) or log k
 
 
 @dataclass(frozen=True)
@@ -52,6 +60,7 @@ class EstimatorConfig:
     normalisation: str = "time"
     max_chunks: int = MAX_CHUNKS
     pool: int = 1  # samples averaged into one LSTM input sample within a chunk (1: the paper's 33 K input)
+    stiffness_space: str = "linear"  # "log": eq. 11 in log k, a lognormal belief returned as its moments
     # Knots (N/m) of a piecewise-linear log-variance correction in the predicted mean, fitted
     # after training (percept.calibration); () for none.
     variance_knots: tuple[float, ...] = ()
@@ -62,6 +71,10 @@ class EstimatorConfig:
     def __post_init__(self) -> None:
         if self.normalisation not in NORMALISATIONS:
             raise ValueError(f"unknown normalisation {self.normalisation!r}; expected one of {NORMALISATIONS}")
+        if self.stiffness_space not in STIFFNESS_SPACES:
+            raise ValueError(f"unknown stiffness_space {self.stiffness_space!r}; expected one of {STIFFNESS_SPACES}")
+        if self.stiffness_space == "log" and not self.variance_head:
+            raise ValueError("stiffness_space='log' needs the variance head (the eq. 13 baseline is linear in k)")
         for name in ("chunk", "obs_dim", "hidden", "layers", "n_shapes", "max_chunks", "pool"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
@@ -192,13 +205,13 @@ class Estimator(nn.Module):
             )
         h, state = self.lstm(self.pooled(self.normalise(chunks, start)), state)
         h = self.dropout(h)
-        mu = self.config.mu_scale * (self.mu_head(h).squeeze(-1) + 1.0) / 2.0
+        raw_log_var = self.log_var_head(h).squeeze(-1) if self.log_var_head is not None else None
+        mu, log_var = stiffness_moments(self.mu_head(h).squeeze(-1), raw_log_var, self.config, torch)
         if self.config.mean_knots:
             mu = mu + _interp(mu, self.mean_knots, self.mean_shift_at_knots)
-        log_var = None
-        if self.log_var_head is not None:
+        if log_var is not None:
             idx = torch.arange(start, start + chunks.shape[1], device=chunks.device)
-            log_var = self.log_var_head(h).squeeze(-1) + self.log_var_offset[idx.clamp_max(self.config.max_chunks - 1)]
+            log_var = log_var + self.log_var_offset[idx.clamp_max(self.config.max_chunks - 1)]
             if self.config.variance_knots:
                 log_var = log_var + self.mean_correction(mu)
         return mu, log_var, self.shape_head(h), state
@@ -206,6 +219,27 @@ class Estimator(nn.Module):
     def mean_correction(self, mu: torch.Tensor) -> torch.Tensor:
         """The calibrated log-variance term at predicted means ``mu`` (np.interp semantics)."""
         return _interp(mu, self.variance_knots, self.log_var_at_knots)
+
+
+def stiffness_moments(mu_tilde, raw_log_var, config: EstimatorConfig, xp):
+    """The heads' outputs -> (mean in N/m, log variance in (N/m)^2), before any calibration.
+
+    ``xp`` is ``torch`` or ``numpy`` (the batch pass and the NumPy streaming step share this).
+    Linear (eq. 11): ``mu = MU_SCALE (mu_tilde + 1) / 2`` and the variance head as it is. Log:
+    ``m = log(MU_SCALE) (mu_tilde + 1) / 2`` and ``s^2 = exp(raw)`` describe log k; the
+    lognormal's mean is ``exp(m + s^2 / 2)`` and its variance ``(exp(s^2) - 1) exp(2 m + s^2)``.
+    """
+    if config.stiffness_space == "linear":
+        return config.mu_scale * (mu_tilde + 1.0) / 2.0, raw_log_var
+    m = math.log(config.mu_scale) * (mu_tilde + 1.0) / 2.0
+    s2 = xp.exp(raw_log_var)
+    return xp.exp(m + 0.5 * s2), xp.log(xp.expm1(s2)) + 2.0 * m + s2
+
+
+def log_space_moments(mu, log_var, xp):
+    """Inverse of the lognormal moments: (mean of log k, variance of log k) from N/m moments."""
+    s2 = xp.log1p(xp.exp(log_var) / mu**2)
+    return xp.log(mu) - 0.5 * s2, s2
 
 
 def _interp(x: torch.Tensor, knots: torch.Tensor, values: torch.Tensor) -> torch.Tensor:

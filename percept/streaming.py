@@ -15,7 +15,7 @@ import torch
 
 from percept.chunking import chunk
 from percept.ensemble import Ensemble
-from percept.model import Estimator
+from percept.model import Estimator, stiffness_moments
 
 
 @dataclass(frozen=True)
@@ -80,7 +80,8 @@ class _NumpyStep:
         self.knot_values = f(model.log_var_at_knots) if cfg.variance_knots else None
         self.mean_knots = f(model.mean_knots) if cfg.mean_knots else None
         self.mean_shift = f(model.mean_shift_at_knots) if cfg.mean_knots else None
-        self.hidden, self.scale, self.time_rows = cfg.hidden, cfg.mu_scale, cfg.normalisation == "time"
+        self.config = cfg
+        self.hidden, self.time_rows = cfg.hidden, cfg.normalisation == "time"
         self.max_chunks = cfg.max_chunks
         self.obs_dim = cfg.obs_dim
         # W_ih as one contiguous (4H, 33) block per sample slot of a chunk
@@ -115,8 +116,8 @@ class _NumpyStep:
         c = f_ * c + i * np.tanh(g[2 * n : 3 * n])
         h = o * np.tanh(c)
         out = self.w_out @ h + self.b_out
-        log_var = out[1] + self.log_var_offset[min(index, self.max_chunks - 1)]
-        mu = self.scale * (out[0] + 1.0) / 2.0
+        mu, log_var = stiffness_moments(out[0], out[1], self.config, np)
+        log_var = log_var + self.log_var_offset[min(index, self.max_chunks - 1)]
         if self.mean_knots is not None:
             mu = mu + np.float32(np.interp(mu, self.mean_knots, self.mean_shift))
         if self.knots is not None:

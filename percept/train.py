@@ -45,7 +45,7 @@ from tqdm.auto import tqdm
 from percept.checkpoint import _atomic_write_bytes, save_checkpoint
 from percept.chunking import chunk
 from percept.losses import LOSSES, baseline_loss, beta_nll_ce, nll_ce
-from percept.model import Estimator, EstimatorConfig
+from percept.model import Estimator, EstimatorConfig, log_space_moments
 
 SENSED_CHANNELS = 22  # q and q_dot of 11 joints come first in each 33-value sample (sim.constants)
 AUG_LOG10_SIGMA = (-4.0, -1.0)  # Sec. 2.4
@@ -187,13 +187,32 @@ def _floor_constant(std: torch.Tensor) -> torch.Tensor:
     return torch.where(std < CONSTANT_CHANNEL_STD, torch.ones_like(std), std)
 
 
+def start_at_prior(model: Estimator, prior: dict) -> None:
+    """Set the head biases so that an untrained model's belief is the training prior.
+
+    The inverse of eq. 11 (in log k: of the lognormal with the prior's mean and variance).
+    """
+    cfg = model.config
+    k_var = max(prior["k_var"], 1e-6)
+    with torch.no_grad():
+        if cfg.stiffness_space == "log":
+            m, s2 = log_space_moments(prior["k_mean"], math.log(k_var), math)
+            model.mu_head.bias.fill_(2.0 * m / math.log(cfg.mu_scale) - 1.0)
+            model.log_var_head.bias.fill_(math.log(s2))
+        else:
+            model.mu_head.bias.fill_(2.0 * prior["k_mean"] / cfg.mu_scale - 1.0)
+            if model.log_var_head is not None:
+                model.log_var_head.bias.fill_(math.log(k_var))
+
+
 def _loss(cfg: TrainConfig, out, k, s) -> torch.Tensor:
     mu, log_var, logits, _ = out
     kk, ss = k[:, None].expand_as(mu), s[:, None].expand_as(mu)
+    space = cfg.model.stiffness_space
     if cfg.loss == "nll":
-        return nll_ce(kk, ss, mu, log_var, logits)
+        return nll_ce(kk, ss, mu, log_var, logits, space)
     if cfg.loss == "beta-nll":
-        return beta_nll_ce(kk, ss, mu, log_var, logits, cfg.beta)
+        return beta_nll_ce(kk, ss, mu, log_var, logits, cfg.beta, space)
     return baseline_loss(kk, ss, mu, logits, cfg.alpha)
 
 
@@ -291,10 +310,7 @@ def train(
     model = Estimator(cfg.model)
     model.set_normalisation(*normalisation_stats(data.chunks[torch.as_tensor(train_idx)], cfg.model))
     prior = training_prior(data.stiffness[train_idx].numpy(), data.shape[train_idx].numpy(), cfg.model.n_shapes)
-    with torch.no_grad():
-        model.mu_head.bias.fill_(2.0 * prior["k_mean"] / cfg.model.mu_scale - 1.0)  # inverse of eq. 11
-        if model.log_var_head is not None:
-            model.log_var_head.bias.fill_(math.log(max(prior["k_var"], 1e-6)))
+    start_at_prior(model, prior)
     model.to(dev)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     ema = (

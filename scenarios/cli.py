@@ -132,7 +132,12 @@ def _cmd_train(args: argparse.Namespace) -> int:
         time_budget_min=args.time_budget,
         seed=args.seed,
         split_seed=args.split_seed,
-        model=EstimatorConfig(hidden=args.hidden, pool=args.pool, variance_head=args.loss != "baseline"),
+        model=EstimatorConfig(
+            hidden=args.hidden,
+            pool=args.pool,
+            variance_head=args.loss != "baseline",
+            stiffness_space=args.stiffness_space,
+        ),
     )
     summary = train_on_split(
         args.split,
@@ -511,6 +516,12 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=1,
         help="average each chunk's samples in groups of this many before the LSTM (default 1: the paper's input)",
+    )
+    p.add_argument(
+        "--stiffness-space",
+        default="linear",
+        metavar="SPACE",
+        help="what the mean head is linear in: k (eq. 11, default) or log k (a lognormal belief, NLL in log k)",
     )
     p.add_argument(
         "--split-seed",

@@ -55,3 +55,21 @@ def test_beta_nll_reduces_to_nll_at_beta_zero_and_reweights_the_mean_gradient():
     torch.testing.assert_close(mu1.grad, (mu - k) / 4)
     with pytest.raises(ValueError, match="beta"):
         beta_nll_ce(k, shape, mu, log_var, logits, 1.5)
+
+
+def test_nll_in_log_space_is_the_lognormal_nll_of_log_k_without_its_jacobian():
+    k, shape, mu, log_var, logits = _example()
+    terms = []
+    for kk, m_n, lv, z, c in [
+        (10.0, 12.0, 0.0, [1, 0, 0], 0),
+        (10.0, 8.0, math.log(4.0), [0, 0, 0], 0),
+        (150.0, 100.0, math.log(400.0), [0, 0, 2], 2),
+        (150.0, 140.0, math.log(25.0), [0, 1, 0], 2),
+    ]:
+        s2 = math.log(1 + math.exp(lv) / m_n**2)  # the lognormal with mean m_n, variance exp(lv)
+        m = math.log(m_n) - s2 / 2
+        terms.append((math.log(kk) - m) ** 2 / (2 * s2) + 0.5 * math.log(s2) + _ce(z, c))
+    got = nll_ce(k, shape, mu, log_var, logits, space="log").item()
+    assert got == pytest.approx(sum(terms) / 4, rel=1e-4)  # float32
+    with pytest.raises(ValueError, match="unknown stiffness space 'cubic'"):
+        nll_ce(k, shape, mu, log_var, logits, space="cubic")

@@ -1,3 +1,6 @@
+import math
+
+import numpy as np
 import pytest
 import torch
 
@@ -84,3 +87,26 @@ def test_pooled_input_averages_samples_and_equals_its_expanded_weight():
     assert torch.allclose(x @ w.T, pooled @ m.lstm.weight_ih_l0.T, atol=1e-6)
     with pytest.raises(ValueError, match="pool=3 must divide the chunk length 5"):
         _tiny(pool=3)
+
+
+def test_a_log_space_head_returns_the_moments_of_its_lognormal():
+    from percept.model import log_space_moments, stiffness_moments
+
+    cfg = EstimatorConfig(chunk=10, hidden=8, max_chunks=4, stiffness_space="log")
+    mu_tilde = torch.tensor([-1.0, 0.0, 1.0])
+    raw = torch.log(torch.tensor([0.01, 0.25, 1.0]))
+    mu, log_var = stiffness_moments(mu_tilde, raw, cfg, torch)
+    # mu_tilde = -1, 0, 1 put the median of k at 1, sqrt(200) and 200 N/m (eq. 11 in log k)
+    median = torch.exp(torch.log(mu) - 0.5 * torch.log1p(torch.exp(log_var) / mu**2))
+    torch.testing.assert_close(median, torch.tensor([1.0, 200**0.5, 200.0]))
+    m, s2 = log_space_moments(mu, log_var, torch)
+    torch.testing.assert_close(s2, torch.exp(raw))
+    torch.testing.assert_close(m, math.log(200.0) * (mu_tilde + 1) / 2)
+    # the same numbers from NumPy (the streaming step)
+    mu_np, lv_np = stiffness_moments(mu_tilde.numpy(), raw.numpy(), cfg, np)
+    np.testing.assert_allclose(mu_np, mu.numpy(), rtol=1e-6)
+    np.testing.assert_allclose(lv_np, log_var.numpy(), rtol=1e-5)
+    with pytest.raises(ValueError, match="unknown stiffness_space 'cubic'"):
+        EstimatorConfig(stiffness_space="cubic")
+    with pytest.raises(ValueError, match="needs the variance head"):
+        EstimatorConfig(stiffness_space="log", variance_head=False)

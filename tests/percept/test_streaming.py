@@ -85,10 +85,15 @@ def test_checkpoint_round_trip_and_mismatch_is_refused(model, tmp_path):
         load_checkpoint(tmp_path / "nothing")
 
 
-@pytest.mark.parametrize(("normalisation", "pool"), [("time", 1), ("channel", 1), ("time", 2)])
-def test_numpy_and_torch_streaming_paths_agree(normalisation, pool):
+@pytest.mark.parametrize(
+    ("normalisation", "pool", "space"),
+    [("time", 1, "linear"), ("channel", 1, "linear"), ("time", 2, "linear"), ("time", 2, "log")],
+)
+def test_numpy_and_torch_streaming_paths_agree(normalisation, pool, space):
     torch.manual_seed(2)
-    cfg = EstimatorConfig(chunk=10, hidden=16, max_chunks=6, normalisation=normalisation, pool=pool)
+    cfg = EstimatorConfig(
+        chunk=10, hidden=16, max_chunks=6, normalisation=normalisation, pool=pool, stiffness_space=space
+    )
     m = Estimator(cfg).eval()
     mean = torch.randn(6, 330) if normalisation == "time" else torch.randn(33)
     m.set_normalisation(mean * 0.1, torch.rand(33) + 0.5)

@@ -6,8 +6,8 @@ import torch
 
 import percept.train as train_mod
 from percept.checkpoint import load_checkpoint
-from percept.model import EstimatorConfig
-from percept.train import TrainConfig, lr_factor, prepare, split_episodes, train
+from percept.model import Estimator, EstimatorConfig
+from percept.train import TrainConfig, lr_factor, prepare, split_episodes, start_at_prior, train
 
 
 def _synthetic(n=24, steps=40, seed=0):
@@ -184,3 +184,27 @@ def test_ensemble_members_can_share_the_held_out_episodes(tmp_path, monkeypatch)
         weights.append(torch.load(tmp_path / str(i) / "weights.pt", weights_only=True))
     assert seen == [3, 3, 4]  # the split follows split_seed, else seed
     assert not torch.equal(weights[0]["lstm.weight_ih_l0"], weights[1]["lstm.weight_ih_l0"])  # own initialisation
+
+
+def test_a_log_space_model_trains_and_lowers_its_loss(tmp_path):
+    data = _synthetic()
+    model_cfg = EstimatorConfig(chunk=10, hidden=16, max_chunks=4, stiffness_space="log")
+    summary = train(data, _cfg(epochs=25, model=model_cfg), tmp_path / "m", progress=False)
+    hist = json.loads((tmp_path / "m" / "history.json").read_text())
+    assert hist[-1]["train_loss"] < 0.8 * hist[0]["train_loss"]
+    assert summary["train"]["best_val_loss"] < hist[0]["val_loss"]
+    model, _ = load_checkpoint(tmp_path / "m")
+    assert model.config.stiffness_space == "log"
+
+
+@pytest.mark.parametrize("space", ["linear", "log"])
+def test_an_untrained_model_starts_at_the_training_prior(space):
+    model = Estimator(EstimatorConfig(chunk=10, hidden=8, max_chunks=4, stiffness_space=space)).eval()
+    prior = {"k_mean": 80.0, "k_var": 900.0}
+    start_at_prior(model, prior)
+    with torch.no_grad():
+        model.mu_head.weight.zero_()  # what the heads give before the LSTM has learnt anything
+        model.log_var_head.weight.zero_()
+        mu, log_var, _, _ = model(torch.randn(2, 3, 330))
+    torch.testing.assert_close(mu, torch.full_like(mu, 80.0))
+    torch.testing.assert_close(log_var.exp(), torch.full_like(mu, 900.0), rtol=1e-4, atol=0.0)

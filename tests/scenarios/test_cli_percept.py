@@ -158,3 +158,11 @@ def test_an_ensemble_is_built_from_members_that_share_their_held_out_episodes(tm
     assert "differ in their held-out episodes" in capsys.readouterr().err
     assert main(["calibrate", "--model", str(ens), "--data-dir", str(data)]) == 2
     assert "is an ensemble: calibrate each member" in capsys.readouterr().err
+
+
+def test_train_refuses_an_unknown_stiffness_space(tmp_path, capsys):
+    out = tmp_path / "m"
+    args = ["train", "--split", "standard", "--out", str(out), "--stiffness-space", "cubic"]
+    assert main([*args, "--data-dir", str(tmp_path / "data"), "--epochs", "1"]) == 2
+    assert "unknown stiffness_space 'cubic'; expected one of ('linear', 'log')" in capsys.readouterr().err
+    assert not out.exists()
