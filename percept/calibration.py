@@ -207,7 +207,6 @@ def fit_rescale(model: Estimator, obs: np.ndarray, k: np.ndarray) -> dict:
         "variance_factor": float(np.exp(log_s)),
         "log_var_offset": [float(x) for x in model.log_var_offset.detach().cpu().numpy() + log_s],
         "episodes": int(len(k)),
-        "mean_z2_final_before": float(np.exp(log_s)),
         "mae_final": float(np.abs(mu[:, -1] - k).mean()),
     }
 

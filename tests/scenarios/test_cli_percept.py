@@ -5,7 +5,7 @@ import pytest
 from scenarios.cli import main
 
 
-def test_train_then_evaluate_on_a_few_episodes(tmp_path, capsys):
+def test_train_then_evaluate_on_a_few_episodes(tmp_path, capsys, monkeypatch):
     data, model = tmp_path / "data", tmp_path / "model"
     argv = [
         "train",
@@ -79,6 +79,23 @@ def test_train_then_evaluate_on_a_few_episodes(tmp_path, capsys):
     assert "held-out episodes have no re-grasps" in capsys.readouterr().err
     assert main(["calibrate", "--model", str(model), "--split", "val", "--probes", "0", "--data-dir", str(data)]) == 2
     assert "--probes must be at least 1" in capsys.readouterr().err
+    # A validation split and its re-grasps: every grasp asked for is loaded and fitted on
+    # (stand-ins of 3 episodes per grasp, so that no 240-episode split is simulated here).
+    import sim.dataset
+
+    standard, asked = sim.dataset.load_split("standard", data, 6), []
+
+    def fake_load_split(name, data_dir=None, limit=None, base_seed=0, *, generate_missing=False, workers=None, probe=0):
+        asked.append((name, probe))
+        return sim.dataset.first_episodes(standard, 3)
+
+    monkeypatch.setattr(sim.dataset, "load_split", fake_load_split)
+    argv = ["calibrate", "--model", str(model), "--split", "val", "--probes", "2", "--rescale", "--data-dir", str(data)]
+    assert main(argv) == 0
+    assert asked == [("val", 0), ("val", 1)]
+    assert "fitted on 6 val, 2 grasps per object" in capsys.readouterr().out
+    rescale = json.loads((model / "config.json").read_text())["calibration"]["rescale"]
+    assert rescale["episodes"] == 6 and rescale["split"] == "val"
 
 
 def test_evaluate_refuses_a_missing_checkpoint(tmp_path, capsys):
