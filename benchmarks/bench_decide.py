@@ -1,9 +1,10 @@
 """Decision-layer speed, measured side by side in one run.
 
 Microseconds per ``fuse`` (1, 3 and 5 grasps, rho = 0 and the bank's rho), per ``threshold``
-decision and per ``expected-cost`` decision, on real beliefs from a probe bank, and seconds
-for the whole closed-loop comparison (every policy, threshold tuning on val_log, sweeps,
-bootstrap) on that bank.
+decision and per ``expected-cost`` decision, on real beliefs from a probe bank (the grip
+rule's memo cleared before every pass, so each decision computes), and seconds for the whole
+closed-loop comparison (every policy, threshold tuning on val_log, sweeps, bootstrap) on that
+bank, once per object and over every order of its grasps (the CLI's default).
 
     python benchmarks/bench_decide.py [--bank decide/banks/iid_standard.npz] [--val-bank ...]
 """
@@ -15,6 +16,7 @@ import time
 
 from decide import BankSource, fuse, make_planner
 from decide.env import DEFAULT_BANK, DEFAULT_VAL_BANK
+from decide.grip import clear_grip_cache
 from scenarios.closed_loop import compare
 
 
@@ -22,6 +24,7 @@ def per_call_us(fn, items, repeats: int = 5) -> float:
     """Best-of-``repeats`` mean microseconds of ``fn(item)`` over ``items``."""
     best = float("inf")
     for _ in range(repeats):
+        clear_grip_cache()
         t0 = time.perf_counter()
         for it in items:
             fn(it)
@@ -48,12 +51,14 @@ def main() -> None:
     ec = make_planner("expected-cost", rho=rho, prior=prior)
     print(f"  threshold decision:      {per_call_us(lambda b: thr.decide(b, 2), fused):8.1f} us   (goal <= 20 us)")
     print(f"  expected-cost decision:  {per_call_us(lambda b: ec.decide(b, 2), fused):8.1f} us   (goal <= 1000 us)")
-    t0 = time.perf_counter()
-    compare(src, val)
-    print(
-        f"  whole comparison (7 policies, tuning, sweeps, 1000 bootstrap): {time.perf_counter() - t0:6.2f} s"
-        f"   (goal <= 10 s)"
-    )
+    for orders in (1, "all"):
+        clear_grip_cache()
+        t0 = time.perf_counter()
+        compare(src, val, orders=orders)
+        print(
+            f"  whole comparison (7 policies, tuning, sweeps, 1000 bootstrap), orders = {orders}:"
+            f" {time.perf_counter() - t0:6.2f} s   (goal <= 10 s)"
+        )
 
 
 if __name__ == "__main__":

@@ -7,6 +7,7 @@ MuJoCo, nor the ``sim``, ``percept`` or ``scenarios`` packages.
 from decide.bank import ProbeBank, estimate_rho
 from decide.beliefs import PROB_SUM_TOL, SHAPES, Belief, shape_index
 from decide.closed_loop import (
+    FusedPrefixes,
     ObjectResult,
     paired_cost_difference,
     reprobe_value_check,
@@ -45,16 +46,18 @@ from decide.planners import (
     ThresholdPlanner,
     make_planner,
 )
-from decide.sources import BankSource, ObjectTruth, ProbeSource
+from decide.sources import BankSource, ObjectTruth, ProbeOrders, ProbeSource
 
 register()  # grasp_belief/Regrasp-v0 is available as soon as decide is imported
 
 __all__ = [
     "ENV_ID",
     "BankSource",
+    "FusedPrefixes",
     "ObjectResult",
     "ObjectTruth",
     "ProbeBank",
+    "ProbeOrders",
     "ProbeSource",
     "RegraspEnv",
     "estimate_rho",

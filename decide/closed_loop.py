@@ -6,15 +6,20 @@ made; a re-probe asked for at the maximum grips at the grip rule's depth instead
 convention as the Gymnasium environment). The grip's outcome follows
 :func:`decide.outcome.grip_outcome`; the cost is ``c_probe`` per grasp plus ``c_fail`` for a
 crush or a drop.
+
+Results carry a ``group``: the object they belong to when a source replays one object several
+times (:class:`decide.sources.ProbeOrders`); bootstrap intervals resample groups, so episodes
+that share an object's grasps are never counted as independent.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
+from decide.beliefs import Belief
 from decide.fusion import fuse
 from decide.grip import grip_rule
 from decide.outcome import CostConfig, GripConfig, Outcome, grip_outcome, realised_cost
@@ -26,13 +31,42 @@ BOOTSTRAP = 1000
 
 @dataclass(frozen=True)
 class ObjectResult:
-    """What happened to one object."""
+    """What happened to one object (``group``: the source's object behind it, for intervals)."""
 
     obj: int
     probes: int
     depth_m: float
     outcome: Outcome
     cost: float
+    group: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.group is None:
+            object.__setattr__(self, "group", self.obj)
+
+
+class FusedPrefixes:
+    """Memo of a deterministic source's fused beliefs: (object, n) -> fuse of its first n grasps.
+
+    A sweep runs many planners over the same objects; each asks for the same prefixes, so the
+    memo fuses each once. Only for sources whose ``probe(i, j)`` never changes (banks).
+    """
+
+    def __init__(self, source: ProbeSource) -> None:
+        self.source = source
+        self._grasps: dict[int, list] = {}
+        self._fused: dict[tuple[int, int], Belief] = {}
+
+    def __call__(self, obj: int, n: int) -> Belief:
+        """The fused belief of object ``obj``'s first ``n`` (>= 1) grasps."""
+        key = (obj, n)
+        hit = self._fused.get(key)
+        if hit is None:
+            grasps = self._grasps.setdefault(obj, [])
+            while len(grasps) < n:
+                grasps.append(self.source.probe(obj, len(grasps)))
+            hit = self._fused[key] = fuse(grasps[:n], self.source.prior, rho=self.source.rho)
+        return hit
 
 
 def run_object(
@@ -43,32 +77,46 @@ def run_object(
     grip: GripConfig | None = None,
     costs: CostConfig | None = None,
     max_probes: int = DEFAULT_MAX_PROBES,
+    fused: FusedPrefixes | None = None,
 ) -> ObjectResult:
-    """Run the loop on one object."""
+    """Run the loop on one object (``fused``: a memo of ``source``'s fused beliefs to reuse)."""
     grip = grip or GripConfig()
     costs = costs or CostConfig()
     limit = max_probes if source.max_probes is None else min(max_probes, source.max_probes)
     if limit < 1:
         raise ValueError(f"max_probes={max_probes} must be >= 1")
+    if fused is not None and fused.source is not source:
+        raise ValueError("the fused-belief memo belongs to another source")
     truth = source.truth(obj)
     planner.reset()
     if hasattr(planner, "observe_truth"):
         planner.observe_truth(truth.stiffness, truth.shape)
-    beliefs = []
+    beliefs: list[Belief] = []
+    n = 0
     while True:
-        beliefs.append(source.probe(obj, len(beliefs)))
-        fused = fuse(beliefs, source.prior, rho=source.rho)
-        action = planner.decide(fused, len(beliefs))
+        n += 1
+        if fused is None:
+            beliefs.append(source.probe(obj, n - 1))
+            posterior = fuse(beliefs, source.prior, rho=source.rho)
+        else:
+            posterior = fused(obj, n)
+        action = planner.decide(posterior, n)
         if isinstance(action, Grip):
             depth = action.depth_m
             break
         if not isinstance(action, Reprobe):
             raise TypeError(f"planner {planner!r} returned {action!r}; expected Reprobe() or Grip(depth_m)")
-        if len(beliefs) >= limit:
-            depth = grip_rule(fused, grip).depth_m
+        if n >= limit:
+            depth = grip_rule(posterior, grip).depth_m
             break
     outcome = grip_outcome(truth.stiffness, truth.shape, depth, grip)
-    return ObjectResult(obj, len(beliefs), depth, outcome, realised_cost(outcome, len(beliefs), costs))
+    return ObjectResult(obj, n, depth, outcome, realised_cost(outcome, n, costs), _group(source, obj))
+
+
+def _group(source: ProbeSource, obj: int) -> int:
+    """The source's object behind ``obj`` (itself unless the source replays objects)."""
+    object_of = getattr(source, "object_of", None)
+    return obj if object_of is None else int(object_of(obj))
 
 
 def run_policy(
@@ -103,22 +151,36 @@ def summarise(results: Sequence[ObjectResult], n_boot: int = BOOTSTRAP, seed: in
     outcome = np.array([code[r.outcome] for r in results])
     cost = np.array([r.cost for r in results])
     value = _rates(probes, outcome, cost)
+    groups = len({r.group for r in results})
     if n_boot == 0:  # point values only
         out = {k: {"value": v, "lo": v, "hi": v} for k, v in value.items()}
-        out["objects"] = len(results)
-        return out
-    rng = np.random.default_rng(seed)
-    idx = rng.integers(0, len(results), (n_boot, len(results)))
-    draws = {k: [] for k in value}
-    for row in idx:
-        for k, v in _rates(probes[row], outcome[row], cost[row]).items():
-            draws[k].append(v)
-    out = {
-        k: {"value": v, "lo": float(np.percentile(draws[k], 2.5)), "hi": float(np.percentile(draws[k], 97.5))}
-        for k, v in value.items()
-    }
-    out["objects"] = len(results)
+    else:
+        draws = {k: [] for k in value}
+        for row in _resample(results, n_boot, np.random.default_rng(seed)):
+            for k, v in _rates(probes[row], outcome[row], cost[row]).items():
+                draws[k].append(v)
+        out = {
+            k: {"value": v, "lo": float(np.percentile(draws[k], 2.5)), "hi": float(np.percentile(draws[k], 97.5))}
+            for k, v in value.items()
+        }
+    out["objects"] = groups
+    out["episodes"] = len(results)
     return out
+
+
+def _resample(results: Sequence[ObjectResult], n_boot: int, rng: np.random.Generator) -> Iterator[np.ndarray]:
+    """Bootstrap draws of result indices, resampling groups (objects) with all their episodes."""
+    groups = [r.group for r in results]
+    keys = list(dict.fromkeys(groups))  # first-seen order
+    if len(keys) == len(groups):  # one episode per object: plain resampling of results
+        yield from rng.integers(0, len(results), (n_boot, len(results)))
+        return
+    members: dict[int, list[int]] = {k: [] for k in keys}
+    for i, g in enumerate(groups):
+        members[g].append(i)
+    rows = [np.array(members[k]) for k in keys]
+    for pick in rng.integers(0, len(keys), (n_boot, len(keys))):
+        yield np.concatenate([rows[g] for g in pick])
 
 
 def paired_cost_difference(
@@ -133,15 +195,28 @@ def paired_cost_difference(
     if not a or [r.obj for r in a] != [r.obj for r in b]:
         raise ValueError(f"need results on the same objects in the same order, got {len(a)} and {len(b)}")
     d = np.array([x.cost - y.cost for x, y in zip(a, b, strict=True)])
-    return _mean_interval(d, n_boot, np.random.default_rng(seed))
+    return _mean_interval(d, n_boot, np.random.default_rng(seed), [r.group for r in a])
 
 
-def _mean_interval(values: np.ndarray, n_boot: int, rng: np.random.Generator) -> dict[str, float]:
-    """Mean of per-object values and its 95 % percentile-bootstrap interval over objects."""
+def _mean_interval(
+    values: np.ndarray, n_boot: int, rng: np.random.Generator, groups: Sequence[int] | None = None
+) -> dict[str, float]:
+    """Mean of per-episode values and its 95 % percentile-bootstrap interval over objects.
+
+    ``groups`` (one per value) names each value's object; values of one object are
+    resampled together. None: every value is its own object.
+    """
     value = float(values.mean())
     if n_boot == 0:
         return {"value": value, "lo": value, "hi": value}
-    means = values[rng.integers(0, len(values), (n_boot, len(values)))].mean(1)
+    if groups is None or len(set(groups)) == len(values):
+        means = values[rng.integers(0, len(values), (n_boot, len(values)))].mean(1)
+    else:
+        keys, inverse = np.unique(np.asarray(groups), return_inverse=True)
+        sums = np.bincount(inverse, weights=values, minlength=len(keys))
+        counts = np.bincount(inverse, minlength=len(keys)).astype(float)
+        pick = rng.integers(0, len(keys), (n_boot, len(keys)))
+        means = sums[pick].sum(1) / counts[pick].sum(1)
     return {"value": value, "lo": float(np.percentile(means, 2.5)), "hi": float(np.percentile(means, 97.5))}
 
 
@@ -192,13 +267,19 @@ def reprobe_value_check(
         realised.append(costs.c_fail * (float(fails[0]) - float(fails[1])))
         reprobed.append(isinstance(planner.decide(now, probes_used), Reprobe))
     predicted, realised, reprobed = np.array(predicted), np.array(realised), np.array(reprobed)
+    groups = np.array([_group(source, obj) for obj in range(source.n_objects)])
     rng = np.random.default_rng(seed)
 
     def part(mask: np.ndarray) -> dict:
         if not mask.any():
-            return {"objects": 0, "predicted": None, "realised": None}
-        interval = _mean_interval(realised[mask], n_boot, rng)
-        return {"objects": int(mask.sum()), "predicted": float(predicted[mask].mean()), "realised": interval}
+            return {"objects": 0, "episodes": 0, "predicted": None, "realised": None}
+        interval = _mean_interval(realised[mask], n_boot, rng, groups[mask])
+        return {
+            "objects": len(set(groups[mask].tolist())),
+            "episodes": int(mask.sum()),
+            "predicted": float(predicted[mask].mean()),
+            "realised": interval,
+        }
 
     return {"probes_used": probes_used, "all": part(np.ones(len(realised), bool)), "reprobed": part(reprobed)}
 

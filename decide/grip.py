@@ -32,6 +32,7 @@ rising to falling is climbed to its maximum, and the best maximum is kept.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from typing import NamedTuple
@@ -147,9 +148,23 @@ def grip_rule(belief: Belief, config: GripConfig | None = None) -> GripChoice:
     Returns:
         ``GripChoice(depth_m, p_success)``.
     """
-    cfg = config if config is not None else _DEFAULT_GRIP
+    return _grip_choice(belief, config if config is not None else _DEFAULT_GRIP)
+
+
+GRIP_CACHE_SIZE = 1 << 16
+"""Grip-rule answers remembered (beliefs and configs are frozen values): a closed-loop sweep
+asks the same fused belief once per planner setting, about 70 times."""
+
+
+@functools.lru_cache(maxsize=GRIP_CACHE_SIZE)
+def _grip_choice(belief: Belief, cfg: GripConfig) -> GripChoice:
     t, p = best_log_inverse_depth(belief.stiffness_mean, belief.std, belief.shape_probs, cfg.f_hold_n, cfg.window)
     return GripChoice(math.exp(-t), p)
+
+
+def clear_grip_cache() -> None:
+    """Forget the grip rule's remembered answers (benchmarks time it uncached)."""
+    _grip_choice.cache_clear()
 
 
 def best_log_inverse_depth(

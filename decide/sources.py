@@ -89,3 +89,68 @@ class BankSource:
     def probe(self, obj: int, probe: int) -> Belief:
         """The stored belief of grasp ``probe`` of object ``obj``."""
         return self.bank.belief(obj, probe)
+
+
+class ProbeOrders:
+    """Every object of a finite source, replayed in ``orders`` cyclic orders of its grasps.
+
+    Virtual object ``obj * orders + r`` is object ``obj`` whose ``j``-th grasp is the
+    source's grasp ``(r * P // orders + j) mod P`` (P grasps per object). The grasps of one
+    object are exchangeable (each at its own pose draw from the object's seed stream), so
+    every rotation is a sequence the object could have given; with ``orders = P`` every
+    stored grasp is a first grasp once. Rates over all virtual objects then resolve in steps
+    of ``1 / (orders n_objects)`` instead of ``1 / n_objects``, from the same objects: one
+    object's episodes share its grasps, so intervals resample objects (:meth:`object_of`,
+    which the closed loop records as each result's ``group``).
+
+    Args:
+        source: A probe source with a finite ``max_probes``.
+        orders: Orders per object, in 1..``source.max_probes`` (1: the source itself).
+    """
+
+    def __init__(self, source: ProbeSource, orders: int) -> None:
+        probes = source.max_probes
+        if probes is None:
+            raise ValueError("ProbeOrders needs a source with a finite number of grasps per object")
+        if isinstance(orders, bool) or not isinstance(orders, int) or not 1 <= orders <= probes:
+            raise ValueError(f"orders must be an integer in 1..{probes} (grasps per object), got {orders!r}")
+        self.source = source
+        self.orders = orders
+        self._offsets = tuple(r * probes // orders for r in range(orders))
+
+    @property
+    def n_objects(self) -> int:
+        """Virtual objects: ``orders`` per object of the source."""
+        return self.source.n_objects * self.orders
+
+    @property
+    def max_probes(self) -> int:
+        """Grasps per object, as in the source."""
+        return int(self.source.max_probes)
+
+    @property
+    def prior(self) -> Belief | None:
+        """The source's prior."""
+        return self.source.prior
+
+    @property
+    def rho(self) -> float:
+        """The source's equicorrelation."""
+        return self.source.rho
+
+    def object_of(self, obj: int) -> int:
+        """The source's object behind virtual object ``obj``."""
+        if not 0 <= obj < self.n_objects:
+            raise IndexError(f"object {obj} out of range 0..{self.n_objects - 1}")
+        return obj // self.orders
+
+    def truth(self, obj: int) -> ObjectTruth:
+        """Ground truth of the object behind virtual object ``obj``."""
+        return self.source.truth(self.object_of(obj))
+
+    def probe(self, obj: int, probe: int) -> Belief:
+        """Grasp ``probe`` of virtual object ``obj``: a rotation of the object's stored grasps."""
+        if not 0 <= probe < self.max_probes:
+            raise IndexError(f"probe {probe} out of range: the source holds {self.max_probes} grasps per object")
+        offset = self._offsets[obj % self.orders]
+        return self.source.probe(self.object_of(obj), (offset + probe) % self.max_probes)

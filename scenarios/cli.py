@@ -48,6 +48,19 @@ def _common(
     p.add_argument("--workers", type=int, default=None, help="simulation threads (default: all cores)")
 
 
+def _orders_arg(text: str) -> int | str:
+    """``--orders``: 'all' or an integer >= 1."""
+    if text == "all":
+        return text
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected 'all' or an integer >= 1, got {text!r}")
+    return value
+
+
 def _cmd_generate(args: argparse.Namespace) -> int:
     if args.out is not None and args.data_dir is not None:
         raise ValueError("give either --out or --data-dir, not both")
@@ -252,7 +265,9 @@ def _cmd_closed_loop(args: argparse.Namespace) -> int:
         test = BankSource(args.bank or DEFAULT_BANK)
     windows = WINDOW_SWEEP if args.window == "all" else (float(args.window),)
     for w in windows:
-        result = compare(test, val, policies=policies, window=w, n_boot=args.bootstrap, tune=args.tune)
+        result = compare(
+            test, val, policies=policies, window=w, n_boot=args.bootstrap, tune=args.tune, orders=args.orders
+        )
         if isinstance(test, BankSource):
             result["coverage_90"] = coverage_table(test.bank)
         result["equal_budget"] = equal_budget(result)
@@ -611,6 +626,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--tune",
         default="failure",
         help="tune threshold on val for the lowest 'failure' rate (fewest probes among ties, default) or 'cost'",
+    )
+    p.add_argument(
+        "--orders",
+        type=_orders_arg,
+        default="all",
+        help="replay each bank object in this many cyclic orders of its grasps, or 'all' (one per grasp,"
+        " default): rates over the episodes, intervals over objects; 1 runs each object once",
     )
     p.add_argument("--bootstrap", type=int, default=1000, help="bootstrap resamples (default: %(default)s)")
     _common(p, out="results/closed_loop")

@@ -10,6 +10,7 @@ fused 90 % interval's coverage after 1, 2, 3, 5 grasps for rho = 0 and the bank'
 from __future__ import annotations
 
 import json
+import weakref
 from pathlib import Path
 
 import matplotlib
@@ -33,7 +34,9 @@ from decide import (  # noqa: E402
     summarise,
 )
 from decide.bank import fused_coverage  # noqa: E402
+from decide.closed_loop import FusedPrefixes  # noqa: E402
 from decide.planners import DEFAULT_MAX_PROBES  # noqa: E402
+from decide.sources import ProbeOrders, ProbeSource  # noqa: E402
 
 POLICIES = ("single-shot", "fixed-2", "fixed-3", "fixed-5", "threshold", "expected-cost", "oracle")
 # min_success values swept (and tuned over on val); up to 1.0, which re-probes to the maximum
@@ -72,13 +75,27 @@ BANK_PROBES = 10
 TUNING_OBJECTIVES = ("failure", "cost")
 
 
-def _limit(source: BankSource) -> int:
+def _limit(source: ProbeSource) -> int:
     """Probes an object may get: all a bank holds; a live source has no limit of its own."""
     return source.max_probes or DEFAULT_MAX_PROBES
 
 
-def _run(planner, source: BankSource, grip: GripConfig, costs: CostConfig) -> list:
-    return run_policy(planner, source, grip=grip, costs=costs, max_probes=_limit(source))
+# Sweeps run every planner setting over the same bank objects: one memo of fused beliefs per
+# bank-backed source, dropped with the source.
+_MEMOS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _memo(source: ProbeSource) -> FusedPrefixes | None:
+    """The fused-belief memo of a bank-backed source; None for a live one (not replayed)."""
+    if not isinstance(source, (BankSource, ProbeOrders)):
+        return None
+    if source not in _MEMOS:
+        _MEMOS[source] = FusedPrefixes(source)
+    return _MEMOS[source]
+
+
+def _run(planner, source: ProbeSource, grip: GripConfig, costs: CostConfig) -> list:
+    return run_policy(planner, source, grip=grip, costs=costs, max_probes=_limit(source), fused=_memo(source))
 
 
 def _planner(
@@ -158,9 +175,17 @@ def compare(
     costs: CostConfig | None = None,
     n_boot: int = 1000,
     tune: str = "failure",
+    orders: int | str = 1,
 ) -> dict:
-    """Run every policy on ``test``; thresholds tuned on ``val`` (required for 'threshold')."""
+    """Run every policy on ``test``; thresholds tuned on ``val`` (required for 'threshold').
+
+    ``orders`` > 1 replays every bank object (test and val) in that many cyclic orders of its
+    grasps (:class:`decide.sources.ProbeOrders`; ``"all"``: as many as it holds grasps, so
+    every grasp is a first grasp once): rates over the episodes, intervals over objects. A
+    live test source is run once per object.
+    """
     costs = costs or CostConfig()
+    test, val = _replayed(test, orders), _replayed(val, orders)
     grip = GripConfig(window=window)
     unknown = [p for p in policies if p not in PLANNERS]
     if unknown:
@@ -174,12 +199,13 @@ def compare(
         "window": window,
         "costs": {"c_probe": costs.c_probe, "c_fail": costs.c_fail},
         "rho": test.rho,
-        "objects": test.n_objects,
+        "objects": test.source.n_objects if isinstance(test, ProbeOrders) else test.n_objects,
         "max_probes": test.max_probes,
         "threshold_min_success": tuned,
         "threshold_max_probes": tuned_max,
         "threshold_tuned_for": tune if tuned is not None else None,
-        "threshold_tuned_on": val.bank.metadata.get("split", "val") if tuned is not None else None,
+        "threshold_tuned_on": _split_name(val) if tuned is not None else None,
+        "orders": test.orders if isinstance(test, ProbeOrders) else 1,
         "policies": {},
     }
     runs = {}
@@ -214,6 +240,26 @@ def compare(
     if val_grid is not None:
         out["threshold_grid_val"] = val_grid
     return out
+
+
+ORDERS_ALL = "all"
+
+
+def _replayed(source: ProbeSource | None, orders: int | str) -> ProbeSource | None:
+    """A bank source replayed in ``orders`` orders (ORDERS_ALL: one per grasp it holds)."""
+    if orders == ORDERS_ALL:
+        orders = source.max_probes if isinstance(source, BankSource) else 1
+    if isinstance(orders, bool) or not isinstance(orders, int):
+        raise ValueError(f"orders must be an integer >= 1 or {ORDERS_ALL!r}, got {orders!r}")
+    if orders == 1 or not isinstance(source, BankSource):
+        return source
+    return ProbeOrders(source, orders)
+
+
+def _split_name(source: ProbeSource) -> str:
+    """The split a bank-backed source was built from ('val' if it does not say)."""
+    bank = source.source.bank if isinstance(source, ProbeOrders) else getattr(source, "bank", None)
+    return bank.metadata.get("split", "val") if bank is not None else "val"
 
 
 def equal_budget(result: dict) -> list[dict]:
@@ -270,8 +316,11 @@ def coverage_table(bank: ProbeBank, level: float = 0.9) -> list[dict]:
 
 def format_report(result: dict) -> str:
     """Plain-text table of the comparison."""
+    orders = result.get("orders", 1)
+    replayed = f" x {orders} orders of their grasps" if orders > 1 else ""
+    unit = "episodes" if orders > 1 else "objects"
     lines = [
-        f"{result['objects']} objects, W = {result['window']:g}, rho = {result['rho']:.3f},"
+        f"{result['objects']} objects{replayed}, W = {result['window']:g}, rho = {result['rho']:.3f},"
         f" c_probe = {result['costs']['c_probe']:g}, c_fail = {result['costs']['c_fail']:g}"
         + (
             f", threshold min_success = {result['threshold_min_success']:g}"
@@ -302,7 +351,7 @@ def format_report(result: dict) -> str:
     if "success_reliability" in result:
         bins = [b for b in result["success_reliability"]["bins"] if b["objects"]]
         lines.append(
-            "  after one grasp the grip rule claims success (realised, objects): "
+            f"  after one grasp the grip rule claims success (realised, {unit}): "
             + ", ".join(f"{b['predicted']:.3f} ({b['realised']:.3f}, {b['objects']})" for b in bins)
         )
     if "expected_cost_vs_best_threshold" in result:
@@ -325,8 +374,9 @@ def format_report(result: dict) -> str:
             part = v[key]
             if part["objects"]:
                 r = part["realised"]
+                count = f"{part['objects']} objects" + (f", {part['episodes']} episodes" if orders > 1 else "")
                 lines.append(
-                    f"  expected-cost's value of a 2nd grasp, {label} ({part['objects']}):"
+                    f"  expected-cost's value of a 2nd grasp, {label} ({count}):"
                     f" predicted {part['predicted']:.3f}, realised {r['value']:+.3f} [{r['lo']:+.3f},{r['hi']:+.3f}]"
                 )
     return "\n".join(lines)

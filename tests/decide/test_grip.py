@@ -169,3 +169,15 @@ def test_more_certain_belief_grips_more_surely():
     probs = (0.7, 0.2, 0.1)
     ps = [grip_rule(Belief.from_std(100.0, s, probs)).p_success for s in (40.0, 20.0, 10.0, 5.0)]
     assert ps == sorted(ps) and ps[0] < ps[-1]
+
+
+def test_remembered_answers_are_keyed_by_belief_and_config():
+    from decide.grip import best_log_inverse_depth, clear_grip_cache
+
+    clear_grip_cache()
+    b = Belief(40.0, 90.0, (0.2, 0.5, 0.3))
+    for w in (1.5, 4.0, 1.5):  # the second 1.5 is a remembered answer; W = 4 must not be confused with it
+        cfg = GripConfig(window=w)
+        t, p = best_log_inverse_depth(b.stiffness_mean, b.std, b.shape_probs, cfg.f_hold_n, w)
+        assert grip_rule(b, cfg) == (math.exp(-t), p)
+    assert grip_rule(Belief(40.0, 91.0, (0.2, 0.5, 0.3))).p_success != grip_rule(b).p_success

@@ -1,6 +1,6 @@
 import pytest
 
-from decide import BankSource, CostConfig, GripConfig
+from decide import BankSource, CostConfig, GripConfig, Outcome, grip_outcome, grip_rule
 from scenarios.cli import main
 from scenarios.closed_loop import TUNING_OBJECTIVES, compare, equal_budget, threshold_grid, tune_threshold
 from sim.splits import TUNING_SPLIT
@@ -113,3 +113,31 @@ def test_equal_budget_reads_each_maximum_at_the_budget_and_keeps_the_best():
     assert two["fixed_failure"] == 0.10
     # without a fixed-N policy in the comparison there is nothing to set the budget by
     assert equal_budget({"policies": {}, "threshold_grid": grid}) == []
+
+
+def test_replaying_every_order_keeps_the_objects_and_resolves_finer(val):
+    once = compare(val, val, policies=("single-shot", "fixed-2", "threshold"), n_boot=50)
+    every = compare(val, val, policies=("single-shot", "fixed-2", "threshold"), n_boot=50, orders="all")
+    assert once["orders"] == 1 and every["orders"] == 4 and every["objects"] == once["objects"] == 80
+    for name in ("single-shot", "fixed-2"):
+        s = every["policies"][name]
+        assert s["objects"] == 80 and s["episodes"] == 320
+    # single-shot over every order: every stored grasp gripped on its own, once
+    grip = GripConfig()
+    fails = [
+        grip_outcome(val.truth(i).stiffness, val.truth(i).shape, grip_rule(val.probe(i, j), grip).depth_m, grip)
+        is not Outcome.SUCCESS
+        for i in range(val.n_objects)
+        for j in range(4)
+    ]
+    assert every["policies"]["single-shot"]["failure"]["value"] == pytest.approx(sum(fails) / 320)
+    # the all-probes bound fuses every grasp, so the order cannot change it
+    assert every["all_probes"]["failure"]["value"] == once["all_probes"]["failure"]["value"]
+    with pytest.raises(ValueError, match="orders must be an integer"):
+        compare(val, val, policies=("single-shot",), n_boot=0, orders="some")
+
+
+def test_the_cli_refuses_bad_orders(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        main(["closed-loop", "--orders", "0", "--out", str(tmp_path)])
+    assert "expected 'all' or an integer >= 1, got '0'" in capsys.readouterr().err
