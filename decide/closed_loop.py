@@ -14,7 +14,7 @@ that share an object's grasps are never counted as independent.
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -127,60 +127,53 @@ def run_policy(
     return [run_object(planner, source, i, **kwargs) for i in objects]
 
 
-def _rates(probes: np.ndarray, outcome: np.ndarray, cost: np.ndarray) -> dict[str, float]:
-    return {
-        "success": float((outcome == 0).mean()),
-        "crush": float((outcome == 1).mean()),
-        "drop": float((outcome == 2).mean()),
-        "failure": float((outcome != 0).mean()),
-        "mean_probes": float(probes.mean()),
-        "expected_cost": float(cost.mean()),
-    }
+_STATISTICS = ("success", "crush", "drop", "failure", "mean_probes", "expected_cost")
 
 
 def summarise(results: Sequence[ObjectResult], n_boot: int = BOOTSTRAP, seed: int = 0) -> dict:
     """Outcome rates, mean probes and expected cost over objects.
 
     Each entry is ``{"value", "lo", "hi"}``: the statistic and its 95 % percentile-bootstrap
-    interval over objects. Keys: success, crush, drop, failure, mean_probes, expected_cost.
+    interval over objects (results of one ``group`` are resampled together). Keys: success,
+    crush, drop, failure, mean_probes, expected_cost; and ``objects`` (groups) and
+    ``episodes`` (results).
     """
     if not results:
         raise ValueError("no results to summarise")
-    code = {Outcome.SUCCESS: 0, Outcome.CRUSH: 1, Outcome.DROP: 2}
-    probes = np.array([r.probes for r in results], dtype=float)
-    outcome = np.array([code[r.outcome] for r in results])
-    cost = np.array([r.cost for r in results])
-    value = _rates(probes, outcome, cost)
-    groups = len({r.group for r in results})
+    # Every statistic is a mean over episodes: one row of per-episode values each.
+    per_episode = np.array(
+        [
+            (
+                r.outcome is Outcome.SUCCESS,
+                r.outcome is Outcome.CRUSH,
+                r.outcome is Outcome.DROP,
+                r.outcome is not Outcome.SUCCESS,
+                r.probes,
+                r.cost,
+            )
+            for r in results
+        ],
+        dtype=float,
+    )
+    value = dict(zip(_STATISTICS, (float(v) for v in per_episode.mean(0)), strict=True))
+    keys, inverse = np.unique(np.array([r.group for r in results]), return_inverse=True)
     if n_boot == 0:  # point values only
         out = {k: {"value": v, "lo": v, "hi": v} for k, v in value.items()}
     else:
-        draws = {k: [] for k in value}
-        for row in _resample(results, n_boot, np.random.default_rng(seed)):
-            for k, v in _rates(probes[row], outcome[row], cost[row]).items():
-                draws[k].append(v)
-        out = {
-            k: {"value": v, "lo": float(np.percentile(draws[k], 2.5)), "hi": float(np.percentile(draws[k], 97.5))}
-            for k, v in value.items()
-        }
-    out["objects"] = groups
+        rng = np.random.default_rng(seed)
+        if len(keys) == len(results):  # one episode per object: resample the results themselves
+            means = per_episode[rng.integers(0, len(results), (n_boot, len(results)))].mean(1)
+        else:  # resample objects, each with all its episodes: sums and counts per object
+            sums = np.zeros((len(keys), len(_STATISTICS)))
+            np.add.at(sums, inverse, per_episode)
+            counts = np.bincount(inverse).astype(float)
+            pick = rng.integers(0, len(keys), (n_boot, len(keys)))
+            means = sums[pick].sum(1) / counts[pick].sum(1)[:, None]
+        lo, hi = np.percentile(means, [2.5, 97.5], axis=0)
+        out = {k: {"value": value[k], "lo": float(lo[i]), "hi": float(hi[i])} for i, k in enumerate(_STATISTICS)}
+    out["objects"] = len(keys)
     out["episodes"] = len(results)
     return out
-
-
-def _resample(results: Sequence[ObjectResult], n_boot: int, rng: np.random.Generator) -> Iterator[np.ndarray]:
-    """Bootstrap draws of result indices, resampling groups (objects) with all their episodes."""
-    groups = [r.group for r in results]
-    keys = list(dict.fromkeys(groups))  # first-seen order
-    if len(keys) == len(groups):  # one episode per object: plain resampling of results
-        yield from rng.integers(0, len(results), (n_boot, len(results)))
-        return
-    members: dict[int, list[int]] = {k: [] for k in keys}
-    for i, g in enumerate(groups):
-        members[g].append(i)
-    rows = [np.array(members[k]) for k in keys]
-    for pick in rng.integers(0, len(keys), (n_boot, len(keys))):
-        yield np.concatenate([rows[g] for g in pick])
 
 
 def paired_cost_difference(

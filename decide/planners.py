@@ -138,7 +138,10 @@ class ThresholdPlanner:
         """Grip when every threshold is met or the maximum is reached, else re-probe."""
         _check_belief(belief)
         at_max = _check_count(probes_used, "probes_used") >= self.max_probes
-        if not at_max and (belief.std > self.max_std or belief.entropy > self.max_entropy):
+        if not at_max and (
+            (self.max_std < math.inf and belief.std > self.max_std)  # inf and 1 ignore: skip the work
+            or (self.max_entropy < 1.0 and belief.entropy > self.max_entropy)
+        ):
             return Reprobe()
         choice = grip_rule(belief, self.grip)
         if not at_max and choice.p_success < self.min_success:

@@ -59,6 +59,9 @@ class BankSource:
         self._rho = self.bank.rho if rho is None else float(rho)
         if not 0.0 <= self._rho < 1.0:
             raise ValueError(f"rho must be in [0, 1), got {rho!r}")
+        self._truth = tuple(
+            ObjectTruth(float(k), SHAPES[int(c)]) for k, c in zip(self.bank.stiffness, self.bank.shape, strict=True)
+        )
 
     @property
     def n_objects(self) -> int:
@@ -84,7 +87,7 @@ class BankSource:
         """True stiffness and shape of object ``obj``."""
         if not 0 <= obj < self.n_objects:
             raise IndexError(f"object {obj} out of range 0..{self.n_objects - 1}")
-        return ObjectTruth(float(self.bank.stiffness[obj]), SHAPES[int(self.bank.shape[obj])])
+        return self._truth[obj]
 
     def probe(self, obj: int, probe: int) -> Belief:
         """The stored belief of grasp ``probe`` of object ``obj``."""
@@ -117,11 +120,12 @@ class ProbeOrders:
         self.source = source
         self.orders = orders
         self._offsets = tuple(r * probes // orders for r in range(orders))
+        self._n = source.n_objects * orders
 
     @property
     def n_objects(self) -> int:
         """Virtual objects: ``orders`` per object of the source."""
-        return self.source.n_objects * self.orders
+        return self._n
 
     @property
     def max_probes(self) -> int:
@@ -140,8 +144,8 @@ class ProbeOrders:
 
     def object_of(self, obj: int) -> int:
         """The source's object behind virtual object ``obj``."""
-        if not 0 <= obj < self.n_objects:
-            raise IndexError(f"object {obj} out of range 0..{self.n_objects - 1}")
+        if not 0 <= obj < self._n:
+            raise IndexError(f"object {obj} out of range 0..{self._n - 1}")
         return obj // self.orders
 
     def truth(self, obj: int) -> ObjectTruth:

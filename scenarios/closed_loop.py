@@ -234,6 +234,8 @@ def compare(
         # the grid's cheapest setting is the cheapest of its own maximum's curve
         out["expected_cost_vs_best_threshold"] = per_max[best_setting(grid, "cost")[1]]
         out["expected_cost_vs_best_threshold_per_max"] = list(per_max.values())
+        if val_grid is not None:  # the best setting the tuning protocol can pick: cheapest on val
+            out["expected_cost_vs_val_tuned_threshold"] = versus(val_grid)
         if test.max_probes is None or test.max_probes >= 2:
             ec = _planner("expected-cost", test, grip, costs, None)
             out["expected_cost_value_check"] = reprobe_value_check(ec, test, grip=grip, costs=costs, n_boot=n_boot)
@@ -362,6 +364,14 @@ def format_report(result: dict) -> str:
             f" (min_success {e['min_success']:g}, up to {e['max_probes']}):"
             f" {d['value']:+.3f} [{d['lo']:+.3f},{d['hi']:+.3f}] per object (paired)"
         )
+        if "expected_cost_vs_val_tuned_threshold" in result:
+            e = result["expected_cost_vs_val_tuned_threshold"]
+            d = e["difference"]
+            lines.append(
+                f"  expected-cost minus the threshold tuned for cost on {result.get('threshold_tuned_on', 'val')}"
+                f" (min_success {e['min_success']:g}, up to {e['max_probes']}):"
+                f" {d['value']:+.3f} [{d['lo']:+.3f},{d['hi']:+.3f}] per object (paired)"
+            )
         for e in result.get("expected_cost_vs_best_threshold_per_max", []):
             d = e["difference"]
             lines.append(
@@ -414,7 +424,9 @@ def plot_tradeoff(result: dict, path: Path) -> Path:
         ax.plot(s["mean_probes"]["value"], s["failure"]["value"], "*", ms=12, color="k", label="threshold (tuned)")
     ax.set_xlabel("mean probes per object")
     ax.set_ylabel("failure rate (crush or drop)")
-    ax.set_title(f"W = {result['window']:g}, {result['objects']} objects")
+    orders = result.get("orders", 1)
+    replayed = f" x {orders} orders of their grasps" if orders > 1 else ""
+    ax.set_title(f"W = {result['window']:g}, {result['objects']} objects{replayed}")
     ax.legend(fontsize=7)
     fig.tight_layout()
     path = Path(path)

@@ -76,6 +76,17 @@ def test_expected_cost_is_compared_paired_with_the_cheapest_threshold(val):
     assert result["threshold_curve"] == [r for r in grid if r["max_probes"] == 4]
 
 
+def test_expected_cost_is_also_compared_with_the_threshold_val_would_pick_for_cost(val):
+    test = BankSource(synthetic_bank(n=60, probes=4, rho=0.3, rel_sd=0.2, seed=9))
+    result = compare(test, val, policies=("expected-cost",), n_boot=50)
+    tuned = result["expected_cost_vs_val_tuned_threshold"]
+    setting = tune_threshold(val, GripConfig(), CostConfig(), "cost")
+    assert (tuned["min_success"], tuned["max_probes"]) == setting
+    row = next(r for r in result["threshold_grid"] if (r["min_success"], r["max_probes"]) == setting)
+    ec = result["policies"]["expected-cost"]["expected_cost"]["value"]
+    assert tuned["difference"]["value"] == pytest.approx(ec - row["expected_cost"])
+
+
 def test_a_model_other_than_the_shipped_one_is_tuned_on_its_own_val_bank(tmp_path, capsys, monkeypatch):
     import scenarios.probes as probes
 
