@@ -206,6 +206,7 @@ def compare(
         "threshold_tuned_for": tune if tuned is not None else None,
         "threshold_tuned_on": _split_name(val) if tuned is not None else None,
         "orders": test.orders if isinstance(test, ProbeOrders) else 1,
+        "val_split": _split_name(val) if val is not None else None,
         "policies": {},
     }
     runs = {}
@@ -357,21 +358,17 @@ def format_report(result: dict) -> str:
             + ", ".join(f"{b['predicted']:.3f} ({b['realised']:.3f}, {b['objects']})" for b in bins)
         )
     if "expected_cost_vs_best_threshold" in result:
-        e = result["expected_cost_vs_best_threshold"]
-        d = e["difference"]
-        lines.append(
-            f"  expected-cost minus the cheapest threshold on these objects"
-            f" (min_success {e['min_success']:g}, up to {e['max_probes']}):"
-            f" {d['value']:+.3f} [{d['lo']:+.3f},{d['hi']:+.3f}] per object (paired)"
-        )
-        if "expected_cost_vs_val_tuned_threshold" in result:
-            e = result["expected_cost_vs_val_tuned_threshold"]
-            d = e["difference"]
-            lines.append(
-                f"  expected-cost minus the threshold tuned for cost on {result.get('threshold_tuned_on', 'val')}"
-                f" (min_success {e['min_success']:g}, up to {e['max_probes']}):"
-                f" {d['value']:+.3f} [{d['lo']:+.3f},{d['hi']:+.3f}] per object (paired)"
-            )
+        val_split = result.get("val_split") or "val"
+        for key, against in (
+            ("expected_cost_vs_best_threshold", "the cheapest threshold on these objects"),
+            ("expected_cost_vs_val_tuned_threshold", f"the threshold tuned for cost on {val_split}"),
+        ):
+            if key in result:
+                e, d = result[key], result[key]["difference"]
+                lines.append(
+                    f"  expected-cost minus {against} (min_success {e['min_success']:g}, up to {e['max_probes']}):"
+                    f" {d['value']:+.3f} [{d['lo']:+.3f},{d['hi']:+.3f}] per object (paired)"
+                )
         for e in result.get("expected_cost_vs_best_threshold_per_max", []):
             d = e["difference"]
             lines.append(

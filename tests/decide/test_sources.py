@@ -73,3 +73,15 @@ def test_the_fused_memo_gives_what_fusing_gives(source):
     assert plain == memod
     with pytest.raises(ValueError, match="another source"):
         run_object(planner, BankSource(synthetic_bank(n=40, probes=5, seed=6)), 0, fused=memo)
+
+
+def test_the_value_check_counts_objects_and_episodes_of_a_replayed_source(source):
+    from decide import reprobe_value_check
+
+    planner = make_planner("expected-cost", rho=source.rho, prior=source.prior)
+    once = reprobe_value_check(planner, source, n_boot=100)
+    every = reprobe_value_check(planner, ProbeOrders(source, 5), n_boot=100)
+    assert once["all"]["objects"] == once["all"]["episodes"] == 40
+    assert every["all"]["objects"] == 40 and every["all"]["episodes"] == 200
+    # the first order of the replay is the source itself, so its episodes are among the 200
+    assert every["reprobed"]["episodes"] >= once["reprobed"]["episodes"]
