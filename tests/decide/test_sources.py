@@ -1,5 +1,6 @@
 import dataclasses
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -85,3 +86,15 @@ def test_the_value_check_counts_objects_and_episodes_of_a_replayed_source(source
     assert every["all"]["objects"] == 40 and every["all"]["episodes"] == 200
     # the first order of the replay is the source itself, so its episodes are among the 200
     assert every["reprobed"]["episodes"] >= once["reprobed"]["episodes"]
+
+
+def test_the_environment_takes_a_replayed_source(source):
+    from gymnasium.utils.env_checker import check_env
+
+    from decide import RegraspEnv
+
+    env = RegraspEnv(ProbeOrders(source, 5))
+    check_env(env, skip_render_check=True)
+    obs, info = env.reset(seed=0, options={"object": 7})  # object 1, its grasps from the third on
+    assert info["stiffness"] == source.truth(1).stiffness
+    assert obs[0] == np.float32(source.probe(1, 2).stiffness_mean)
