@@ -1,10 +1,11 @@
 """Decision-layer speed, measured side by side in one run.
 
 Microseconds per ``fuse`` (1, 3 and 5 grasps, rho = 0 and the bank's rho), per ``threshold``
-decision and per ``expected-cost`` decision, on real beliefs from a probe bank (the grip
-rule's memo cleared before every pass, so each decision computes), and seconds for the whole
-closed-loop comparison (every policy, threshold tuning on val_log, sweeps, bootstrap) on that
-bank, once per object and over every order of its grasps (the CLI's default).
+decision and per ``expected-cost`` decision, on real beliefs from a probe bank (the grip rule's
+and the preposterior's memos cleared before every pass, so each decision computes), and
+seconds for the whole closed-loop comparison (every policy, threshold tuning on val_log,
+sweeps, bootstrap) on that bank, once per object and over every order of its grasps (the
+CLI's default).
 
     python benchmarks/bench_decide.py [--bank decide/banks/iid_standard.npz] [--val-bank ...]
 """
@@ -17,6 +18,7 @@ import time
 from decide import BankSource, fuse, make_planner
 from decide.env import DEFAULT_BANK, DEFAULT_VAL_BANK
 from decide.grip import clear_grip_cache
+from decide.planners import clear_preposterior_cache
 from scenarios.closed_loop import compare
 
 
@@ -25,6 +27,7 @@ def per_call_us(fn, items, repeats: int = 5) -> float:
     best = float("inf")
     for _ in range(repeats):
         clear_grip_cache()
+        clear_preposterior_cache()
         t0 = time.perf_counter()
         for it in items:
             fn(it)
@@ -53,6 +56,7 @@ def main() -> None:
     print(f"  expected-cost decision:  {per_call_us(lambda b: ec.decide(b, 2), fused):8.1f} us   (goal <= 1000 us)")
     for orders in (1, "all"):
         clear_grip_cache()
+        clear_preposterior_cache()
         t0 = time.perf_counter()
         compare(src, val, orders=orders)
         print(

@@ -252,16 +252,14 @@ class ExpectedCostPlanner:
             ``c_fail (E[P* after the probe] - P* now)``; ~0 when the probe is uninformative.
         """
         cfg = self.grip
-        mu, probs = belief.stiffness_mean, belief.shape_probs
         if p_now is None:
-            p_now = best_log_inverse_depth(mu, belief.std, probs, cfg.f_hold_n, cfg.window)[1]
+            p_now = best_log_inverse_depth(
+                belief.stiffness_mean, belief.std, belief.shape_probs, cfg.f_hold_n, cfg.window
+            )[1]
         sd_mean, var_post = self.preposterior(belief, probes_used)
         if sd_mean == 0.0:
             return 0.0
-        sd_post = math.sqrt(var_post)
-        expected = 0.0
-        for x, w in zip(self._nodes, self._weights, strict=True):
-            expected += w * best_log_inverse_depth(mu + sd_mean * x, sd_post, probs, cfg.f_hold_n, cfg.window)[1]
+        expected = _expected_success(belief, sd_mean, var_post, cfg, self._nodes, self._weights)
         return self.costs.c_fail * (expected - p_now)
 
     def preposterior(self, belief: Belief, probes_used: int) -> tuple[float, float]:
@@ -294,6 +292,33 @@ class ExpectedCostPlanner:
             f"ExpectedCostPlanner(costs={self.costs}, rho={self.rho}, probe_var={self.probe_var}, "
             f"max_probes={self.max_probes}, nodes={len(self._nodes)})"
         )
+
+
+PREPOSTERIOR_CACHE_SIZE = 1 << 15
+"""Preposterior expectations remembered: a sweep of the expected-cost planner's probe price asks
+the same (belief, next-probe model) once per price."""
+
+
+@functools.lru_cache(maxsize=PREPOSTERIOR_CACHE_SIZE)
+def _expected_success(
+    belief: Belief,
+    sd_mean: float,
+    var_post: float,
+    cfg: GripConfig,
+    nodes: tuple[float, ...],
+    weights: tuple[float, ...],
+) -> float:
+    """E[P*] after the next probe: the grip rule's success at each quadrature node of the next mean."""
+    mu, probs, sd_post = belief.stiffness_mean, belief.shape_probs, math.sqrt(var_post)
+    expected = 0.0
+    for x, w in zip(nodes, weights, strict=True):
+        expected += w * best_log_inverse_depth(mu + sd_mean * x, sd_post, probs, cfg.f_hold_n, cfg.window)[1]
+    return expected
+
+
+def clear_preposterior_cache() -> None:
+    """Forget remembered preposterior expectations (benchmarks time the planner uncached)."""
+    _expected_success.cache_clear()
 
 
 class OraclePlanner:

@@ -273,9 +273,11 @@ def _cmd_closed_loop(args: argparse.Namespace) -> int:
         result["equal_budget"] = equal_budget(result)
         print(format_report(result))
         for row in result["equal_budget"]:
+            ec = row.get("expected_cost_failure")
             print(
                 f"  at {row['mean_probes']} probes: {row['policy']} fails {row['fixed_failure']:.3f},"
                 f" threshold {row['threshold_failure']:.3f} (up to {row['threshold_max_probes']} probes)"
+                + (f", expected-cost {ec:.3f} (its probe price swept)" if ec is not None else "")
             )
         for row in result.get("coverage_90", []):
             print(

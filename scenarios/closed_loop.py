@@ -64,6 +64,10 @@ THRESHOLD_SWEEP = (
 # min_success: small maxima stop the planner spending a long run of probes on objects no
 # number of grasps saves. The source's own limit is always added (the curve the plot shows).
 THRESHOLD_MAX_PROBES = (2, 3, 5)
+# The price of a probe the expected-cost planner decides with (its threshold: re-probe iff the
+# predicted saving exceeds it), swept to trace its curve; outcomes are still costed with the
+# comparison's CostConfig. 0.05 is the shared c_probe, so the curve passes through the policy.
+EXPECTED_COST_PROBE_PRICES = (0.0002, 0.0005, 0.001, 0.005, 0.01, 0.02, 0.05, 0.1)
 COVERAGE_GRASPS = (1, 2, 3, 5)
 # Grasps per object in the shipped banks (and those the CLI builds): headroom above fixed-5, so
 # that threshold held to fixed-5's mean budget can still give some objects more probes.
@@ -131,6 +135,27 @@ def threshold_curve(
             {
                 "min_success": t,
                 "max_probes": limit,
+                "failure": s["failure"]["value"],
+                "mean_probes": s["mean_probes"]["value"],
+                "expected_cost": s["expected_cost"]["value"],
+            }
+        )
+    return rows
+
+
+def expected_cost_curve(source: ProbeSource, grip: GripConfig, costs: CostConfig) -> list[dict]:
+    """Failure rate, mean probes and expected cost of expected-cost per decision probe price.
+
+    Each row's planner decides with ``c_probe = probe_price`` (EXPECTED_COST_PROBE_PRICES);
+    its episodes are costed with ``costs``, so the rows are comparable with every policy.
+    """
+    rows = []
+    for price in EXPECTED_COST_PROBE_PRICES:
+        planner = _planner("expected-cost", source, grip, CostConfig(c_probe=price, c_fail=costs.c_fail), None)
+        s = summarise(_run(planner, source, grip, costs), n_boot=0)
+        rows.append(
+            {
+                "probe_price": price,
                 "failure": s["failure"]["value"],
                 "mean_probes": s["mean_probes"]["value"],
                 "expected_cost": s["expected_cost"]["value"],
@@ -237,6 +262,7 @@ def compare(
         out["expected_cost_vs_best_threshold_per_max"] = list(per_max.values())
         if val_grid is not None:  # the best setting the tuning protocol can pick: cheapest on val
             out["expected_cost_vs_val_tuned_threshold"] = versus(val_grid)
+        out["expected_cost_curve"] = expected_cost_curve(test, grip, costs)
         if test.max_probes is None or test.max_probes >= 2:
             ec = _planner("expected-cost", test, grip, costs, None)
             out["expected_cost_value_check"] = reprobe_value_check(ec, test, grip=grip, costs=costs, n_boot=n_boot)
@@ -265,11 +291,21 @@ def _split_name(source: ProbeSource) -> str:
     return bank.metadata.get("split", "val") if bank is not None else "val"
 
 
+def _read_at(curve: list[dict], n: float) -> float | None:
+    """A curve's failure rate interpolated at ``n`` mean probes (None where it does not reach n)."""
+    curve = sorted(curve, key=lambda r: r["mean_probes"])
+    x = np.array([r["mean_probes"] for r in curve])
+    y = np.array([r["failure"] for r in curve])
+    return float(np.interp(n, x, y)) if x[0] <= n <= x[-1] + 1e-9 else None
+
+
 def equal_budget(result: dict) -> list[dict]:
     """Threshold's lowest failure rate at the mean probes of each fixed-N, over its maxima.
 
     Each maximum's curve (min_success swept) is interpolated at N where it reaches N; the row
-    keeps the maximum whose curve fails least there (a tie keeps the smaller maximum).
+    keeps the maximum whose curve fails least there (a tie keeps the smaller maximum). Where
+    the result holds expected-cost's curve (its probe price swept), the row also reads it at
+    N (``expected_cost_failure``; None where the curve does not reach N).
     """
     grid = result.get("threshold_grid") or result["threshold_curve"]
     by_max: dict[int | None, list[dict]] = {}
@@ -281,24 +317,20 @@ def equal_budget(result: dict) -> list[dict]:
             continue
         best = None
         for max_probes, curve in sorted(by_max.items(), key=lambda kv: (kv[0] is None, kv[0] or 0)):
-            curve = sorted(curve, key=lambda r: r["mean_probes"])
-            x = np.array([r["mean_probes"] for r in curve])
-            y = np.array([r["failure"] for r in curve])
-            if not x[0] <= n <= x[-1] + 1e-9:
-                continue
-            failure = float(np.interp(n, x, y))
-            if best is None or failure < best[0] - 1e-12:
+            failure = _read_at(curve, n)
+            if failure is not None and (best is None or failure < best[0] - 1e-12):
                 best = (failure, max_probes)
         if best is not None:
-            rows.append(
-                {
-                    "policy": name,
-                    "mean_probes": n,
-                    "fixed_failure": result["policies"][name]["failure"]["value"],
-                    "threshold_failure": best[0],
-                    "threshold_max_probes": best[1],
-                }
-            )
+            row = {
+                "policy": name,
+                "mean_probes": n,
+                "fixed_failure": result["policies"][name]["failure"]["value"],
+                "threshold_failure": best[0],
+                "threshold_max_probes": best[1],
+            }
+            if "expected_cost_curve" in result:
+                row["expected_cost_failure"] = _read_at(result["expected_cost_curve"], n)
+            rows.append(row)
     return rows
 
 
@@ -402,6 +434,17 @@ def plot_tradeoff(result: dict, path: Path) -> Path:
             ms=2.5,
             lw=1,
             label=f"threshold up to {m} (min_success swept)" if m else "threshold (min_success swept)",
+        )
+    if "expected_cost_curve" in result:
+        curve = sorted(result["expected_cost_curve"], key=lambda r: r["mean_probes"])
+        ax.plot(
+            [r["mean_probes"] for r in curve],
+            [r["failure"] for r in curve],
+            "--^",
+            ms=3,
+            lw=1,
+            color="0.3",
+            label="expected-cost (probe price swept)",
         )
     for name, s in result["policies"].items():
         if name == "threshold":

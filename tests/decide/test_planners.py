@@ -278,3 +278,17 @@ def test_every_planner_answers_with_an_action(belief, probs, used):
         assert isinstance(action, Reprobe | Grip)
         if isinstance(action, Grip):
             assert 0 < action.depth_m < math.inf
+
+
+def test_remembered_preposterior_expectations_are_keyed_by_the_planners_model():
+    from decide.planners import clear_preposterior_cache
+
+    b = Belief(5.0, 4.0, (0.1, 0.8, 0.1))
+    clear_preposterior_cache()
+    first = ExpectedCostPlanner(rho=0.3, nodes=4).expected_drop(b, 1)
+    other = ExpectedCostPlanner(rho=0.3, nodes=16).expected_drop(b, 1)
+    again = ExpectedCostPlanner(rho=0.3, nodes=4).expected_drop(b, 1)  # a remembered expectation
+    clear_preposterior_cache()
+    fresh = ExpectedCostPlanner(rho=0.3, nodes=4).expected_drop(b, 1)
+    assert first == again == fresh and other != first
+    assert ExpectedCostPlanner(rho=0.6, nodes=4).expected_drop(b, 1) != fresh  # another next-probe model

@@ -152,3 +152,29 @@ def test_the_cli_refuses_bad_orders(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["closed-loop", "--orders", "0", "--out", str(tmp_path)])
     assert "expected 'all' or an integer >= 1, got '0'" in capsys.readouterr().err
+
+
+def test_expected_cost_with_a_cheaper_probe_price_never_probes_less(val):
+    from scenarios.closed_loop import EXPECTED_COST_PROBE_PRICES, expected_cost_curve
+
+    curve = expected_cost_curve(val, GripConfig(), CostConfig())
+    assert [r["probe_price"] for r in curve] == list(EXPECTED_COST_PROBE_PRICES)
+    probes = [r["mean_probes"] for r in curve]  # prices ascend
+    assert all(a >= b for a, b in zip(probes, probes[1:], strict=False)) and probes[0] > probes[-1]
+    # the row at the shared c_probe is the policy itself, costed the same way
+    result = compare(val, val, policies=("expected-cost",), n_boot=0)
+    ec = result["policies"]["expected-cost"]
+    row = next(r for r in curve if r["probe_price"] == CostConfig().c_probe)
+    assert (row["failure"], row["mean_probes"]) == (ec["failure"]["value"], ec["mean_probes"]["value"])
+    assert row["expected_cost"] == pytest.approx(ec["expected_cost"]["value"])
+
+
+def test_equal_budget_reads_expected_costs_curve_where_it_reaches_the_budget():
+    fixed = {"fixed-2": {"failure": {"value": 0.10}}, "fixed-3": {"failure": {"value": 0.08}}}
+    grid = [
+        {"max_probes": 3, "min_success": t, "mean_probes": n, "failure": f} for t, n, f in ((0.5, 1, 0.3), (1, 3, 0.05))
+    ]
+    ec = [{"probe_price": p, "mean_probes": n, "failure": f} for p, n, f in ((0.05, 1.0, 0.2), (0.001, 2.5, 0.04))]
+    two, three = equal_budget({"policies": fixed, "threshold_grid": grid, "expected_cost_curve": ec})
+    assert two["expected_cost_failure"] == pytest.approx(0.2 + (0.04 - 0.2) / 1.5)
+    assert three["expected_cost_failure"] is None  # its curve ends at 2.5 probes
