@@ -15,7 +15,10 @@ and variance, shape probabilities) and the truth. It is an ``.npz`` (read with
                                probes, prior {k_mean, k_var, shape_probs}, rho, ...
 =============  ==============  ============================================================
 
-Whatever produced the beliefs (the simulator and the estimator) is not needed to read one.
+A bank saved with a ``.json`` suffix is one JSON object with the same names: the arrays as
+nested lists (floats written exactly, seeds as integers), ``metadata`` as an object, for
+planners outside Python. Whatever produced the beliefs (the simulator and the estimator) is
+not needed to read one.
 """
 
 from __future__ import annotations
@@ -103,11 +106,13 @@ class ProbeBank:
         return replace(self, metadata={**self.metadata, **updates})
 
     def save(self, path: Path) -> Path:
-        """Write atomically as .npz (no pickle)."""
+        """Write atomically: .npz (no pickle), or JSON when ``path`` ends in ``.json``."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.tmp{os.getpid()}.npz")
         meta = {"schema_version": BANK_SCHEMA, "shapes": list(SHAPES), **self.metadata}
+        if path.suffix == ".json":
+            return self._save_json(path, meta)
+        tmp = path.with_name(f".{path.name}.tmp{os.getpid()}.npz")
         try:
             np.savez(
                 tmp,
@@ -125,15 +130,42 @@ class ProbeBank:
                 tmp.unlink()
         return path
 
+    def _save_json(self, path: Path, meta: dict) -> Path:
+        doc = {
+            "metadata": meta,
+            "stiffness": self.stiffness.astype(np.float64).tolist(),
+            "shape": self.shape.astype(np.int64).tolist(),
+            "mean": self.mean.astype(np.float64).tolist(),
+            "var": self.var.astype(np.float64).tolist(),
+            "probs": self.probs.astype(np.float64).tolist(),
+            "seed": self.seed.astype(np.uint64).tolist(),
+        }
+        tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+        try:
+            tmp.write_text(json.dumps(doc, sort_keys=True, allow_nan=False) + "\n")
+            os.replace(tmp, path)
+        finally:
+            if tmp.exists():
+                tmp.unlink()
+        return path
+
     @classmethod
     def load(cls, path: Path) -> ProbeBank:
-        """Read and validate a bank; refuse another schema or shape order."""
+        """Read and validate a bank (.npz, or JSON by its suffix); refuse another schema or shape order."""
         path = Path(path)
-        with np.load(path, allow_pickle=False) as z:
-            arrays = {k: z[k] for k in z.files}
-        if "metadata" not in arrays:
-            raise ValueError(f"{path}: no 'metadata'; not a probe bank")
-        meta = json.loads(str(arrays.pop("metadata")))
+        if path.suffix == ".json":
+            doc = json.loads(path.read_text())
+            if not isinstance(doc, dict) or not isinstance(doc.get("metadata"), dict):
+                raise ValueError(f"{path}: no 'metadata' object; not a probe bank")
+            meta = doc.pop("metadata")
+            dtypes = {"shape": np.int8, "seed": np.uint64}
+            arrays = {k: np.asarray(v, dtype=dtypes.get(k, np.float64)) for k, v in doc.items()}
+        else:
+            with np.load(path, allow_pickle=False) as z:
+                arrays = {k: z[k] for k in z.files}
+            if "metadata" not in arrays:
+                raise ValueError(f"{path}: no 'metadata'; not a probe bank")
+            meta = json.loads(str(arrays.pop("metadata")))
         if meta.get("schema_version") != BANK_SCHEMA:
             raise ValueError(f"{path}: bank schema {meta.get('schema_version')!r}, expected {BANK_SCHEMA}")
         if meta.get("shapes") != list(SHAPES):

@@ -1,3 +1,4 @@
+import dataclasses
 import json
 
 import numpy as np
@@ -43,3 +44,24 @@ def test_estimate_rho_recovers_the_within_object_correlation(rho):
 def test_estimate_rho_needs_repeated_grasps():
     with pytest.raises(ValueError, match=">= 2 grasps"):
         estimate_rho(synthetic_bank(n=10, probes=1))
+
+
+def test_a_json_bank_round_trips_exactly_and_is_plain_json(tmp_path):
+    bank = synthetic_bank(n=6)
+    big = np.arange(bank.seed.size, dtype=np.uint64).reshape(bank.seed.shape) + np.uint64(2**64 - 100)
+    bank = dataclasses.replace(bank, seed=big)  # 64-bit seeds, as the simulator draws them
+    path = bank.save(tmp_path / "bank.json")
+    doc = json.loads(path.read_text())  # plain JSON: any language reads it
+    assert doc["metadata"]["shapes"] == ["cylinder", "box", "sphere"] and len(doc["mean"]) == 6
+    back = ProbeBank.load(path)
+    for name in ("stiffness", "shape", "mean", "var", "probs", "seed"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(bank, name))  # floats written exactly
+    assert back.rho == bank.rho and back.belief(2, 3) == bank.belief(2, 3)
+    assert bank.save(tmp_path / "again.json").read_bytes() == path.read_bytes()  # same bank, same bytes
+    doc["metadata"]["schema_version"] = 0
+    (tmp_path / "old.json").write_text(json.dumps(doc))
+    with pytest.raises(ValueError, match="bank schema 0"):
+        ProbeBank.load(tmp_path / "old.json")
+    (tmp_path / "list.json").write_text("[1, 2]")
+    with pytest.raises(ValueError, match="not a probe bank"):
+        ProbeBank.load(tmp_path / "list.json")
