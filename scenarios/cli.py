@@ -263,6 +263,14 @@ def _cmd_closed_loop(args: argparse.Namespace) -> int:
             test = BankSource(bank)
     else:
         test = BankSource(args.bank or DEFAULT_BANK)
+        made_by = (test.bank.metadata.get("model_fingerprint"), val.bank.metadata.get("model_fingerprint"))
+        if args.val_bank is None and made_by[0] != made_by[1]:
+            # Thresholds tuned on another estimator's beliefs would not mean the same thing.
+            raise ValueError(
+                f"the test bank {args.bank} was made by another model than the shipped validation bank"
+                f" (fingerprint {str(made_by[0])[:12]} vs {str(made_by[1])[:12]}); give --val-bank FILE,"
+                " a validation bank of the same model (grasp-belief probe-bank --split val_log --model M)"
+            )
     windows = WINDOW_SWEEP if args.window == "all" else (float(args.window),)
     for w in windows:
         result = compare(

@@ -178,3 +178,13 @@ def test_equal_budget_reads_expected_costs_curve_where_it_reaches_the_budget():
     two, three = equal_budget({"policies": fixed, "threshold_grid": grid, "expected_cost_curve": ec})
     assert two["expected_cost_failure"] == pytest.approx(0.2 + (0.04 - 0.2) / 1.5)
     assert three["expected_cost_failure"] is None  # its curve ends at 2.5 probes
+
+
+def test_a_bank_of_another_model_is_not_tuned_on_the_shipped_val_bank(tmp_path, capsys):
+    bank = synthetic_bank(n=12, probes=3, seed=4)
+    path = bank.with_metadata(model_fingerprint="another model").save(tmp_path / "other.npz")
+    assert main(["closed-loop", "--bank", str(path), "--bootstrap", "0", "--out", str(tmp_path)]) != 0
+    assert "give --val-bank FILE" in capsys.readouterr().err
+    val = bank.with_metadata(model_fingerprint="another model").save(tmp_path / "val.npz")
+    argv = ["closed-loop", "--bank", str(path), "--val-bank", str(val), "--policies", "single-shot,threshold"]
+    assert main([*argv, "--bootstrap", "0", "--out", str(tmp_path)]) == 0
