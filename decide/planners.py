@@ -28,7 +28,9 @@ from decide.grip import best_log_inverse_depth, grip_rule
 from decide.outcome import CostConfig, GripConfig
 
 DEFAULT_MAX_PROBES = 5
-"""Most probes per object: the probe banks hold 5 per object (issue 5)."""
+"""Most probes per object when a planner or source sets no other limit: fixed-5's budget, the
+largest of the issue's fixed-N policies (the shipped banks hold 10, and the closed loop lets
+planners use every grasp a bank holds)."""
 
 QUADRATURE_NODES = 16
 """Gauss-Hermite nodes over the next probe's posterior mean (expected-cost planner)."""
