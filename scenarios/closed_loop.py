@@ -421,31 +421,21 @@ def format_report(result: dict) -> str:
     return "\n".join(lines)
 
 
+def _plot_curve(ax, rows: list[dict], fmt: str, label: str, **style: object) -> None:
+    """One swept curve of failure rate against mean probes."""
+    curve = sorted(rows, key=lambda r: r["mean_probes"])
+    ax.plot([r["mean_probes"] for r in curve], [r["failure"] for r in curve], fmt, lw=1, label=label, **style)
+
+
 def plot_tradeoff(result: dict, path: Path) -> Path:
-    """Failure rate against mean probes: the threshold sweep as a curve, the others as points."""
+    """Failure rate against mean probes: the swept planners as curves, the others as points."""
     fig, ax = plt.subplots(figsize=(5.5, 4))
     rows = result.get("threshold_grid", result["threshold_curve"])
     for m in sorted({r.get("max_probes") for r in rows}, key=lambda m: m or 0):
-        curve = sorted((r for r in rows if r.get("max_probes") == m), key=lambda r: r["mean_probes"])
-        ax.plot(
-            [r["mean_probes"] for r in curve],
-            [r["failure"] for r in curve],
-            "-o",
-            ms=2.5,
-            lw=1,
-            label=f"threshold up to {m} (min_success swept)" if m else "threshold (min_success swept)",
-        )
+        label = f"threshold up to {m} (min_success swept)" if m else "threshold (min_success swept)"
+        _plot_curve(ax, [r for r in rows if r.get("max_probes") == m], "-o", label, ms=2.5)
     if "expected_cost_curve" in result:
-        curve = sorted(result["expected_cost_curve"], key=lambda r: r["mean_probes"])
-        ax.plot(
-            [r["mean_probes"] for r in curve],
-            [r["failure"] for r in curve],
-            "--^",
-            ms=3,
-            lw=1,
-            color="0.3",
-            label="expected-cost (probe price swept)",
-        )
+        _plot_curve(ax, result["expected_cost_curve"], "--^", "expected-cost (probe price swept)", ms=3, color="0.3")
     for name, s in result["policies"].items():
         if name == "threshold":
             continue
