@@ -220,6 +220,7 @@ def compare(
         raise ValueError("the threshold planner is tuned on a validation bank: give one")
     val_grid = threshold_grid(val, grip, costs) if val is not None else None
     tuned, tuned_max = best_setting(val_grid, tune) if "threshold" in policies else (None, None)
+    val_split = _split_name(val) if val is not None else None
     out = {
         "window": window,
         "costs": {"c_probe": costs.c_probe, "c_fail": costs.c_fail},
@@ -229,9 +230,9 @@ def compare(
         "threshold_min_success": tuned,
         "threshold_max_probes": tuned_max,
         "threshold_tuned_for": tune if tuned is not None else None,
-        "threshold_tuned_on": _split_name(val) if tuned is not None else None,
+        "threshold_tuned_on": val_split if tuned is not None else None,
         "orders": test.orders if isinstance(test, ProbeOrders) else 1,
-        "val_split": _split_name(val) if val is not None else None,
+        "val_split": val_split,
         "policies": {},
     }
     runs = {}
