@@ -13,9 +13,16 @@ SHAPES: tuple[str, ...] = ("cylinder", "box", "sphere")
 
 SIZES: tuple[str, ...] = ("small", "normal", "big")
 SIZE_SCALE: dict[str, float] = {"small": 0.92, "normal": 1.0, "big": 1.08}
-"""Linear scale of spacing and capsule size. The authors' scripts had no working "small"
-objects (identical to normal) and scaled "big" by 26/24 = 1.083 (box, cylinder) and
-28/26 = 1.077 (sphere); this project uses one symmetric factor for every shape."""
+"""Named sizes of the paper's splits as linear scales of spacing and capsule size. The
+authors' scripts had no working "small" objects (identical to normal) and scaled "big" by
+26/24 = 1.083 (box, cylinder) and 28/26 = 1.077 (sphere); this project uses one symmetric
+factor for every shape. Any other size is a float scale in :data:`SCALE_RANGE`."""
+
+SCALE_RANGE: tuple[float, float] = (0.75, 1.25)
+"""Object scales the scene is checked to simulate: every shape at both ends, k = 1 and 197
+N/m, nominal and jittered poses, runs with no MuJoCo warning (tests/sim/test_physics.py).
+Above about 1.07 (box) and 1.09 (sphere) the object touches the proximal or thumb links at
+rest at some poses (the paper's big box does, by up to 2 mm); the soft shell takes it."""
 
 FINGERS: tuple[str, ...] = ("ff", "mf", "rf", "th")
 

@@ -8,13 +8,17 @@ array              shape, dtype     meaning
 ``obs``            (N, T, 33) f4    observations, channels ``metadata["channels"]``
 ``stiffness``      (N,) f8          k (N/m)
 ``shape``          (N,) i1          index into ``metadata["shapes"]``
-``size``           (N,) i1          index into ``metadata["sizes"]``
+``scale``          (N,) f8          the object's linear size factor (``metadata["sizes"]``
+                                    names the paper's three: small 0.92, normal 1, big 1.08)
 ``pose_dpos``      (N, 3) f8        object position offset (m)
 ``pose_rotvec``    (N, 3) f8        object rotation offset, rotation vector (rad)
 ``seed``           (N,) u8          the episode's 64-bit seed (pose and noise streams)
 ``index``          (N,) i4          the episode's index in its split
 ``metadata``       () unicode       JSON, see :func:`_metadata`
 =================  ===============  ==================================================
+
+Schema 1 files (before continuous sizes) stored ``size`` (N,) i1, an index into
+``metadata["sizes"]``; they are still read, the index turned into its scale.
 
 A file made with ``limit`` holds the first N episodes and says ``"complete": false``; it
 is stored under another name and never returned for the whole split. Zip entries carry a
@@ -36,20 +40,21 @@ import mujoco
 import numpy as np
 from tqdm.auto import tqdm
 
-from sim.constants import CHANNELS, EPISODE_STEPS, OBS_DELAY_STEPS, OBS_DIM, SHAPES, SIZES, TIMESTEP
+from sim.constants import CHANNELS, EPISODE_STEPS, OBS_DELAY_STEPS, OBS_DIM, SHAPES, SIZE_SCALE, SIZES, TIMESTEP
 from sim.episode import EpisodeSpec, UnstableEpisodeError, noisy_observation, run_episodes
-from sim.objects import DEFAULT_OBJECT_MODEL
+from sim.objects import DEFAULT_OBJECT_MODEL, size_label
 from sim.profiles import TABLE1, CommandProfile
 from sim.splits import DEFAULT_SEED, SplitDef, get_split, split_episodes
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: a float ``scale`` label instead of the ``size`` index
+READABLE_SCHEMAS = (1, 2)
 DATA_ENV = "GRASP_BELIEF_DATA"
 SHARD_EPISODES = 30
 _ZIP_TIME = (1980, 1, 1, 0, 0, 0)
 _LABEL_ARRAYS = {
     "stiffness": ((), np.float64),
     "shape": ((), np.int8),
-    "size": ((), np.int8),
+    "scale": ((), np.float64),
     "pose_dpos": ((3,), np.float64),
     "pose_rotvec": ((3,), np.float64),
     "seed": ((), np.uint64),
@@ -73,7 +78,7 @@ class Dataset:
     obs: np.ndarray
     stiffness: np.ndarray
     shape: np.ndarray
-    size: np.ndarray
+    scale: np.ndarray
     pose_dpos: np.ndarray
     pose_rotvec: np.ndarray
     seed: np.ndarray
@@ -97,7 +102,7 @@ class Dataset:
             f" ({'complete' if m['complete'] else 'partial'}),"
             f" {self.obs.shape[1]} steps x {self.obs.shape[2]} channels,"
             f" dt {m['dt'] * 1e3:g} ms",
-            f"  shapes: {shapes}; sizes: {sorted({SIZES[i] for i in self.size})}",
+            f"  shapes: {shapes}; scales: {_scales_text(self.scale)}",
             f"  stiffness: {self.stiffness.min():g} .. {self.stiffness.max():g} N/m,"
             f" {len(np.unique(self.stiffness))} values; noise {m['split']['noise']['kind']}"
             f" (var {m['split']['noise']['var']:g})",
@@ -162,7 +167,7 @@ def _episode_arrays(specs: list[EpisodeSpec], indices: Iterable[int], obs: list[
         "obs": np.stack(obs).astype(np.float32),
         "stiffness": np.array([s.stiffness for s in specs], dtype=np.float64),
         "shape": np.array([SHAPES.index(s.shape) for s in specs], dtype=np.int8),
-        "size": np.array([SIZES.index(s.size) for s in specs], dtype=np.int8),
+        "scale": np.array([s.scale for s in specs], dtype=np.float64),
         "pose_dpos": np.array([s.pose.dpos for s in specs], dtype=np.float64).reshape(-1, 3),
         "pose_rotvec": np.array([s.pose.rotvec for s in specs], dtype=np.float64).reshape(-1, 3),
         "seed": np.array([s.seed for s in specs], dtype=np.uint64),
@@ -281,7 +286,7 @@ def generate(
     if unstable:
         lines = [
             f"  split {split.name!r} index {i} k={r.spec.stiffness:g} N/m shape {r.spec.shape}"
-            f" size {r.spec.size}: warnings {r.warnings or 'none'}, finite {r.finite}"
+            f" scale {size_label(r.spec.scale)}: warnings {r.warnings or 'none'}, finite {r.finite}"
             for i, r in unstable
         ]
         raise UnstableEpisodeError(f"{len(unstable)} unstable episode(s), not stored:\n" + "\n".join(lines))
@@ -384,8 +389,10 @@ def read_dataset(path: Path) -> Dataset:
         raise ValueError(f"{path}: no 'metadata' entry; not a grasp-belief data set")
     meta = json.loads(str(arrays.pop("metadata")))
     version = meta.get("schema_version")
-    if version != SCHEMA_VERSION:
-        raise ValueError(f"{path}: schema version {version!r}, this reader expects {SCHEMA_VERSION}; regenerate it")
+    if version not in READABLE_SCHEMAS:
+        raise ValueError(f"{path}: schema version {version!r}, this reader reads {READABLE_SCHEMAS}; regenerate it")
+    if version == 1:
+        arrays, meta = _from_schema1(path, arrays, meta)
     obs = arrays.get("obs")
     n = meta["episodes"]
     expected = (n, meta.get("steps", EPISODE_STEPS), OBS_DIM)
@@ -400,6 +407,25 @@ def read_dataset(path: Path) -> Dataset:
             got = None if arr is None else (arr.shape, str(arr.dtype))
             raise ValueError(f"{path}: {name!r} must be {np.dtype(dtype)} of shape {(n, *tail)}, got {got}")
     return Dataset(obs=obs, metadata=meta, **{k: arrays[k] for k in _LABEL_ARRAYS})
+
+
+def _from_schema1(path: Path, arrays: dict[str, np.ndarray], meta: dict) -> tuple[dict, dict]:
+    """A schema-1 file's arrays with its ``size`` index turned into the ``scale`` label."""
+    size = arrays.pop("size", None)
+    names = meta.get("sizes", list(SIZES))
+    if size is None or size.dtype != np.int8 or size.ndim != 1 or np.any((size < 0) | (size >= len(names))):
+        raise ValueError(f"{path}: schema-1 'size' must be int8 indices into {names}")
+    if any(n not in SIZE_SCALE for n in names):
+        raise ValueError(f"{path}: schema-1 sizes {names} are not all named in {sorted(SIZE_SCALE)}")
+    arrays["scale"] = np.array([SIZE_SCALE[names[i]] for i in size], dtype=np.float64)
+    return arrays, meta
+
+
+def _scales_text(scale: np.ndarray) -> str:
+    values = np.unique(scale)
+    if len(values) <= 3:
+        return ", ".join(size_label(float(v)) for v in values)
+    return f"{len(values)} values in {values.min():.4g} .. {values.max():.4g}"
 
 
 def load_split(
@@ -458,7 +484,7 @@ def first_episodes(ds: Dataset, n: int) -> Dataset:
         raise ValueError(f"n={n} must be in 1..{len(ds)}")
     arrays = {
         f: getattr(ds, f)[:n]
-        for f in ("obs", "stiffness", "shape", "size", "pose_dpos", "pose_rotvec", "seed", "index")
+        for f in ("obs", "stiffness", "shape", "scale", "pose_dpos", "pose_rotvec", "seed", "index")
     }
     meta = ds.metadata | {"episodes": n, "complete": n == ds.metadata["split_episodes"]}
     return Dataset(**arrays, metadata=meta)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import os
+import threading
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -26,7 +27,7 @@ from sim.constants import (
     QCMD_SLICE,
     SENSED_SLICE,
 )
-from sim.objects import DEFAULT_OBJECT_MODEL, check_stiffness
+from sim.objects import DEFAULT_OBJECT_MODEL, check_stiffness, resolve_scale
 from sim.profiles import TABLE1, CommandProfile
 from sim.scene import Pose, Scene, build_scene, episode_model
 
@@ -35,6 +36,7 @@ SOLVER = mujoco.mjtSolver.mjSOL_CG
 smallest sensor noise studied is 1.4e-2 rad) at about twice the speed on this scene."""
 
 NOISE_KINDS = ("none", "iid", "offset")
+_COMPILE_LOCK = threading.Lock()
 
 
 @dataclass(frozen=True)
@@ -59,10 +61,14 @@ class Noise:
 
 @dataclass(frozen=True)
 class EpisodeSpec:
-    """Everything that defines one episode. ``seed`` drives the sensor noise."""
+    """Everything that defines one episode. ``seed`` drives the sensor noise.
+
+    ``scale`` is the object's linear size factor; a size name (``"big"``) is accepted and
+    stored as its scale (1.08).
+    """
 
     shape: str
-    size: str
+    scale: float
     stiffness: float
     pose: Pose
     seed: int
@@ -70,6 +76,7 @@ class EpisodeSpec:
 
     def __post_init__(self) -> None:
         check_stiffness(self.stiffness)
+        object.__setattr__(self, "scale", resolve_scale(self.scale))
 
 
 class UnstableEpisodeError(RuntimeError):
@@ -167,7 +174,8 @@ def run_episodes(
     q_cmd = profile.commands()
 
     def one(spec: EpisodeSpec) -> EpisodeResult:
-        scene = build_scene(spec.shape, spec.size, object_model)
+        with _COMPILE_LOCK:  # MjSpec compilation is not thread-safe; a cached scene is returned at once
+            scene = build_scene(spec.shape, spec.scale, object_model)
         model = episode_model(scene, spec.stiffness, spec.pose)
         model.opt.solver = SOLVER
         data = mujoco.MjData(model)
@@ -186,9 +194,6 @@ def run_episodes(
             obs = noisy_observation(observations(sensed, q_cmd).astype(np.float32), spec)
         return EpisodeResult(spec=spec, obs=obs, warnings=warnings, finite=finite)
 
-    # Compile every scene once up front, in this thread (compilation is not thread-safe).
-    for key in {(s.shape, s.size) for s in specs}:
-        build_scene(*key, object_model)
     with ThreadPoolExecutor(max_workers=workers) as pool:
         for result in pool.map(one, specs):
             if on_done is not None:

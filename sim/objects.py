@@ -1,8 +1,8 @@
 """Soft objects: shapes, sizes and the object models that realise them.
 
-An object model is anything with ``name``, ``build(spec, shape, size)`` (adds a fixed
-body named :data:`OBJECT_BODY` to the spec) and ``set_stiffness(model, k)`` (writes k into
-a compiled model in place, no recompile). Models are chosen by name from
+An object model is anything with ``name``, ``build(spec, shape, scale)`` (adds a fixed
+body named :data:`OBJECT_BODY` to the spec, ``scale`` a linear factor on its normal size)
+and ``set_stiffness(model, k)`` (writes k into a compiled model in place, no recompile). Models are chosen by name from
 :data:`OBJECT_MODELS`; the default is the paper's spring-connected capsule shell.
 """
 
@@ -15,7 +15,7 @@ from typing import Protocol
 import mujoco
 import numpy as np
 
-from sim.constants import SHAPES, SIZE_SCALE, SIZES
+from sim.constants import SCALE_RANGE, SHAPES, SIZE_SCALE, SIZES
 
 OBJECT_BODY = "object"
 ELEMENT_PREFIX = "obj_e"
@@ -45,13 +45,41 @@ def check_size(size: str) -> str:
     return size
 
 
+def check_scale(scale: float) -> float:
+    """Return scale as float, or raise if it is not a finite factor inside SCALE_RANGE."""
+    if isinstance(scale, bool) or not isinstance(scale, (int, float, np.integer, np.floating)):
+        raise ValueError(f"object scale {scale!r} must be a number (a size name is one of {SIZES})")
+    scale = float(scale)
+    lo, hi = SCALE_RANGE
+    if not math.isfinite(scale) or scale <= 0.0:
+        raise ValueError(f"object scale {scale!r} must be a finite value > 0")
+    if not lo <= scale <= hi:
+        raise ValueError(f"object scale {scale:g} is outside the simulated range [{lo:g}, {hi:g}] (SCALE_RANGE)")
+    return scale
+
+
+def resolve_scale(size: str | float) -> float:
+    """The linear scale of a size: a name of SIZES (``"big"`` is 1.08) or a float in SCALE_RANGE."""
+    if isinstance(size, str):
+        return SIZE_SCALE[check_size(size)]
+    return check_scale(size)
+
+
+def size_label(scale: float) -> str:
+    """The name of a scale if it is one of SIZES, else the scale itself (``"x1.037"``)."""
+    for name, value in SIZE_SCALE.items():
+        if scale == value:
+            return name
+    return f"x{scale:.4g}"
+
+
 class ObjectModel(Protocol):
     """What the scene needs from a soft-object model."""
 
     name: str
 
-    def build(self, spec: mujoco.MjSpec, shape: str, size: str) -> None:
-        """Add the object (a fixed body named ``OBJECT_BODY``) to ``spec``."""
+    def build(self, spec: mujoco.MjSpec, shape: str, scale: float) -> None:
+        """Add the object (a fixed body named ``OBJECT_BODY``) at linear ``scale`` to ``spec``."""
 
     def set_stiffness(self, model: mujoco.MjModel, k: float) -> None:
         """Set stiffness k (N/m) in a compiled model, in place."""
@@ -132,10 +160,10 @@ class CapsuleShell:
 
     name: str = "shell"
 
-    def build(self, spec: mujoco.MjSpec, shape: str, size: str) -> None:
-        """Add the shell of ``shape`` at ``size`` (unit stiffness; see set_stiffness)."""
+    def build(self, spec: mujoco.MjSpec, shape: str, scale: float) -> None:
+        """Add the shell of ``shape`` at linear ``scale`` (unit stiffness; see set_stiffness)."""
         check_shape(shape)
-        scale = SIZE_SCALE[check_size(size)]
+        scale = check_scale(scale)
         geo = SHELL_GEOMETRY[shape]
         spacing, r = geo.spacing * scale, geo.radius * scale
         rgba = list(_OBJECT_RGBA[shape])

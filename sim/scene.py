@@ -1,6 +1,6 @@
 """The grasp scene: the hand, one soft object, sensors, and name-resolved indices.
 
-``build_scene`` compiles one (shape, size, object model) once; per-episode variation
+``build_scene`` compiles one (shape, scale, object model) once; per-episode variation
 (stiffness, pose jitter) is applied by the pure function ``episode_model`` to a copy of
 the compiled model, so no episode ever recompiles.
 """
@@ -20,9 +20,9 @@ from sim.objects import (
     DEFAULT_OBJECT_MODEL,
     OBJECT_BODY,
     check_shape,
-    check_size,
     check_stiffness,
     get_object_model,
+    resolve_scale,
 )
 
 # Object centre and yaw per shape, as the authors placed them in front of the palm
@@ -47,7 +47,7 @@ class Scene:
     """A compiled scene and the indices every consumer addresses by name."""
 
     shape: str
-    size: str
+    scale: float  # linear factor on the normal size (sim.constants.SIZE_SCALE names three)
     object_model: str
     model: mujoco.MjModel
     flexion_actuators: np.ndarray  # (11,) actuator ids in FLEXION_JOINTS order
@@ -65,9 +65,9 @@ class Scene:
         return ctrl
 
 
-def _make_spec(shape: str, size: str, object_model: str, with_object: bool) -> mujoco.MjSpec:
+def _make_spec(shape: str, scale: float, object_model: str, with_object: bool) -> mujoco.MjSpec:
     spec = mujoco.MjSpec()
-    spec.modelname = f"allegro_{shape}_{size}_{object_model}" if with_object else "allegro_empty"
+    spec.modelname = f"allegro_{shape}_x{scale:.6g}_{object_model}" if with_object else "allegro_empty"
     spec.compiler.degree = False
     spec.option.timestep = TIMESTEP
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_EULER
@@ -78,7 +78,7 @@ def _make_spec(shape: str, size: str, object_model: str, with_object: bool) -> m
     spec.worldbody.add_camera(name="front", pos=[0.42, -0.32, 0.22], xyaxes=[0.6, 0.8, 0, -0.3, 0.22, 0.93])
     add_allegro_hand(spec, HandMount())
     if with_object:
-        get_object_model(object_model).build(spec, shape, size)
+        get_object_model(object_model).build(spec, shape, scale)
     for j in FLEXION_JOINTS:
         spec.add_sensor(
             name=f"q_{j}", type=mujoco.mjtSensor.mjSENS_JOINTPOS, objtype=mujoco.mjtObj.mjOBJ_JOINT, objname=j
@@ -90,14 +90,21 @@ def _make_spec(shape: str, size: str, object_model: str, with_object: bool) -> m
     return spec
 
 
-@functools.lru_cache(maxsize=32)
 def build_scene(
-    shape: str, size: str = "normal", object_model: str = DEFAULT_OBJECT_MODEL, with_object: bool = True
+    shape: str, size: str | float = "normal", object_model: str = DEFAULT_OBJECT_MODEL, with_object: bool = True
 ) -> Scene:
-    """Compile the hand with one object (cached per arguments; treat the model as read-only)."""
+    """Compile the hand with one object (cached; treat the model as read-only).
+
+    ``size`` is a name of :data:`sim.constants.SIZES` or a float scale in
+    :data:`sim.constants.SCALE_RANGE`; a name and its scale share one compiled scene.
+    """
     check_shape(shape)
-    check_size(size)
-    spec = _make_spec(shape, size, object_model, with_object)
+    return _build_scene(shape, resolve_scale(size), object_model, with_object)
+
+
+@functools.lru_cache(maxsize=64)
+def _build_scene(shape: str, scale: float, object_model: str, with_object: bool) -> Scene:
+    spec = _make_spec(shape, scale, object_model, with_object)
     model = spec.compile()
     name2id = functools.partial(mujoco.mj_name2id, model, mujoco.mjtObj.mjOBJ_ACTUATOR)
     pos, yaw = OBJECT_PLACEMENT[shape]
@@ -108,7 +115,7 @@ def build_scene(
         model.body_quat[obj] = base_quat
     return Scene(
         shape=shape,
-        size=size,
+        scale=scale,
         object_model=object_model,
         model=model,
         flexion_actuators=np.array([name2id(f"a_{j}") for j in FLEXION_JOINTS]),

@@ -1,10 +1,17 @@
 """The split registry: every data set of the paper as a named grid, and its episodes.
 
-Episode order is pose-major, then stiffness in a spread-out order, then size, then
-shape, so the first N episodes of any split cover every shape and a spread of k. Each
-episode's randomness derives from (base seed, split family, index, probe) only, so a rerun
-gives the same episodes and ``limit=N`` gives exactly the first N. Noise splits share the
-``iid`` family: the same objects, poses and physics, episode for episode.
+A split's objects are either a grid (every stiffness of ``stiffness`` at every named size of
+``sizes``, for each shape: the paper's splits) or drawn at random (:class:`RandomObjects`:
+``count`` objects, each a stiffness and a continuous scale from a Latin hypercube over their
+ranges, each at every shape: objects between and beyond the paper's three sizes). The draw
+depends on the split's family alone, so it is part of the split's definition.
+
+Episode order is pose-major, then stiffness in a spread-out order (a grid) or the drawn
+objects in their order, then size, then shape, so the first N episodes of any split cover
+every shape and a spread of k. Each episode's randomness derives from (base seed, split
+family, index, probe) only, so a rerun gives the same episodes and ``limit=N`` gives exactly
+the first N. Noise splits share a clean split's family: the same objects, poses and physics,
+episode for episode.
 """
 
 from __future__ import annotations
@@ -15,8 +22,9 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from sim.constants import POSE_JITTER_ANGLE_DEG, POSE_JITTER_POS, SHAPES
+from sim.constants import POSE_JITTER_ANGLE_DEG, POSE_JITTER_POS, SCALE_RANGE, SHAPES, SIZE_SCALE, STIFFNESS_RANGE
 from sim.episode import EpisodeSpec, Noise
+from sim.objects import check_scale, check_size, check_stiffness
 from sim.scene import Pose
 
 # Stiffness grids (N/m), Sec. 2.4 and 3.1.
@@ -40,37 +48,123 @@ POSES_PER_OBJECT = 10  # Sec. 2.4: 10 random positions/orientations
 # Sensor-noise variances, eqs. 14-17 (variance, not standard deviation).
 SMALL_NOISE_VAR = 2e-4
 LARGE_NOISE_VAR = 8e-4
+# Per-episode offsets beyond the paper: ``offset_noise`` uses the large-noise variance (std
+# 0.028 rad); the shift checks use 1.5x (validation) and 2x (test) that standard deviation.
+OFFSET_VAR = LARGE_NOISE_VAR
+SHIFT_VAL_OFFSET_VAR = 1.5**2 * OFFSET_VAR
+SHIFT_TEST_OFFSET_VAR = 2.0**2 * OFFSET_VAR
+
+# Continuous object scales (beyond the paper's three sizes, SIZE_SCALE). The world splits
+# train on a range wider than small..big; the "beyond" test lies at least 5 % outside it on
+# both sides; the shift-validation split spans the whole simulated range (SCALE_RANGE).
+WORLD_SCALE = (0.86, 1.14)
+BEYOND_SCALE = ((0.75, 0.81), (1.20, 1.25))
 
 DEFAULT_SEED = 0
 
 
 @dataclass(frozen=True)
+class RandomObjects:
+    """Objects drawn at random: ``count`` (stiffness, scale) pairs, each at every shape.
+
+    The pairs are a Latin hypercube over the stiffness range (uniform in k, or in log k with
+    ``log_stiffness``) and the scale intervals (one or more; a union is filled in proportion
+    to its lengths), so ``count`` objects cover both ranges evenly with no two sharing a
+    stratum. They are drawn from the split's family name alone (:func:`draw_objects`).
+    """
+
+    count: int
+    stiffness: tuple[float, float] = STIFFNESS_RANGE
+    scale: tuple[tuple[float, float], ...] = (SCALE_RANGE,)
+    log_stiffness: bool = False
+
+    def __post_init__(self) -> None:
+        if isinstance(self.count, bool) or not isinstance(self.count, int) or self.count < 1:
+            raise ValueError(f"RandomObjects.count={self.count!r} must be an integer >= 1")
+        lo, hi = (check_stiffness(k) for k in self.stiffness)
+        if not lo < hi:
+            raise ValueError(f"RandomObjects.stiffness={self.stiffness} must be a range low < high (N/m)")
+        object.__setattr__(self, "stiffness", (lo, hi))
+        scale = tuple(self.scale)
+        if scale and not isinstance(scale[0], (tuple, list)):
+            scale = (scale,)  # one interval given as (low, high)
+        intervals = tuple((check_scale(a), check_scale(b)) for a, b in scale)
+        if not intervals or any(not a < b for a, b in intervals):
+            raise ValueError(f"RandomObjects.scale={self.scale} must be intervals low < high inside {SCALE_RANGE}")
+        object.__setattr__(self, "scale", intervals)
+
+
+@dataclass(frozen=True)
 class SplitDef:
-    """One data set: a grid of objects, poses per object, and the sensor noise."""
+    """One data set: its objects (a grid or a random draw), poses per object, and the sensor noise."""
 
     name: str
     family: str  # seed family: splits of one family share objects, poses and physics
     role: str  # "train", "val" or "test"
-    sizes: tuple[str, ...]
-    stiffness: tuple[float, ...]
+    sizes: tuple[str, ...] = ()
+    stiffness: tuple[float, ...] = ()
     poses: int = POSES_PER_OBJECT
     noise: Noise = Noise()
     shapes: tuple[str, ...] = SHAPES
     # A split whose episodes this one contains, grasp for grasp (same seeds, so the same
     # poses and physics): ``full`` holds ``standard`` plus the bigger and smaller objects.
     contains: str | None = None
+    # Objects drawn at random instead of the grid (then ``sizes`` and ``stiffness`` are empty).
+    objects: RandomObjects | None = None
+
+    def __post_init__(self) -> None:
+        grid = bool(self.sizes) or bool(self.stiffness)
+        if (self.objects is None) != grid or (grid and not (self.sizes and self.stiffness)):
+            raise ValueError(
+                f"split {self.name!r}: give either a grid (sizes and stiffness) or random objects, not both or neither"
+            )
+        for size in self.sizes:
+            check_size(size)
+
+    @property
+    def n_objects(self) -> int:
+        """Objects per shape: stiffnesses x sizes, or the random draw's count."""
+        return self.objects.count if self.objects is not None else len(self.stiffness) * len(self.sizes)
 
     @property
     def n_episodes(self) -> int:
-        """Episodes in the split: poses x stiffnesses x sizes x shapes."""
-        return self.poses * len(self.stiffness) * len(self.sizes) * len(self.shapes)
+        """Episodes in the split: poses x objects x shapes."""
+        return self.poses * self.n_objects * len(self.shapes)
 
     def to_dict(self) -> dict:
         """The definition as plain data (stored in every data-set file)."""
         d = asdict(self)
-        if d["contains"] is None:
-            del d["contains"]  # keeps the stored definition of every other split as it was
+        # Defaults left out keep the stored definition of every grid split as it was.
+        for key in ("contains", "objects"):
+            if d[key] is None:
+                del d[key]
+        if self.objects is not None:
+            del d["sizes"], d["stiffness"]
         return d
+
+
+def draw_objects(family: str, objects: RandomObjects) -> tuple[tuple[float, float], ...]:
+    """The (stiffness N/m, scale) pairs of a random split, in their episode order.
+
+    A Latin hypercube: each of ``count`` equal strata of each axis holds one object, at a
+    uniform position inside it, strata paired by independent permutations. Seeded by the
+    family name (not the base seed): the objects are part of the split's definition.
+    """
+    n = objects.count
+    rng = np.random.default_rng([zlib.crc32(family.encode()), 0x0B1EC75])
+    u = (np.stack([rng.permutation(n), rng.permutation(n)], axis=1) + rng.uniform(size=(n, 2))) / n
+    lo, hi = objects.stiffness
+    if objects.log_stiffness:
+        k = np.exp(np.log(lo) + u[:, 0] * (np.log(hi) - np.log(lo)))
+    else:
+        k = lo + u[:, 0] * (hi - lo)
+    lengths = np.array([b - a for a, b in objects.scale])
+    edges = np.concatenate([[0.0], np.cumsum(lengths) / lengths.sum()])
+    which = np.clip(np.searchsorted(edges, u[:, 1], side="right") - 1, 0, len(lengths) - 1)
+    starts = np.array([a for a, _ in objects.scale])
+    scale = starts[which] + (u[:, 1] - edges[which]) * lengths.sum()
+    # Rounded so that labels, file names and JSON print them exactly.
+    return tuple((round(float(a), 6), round(float(b), 6)) for a, b in zip(k, scale, strict=True))
 
 
 SPLITS: dict[str, SplitDef] = {
@@ -87,7 +181,32 @@ SPLITS: dict[str, SplitDef] = {
         SplitDef("large_noise", "iid", "test", ("normal",), TEST_STIFFNESS, noise=Noise("iid", LARGE_NOISE_VAR)),
         # Beyond the paper: the authors' scripts drew one offset per episode; here one per
         # episode and DoF, with the large-noise variance.
-        SplitDef("offset_noise", "iid", "test", ("normal",), TEST_STIFFNESS, noise=Noise("offset", LARGE_NOISE_VAR)),
+        SplitDef("offset_noise", "iid", "test", ("normal",), TEST_STIFFNESS, noise=Noise("offset", OFFSET_VAR)),
+        # Beyond the paper: a world of objects between and beyond its sizes (issue 14). Every
+        # object is a random k in the paper's training range and a continuous scale.
+        SplitDef("world", "world", "train", poses=5, objects=RandomObjects(300, scale=(WORLD_SCALE,))),
+        SplitDef("world_val", "world_val", "val", poses=2, objects=RandomObjects(60, scale=(WORLD_SCALE,))),
+        SplitDef("world_test", "world_test", "test", poses=1, objects=RandomObjects(70, scale=(WORLD_SCALE,))),
+        SplitDef(
+            "world_offset",
+            "world_test",
+            "test",
+            poses=1,
+            objects=RandomObjects(70, scale=(WORLD_SCALE,)),
+            noise=Noise("offset", SHIFT_TEST_OFFSET_VAR),
+        ),
+        SplitDef("world_beyond", "world_beyond", "test", poses=1, objects=RandomObjects(70, scale=BEYOND_SCALE)),
+        # Validation of the shift machinery (familiarity and its variance), never a test
+        # split: scales over the whole simulated range, and the same episodes with offsets.
+        SplitDef("shift_val", "shift_val", "val", poses=1, objects=RandomObjects(80, scale=(SCALE_RANGE,))),
+        SplitDef(
+            "shift_val_offset",
+            "shift_val",
+            "val",
+            poses=1,
+            objects=RandomObjects(80, scale=(SCALE_RANGE,)),
+            noise=Noise("offset", SHIFT_VAL_OFFSET_VAR),
+        ),
     )
 }
 TEST_SPLITS = tuple(n for n, s in SPLITS.items() if s.role == "test")
@@ -143,20 +262,28 @@ class EpisodeLabel:
 
     index: int
     shape: str
-    size: str
+    scale: float  # linear size factor (SIZE_SCALE names the paper's three)
     stiffness: float
-    pose: int = 0  # which of the object's POSES_PER_OBJECT random poses
+    pose: int = 0  # which of the object's random poses
+
+
+def split_objects(split: SplitDef) -> tuple[tuple[float, float], ...]:
+    """The (stiffness, scale) objects of a split (each at every shape), in episode order."""
+    if split.objects is not None:
+        return draw_objects(split.family, split.objects)
+    return tuple(
+        (split.stiffness[ki], SIZE_SCALE[size]) for ki in spread_order(len(split.stiffness)) for size in split.sizes
+    )
 
 
 def episode_labels(split: SplitDef) -> list[EpisodeLabel]:
-    """Labels of every episode, in the split's order (pose-major, spread k, size, shape)."""
+    """Labels of every episode, in the split's order (pose-major, objects, shape)."""
     labels = []
-    k_order = spread_order(len(split.stiffness))
+    objects = split_objects(split)
     for pose in range(split.poses):
-        for ki in k_order:
-            for size in split.sizes:
-                for shape in split.shapes:
-                    labels.append(EpisodeLabel(len(labels), shape, size, split.stiffness[ki], pose))
+        for k, scale in objects:
+            for shape in split.shapes:
+                labels.append(EpisodeLabel(len(labels), shape, scale, k, pose))
     return labels
 
 
@@ -164,15 +291,15 @@ def seed_source(split: SplitDef, label: EpisodeLabel) -> tuple[str, int]:
     """(seed family, index) of an episode: a contained split's episode keeps its own seed."""
     if split.contains is not None:
         inner = get_split(split.contains)
-        index = _index_by_object(inner.name).get((label.pose, label.stiffness, label.size, label.shape))
+        index = _index_by_object(inner.name).get((label.pose, label.stiffness, label.scale, label.shape))
         if index is not None:
             return inner.family, index
     return split.family, label.index
 
 
 @functools.cache
-def _index_by_object(name: str) -> dict[tuple[int, float, str, str], int]:
-    return {(lab.pose, lab.stiffness, lab.size, lab.shape): lab.index for lab in episode_labels(get_split(name))}
+def _index_by_object(name: str) -> dict[tuple[int, float, float, str], int]:
+    return {(lab.pose, lab.stiffness, lab.scale, lab.shape): lab.index for lab in episode_labels(get_split(name))}
 
 
 def grasp_spec(split: SplitDef, label: EpisodeLabel, probe: int = 0, base_seed: int = DEFAULT_SEED) -> EpisodeSpec:
@@ -181,7 +308,7 @@ def grasp_spec(split: SplitDef, label: EpisodeLabel, probe: int = 0, base_seed: 
     seed = episode_seed(family, index, probe, base_seed)
     return EpisodeSpec(
         shape=label.shape,
-        size=label.size,
+        scale=label.scale,
         stiffness=label.stiffness,
         pose=sample_pose(pose_rng(seed)),
         seed=seed,

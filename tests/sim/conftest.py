@@ -14,7 +14,7 @@ SWEEP_K = (1.0, 10.0, 50.0, 197.0)
 def sweep():
     """Noise-free episodes at the nominal pose for every shape, size and k in SWEEP_K."""
     specs = [EpisodeSpec(shape, size, k, Pose(), seed=0) for shape in SHAPES for size in SIZES for k in SWEEP_K]
-    return {(r.spec.shape, r.spec.size, r.spec.stiffness): r for r in run_episodes(specs)}
+    return {(r.spec.shape, r.spec.scale, r.spec.stiffness): r for r in run_episodes(specs)}
 
 
 @pytest.fixture(scope="session")

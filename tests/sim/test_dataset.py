@@ -25,7 +25,7 @@ def test_generated_file_holds_labels_and_metadata(iid3):
     ds = read_dataset(iid3)
     assert iid3.name == dataset_filename("iid", 3) == "iid.first3.npz"
     assert ds.obs.shape == (3, 2200, 33) and ds.obs.dtype == np.float32
-    assert list(ds.shape) == [0, 1, 2] and set(ds.size) == {1}
+    assert list(ds.shape) == [0, 1, 2] and set(ds.scale) == {1.0} and ds.scale.dtype == np.float64
     m = ds.metadata
     assert m["schema_version"] == dataset.SCHEMA_VERSION and m["complete"] is False
     assert m["episodes"] == 3 and m["split_episodes"] == 210 and m["dt"] == 0.001
@@ -138,7 +138,7 @@ def test_full_split_copies_the_stored_standard_episodes_and_equals_one_simulated
 
     monkeypatch.setattr(dataset, "run_episodes", counting)
     derived = generate("full", data_dir=cache, limit=4, progress=False)
-    assert [(s.shape, s.size) for s in simulated] == [("cylinder", "big")]
+    assert [(s.shape, s.scale) for s in simulated] == [("cylinder", 1.08)]
     assert _sha(derived) == _sha(scratch)
     full, std = read_dataset(derived), read_dataset(standard)
     assert np.array_equal(full.obs[:3], std.obs) and np.array_equal(full.seed[:3], std.seed)
@@ -182,3 +182,36 @@ def test_a_stored_data_set_is_kept_unless_forced(tmp_path, monkeypatch):
     assert spied == [2] and _sha(path) != before
     generate("iid", data_dir=tmp_path, limit=2, base_seed=1, progress=False, force=True)
     assert spied == [2, 2]
+
+
+def test_a_random_split_stores_its_continuous_scales_as_float_labels(tmp_path):
+    from sim.splits import split_episodes
+
+    path = generate("world_test", data_dir=tmp_path, limit=3, progress=False)
+    ds = read_dataset(path)
+    specs = split_episodes(get_split("world_test"), 3)
+    assert ds.scale.dtype == np.float64 and list(ds.scale) == [s.scale for s in specs]
+    assert list(ds.stiffness) == [s.stiffness for s in specs] and len(set(ds.scale)) == 1  # one object, 3 shapes
+    assert ds.metadata["split"]["objects"]["count"] == 70
+    assert "scales: x" in ds.summary()
+    assert load_split("world_test", tmp_path, 3).scale[0] == specs[0].scale
+
+
+def test_a_schema_1_file_is_still_read_with_its_size_index_as_a_scale(iid3, tmp_path):
+    with np.load(iid3, allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+    meta = json.loads(str(arrays["metadata"])) | {"schema_version": 1}
+    arrays["metadata"] = np.array(json.dumps(meta, sort_keys=True))
+    del arrays["scale"]
+    arrays["size"] = np.array([2, 0, 1], dtype=np.int8)  # big, small, normal
+    write_npz(tmp_path / "old.npz", arrays)
+    ds = read_dataset(tmp_path / "old.npz")
+    assert list(ds.scale) == [1.08, 0.92, 1.0]
+    arrays["size"] = np.array([2, 0, 7], dtype=np.int8)
+    write_npz(tmp_path / "bad.npz", arrays)
+    with pytest.raises(ValueError, match="schema-1 'size' must be int8 indices"):
+        read_dataset(tmp_path / "bad.npz")
+    arrays["metadata"] = np.array(json.dumps(meta | {"schema_version": 9}, sort_keys=True))
+    write_npz(tmp_path / "future.npz", arrays)
+    with pytest.raises(ValueError, match="schema version 9"):
+        read_dataset(tmp_path / "future.npz")

@@ -2,10 +2,12 @@ import mujoco
 import numpy as np
 import pytest
 
-from sim.constants import ALL_JOINTS, FLEXION_JOINTS, HELD_JOINTS, SHAPES, SIZE_SCALE, SIZES
+from sim.constants import ALL_JOINTS, FLEXION_JOINTS, HELD_JOINTS, SCALE_RANGE, SHAPES, SIZE_SCALE, SIZES
+from sim.episode import EpisodeSpec
 from sim.objects import (
     ELEMENT_PREFIX,
     SHELL_GEOMETRY,
+    check_scale,
     check_stiffness,
     get_object_model,
     object_joint_ids,
@@ -51,6 +53,41 @@ def test_sizes_scale_the_object(shape):
         assert extent(size) == pytest.approx(normal * SIZE_SCALE[size], rel=1e-9)
     geo = SHELL_GEOMETRY[shape]
     assert normal == pytest.approx(geo.spacing * (max(geo.count) - 1) / 2, rel=1e-9)
+
+
+@pytest.mark.parametrize("scale", [SCALE_RANGE[0], 0.97, 1.0371, SCALE_RANGE[1]])
+def test_a_float_scale_scales_the_object_and_a_name_shares_its_scene(scale):
+    def extent(size):
+        model = build_scene("box", size).model
+        ids = [i for i in range(model.nbody) if model.body(i).name.startswith(ELEMENT_PREFIX)]
+        return np.abs(model.body_pos[ids]).max(), model.geom_size[model.body_geomadr[ids[0]], 0]
+
+    (e1, r1), (e, r) = extent(1.0), extent(scale)
+    assert e == pytest.approx(e1 * scale, rel=1e-9) and r == pytest.approx(r1 * scale, rel=1e-9)
+    assert build_scene("box", "big") is build_scene("box", 1.08)
+    assert build_scene("box", "big").scale == 1.08
+
+
+@pytest.mark.parametrize(
+    "bad, match",
+    [
+        (0.0, "> 0"),
+        (-1.0, "> 0"),
+        (float("nan"), "finite"),
+        (float("inf"), "finite"),
+        (SCALE_RANGE[1] + 0.01, "outside the simulated range"),
+        (SCALE_RANGE[0] - 0.01, "outside the simulated range"),
+        (True, "must be a number"),
+        (None, "must be a number"),
+    ],
+)
+def test_bad_scales_are_refused_with_the_value_and_the_range(bad, match):
+    with pytest.raises(ValueError, match=match):
+        check_scale(bad)
+    with pytest.raises(ValueError, match=match):
+        build_scene("box", bad)
+    with pytest.raises(ValueError, match=match):
+        EpisodeSpec("box", bad, 10.0, Pose(), 0)
 
 
 def test_stiffness_is_set_without_recompiling():

@@ -3,19 +3,25 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sim.constants import SHAPES
+from sim.constants import SCALE_RANGE, SHAPES, SIZE_SCALE, STIFFNESS_RANGE
 from sim.episode import Noise
 from sim.splits import (
+    BEYOND_SCALE,
     SPLITS,
     TEST_STIFFNESS,
     TRAIN_STIFFNESS,
     TUNING_SPLIT,
     VAL_LOG_STIFFNESS,
     VAL_STIFFNESS,
+    WORLD_SCALE,
+    RandomObjects,
+    SplitDef,
+    draw_objects,
     episode_labels,
     episode_seed,
     get_split,
     split_episodes,
+    split_objects,
     spread_order,
 )
 
@@ -55,13 +61,13 @@ def test_the_tuning_split_is_a_validation_split_spaced_evenly_in_log_stiffness()
 def test_every_grid_point_appears_once_per_pose():
     for split in SPLITS.values():
         labels = episode_labels(split)
-        keys = [(lab.shape, lab.size, lab.stiffness) for lab in labels]
+        keys = [(lab.shape, lab.scale, lab.stiffness) for lab in labels]
         assert len(labels) == split.n_episodes
         assert len(set(keys)) == split.n_episodes // split.poses
         assert all(keys.count(k) == split.poses for k in set(keys[:30]))
 
 
-@pytest.mark.parametrize("name", list(SPLITS))
+@pytest.mark.parametrize("name", [n for n, s in SPLITS.items() if s.objects is None])
 def test_first_episodes_cover_every_shape_and_a_spread_of_k(name):
     split = get_split(name)
     first = episode_labels(split)[: 6 * len(split.sizes)]
@@ -138,7 +144,113 @@ def test_full_contains_every_standard_grasp_and_only_those():
         specs = split_episodes(full, probe=probe)
         shared = [s for s in specs if s.seed in inner]
         assert len(shared) == standard.n_episodes and all(inner[s.seed] == s for s in shared)
-        assert {s.size for s in specs if s.seed not in inner} == {"big", "small"}
+        assert {s.scale for s in specs if s.seed not in inner} == {1.08, 0.92}
         assert len({s.seed for s in specs}) == full.n_episodes
     # The stored definition of the other splits is unchanged by the new field.
     assert "contains" not in standard.to_dict() and full.to_dict()["contains"] == "standard"
+
+
+# --- random objects: continuous sizes (issue 14) ---
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    st.integers(1, 60),
+    st.floats(1.0, 100.0),
+    st.floats(1.01, 3.0),
+    st.booleans(),
+    st.text(min_size=1, max_size=8),
+)
+def test_random_objects_fill_every_stratum_of_both_ranges_once(count, k_lo, k_ratio, log_k, family):
+    objects = RandomObjects(count, (k_lo, k_lo * k_ratio), ((0.8, 0.9), (1.1, 1.2)), log_k)
+    pairs = np.array(draw_objects(family, objects))
+    assert pairs.shape == (count, 2)
+    k, scale = pairs[:, 0], pairs[:, 1]
+    u_k = (np.log(k / k_lo) / np.log(k_ratio)) if log_k else (k - k_lo) / (k_lo * k_ratio - k_lo)
+    # Latin hypercube: one object per stratum on each axis (up to the 6-digit rounding of labels)
+    strata = np.floor(np.clip(u_k, 0, 1 - 1e-12) * count + 1e-6 * count).astype(int)
+    assert np.all((u_k > -1e-5) & (u_k < 1 + 1e-5))
+    inside = ((scale >= 0.8) & (scale <= 0.9)) | ((scale >= 1.1) & (scale <= 1.2))
+    assert inside.all()
+    u_s = np.where(scale < 1.0, scale - 0.8, 0.1 + scale - 1.1) / 0.2
+    assert len(set(np.floor(u_s * count - 1e-6).clip(0).astype(int))) >= count - 1  # rounding may merge one pair
+    assert len(set(strata.clip(0, count - 1))) >= count - 1
+    assert draw_objects(family, objects) == tuple(map(tuple, pairs))  # the same draw every time
+
+
+def test_random_objects_depend_on_the_family_only():
+    objects = RandomObjects(20)
+    assert draw_objects("a", objects) == draw_objects("a", objects) != draw_objects("b", objects)
+    split = get_split("world_test")
+    first = split_episodes(split, 30)
+    again = split_episodes(split, 30, base_seed=5)
+    assert [(s.stiffness, s.scale) for s in first] == [(s.stiffness, s.scale) for s in again]
+    assert [s.pose for s in first] != [s.pose for s in again]
+
+
+def test_world_splits_cover_sizes_between_and_beyond_the_papers():
+    world = get_split("world")
+    assert world.role == "train" and world.n_episodes >= 4500 and world.noise == Noise()
+    lo, hi = WORLD_SCALE
+    assert lo < min(SIZE_SCALE.values()) and hi > max(SIZE_SCALE.values())  # wider than small..big
+    scales = np.array([s for _, s in split_objects(world)])
+    ks = np.array([k for k, _ in split_objects(world)])
+    assert scales.min() < 0.87 and scales.max() > 1.13 and len(np.unique(scales)) == world.n_objects
+    assert ks.min() < STIFFNESS_RANGE[0] + 1 and ks.max() > STIFFNESS_RANGE[1] - 1
+    for name in ("world_val", "world_test"):
+        s = np.array([sc for _, sc in split_objects(get_split(name))])
+        assert s.min() >= lo and s.max() <= hi
+    # beyond: at least 5 % outside the training range on both sides, inside the simulated range
+    beyond = np.array([sc for _, sc in split_objects(get_split("world_beyond"))])
+    assert np.all((beyond <= lo * 0.95) | (beyond >= hi * 1.05))
+    assert (beyond < 1).any() and (beyond > 1).any()
+    assert beyond.min() >= SCALE_RANGE[0] and beyond.max() <= SCALE_RANGE[1]
+    assert all(a >= SCALE_RANGE[0] and b <= SCALE_RANGE[1] for a, b in BEYOND_SCALE)
+
+
+def test_offset_and_validation_splits_share_their_clean_familys_objects_and_poses():
+    for noisy, clean in (("world_offset", "world_test"), ("shift_val_offset", "shift_val")):
+        a, b = split_episodes(get_split(noisy)), split_episodes(get_split(clean))
+
+        def key(specs):
+            return [(s.seed, s.pose, s.scale, s.stiffness) for s in specs]
+
+        assert key(a) == key(b)
+        assert get_split(noisy).noise.kind == "offset" and b[0].noise.kind == "none"
+    # validation offsets lie between the trained level (offset_noise) and the test's 2x
+    v, t, o = (get_split(n).noise.var for n in ("shift_val_offset", "world_offset", "offset_noise"))
+    assert o < v < t and t == pytest.approx(4 * o)
+    # the shift checks never tune on a test split
+    assert get_split("shift_val").role == "val" and get_split("shift_val_offset").role == "val"
+
+
+def test_a_split_is_a_grid_or_random_objects_not_both():
+    with pytest.raises(ValueError, match="either a grid"):
+        SplitDef("x", "x", "test", ("normal",), (3.0,), objects=RandomObjects(3))
+    with pytest.raises(ValueError, match="either a grid"):
+        SplitDef("x", "x", "test")
+    with pytest.raises(ValueError, match="unknown size 'huge'"):
+        SplitDef("x", "x", "test", ("huge",), (3.0,))
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"count": 0}, "count=0"),
+        ({"count": 3, "stiffness": (5.0, 5.0)}, "low < high"),
+        ({"count": 3, "stiffness": (-1.0, 5.0)}, "stiffness"),
+        ({"count": 3, "scale": ((1.1, 1.0),)}, "low < high"),
+        ({"count": 3, "scale": ((0.5, 1.0),)}, "outside the simulated range"),
+        ({"count": 3, "scale": ((float("nan"), 1.0),)}, "finite"),
+    ],
+)
+def test_bad_random_objects_are_refused(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        RandomObjects(**kwargs)
+
+
+def test_random_split_definitions_are_stored_as_plain_data():
+    d = get_split("world_beyond").to_dict()
+    assert "sizes" not in d and "stiffness" not in d
+    assert d["objects"]["scale"] == [list(x) for x in BEYOND_SCALE] or d["objects"]["scale"] == BEYOND_SCALE
+    assert "objects" not in get_split("iid").to_dict()
