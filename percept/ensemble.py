@@ -27,7 +27,7 @@ from torch import nn
 from percept.model import Estimator, EstimatorConfig
 
 # Fields every member must share: they fix the input and the output of a chunk step.
-SHARED_FIELDS = ("chunk", "obs_dim", "n_shapes", "max_chunks", "variance_head")
+SHARED_FIELDS = ("chunk", "obs_dim", "n_shapes", "max_chunks", "variance_head", "zero_rest")
 
 
 @dataclass(frozen=True)
@@ -75,6 +75,11 @@ class EnsembleConfig:
         return self.members[0].max_chunks
 
     @property
+    def zero_rest(self) -> int:
+        """Samples of the members' causal sensor zeroing (0: none)."""
+        return self.members[0].zero_rest
+
+    @property
     def variance_head(self) -> bool:
         """Always True (checked above)."""
         return self.members[0].variance_head
@@ -119,14 +124,15 @@ class Ensemble(nn.Module):
         return self.members[0].log_var_head
 
     def forward(
-        self, chunks: torch.Tensor, state: tuple | None = None, start: int = 0
+        self, chunks: torch.Tensor, state: tuple | None = None, start: int = 0, rest_zeroed: bool = False
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, tuple]:
         """Map raw chunks (B, L, 33 K) to the mixture's (mu, log_var, logits, state).
 
-        ``state`` is one LSTM state per member (as returned), for streaming.
+        ``state`` is one LSTM state per member (as returned), for streaming; ``rest_zeroed`` as
+        in :meth:`percept.model.Estimator.forward`.
         """
         states = state if state is not None else (None,) * len(self.members)
-        outs = [m(chunks, s, start) for m, s in zip(self.members, states, strict=True)]
+        outs = [m(chunks, s, start, rest_zeroed) for m, s in zip(self.members, states, strict=True)]
         mu, log_var, logits = mixture(
             torch.stack([o[0] for o in outs]),
             torch.stack([o[1] for o in outs]),

@@ -25,6 +25,14 @@ and the model returns its mean and variance in N/m (:func:`stiffness_moments`), 
 downstream sees the same Gaussian belief; training then takes eq. 10's NLL in log k
 (:func:`percept.losses.nll_ce` with ``space="log"``). The grip window is a factor of k, and a
 head in log k spends its resolution on relative error.
+
+``zero_rest = R > 0`` (beyond the paper) zeroes the sensors causally before anything else:
+for every sample t the running mean of q and q_dot over samples ``0 .. min(t, R - 1)`` is
+subtracted, so after the first R samples every sample is read relative to the hand's own
+rest posture. Table 1 commands 0 for the first 0.2 s (R = 200 samples, before any touch), so
+a constant per-episode sensor offset (a joint calibration error) is removed up to the noise
+of a 200-sample mean, and a noise-free episode changes by the rest posture's own drift only.
+It is a per-sample causal filter, so streaming applies the same filter sample by sample.
 """
 
 from __future__ import annotations
@@ -38,6 +46,8 @@ from torch import nn
 from percept.chunking import DEFAULT_CHUNK
 
 OBS_DIM = 33  # y = [q, q_dot, q_cmd] of 11 joints (sim.constants.OBS_DIM; percept reads sim's files)
+SENSED_DIM = 22  # q and q_dot lead each sample (sim.constants.SENSED_SLICE); q_cmd is known exactly
+REST_SAMPLES = 200  # Table 1: q_cmd = 0 for tau < 0.2 s, the hand at rest before the pre-touch
 N_SHAPES = 3
 MU_SCALE = 200.0  # eq. 11
 MAX_CHUNKS = 44  # 2200 steps / K = 50: the episode length the time normalisation covers
@@ -67,6 +77,9 @@ class EstimatorConfig:
     # Knots (N/m) of a piecewise-linear shift of the predicted mean, mu += b(mu), fitted after
     # training on held-out episodes (percept.calibration); () for none.
     mean_knots: tuple[float, ...] = ()
+    # Samples at rest whose running mean of q and q_dot is subtracted from every sample (causal
+    # sensor zeroing; REST_SAMPLES for Table 1); 0 reads the sensors as they are (the paper).
+    zero_rest: int = 0
 
     def __post_init__(self) -> None:
         if self.normalisation not in NORMALISATIONS:
@@ -79,6 +92,8 @@ class EstimatorConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"EstimatorConfig.{name}={v!r} must be an integer >= 1")
+        if isinstance(self.zero_rest, bool) or not isinstance(self.zero_rest, int) or self.zero_rest < 0:
+            raise ValueError(f"EstimatorConfig.zero_rest={self.zero_rest!r} must be an integer >= 0 (samples)")
         if self.chunk % self.pool:
             raise ValueError(f"EstimatorConfig.pool={self.pool} must divide the chunk length {self.chunk}")
         if not 0.0 <= self.dropout < 1.0:
@@ -191,18 +206,28 @@ class Estimator(nn.Module):
         return groups.expand(-1, -1, cfg.pool, -1).reshape(w.shape[0], cfg.input_dim)
 
     def forward(
-        self, chunks: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor] | None = None, start: int = 0
+        self,
+        chunks: torch.Tensor,
+        state: tuple[torch.Tensor, torch.Tensor] | None = None,
+        start: int = 0,
+        rest_zeroed: bool = False,
     ) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:
         """Map raw chunks (B, L, 33 K) to (mu, log_var, logits, state).
 
         mu and log_var are (B, L) in N/m and log (N/m)^2, logits (B, L, C); log_var is None
         without a variance head. ``state`` carries the LSTM across calls (streaming), with
-        ``start`` the episode index of the first chunk given.
+        ``start`` the episode index of the first chunk given. A model with ``zero_rest`` zeroes
+        its sensors here, from the episode's first chunk; a caller that streams later chunks
+        applies :func:`zero_at_rest`'s filter itself and passes ``rest_zeroed=True``.
         """
         if chunks.ndim != 3 or chunks.shape[-1] != self.config.input_dim:
             raise ValueError(
                 f"chunks must have shape (batch, chunks, {self.config.input_dim}), got {tuple(chunks.shape)}"
             )
+        if self.config.zero_rest and not rest_zeroed:
+            if start != 0:
+                raise ValueError("a model that zeroes its sensors at rest needs its episode from chunk 0")
+            chunks = zero_rest_chunks(chunks, self.config)
         h, state = self.lstm(self.pooled(self.normalise(chunks, start)), state)
         h = self.dropout(h)
         raw_log_var = self.log_var_head(h).squeeze(-1) if self.log_var_head is not None else None
@@ -219,6 +244,34 @@ class Estimator(nn.Module):
     def mean_correction(self, mu: torch.Tensor) -> torch.Tensor:
         """The calibrated log-variance term at predicted means ``mu`` (np.interp semantics)."""
         return _interp(mu, self.variance_knots, self.log_var_at_knots)
+
+
+def zero_at_rest(samples: torch.Tensor, rest: int) -> torch.Tensor:
+    """(..., T, 33) samples with q and q_dot read relative to their running mean at rest.
+
+    Sample t has the mean of samples ``0 .. min(t, rest - 1)`` subtracted from its sensed
+    channels (a causal filter; summed in float64, as streaming sums).
+    """
+    if rest <= 0:
+        return samples
+    steps = samples.shape[-2]
+    n = min(rest, steps)
+    head = samples[..., :n, :SENSED_DIM].double()
+    counts = torch.arange(1, n + 1, dtype=torch.float64, device=samples.device)[:, None]
+    mean = torch.cumsum(head, dim=-2) / counts
+    offset = torch.cat([mean, mean[..., -1:, :].expand(*mean.shape[:-2], steps - n, SENSED_DIM)], dim=-2)
+    out = samples.clone()
+    out[..., :SENSED_DIM] = (samples[..., :SENSED_DIM].double() - offset).to(samples.dtype)
+    return out
+
+
+def zero_rest_chunks(chunks: torch.Tensor, config: EstimatorConfig) -> torch.Tensor:
+    """:func:`zero_at_rest` on raw chunks (B, L, 33 K) of whole episodes (from chunk 0)."""
+    if not config.zero_rest:
+        return chunks
+    b, lam, _ = chunks.shape
+    samples = chunks.reshape(b, lam * config.chunk, config.obs_dim)
+    return zero_at_rest(samples, config.zero_rest).reshape(b, lam, config.input_dim)
 
 
 def stiffness_moments(mu_tilde, raw_log_var, config: EstimatorConfig, xp):

@@ -15,7 +15,7 @@ import torch
 
 from percept.chunking import chunk
 from percept.ensemble import Ensemble
-from percept.model import Estimator, stiffness_moments
+from percept.model import SENSED_DIM, Estimator, stiffness_moments
 
 
 @dataclass(frozen=True)
@@ -166,12 +166,19 @@ class StreamingEstimator:
             self._acc = [np.zeros(4 * s.hidden, np.float32) for s in self._numpy]
         self._steps = 0
         self._chunks = 0
+        self._rest_sum = np.zeros(SENSED_DIM, np.float64)
 
     def push(self, y: np.ndarray) -> ChunkBelief | None:
         """Add one (33,) observation; return the new belief if it completes a chunk."""
         y = np.asarray(y, dtype=np.float32)
         if y.shape != (self.model.config.obs_dim,) or not np.isfinite(y).all():
             y = _check_obs(y.reshape(1, -1), self.model.config.obs_dim)[0]  # raises with the reason
+        rest = self.model.config.zero_rest
+        if rest:  # the model's causal sensor zeroing (percept.model.zero_at_rest), sample by sample
+            if self._steps < rest:
+                self._rest_sum += y[:SENSED_DIM]
+            y = y.copy()
+            y[:SENSED_DIM] = (y[:SENSED_DIM] - self._rest_sum / min(self._steps + 1, rest)).astype(np.float32)
         if self._numpy is not None:
             for step, acc in zip(self._numpy, self._acc, strict=True):
                 step.accumulate(acc, y, self._filled, self._chunks)
@@ -197,7 +204,9 @@ class StreamingEstimator:
         else:
             x = self._buffer.reshape(-1)
             with torch.no_grad():
-                out = self.model(torch.from_numpy(x)[None, None].to(self._device), self._state, start=self._chunks)
+                out = self.model(
+                    torch.from_numpy(x)[None, None].to(self._device), self._state, start=self._chunks, rest_zeroed=True
+                )
             self._state = out[3]
             mu, log_var, logits = (t[0].double().cpu().numpy() for t in out[:3])
         belief = _beliefs(mu, log_var, logits, [self._steps * self.dt], first=self._chunks)[0]

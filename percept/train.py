@@ -24,6 +24,11 @@ mixes near-clean and noisy episodes. The range
 is ``aug_log10_sigma`` (the paper's by default); the test splits' largest noise is
 sigma = 0.028 (variance 8e-4), so an upper end of about -1.5 still covers every test split.
 
+With ``aug_offset_std`` > 0 (beyond the paper) each episode of every batch also gets one
+constant offset per q and q_dot channel, N(0, aug_offset_std^2), a per-episode sensor
+calibration error (the ``offset_noise`` test split's kind); drawn after the white noise, from
+the same generator.
+
 Every epoch the full training state (weights, optimiser, schedule, random generator,
 history) is written atomically; ``resume=True`` continues from it to the same result.
 """
@@ -45,7 +50,7 @@ from tqdm.auto import tqdm
 from percept.checkpoint import _atomic_write_bytes, save_checkpoint
 from percept.chunking import chunk
 from percept.losses import LOSSES, baseline_loss, beta_nll_ce, nll_ce
-from percept.model import Estimator, EstimatorConfig, log_space_moments
+from percept.model import Estimator, EstimatorConfig, log_space_moments, zero_rest_chunks
 
 SENSED_CHANNELS = 22  # q and q_dot of 11 joints come first in each 33-value sample (sim.constants)
 AUG_LOG10_SIGMA = (-4.0, -1.0)  # Sec. 2.4
@@ -78,6 +83,7 @@ class TrainConfig:
     ema_decay: float | None = None  # weight averaging per step; None trains and keeps the raw iterate
     aug_log10_sigma: tuple[float, float] = AUG_LOG10_SIGMA  # range of log10 sigma (rad, rad/s)
     aug_per: str = "batch"  # what shares one noise level: "batch" (the paper) or "episode"
+    aug_offset_std: float = 0.0  # per-episode constant offset on q and q_dot (rad, rad/s); 0: none
     model: EstimatorConfig = field(default_factory=EstimatorConfig)
 
     @property
@@ -98,6 +104,8 @@ class TrainConfig:
             raise ValueError(f"beta={self.beta} must lie in [0, 1]")
         if self.aug_per not in AUG_PER:
             raise ValueError(f"unknown aug_per {self.aug_per!r}; expected one of {AUG_PER}")
+        if not (math.isfinite(self.aug_offset_std) and self.aug_offset_std >= 0.0):
+            raise ValueError(f"aug_offset_std={self.aug_offset_std} must be finite and >= 0")
         if self.ema_decay is not None and not 0.0 < self.ema_decay < 1.0:
             raise ValueError(f"ema_decay={self.ema_decay} must lie in (0, 1) or be None")
         lo, hi = (float(x) for x in self.aug_log10_sigma)
@@ -170,7 +178,12 @@ def training_prior(stiffness: np.ndarray, shape: np.ndarray, n_shapes: int) -> d
 
 
 def normalisation_stats(chunks: torch.Tensor, cfg: EstimatorConfig) -> tuple[torch.Tensor, torch.Tensor]:
-    """Mean and per-channel std of training chunks (N, L, 33 K) for the model's normalisation."""
+    """Mean and per-channel std of training chunks (N, L, 33 K) for the model's normalisation.
+
+    Taken after the model's own rest zeroing (``cfg.zero_rest``): the statistics of what the
+    network is fed.
+    """
+    chunks = zero_rest_chunks(chunks, cfg)
     if cfg.normalisation == "channel":
         flat = chunks.reshape(-1, cfg.obs_dim)
         return flat.mean(0), _floor_constant(flat.std(0))
@@ -234,7 +247,12 @@ def augment(x: torch.Tensor, cfg: TrainConfig, gen: torch.Generator, mask: torch
         log_sigma = torch.empty(len(x), 1, 1, dtype=torch.float64).uniform_(*cfg.aug_log10_sigma, generator=gen)
         sigma = (10.0**log_sigma).float().to(x.device)
     noise = torch.randn(x.shape, generator=gen).to(x.device)
-    return x + sigma * noise * mask
+    out = x + sigma * noise * mask
+    if cfg.aug_offset_std > 0.0:
+        d = cfg.model.obs_dim
+        offset = torch.randn((len(x), 1, d), generator=gen).to(x.device) * cfg.aug_offset_std
+        out = out + offset.repeat(1, 1, cfg.model.chunk) * mask
+    return out
 
 
 def lr_factor(step: int, total: int, warmup: float, final_ratio: float) -> float:

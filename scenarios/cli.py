@@ -141,6 +141,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         aug_log10_sigma=(AUG_LOG10_SIGMA[0], math.log10(args.augment_max_sigma)),
         ema_decay=args.ema,
         aug_per=args.augment_per,
+        aug_offset_std=args.augment_offset,
         epochs=epochs,
         time_budget_min=args.time_budget,
         seed=args.seed,
@@ -150,6 +151,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
             pool=args.pool,
             variance_head=args.loss != "baseline",
             stiffness_space=args.stiffness_space,
+            zero_rest=args.zero_rest,
         ),
     )
     summary = train_on_split(
@@ -553,6 +555,22 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=None,
         help="seed of the 70/30 split by episode alone (default: --seed); ensemble members share one",
+    )
+    p.add_argument(
+        "--augment-offset",
+        type=float,
+        default=0.0,
+        metavar="STD",
+        help="per-episode constant offset on q and q_dot, N(0, STD^2) per channel (default 0: none;"
+        " offset_noise's level is 0.0283)",
+    )
+    p.add_argument(
+        "--zero-rest",
+        type=int,
+        default=0,
+        metavar="SAMPLES",
+        help="subtract the running mean of q and q_dot over the first SAMPLES samples, causally"
+        " (Table 1 rests for 200; default 0: sensors as they are)",
     )
     p.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
     p.add_argument("--limit", type=int, default=None, help="train on the first N episodes only (quick runs)")

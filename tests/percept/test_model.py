@@ -110,3 +110,48 @@ def test_a_log_space_head_returns_the_moments_of_its_lognormal():
         EstimatorConfig(stiffness_space="cubic")
     with pytest.raises(ValueError, match="needs the variance head"):
         EstimatorConfig(stiffness_space="log", variance_head=False)
+
+
+# --- causal sensor zeroing at rest (issue 14) ---
+
+
+def test_zeroing_at_rest_removes_a_constant_offset_exactly_after_the_rest_window():
+    from percept.model import SENSED_DIM, zero_at_rest
+
+    rng = np.random.default_rng(0)
+    clean = torch.from_numpy(rng.normal(size=(2, 30, 33)).astype(np.float32))
+    clean[:, :8, :SENSED_DIM] = 0.25  # the hand at rest for the first 8 samples
+    offset = torch.from_numpy(rng.normal(size=(2, 1, 33)).astype(np.float32))
+    offset[..., SENSED_DIM:] = 0.0  # commands carry no sensor error
+    a, b = zero_at_rest(clean, 8), zero_at_rest(clean + offset, 8)
+    torch.testing.assert_close(a, b, atol=1e-5, rtol=0)  # the offset is gone at every sample
+    torch.testing.assert_close(a[..., SENSED_DIM:], clean[..., SENSED_DIM:])  # commands untouched
+    assert torch.all(a[:, :8, :SENSED_DIM].abs() < 1e-6)  # the rest itself reads as zero
+    assert zero_at_rest(clean, 0) is clean
+
+
+def test_zeroing_at_rest_is_causal():
+    from percept.model import zero_at_rest
+
+    x = torch.randn(1, 40, 33)
+    later = x.clone()
+    later[:, 17:] += 3.0
+    a, b = zero_at_rest(x, 25), zero_at_rest(later, 25)
+    torch.testing.assert_close(a[:, :17], b[:, :17])
+    assert not torch.allclose(a[:, 17:], b[:, 17:])
+
+
+def test_a_zeroing_model_refuses_a_later_chunk_without_its_rest_and_ignores_an_offset():
+    torch.manual_seed(0)
+    m = Estimator(EstimatorConfig(chunk=10, hidden=16, max_chunks=4, zero_rest=10)).eval()
+    x = torch.randn(2, 4, 330)
+    x[:, 0, :] = x[:, 0, :1].repeat(1, 330)  # constant first chunk: the hand at rest
+    shifted = x.clone().reshape(2, 40, 33)
+    shifted[..., :22] += 0.7
+    with torch.no_grad():
+        a, b = m(x), m(shifted.reshape(2, 4, 330))
+        torch.testing.assert_close(a[0], b[0], atol=1e-4, rtol=1e-4)
+        with pytest.raises(ValueError, match="from chunk 0"):
+            m(x[:, 1:], start=1)
+    with pytest.raises(ValueError, match="zero_rest=-1"):
+        EstimatorConfig(zero_rest=-1)

@@ -123,3 +123,20 @@ def test_accumulated_input_product_equals_the_one_shot_step(model):
     streamed, whole = step.finish(acc, h, c, 2), step(x.reshape(-1), h, c, 2)
     for a, b in zip(streamed, whole, strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5)
+
+
+def test_streaming_a_zeroing_model_equals_the_batch_pass_and_stays_causal():
+    torch.manual_seed(0)
+    m = Estimator(EstimatorConfig(chunk=10, hidden=16, max_chunks=6, pool=5, zero_rest=15))
+    m.set_normalisation(torch.randn(6, 330) * 0.1, torch.full((33,), 0.5))
+    obs = _episode()
+    obs[:, :22] += 0.3  # a sensor offset
+    stream, batch = StreamingEstimator(m.eval()).run(obs), batch_beliefs(m, obs[None])[0]
+    for s, b in zip(stream, batch, strict=True):
+        assert s.stiffness_mean == pytest.approx(b.stiffness_mean, rel=1e-5)
+        assert s.stiffness_var == pytest.approx(b.stiffness_var, rel=1e-5)
+        np.testing.assert_allclose(s.shape_probs, b.shape_probs, rtol=1e-5)
+    later = obs.copy()
+    later[12:] += 1.0  # inside the rest window: moves the zeroing from sample 12 on, not before
+    again = StreamingEstimator(m).run(later)
+    assert again[0] == stream[0] and again[1] != stream[1]

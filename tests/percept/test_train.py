@@ -208,3 +208,25 @@ def test_an_untrained_model_starts_at_the_training_prior(space):
         mu, log_var, _, _ = model(torch.randn(2, 3, 330))
     torch.testing.assert_close(mu, torch.full_like(mu, 80.0))
     torch.testing.assert_close(log_var.exp(), torch.full_like(mu, 900.0), rtol=1e-4, atol=0.0)
+
+
+def test_offset_augmentation_adds_one_constant_per_episode_and_sensed_channel():
+    cfg = _cfg(aug_offset_std=0.5, aug_log10_sigma=(-9.0, -9.0))
+    mask = train_mod._noise_mask(cfg.model)
+    x = torch.zeros(3, 4, 330)
+    out = train_mod.augment(x, cfg, torch.Generator().manual_seed(0), mask).reshape(3, 40, 33)
+    assert torch.allclose(out, out[:, :1].expand_as(out), atol=1e-6)  # constant over time
+    assert torch.all(out[..., 22:] == 0) and out[..., :22].std() > 0.2  # sensors only, at the std asked
+    assert not torch.allclose(out[0], out[1])  # its own draw per episode
+    with pytest.raises(ValueError, match="aug_offset_std"):
+        _cfg(aug_offset_std=-1.0)
+
+
+def test_normalisation_statistics_are_taken_after_the_rest_zeroing():
+    model_cfg = EstimatorConfig(chunk=10, hidden=16, max_chunks=4, zero_rest=10)
+    chunks = torch.randn(5, 4, 330) + 3.0
+    mean, _ = train_mod.normalisation_stats(chunks, model_cfg)
+    plain, _ = train_mod.normalisation_stats(chunks, EstimatorConfig(chunk=10, hidden=16, max_chunks=4))
+    sensed = torch.arange(330) % 33 < 22
+    assert plain[:, sensed].mean() > 2.5 and mean[:, sensed].abs().mean() < 0.5  # q, q_dot read from rest
+    torch.testing.assert_close(mean[:, ~sensed], plain[:, ~sensed])  # the commands as they are
