@@ -10,6 +10,7 @@ import torch
 
 from percept.checkpoint import load_checkpoint
 from percept.chunking import chunk, chunk_end_times
+from percept.familiarity import Familiarity
 from percept.metrics import BOOTSTRAP, Predictions, bootstrap, evaluate
 from percept.model import Estimator
 from percept.reference import ReferenceEstimator
@@ -35,6 +36,24 @@ def predict(model: Estimator, obs: np.ndarray, batch: int = 64, dt: float = 1e-3
     times = chunk_end_times(obs.shape[1], model.config.chunk, dt)
     var = np.concatenate(vars_) if vars_ else None
     return np.concatenate(mus), var, np.concatenate(probs), times
+
+
+def predict_with_familiarity(
+    model: Estimator, obs: np.ndarray, familiarity: Familiarity | None, batch: int = 64, dt: float = 1e-3
+) -> tuple[np.ndarray, ...]:
+    """:func:`predict` plus the shift scores (N, L), the beliefs widened by the epistemic map.
+
+    Without a familiarity the shift is None and the beliefs are the network's own. With one,
+    only the chunks it covers are returned (a last partial chunk is dropped, as streaming does).
+    """
+    mu, var, probs, times = predict(model, obs, batch, dt)
+    if familiarity is None:
+        return mu, var, probs, times, None
+    familiarity.check_model(model.config.chunk, model.config.zero_rest)
+    shift = familiarity.scores(obs)
+    lam = shift.shape[1]
+    mu, var, probs = familiarity.apply(mu[:, :lam], var[:, :lam], probs[:, :lam], shift)
+    return mu, var, probs, times[:lam], shift
 
 
 def reference_metrics(
@@ -71,12 +90,15 @@ def evaluate_on_split(
     n_boot: int = BOOTSTRAP,
     workers: int | None = None,
     device: str | None = None,
+    familiarity: bool = True,
 ) -> dict:
     """Metrics of a checkpoint on a split (generated into the cache if missing).
 
     With ``augmented_reference`` a second reference is fitted on noisy replicas of the
     training features, with the noise range the checkpoint's own training augmentation used
-    (``result["reference_augmented"]``): the like-for-like reference for that model.
+    (``result["reference_augmented"]``): the like-for-like reference for that model. A
+    checkpoint with a ``familiarity.npz`` is evaluated with its epistemic term (unless
+    ``familiarity`` is False), and the result holds every episode's final shift score.
     """
     from sim.dataset import load_split
 
@@ -84,14 +106,18 @@ def evaluate_on_split(
     ds = load_split(split, data_dir, limit, generate_missing=True, workers=workers)
     if not model.config.variance_head:
         raise ValueError(f"{model_dir}: a model without a variance head (the eq. 13 baseline) has no sigma to evaluate")
-    mu, var, probs, times = predict(model, ds.obs)
+    fam = Familiarity.load(model_dir) if familiarity else None
+    mu, var, probs, times, shift = predict_with_familiarity(model, ds.obs, fam)
     result = {
         "split": split,
         "complete": ds.metadata["complete"],
         "model": str(model_dir),
         "model_fingerprint": meta.get("data_fingerprint"),
+        "epistemic": fam is not None,
         "metrics": evaluate(Predictions(mu, var, probs, ds.stiffness, ds.shape.astype(int), times), n_boot=n_boot),
     }
+    if shift is not None:
+        result["shift_final"] = [float(s) for s in shift[:, -1]]
     if reference:
         data_meta = meta.get("data", {})
         train_split = data_meta.get("split", "standard")

@@ -2,7 +2,9 @@
 
 The estimator's LSTM state is carried between chunks, so a stream of T samples gives the
 same beliefs as the batch forward pass over the chunked episode, and a belief never
-depends on a later sample.
+depends on a later sample. With a :class:`~percept.familiarity.Familiarity` each belief
+also carries its chunk's shift score and includes the epistemic term (the same numbers as
+the batch pass given the same familiarity).
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import torch
 
 from percept.chunking import chunk
 from percept.ensemble import Ensemble
+from percept.familiarity import Familiarity
 from percept.model import SENSED_DIM, Estimator, stiffness_moments
 
 
@@ -23,7 +26,8 @@ class ChunkBelief:
     """The estimate after one chunk: Gaussian stiffness and categorical shape.
 
     ``time`` (s) is when the chunk's last sample was taken; ``entropy`` is eq. 12 (log base
-    C, in [0, 1]).
+    C, in [0, 1]); ``shift`` the shift score (about 1: familiar; higher: less familiar), None
+    without a familiarity.
     """
 
     chunk: int
@@ -32,6 +36,7 @@ class ChunkBelief:
     stiffness_var: float
     shape_probs: tuple[float, ...]
     entropy: float
+    shift: float | None = None
 
 
 def shape_entropy(probs: np.ndarray) -> np.ndarray:
@@ -143,9 +148,13 @@ class StreamingEstimator:
     steps every member and mixes their beliefs per chunk.
     """
 
-    def __init__(self, model: Estimator | Ensemble, dt: float = 1e-3) -> None:
+    def __init__(self, model: Estimator | Ensemble, dt: float = 1e-3, familiarity: Familiarity | None = None) -> None:
         if model.log_var_head is None:
             raise ValueError("streaming needs a model with a variance head (not the eq. 13 baseline)")
+        if familiarity is not None:
+            familiarity.check_model(model.config.chunk, model.config.zero_rest)
+        self.familiarity = familiarity
+        self._fam_stream = familiarity.stream() if familiarity is not None else None
         self.model = model.eval()
         self.dt = dt
         self._device = next(model.parameters()).device
@@ -167,12 +176,15 @@ class StreamingEstimator:
         self._steps = 0
         self._chunks = 0
         self._rest_sum = np.zeros(SENSED_DIM, np.float64)
+        if self._fam_stream is not None:
+            self._fam_stream.reset()
 
     def push(self, y: np.ndarray) -> ChunkBelief | None:
         """Add one (33,) observation; return the new belief if it completes a chunk."""
         y = np.asarray(y, dtype=np.float32)
         if y.shape != (self.model.config.obs_dim,) or not np.isfinite(y).all():
             y = _check_obs(y.reshape(1, -1), self.model.config.obs_dim)[0]  # raises with the reason
+        shift = self._fam_stream.push(y) if self._fam_stream is not None else None  # zeroes on its own
         rest = self.model.config.zero_rest
         if rest:  # the model's causal sensor zeroing (percept.model.zero_at_rest), sample by sample
             if self._steps < rest:
@@ -209,7 +221,8 @@ class StreamingEstimator:
                 )
             self._state = out[3]
             mu, log_var, logits = (t[0].double().cpu().numpy() for t in out[:3])
-        belief = _beliefs(mu, log_var, logits, [self._steps * self.dt], first=self._chunks)[0]
+        shifts = None if shift is None else np.array([shift])
+        belief = _beliefs(mu, log_var, logits, [self._steps * self.dt], self._chunks, shifts, self.familiarity)[0]
         self._chunks += 1
         return belief
 
@@ -220,10 +233,13 @@ class StreamingEstimator:
         return [b for y in obs if (b := self.push(y)) is not None]
 
 
-def batch_beliefs(model: Estimator, obs: np.ndarray, dt: float = 1e-3) -> list[list[ChunkBelief]]:
+def batch_beliefs(
+    model: Estimator, obs: np.ndarray, dt: float = 1e-3, familiarity: Familiarity | None = None
+) -> list[list[ChunkBelief]]:
     """Beliefs of every chunk of a batch (B, T, 33) in one forward pass.
 
-    A last partial chunk is padded with its last sample (see :func:`percept.chunking.chunk`).
+    A last partial chunk is padded with its last sample (see :func:`percept.chunking.chunk`);
+    with a familiarity it is dropped, as streaming drops it.
     """
     obs = np.asarray(obs, dtype=np.float32)
     if obs.ndim != 3:
@@ -236,15 +252,31 @@ def batch_beliefs(model: Estimator, obs: np.ndarray, dt: float = 1e-3) -> list[l
         out = model.eval()(torch.from_numpy(chunk(obs, k)).to(device))
     mu, log_var, logits = (t.double().cpu().numpy() for t in out[:3])
     times = [min((i + 1) * k, steps) * dt for i in range(mu.shape[1])]
-    return [_beliefs(mu[b], log_var[b], logits[b], times) for b in range(obs.shape[0])]
+    if familiarity is None:
+        return [_beliefs(mu[b], log_var[b], logits[b], times) for b in range(obs.shape[0])]
+    familiarity.check_model(k, model.config.zero_rest)
+    shift = familiarity.scores(obs)
+    lam = shift.shape[1]
+    return [
+        _beliefs(mu[b, :lam], log_var[b, :lam], logits[b, :lam], times[:lam], 0, shift[b], familiarity)
+        for b in range(obs.shape[0])
+    ]
 
 
 def _beliefs(
-    mu: np.ndarray, log_var: np.ndarray, logits: np.ndarray, times: list[float], first: int = 0
+    mu: np.ndarray,
+    log_var: np.ndarray,
+    logits: np.ndarray,
+    times: list[float],
+    first: int = 0,
+    shift: np.ndarray | None = None,
+    familiarity: Familiarity | None = None,
 ) -> list[ChunkBelief]:
     var = np.exp(log_var)
     z = np.exp(logits - logits.max(-1, keepdims=True))  # softmax in float64
     probs = z / z.sum(-1, keepdims=True)
+    if familiarity is not None:
+        mu, var, probs = familiarity.apply(mu, var, probs, shift)
     ent = shape_entropy(probs)
     out = []
     for i, t in enumerate(times):
@@ -255,7 +287,13 @@ def _beliefs(
             )
         out.append(
             ChunkBelief(
-                first + i, float(t), float(mu[i]), float(var[i]), tuple(float(p) for p in probs[i]), float(ent[i])
+                first + i,
+                float(t),
+                float(mu[i]),
+                float(var[i]),
+                tuple(float(p) for p in probs[i]),
+                float(ent[i]),
+                None if shift is None else float(shift[i]),
             )
         )
     return out

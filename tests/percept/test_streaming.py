@@ -140,3 +140,28 @@ def test_streaming_a_zeroing_model_equals_the_batch_pass_and_stays_causal():
     later[12:] += 1.0  # inside the rest window: moves the zeroing from sample 12 on, not before
     again = StreamingEstimator(m).run(later)
     assert again[0] == stream[0] and again[1] != stream[1]
+
+
+def test_streaming_with_a_familiarity_equals_the_batch_pass_and_carries_the_shift_score(model):
+    from percept.familiarity import EpistemicMap, Familiarity, FamiliarityConfig, Prior
+
+    rng = np.random.default_rng(3)
+    train = rng.normal(size=(30, 60, 33)).astype(np.float32) * 0.1
+    fam = Familiarity.fit(
+        train[:20], train[20:], chunk=10, zero_rest=0, prior=Prior(100.0, 3000.0, (1 / 3, 1 / 3, 1 / 3)),
+        config=FamiliarityConfig(neighbours=3),
+    ).with_epistemic(EpistemicMap(3.0, 2.0, 3.0, 2.0))  # fmt: skip
+    far = _episode() * 3.0  # ten times the training spread: unfamiliar
+    stream = StreamingEstimator(model, familiarity=fam).run(far)
+    batch = batch_beliefs(model, far[None], familiarity=fam)[0]
+    plain = batch_beliefs(model, far[None])[0]
+    np.testing.assert_allclose([b.shift for b in stream], fam.scores(far[None])[0], rtol=1e-9)
+    for s, b, p in zip(stream, batch, plain, strict=True):
+        assert s.shift == pytest.approx(b.shift) and s.shift > 2.0
+        assert s.stiffness_mean == pytest.approx(b.stiffness_mean, rel=1e-5)
+        assert s.stiffness_var == pytest.approx(b.stiffness_var, rel=1e-5)
+        assert s.stiffness_var > p.stiffness_var  # the epistemic term widens an unfamiliar belief
+        assert s.entropy > p.entropy
+    assert all(b.shift is None for b in plain)
+    with pytest.raises(ValueError, match="familiarity built for chunk 10, zero_rest 0"):
+        StreamingEstimator(Estimator(EstimatorConfig(chunk=10, hidden=16, max_chunks=6, zero_rest=5)), familiarity=fam)

@@ -1,0 +1,471 @@
+"""Familiarity: how unlike its training data an episode is, and the belief that follows.
+
+An estimator trained on one distribution of objects and sensors keeps answering, with the
+same confidence, on inputs it has never seen (a bigger object, a joint offset): its
+variance head only knows the noise it was trained on. This module adds what it does not
+know, in two parts.
+
+**Shift score.** Each chunk ``l`` of an episode is summarised by the chunk means of its q
+and q_dot channels (after the model's own rest zeroing, :func:`percept.model.zero_at_rest`),
+each scaled by the spread of the reference episodes at that chunk (floored at
+``std_floor``). The squared distance of an episode's feature prefix (chunks ``0..l``) to
+each of ``M`` reference training episodes is a running sum over chunks, so it streams at
+``O(M F)`` per chunk. The score is
+
+    s_l = sqrt( mean over the n nearest references of D^2_l / typical_l )
+
+with ``typical_l`` the median of the same mean over episodes of the training distribution
+that are not in the reference set (those training held out). ``s`` is about 1 on familiar
+inputs and grows with the distance; it is a nearest-neighbour distance on the curved
+manifold the training data span over k, size and pose, not a distance to one Gaussian.
+
+**Epistemic belief.** With ``w(s) = 1 / (1 + (s0 / s)^a)`` the belief is the moment-matched
+mixture of the network's belief (weight ``1 - w``) and the training prior (weight ``w``)::
+
+    mu'  = (1 - w) mu + w m0
+    var' = (1 - w) var + w v0 + w (1 - w) (mu - m0)^2
+    p'   = (1 - w_c) p + w_c p0        (its own a_c, s0_c)
+
+so an input far from everything the model was trained on returns to what is known before
+any grasp, and a familiar one (``w`` near 0) keeps the network's belief unchanged. ``a`` and
+``s0`` are fitted by maximum likelihood of the final-chunk belief (Gaussian NLL of k; shape
+NLL for ``a_c``, ``s0_c``) on validation episodes that the caller constructs (familiar and
+shifted ones), never on a test split. A fit that finds no gain leaves ``w`` near 0: whether
+the shape probabilities should flatten is measured, not assumed.
+
+Everything is NumPy; it is stored beside a checkpoint as ``familiarity.npz`` (arrays and a
+JSON metadata entry, no pickle), which the checkpoint's loaders pick up.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import minimize
+
+from percept.model import SENSED_DIM
+
+FEATURES = ("sensors", "q", "q_dot")
+"""Channels a chunk is summarised by: q and q_dot (``sensors``), or one of them."""
+FAMILIARITY_FILE = "familiarity.npz"
+FAMILIARITY_VERSION = 1
+_N_DOF = SENSED_DIM // 2
+_CHANNELS = {"sensors": slice(0, SENSED_DIM), "q": slice(0, _N_DOF), "q_dot": slice(_N_DOF, SENSED_DIM)}
+_NLL_CONST = 0.5 * math.log(2 * math.pi)
+LR_THRESHOLD = 0.5 * 5.991  # half the chi-square(2) 95 % quantile: the log-likelihood gain a fit must show
+
+
+@dataclass(frozen=True)
+class FamiliarityConfig:
+    """How the shift score is computed.
+
+    Attributes:
+        features: Which sensed channels summarise a chunk (one of :data:`FEATURES`).
+        neighbours: Nearest reference episodes averaged (n).
+        std_floor: Floor on each feature's reference spread (rad, rad/s): at rest every
+            training episode reads the same, and a zero spread would turn sensor noise
+            into an infinite distance.
+        max_reference: Most reference episodes kept (a seeded subset beyond it).
+    """
+
+    features: str = "sensors"
+    neighbours: int = 5
+    std_floor: float = 5e-3
+    max_reference: int = 2000
+
+    def __post_init__(self) -> None:
+        if self.features not in FEATURES:
+            raise ValueError(f"unknown familiarity features {self.features!r}; expected one of {FEATURES}")
+        if isinstance(self.neighbours, bool) or not isinstance(self.neighbours, int) or self.neighbours < 1:
+            raise ValueError(f"neighbours={self.neighbours!r} must be an integer >= 1")
+        if not (math.isfinite(self.std_floor) and self.std_floor > 0):
+            raise ValueError(f"std_floor={self.std_floor!r} must be a finite value > 0")
+        if isinstance(self.max_reference, bool) or not isinstance(self.max_reference, int) or self.max_reference < 2:
+            raise ValueError(f"max_reference={self.max_reference!r} must be an integer >= 2")
+
+
+@dataclass(frozen=True)
+class EpistemicMap:
+    """``w(s) = 1 / (1 + (s0 / s)^a)`` for the stiffness and for the shape; a = 0 turns it off."""
+
+    a: float = 0.0
+    s0: float = 1.0
+    a_shape: float = 0.0
+    s0_shape: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ("a", "s0", "a_shape", "s0_shape"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v)) or v < 0 or (name.startswith("s0") and v <= 0):
+                raise ValueError(f"EpistemicMap.{name}={v!r} must be finite and {'> 0' if 's0' in name else '>= 0'}")
+
+    @staticmethod
+    def weight(s: np.ndarray, a: float, s0: float) -> np.ndarray:
+        """The prior's weight ``w(s)`` in [0, 1) (0 where a = 0)."""
+        s = np.asarray(s, dtype=float)
+        if a == 0.0:
+            return np.zeros_like(s)
+        # 1 / (1 + exp(a (log s0 - log s))), written to stay finite for s -> 0
+        return 0.5 * (1.0 + np.tanh(0.5 * a * (np.log(np.maximum(s, 1e-300)) - math.log(s0))))
+
+
+@dataclass(frozen=True)
+class Prior:
+    """The training prior a model returns to when it does not know (``prior`` of a checkpoint)."""
+
+    k_mean: float
+    k_var: float
+    shape_probs: tuple[float, ...]
+
+    @classmethod
+    def from_meta(cls, meta: dict) -> Prior:
+        """The prior a checkpoint's ``config.json`` records."""
+        p = meta["prior"]
+        return cls(float(p["k_mean"]), float(p["k_var"]), tuple(float(x) for x in p["shape_probs"]))
+
+
+def chunk_features(obs: np.ndarray, chunk: int, zero_rest: int, features: str) -> np.ndarray:
+    """(N, T, 33) observations -> (N, L, F) chunk means of the chosen sensed channels.
+
+    The model's rest zeroing is applied first (``zero_rest`` samples; 0 for none), so the
+    score sees what the network sees. A last partial chunk is dropped (streaming emits none).
+    """
+    obs = np.asarray(obs, dtype=np.float64)
+    if obs.ndim != 3 or obs.shape[2] < SENSED_DIM:
+        raise ValueError(f"observations must have shape (N, T, 33), got {obs.shape}")
+    lam = obs.shape[1] // chunk
+    if lam < 1:
+        raise ValueError(f"episodes of {obs.shape[1]} samples are shorter than one chunk ({chunk})")
+    x = obs[:, : lam * chunk, :SENSED_DIM]
+    if zero_rest:
+        n = min(zero_rest, x.shape[1])
+        mean = np.cumsum(x[:, :n], axis=1) / np.arange(1, n + 1)[None, :, None]
+        x = x.copy()
+        x[:, :n] -= mean
+        x[:, n:] -= mean[:, -1:]
+    means = x.reshape(len(x), lam, chunk, SENSED_DIM).mean(2)
+    return means[..., _CHANNELS[features]]
+
+
+class Familiarity:
+    """Shift scores against a reference set of training episodes, and the epistemic map.
+
+    Build with :meth:`fit`; :meth:`scores` scores whole episodes, :meth:`stream` chunk by
+    chunk (the same numbers), :meth:`apply` widens beliefs by the epistemic map.
+    """
+
+    def __init__(
+        self,
+        config: FamiliarityConfig,
+        chunk: int,
+        zero_rest: int,
+        reference: np.ndarray,
+        scale: np.ndarray,
+        typical: np.ndarray,
+        prior: Prior,
+        epistemic: EpistemicMap = EpistemicMap(),
+        fitted: dict | None = None,
+    ) -> None:
+        lam, f = scale.shape
+        if reference.ndim != 3 or reference.shape[1:] != (lam, f) or typical.shape != (lam,):
+            raise ValueError(
+                f"familiarity arrays do not fit: reference {reference.shape}, scale {scale.shape},"
+                f" typical {typical.shape}"
+            )
+        if not (np.isfinite(reference).all() and np.isfinite(scale).all() and (scale > 0).all()):
+            raise ValueError("familiarity reference and scale must be finite, the scale > 0")
+        if not (np.isfinite(typical).all() and (typical > 0).all()):
+            raise ValueError("familiarity typical distances must be finite and > 0")
+        if len(reference) < config.neighbours:
+            raise ValueError(f"{len(reference)} reference episodes, fewer than neighbours={config.neighbours}")
+        self.config, self.chunk, self.zero_rest = config, int(chunk), int(zero_rest)
+        self.reference = np.ascontiguousarray(reference / scale, dtype=np.float64)  # scaled once
+        self.scale, self.typical, self.prior, self.epistemic = scale, typical, prior, epistemic
+        self.fitted = dict(fitted or {})
+
+    @property
+    def n_chunks(self) -> int:
+        """Chunks the reference covers."""
+        return int(self.scale.shape[0])
+
+    # --- construction ---
+
+    @classmethod
+    def fit(
+        cls,
+        train_obs: np.ndarray,
+        heldout_obs: np.ndarray,
+        *,
+        chunk: int,
+        zero_rest: int,
+        prior: Prior,
+        config: FamiliarityConfig = FamiliarityConfig(),
+        seed: int = 0,
+    ) -> Familiarity:
+        """Reference features from training episodes; the typical distance from held-out ones.
+
+        ``heldout_obs`` are episodes of the training distribution that are not references
+        (the episodes training held out of its split), so their distances are what a
+        familiar input scores.
+        """
+        ref = chunk_features(train_obs, chunk, zero_rest, config.features)
+        if len(ref) > config.max_reference:
+            keep = np.sort(np.random.default_rng([seed, 23]).choice(len(ref), config.max_reference, replace=False))
+            ref = ref[keep]
+        scale = np.maximum(ref.std(0), config.std_floor)
+        fam = cls(config, chunk, zero_rest, ref, scale, np.ones(ref.shape[1]), prior)
+        held = fam.mean_knn_d2(chunk_features(heldout_obs, chunk, zero_rest, config.features))
+        typical = np.median(held, axis=0)
+        if not (typical > 0).all():
+            raise ValueError("held-out episodes repeat reference episodes exactly; give episodes the references lack")
+        return cls(config, chunk, zero_rest, ref, scale, typical, prior, fitted={"heldout_episodes": len(held)})
+
+    def with_epistemic(self, epistemic: EpistemicMap, fitted: dict | None = None) -> Familiarity:
+        """The same scores with another epistemic map."""
+        out = Familiarity(
+            self.config,
+            self.chunk,
+            self.zero_rest,
+            self.reference * self.scale,
+            self.scale,
+            self.typical,
+            self.prior,
+            epistemic,
+            self.fitted | (fitted or {}),
+        )
+        return out
+
+    # --- scores ---
+
+    def mean_knn_d2(self, feats: np.ndarray, batch: int = 16) -> np.ndarray:
+        """(N, L, F) features -> (N, L) mean squared prefix distance to the nearest references."""
+        lam = min(feats.shape[1], self.n_chunks)
+        z = feats[:, :lam] / self.scale[:lam]
+        n = self.config.neighbours
+        out = np.empty((len(z), lam))
+        for a in range(0, len(z), batch):
+            q = z[a : a + batch]
+            d2 = np.zeros((len(q), len(self.reference)))
+            for lo in range(lam):
+                d2 += ((q[:, None, lo, :] - self.reference[None, :, lo, :]) ** 2).sum(-1)
+                out[a : a + len(q), lo] = np.partition(d2, n - 1, axis=1)[:, :n].mean(1)
+        return out
+
+    def scores(self, obs: np.ndarray) -> np.ndarray:
+        """Shift score (N, L) of every chunk of (N, T, 33) episodes (about 1: familiar)."""
+        feats = chunk_features(obs, self.chunk, self.zero_rest, self.config.features)
+        if feats.shape[1] > self.n_chunks:
+            raise ValueError(f"episodes of {feats.shape[1]} chunks are longer than the reference's {self.n_chunks}")
+        return np.sqrt(self.mean_knn_d2(feats) / self.typical[: feats.shape[1]])
+
+    def stream(self) -> FamiliarityStream:
+        """A causal scorer fed one observation at a time (equal to :meth:`scores`)."""
+        return FamiliarityStream(self)
+
+    # --- the epistemic belief ---
+
+    def apply(
+        self, mu: np.ndarray, var: np.ndarray, probs: np.ndarray, shift: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Beliefs (mu, var, probs) widened by the epistemic map at shift scores ``shift``."""
+        return epistemic_belief(mu, var, probs, shift, self.prior, self.epistemic)
+
+    def fit_epistemic(
+        self, mu: np.ndarray, var: np.ndarray, probs: np.ndarray, k: np.ndarray, shape: np.ndarray, shift: np.ndarray
+    ) -> Familiarity:
+        """Fit the epistemic map on final-chunk beliefs (N,) of validation episodes."""
+        emap, info = fit_epistemic_map(mu, var, probs, k, shape, shift, self.prior)
+        return self.with_epistemic(emap, {"epistemic_fit": info})
+
+    # --- storage ---
+
+    def save(self, folder: Path) -> Path:
+        """Write ``familiarity.npz`` into a checkpoint folder (atomically); return its path."""
+        from sim.dataset import write_npz  # atomic, byte-reproducible, no pickle
+
+        path = Path(folder) / FAMILIARITY_FILE
+        meta = {
+            "version": FAMILIARITY_VERSION,
+            "config": asdict(self.config),
+            "chunk": self.chunk,
+            "zero_rest": self.zero_rest,
+            "prior": asdict(self.prior),
+            "epistemic": asdict(self.epistemic),
+            "fitted": self.fitted,
+        }
+        arrays = {
+            "reference": (self.reference * self.scale).astype(np.float32),
+            "scale": self.scale.astype(np.float64),
+            "typical": self.typical.astype(np.float64),
+            "metadata": np.array(json.dumps(meta, sort_keys=True)),
+        }
+        write_npz(path, arrays)
+        return path
+
+    @classmethod
+    def load(cls, folder: Path) -> Familiarity | None:
+        """The familiarity stored in a checkpoint folder, or None when it has none."""
+        path = Path(folder) / FAMILIARITY_FILE
+        if not path.exists():
+            return None
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                arrays = {k: z[k] for k in z.files}
+            meta = json.loads(str(arrays["metadata"]))
+        except (OSError, ValueError, KeyError) as err:
+            raise ValueError(f"{path}: not a familiarity file ({err})") from None
+        if meta.get("version") != FAMILIARITY_VERSION:
+            raise ValueError(f"{path}: familiarity version {meta.get('version')!r}, expected {FAMILIARITY_VERSION}")
+        prior = meta["prior"]
+        return cls(
+            FamiliarityConfig(**meta["config"]),
+            meta["chunk"],
+            meta["zero_rest"],
+            arrays["reference"].astype(np.float64),
+            arrays["scale"],
+            arrays["typical"],
+            Prior(prior["k_mean"], prior["k_var"], tuple(prior["shape_probs"])),
+            EpistemicMap(**meta["epistemic"]),
+            meta.get("fitted"),
+        )
+
+    def check_model(self, chunk: int, zero_rest: int, folder: Path | str = "") -> None:
+        """Refuse a familiarity built for another model's chunking or rest zeroing."""
+        if (chunk, zero_rest) != (self.chunk, self.zero_rest):
+            raise ValueError(
+                f"{folder}: familiarity built for chunk {self.chunk}, zero_rest {self.zero_rest};"
+                f" the model has chunk {chunk}, zero_rest {zero_rest}"
+            )
+
+
+class FamiliarityStream:
+    """Chunk-by-chunk shift scores of one episode; :meth:`push` takes one (33,) observation."""
+
+    def __init__(self, fam: Familiarity) -> None:
+        self.fam = fam
+        self._channels = _CHANNELS[fam.config.features]
+        self.reset()
+
+    def reset(self) -> None:
+        """Start a new episode."""
+        self._sum = np.zeros(SENSED_DIM)
+        self._rest = np.zeros(SENSED_DIM)
+        self._filled = 0
+        self._steps = 0
+        self._chunk = 0
+        self._d2 = np.zeros(len(self.fam.reference))
+
+    def push(self, y: np.ndarray) -> float | None:
+        """Add one observation; return the chunk's shift score when it completes one."""
+        fam = self.fam
+        x = np.asarray(y, dtype=np.float64)[:SENSED_DIM]
+        if fam.zero_rest:
+            if self._steps < fam.zero_rest:
+                self._rest += x
+            x = x - self._rest / min(self._steps + 1, fam.zero_rest)
+        self._sum += x
+        self._filled += 1
+        self._steps += 1
+        if self._filled < fam.chunk:
+            return None
+        lo = self._chunk
+        if lo >= fam.n_chunks:
+            raise ValueError(f"chunk {lo} is past the {fam.n_chunks} chunks of the familiarity reference")
+        z = (self._sum / fam.chunk)[self._channels] / fam.scale[lo]
+        self._d2 += ((z[None, :] - fam.reference[:, lo, :]) ** 2).sum(-1)
+        n = fam.config.neighbours
+        score = math.sqrt(float(np.partition(self._d2, n - 1)[:n].mean()) / fam.typical[lo])
+        self._sum[:] = 0.0
+        self._filled = 0
+        self._chunk += 1
+        return score
+
+
+def epistemic_belief(
+    mu: np.ndarray, var: np.ndarray, probs: np.ndarray, shift: np.ndarray, prior: Prior, emap: EpistemicMap
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The moment-matched mixture of the network's belief and the prior (module docstring)."""
+    mu, var, shift = (np.asarray(a, dtype=float) for a in (mu, var, shift))
+    probs = np.asarray(probs, dtype=float)
+    w = EpistemicMap.weight(shift, emap.a, emap.s0)
+    wc = EpistemicMap.weight(shift, emap.a_shape, emap.s0_shape)[..., None]
+    m0, v0 = prior.k_mean, prior.k_var
+    mu2 = (1.0 - w) * mu + w * m0
+    var2 = (1.0 - w) * var + w * v0 + w * (1.0 - w) * (mu - m0) ** 2
+    probs2 = (1.0 - wc) * probs + wc * np.asarray(prior.shape_probs)
+    return mu2, var2, probs2
+
+
+def fit_epistemic_map(
+    mu: np.ndarray,
+    var: np.ndarray,
+    probs: np.ndarray,
+    k: np.ndarray,
+    shape: np.ndarray,
+    shift: np.ndarray,
+    prior: Prior,
+) -> tuple[EpistemicMap, dict]:
+    """Maximum-likelihood (a, s0) and (a_shape, s0_shape) on final-chunk beliefs of N episodes.
+
+    Each pair is fitted from several starts (L-BFGS over log a and log s0) and kept only if a
+    likelihood-ratio test prefers it to the map turned off (two parameters, 5 % level: the
+    summed log-likelihood must rise by more than :data:`LR_THRESHOLD`).
+    """
+    mu, var, k, shift = (np.asarray(a, dtype=float) for a in (mu, var, k, shift))
+    probs, shape = np.asarray(probs, dtype=float), np.asarray(shape, dtype=int)
+    n = len(mu)
+    if not (mu.shape == var.shape == k.shape == shift.shape == (n,) and probs.shape[:1] == (n,) and n >= 4):
+        raise ValueError(f"need matching (N,) beliefs, truths and scores of N >= 4 episodes, got {mu.shape}, {k.shape}")
+    for name, arr in (("mu", mu), ("var", var), ("k", k), ("shift", shift), ("probs", probs)):
+        if not np.isfinite(arr).all():
+            raise ValueError(f"{name} holds non-finite values")
+    if (var <= 0).any() or (shift < 0).any():
+        raise ValueError("variances must be > 0 and shift scores >= 0")
+    log_s = np.log(np.maximum(shift, 1e-12))
+
+    def k_nll(theta: np.ndarray | None) -> float:
+        emap = EpistemicMap() if theta is None else EpistemicMap(a=math.exp(theta[0]), s0=math.exp(theta[1]))
+        m2, v2, _ = epistemic_belief(mu, var, probs, shift, prior, emap)
+        return float((0.5 * np.log(v2) + (k - m2) ** 2 / (2 * v2)).mean() + _NLL_CONST)
+
+    def shape_nll(theta: np.ndarray | None) -> float:
+        emap = (
+            EpistemicMap() if theta is None else EpistemicMap(a_shape=math.exp(theta[0]), s0_shape=math.exp(theta[1]))
+        )
+        _, _, p2 = epistemic_belief(mu, var, probs, shift, prior, emap)
+        return float(-np.log(np.clip(p2[np.arange(n), shape], 1e-12, 1.0)).mean())
+
+    starts = [(math.log(a), q) for a in (1.0, 3.0, 8.0) for q in np.percentile(log_s, [50, 80, 95])]
+    best = {}
+    for name, fn in (("stiffness", k_nll), ("shape", shape_nll)):
+        off = fn(None)  # the map turned off (w = 0)
+        runs = [minimize(fn, np.array(s), method="L-BFGS-B", bounds=[(-3, 4), (-6, 8)]) for s in starts]
+        run = min(runs, key=lambda r: r.fun)
+        keep = n * (off - run.fun) > LR_THRESHOLD
+        best[name] = {
+            "a": float(math.exp(run.x[0])) if keep else 0.0,
+            "s0": float(math.exp(run.x[1])) if keep else 1.0,
+            "nll_off": off,
+            "nll_fitted": float(run.fun) if keep else off,
+        }
+    emap = EpistemicMap(best["stiffness"]["a"], best["stiffness"]["s0"], best["shape"]["a"], best["shape"]["s0"])
+    return emap, best | {"episodes": n}
+
+
+def auroc(familiar: np.ndarray, shifted: np.ndarray) -> float:
+    """Area under the ROC curve of a score separating ``shifted`` (positive) from ``familiar``.
+
+    The Mann-Whitney statistic, ties counted half: the probability that a shifted episode
+    scores above a familiar one.
+    """
+    a, b = np.asarray(familiar, dtype=float).ravel(), np.asarray(shifted, dtype=float).ravel()
+    if len(a) == 0 or len(b) == 0:
+        raise ValueError(f"need episodes of both kinds, got {len(a)} familiar and {len(b)} shifted")
+    from scipy.stats import rankdata
+
+    ranks = rankdata(np.concatenate([a, b]))
+    return float((ranks[len(a) :].sum() - len(b) * (len(b) + 1) / 2) / (len(a) * len(b)))

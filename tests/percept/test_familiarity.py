@@ -1,0 +1,222 @@
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from percept.familiarity import (
+    EpistemicMap,
+    Familiarity,
+    FamiliarityConfig,
+    Prior,
+    auroc,
+    chunk_features,
+    epistemic_belief,
+    fit_epistemic_map,
+)
+
+PRIOR = Prior(100.0, 3000.0, (1 / 3, 1 / 3, 1 / 3))
+CHUNK, STEPS = 10, 60
+
+
+def _episodes(n, seed, bump=0.0, offset=0.0):
+    """Rest for 20 samples, then a ramp whose slope varies by episode (a 1-D 'manifold')."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(STEPS)[None, :, None]
+    slope = rng.uniform(0.5, 1.5, (n, 1, 1))
+    obs = np.zeros((n, STEPS, 33), np.float32)
+    obs[..., :22] = np.where(t >= 20, slope * (t - 20) * 0.01, 0.0) + rng.normal(0, 1e-3, (n, STEPS, 22))
+    obs[:, 30:, :22] += bump
+    obs[..., :22] += offset
+    obs[..., 22:] = t * 0.01
+    return obs
+
+
+@pytest.fixture(scope="module")
+def fam():
+    return Familiarity.fit(
+        _episodes(60, 0),
+        _episodes(30, 1),
+        chunk=CHUNK,
+        zero_rest=20,
+        prior=PRIOR,
+        config=FamiliarityConfig(neighbours=3),
+    )
+
+
+def test_familiar_episodes_score_about_one_and_shifted_ones_far_more(fam):
+    familiar, shifted = fam.scores(_episodes(30, 2)), fam.scores(_episodes(30, 3, bump=0.05))
+    assert familiar.shape == (30, STEPS // CHUNK)
+    assert 0.5 < np.median(familiar[:, -1]) < 2.0
+    assert np.all(shifted[:, :3] == pytest.approx(familiar[:, :3], rel=0.5))  # the bump starts at sample 30
+    assert np.median(shifted[:, -1]) > 5 * np.median(familiar[:, -1])
+    assert auroc(familiar[:, -1], shifted[:, -1]) == 1.0
+
+
+def test_held_out_episodes_define_the_typical_distance(fam):
+    held = fam.scores(_episodes(30, 1))
+    np.testing.assert_allclose(np.median(held, axis=0), 1.0, rtol=1e-3)  # an even count: the middle pair
+
+
+def test_streaming_scores_equal_the_batch_scores_and_are_causal(fam):
+    obs = _episodes(2, 4, bump=0.02)
+    batch = fam.scores(obs)
+    stream = fam.stream()
+    for e in range(2):
+        stream.reset()
+        got = [s for y in obs[e] if (s := stream.push(y)) is not None]
+        np.testing.assert_allclose(got, batch[e], rtol=1e-9)
+    later = obs.copy()
+    later[:, 35:] += 1.0
+    np.testing.assert_array_equal(fam.scores(later)[:, :3], batch[:, :3])
+
+
+def test_rest_zeroing_makes_a_sensor_offset_familiar_and_without_it_the_offset_is_flagged():
+    train, held = _episodes(60, 0), _episodes(30, 1)
+    offset = _episodes(30, 5, offset=0.03)
+    cfg = FamiliarityConfig(neighbours=3)
+    zeroing = Familiarity.fit(train, held, chunk=CHUNK, zero_rest=20, prior=PRIOR, config=cfg)
+    plain = Familiarity.fit(train, held, chunk=CHUNK, zero_rest=0, prior=PRIOR, config=cfg)
+    assert np.median(zeroing.scores(offset)[:, -1]) < 2.0
+    assert np.median(plain.scores(offset)[:, -1]) > 5.0
+
+
+def test_features_are_chunk_means_of_the_chosen_channels():
+    obs = np.zeros((1, 20, 33))
+    obs[0, :, 3] = np.arange(20)
+    obs[0, :, 14] = 1.0
+    np.testing.assert_allclose(chunk_features(obs, 10, 0, "q")[0, :, 3], [4.5, 14.5])
+    assert chunk_features(obs, 10, 0, "q_dot").shape == (1, 2, 11)
+    np.testing.assert_allclose(chunk_features(obs, 10, 0, "q_dot")[0, :, 3], [1.0, 1.0])
+    assert chunk_features(obs, 10, 0, "sensors").shape == (1, 2, 22)
+    with pytest.raises(ValueError, match="shorter than one chunk"):
+        chunk_features(obs[:, :5], 10, 0, "q")
+
+
+def test_the_map_turned_off_keeps_the_belief_and_a_far_input_returns_to_the_prior():
+    mu, var, probs = np.array([10.0, 150.0]), np.array([4.0, 100.0]), np.array([[0.9, 0.05, 0.05]] * 2)
+    same = epistemic_belief(mu, var, probs, np.array([50.0, 50.0]), PRIOR, EpistemicMap())
+    for a, b in zip(same, (mu, var, probs), strict=True):
+        np.testing.assert_array_equal(a, b)
+    emap = EpistemicMap(a=4.0, s0=2.0, a_shape=4.0, s0_shape=2.0)
+    m2, v2, p2 = epistemic_belief(mu, var, probs, np.array([1e6, 1e6]), PRIOR, emap)
+    np.testing.assert_allclose(m2, PRIOR.k_mean, rtol=1e-6)
+    np.testing.assert_allclose(v2, PRIOR.k_var, rtol=1e-4)
+    np.testing.assert_allclose(p2, 1 / 3, rtol=1e-6)
+    m1, v1, _ = epistemic_belief(mu, var, probs, np.array([2.0, 2.0]), PRIOR, emap)  # w = 1/2 at s0
+    np.testing.assert_allclose(m1, (mu + PRIOR.k_mean) / 2)
+    np.testing.assert_allclose(v1, (var + PRIOR.k_var) / 2 + (mu - PRIOR.k_mean) ** 2 / 4)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.floats(-50, 300),
+    st.floats(1e-3, 1e4),
+    st.floats(0.0, 1e3),
+    st.floats(0.1, 8.0),
+    st.floats(0.1, 10.0),
+)
+def test_the_mixture_lies_between_the_belief_and_the_prior_and_is_at_least_as_wide_as_the_narrower(
+    mu, var, shift, a, s0
+):
+    m2, v2, p2 = epistemic_belief(
+        np.array([mu]),
+        np.array([var]),
+        np.array([[0.2, 0.3, 0.5]]),
+        np.array([shift]),
+        PRIOR,
+        EpistemicMap(a, s0, a, s0),
+    )
+    lo, hi = sorted((mu, PRIOR.k_mean))
+    assert lo - 1e-9 <= m2[0] <= hi + 1e-9
+    assert v2[0] >= min(var, PRIOR.k_var) * (1 - 1e-12)
+    assert p2.sum() == pytest.approx(1.0)
+    w = EpistemicMap.weight(np.array([shift]), a, s0)[0]
+    assert 0.0 <= w <= 1.0
+
+
+def _errors_growing_with_the_score(n=400, seed=0):
+    rng = np.random.default_rng(seed)
+    shift = np.exp(rng.uniform(-0.5, 3.0, n))
+    k = rng.uniform(1, 197, n)
+    var = np.full(n, 25.0)
+    far = shift > 5.0
+    mu = k + rng.normal(0, 5.0, n) + far * rng.normal(0, 60.0, n)  # unfamiliar inputs: large errors
+    probs = np.tile([0.98, 0.01, 0.01], (n, 1))
+    shape = np.where(far & (rng.uniform(size=n) < 0.6), 1, 0)  # and wrong shapes
+    return mu, var, probs, k, shape, shift
+
+
+def test_the_fitted_map_widens_unfamiliar_beliefs_and_lowers_their_nll():
+    mu, var, probs, k, shape, shift = _errors_growing_with_the_score()
+    emap, info = fit_epistemic_map(mu, var, probs, k, shape, shift, PRIOR)
+    assert emap.a > 0 and 2.0 < emap.s0 < 15.0
+    assert info["stiffness"]["nll_fitted"] < info["stiffness"]["nll_off"] - 1.0
+    assert emap.a_shape > 0 and info["shape"]["nll_fitted"] < info["shape"]["nll_off"]
+    m2, v2, _ = epistemic_belief(mu, var, probs, shift, PRIOR, emap)
+    z2 = (k - m2) ** 2 / v2
+    assert z2[shift > 5].mean() < 3.0 and v2[shift < 1].mean() < 40.0  # familiar ones stay sharp
+
+
+def test_a_score_unrelated_to_the_errors_leaves_the_map_off():
+    mu, var, probs, k, shape, shift = _errors_growing_with_the_score()
+    rng = np.random.default_rng(1)
+    calm = k + rng.normal(0, 5.0, len(k))
+    emap, info = fit_epistemic_map(calm, var, probs, k, np.zeros(len(k), int), shift, PRIOR)
+    assert emap.a == 0.0 and emap.a_shape == 0.0
+    assert info["stiffness"]["nll_fitted"] == info["stiffness"]["nll_off"]
+
+
+def test_save_and_load_round_trip_and_refusals(fam, tmp_path):
+    emap = EpistemicMap(2.0, 3.0, 1.0, 4.0)
+    fitted = fam.with_epistemic(emap, {"note": "x"})
+    path = fitted.save(tmp_path)
+    again = Familiarity.load(tmp_path)
+    obs = _episodes(3, 9)
+    np.testing.assert_allclose(again.scores(obs), fitted.scores(obs), rtol=1e-6)
+    assert again.epistemic == emap and again.fitted["note"] == "x" and again.prior == PRIOR
+    first = path.read_bytes()
+    fitted.save(tmp_path)
+    assert path.read_bytes() == first  # the same bytes on a rerun
+    assert Familiarity.load(tmp_path / "nowhere") is None
+    with pytest.raises(ValueError, match="zero_rest 20; the model has chunk 10, zero_rest 0"):
+        again.check_model(10, 0, tmp_path)
+    path.write_bytes(b"not a zip")
+    with pytest.raises(ValueError, match="not a familiarity file"):
+        Familiarity.load(tmp_path)
+
+
+def test_auroc_is_the_probability_a_shifted_episode_scores_higher():
+    assert auroc([1, 2, 3], [4, 5]) == 1.0
+    assert auroc([4, 5], [1, 2, 3]) == 0.0
+    assert auroc([1, 1], [1, 1]) == 0.5
+    with pytest.raises(ValueError, match="both kinds"):
+        auroc([], [1.0])
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"features": "torque"}, "unknown familiarity features 'torque'"),
+        ({"neighbours": 0}, "neighbours=0"),
+        ({"std_floor": 0.0}, "std_floor=0.0"),
+        ({"std_floor": math.nan}, "std_floor=nan"),
+        ({"max_reference": 1}, "max_reference=1"),
+    ],
+)
+def test_bad_configs_are_refused(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        FamiliarityConfig(**kwargs)
+
+
+def test_bad_maps_and_fit_inputs_are_refused():
+    with pytest.raises(ValueError, match="EpistemicMap.s0=0"):
+        EpistemicMap(a=1.0, s0=0.0)
+    with pytest.raises(ValueError, match="EpistemicMap.a=-1"):
+        EpistemicMap(a=-1.0)
+    mu, var, probs, k, shape, shift = _errors_growing_with_the_score(8)
+    with pytest.raises(ValueError, match="shift scores >= 0"):
+        fit_epistemic_map(mu, var, probs, k, shape, -shift, PRIOR)
+    with pytest.raises(ValueError, match="non-finite"):
+        fit_epistemic_map(mu * np.nan, var, probs, k, shape, shift, PRIOR)
