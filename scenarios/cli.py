@@ -13,6 +13,7 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import argparse  # noqa: E402
+import json  # noqa: E402
 import math  # noqa: E402
 import sys  # noqa: E402
 from collections.abc import Sequence  # noqa: E402
@@ -446,6 +447,51 @@ def _cmd_ensemble(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_familiarity(args: argparse.Namespace) -> int:
+    from percept.epistemic import fit_familiarity
+    from percept.familiarity import FamiliarityConfig
+
+    splits = tuple(s.strip() for s in args.val.split(",") if s.strip())
+    cfg = FamiliarityConfig(features=args.features, neighbours=args.neighbours, std_floor=args.std_floor)
+    fam, report = fit_familiarity(args.model, splits, config=cfg, data_dir=args.data_dir, workers=args.workers)
+    e = fam.epistemic
+    print(
+        f"familiarity of {args.model}: {cfg.features} features, {len(fam.reference)} references;"
+        f" epistemic map a {e.a:.3g}, s0 {e.s0:.3g} (shape a {e.a_shape:.3g}, s0 {e.s0_shape:.3g});"
+        f" flag threshold {report['flag_threshold']:.3f}"
+    )
+    for name, part in report["by_part"].items():
+        a = part["auroc_vs_familiar"]
+        print(
+            f"  {name:18s} median score {part['median_shift']:7.2f}, flagged {part['flagged']:.3f},"
+            f" AUROC {'-' if a is None else f'{a:.3f}'}, MAE {part['mae']:.1f}, z^2 {part['mean_z2']:.2f},"
+            f" 90 % coverage {part['coverage_90']:.3f}"
+        )
+    out = args.model / "familiarity_fit.json"
+    out.write_text(json.dumps(report, indent=2) + "\n")
+    print(f"wrote {args.model / 'familiarity.npz'} and {out}")
+    return 0
+
+
+def _cmd_shift(args: argparse.Namespace) -> int:
+    from scenarios.shift import format_shift, shift_report
+
+    _positive(args.bootstrap, "--bootstrap")
+    result = shift_report(
+        args.model, args.split, args.out, data_dir=args.data_dir, limit=args.limit, n_boot=args.bootstrap,
+        workers=args.workers,
+    )  # fmt: skip
+    print(format_shift(result))
+    print(f"wrote {args.out / f'shift_{args.split}.json'}")
+    return 0
+
+
+def _positive(value: int, flag: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ValueError(f"{flag} {value!r} must be an integer >= 1")
+    return value
+
+
 def _cmd_paper(args: argparse.Namespace) -> int:
     from scenarios.baseline_sweep import SweepConfig, quick, run_sweep
     from scenarios.paper import PaperConfig, run_paper
@@ -682,6 +728,30 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _common(p, out="results/paper")
     p.set_defaults(func=_cmd_paper)
+
+    p = sub.add_parser(
+        "familiarity", help="give a checkpoint its shift score and epistemic term (fitted on validation splits)"
+    )
+    p.add_argument("--model", type=Path, required=True, help="checkpoint folder (familiarity.npz is written into it)")
+    p.add_argument(
+        "--val",
+        required=True,
+        help="comma list of validation splits: the first familiar (also used with augmentation noise), the rest"
+        " shifted (e.g. val,shift_val,shift_val_offset)",
+    )
+    p.add_argument("--features", default="sensors", help="sensors (q and q_dot, default), q or q_dot")
+    p.add_argument("--neighbours", type=int, default=5, help="nearest reference episodes (default: %(default)s)")
+    p.add_argument("--std-floor", type=float, default=5e-3, help="floor on a feature's spread (default: %(default)s)")
+    _common(p, out=None)
+    p.set_defaults(func=_cmd_familiarity)
+
+    p = sub.add_parser("shift", help="a model's honesty on a shifted split: metrics, shift-score AUROC, plots")
+    p.add_argument("--model", type=Path, default=Path("models/standard"), help="checkpoint folder")
+    p.add_argument("--split", required=True, choices=list(SPLITS), metavar="NAME", help=f"one of {', '.join(SPLITS)}")
+    p.add_argument("--limit", type=int, default=None, help="the first N episodes of each split only (quick runs)")
+    p.add_argument("--bootstrap", type=int, default=1000, help="bootstrap resamples (default: %(default)s)")
+    _common(p, out="results/shift")
+    p.set_defaults(func=_cmd_shift)
 
     p = sub.add_parser("demo", help="the main job on the shipped default: simulate grasps, estimate, snapshot")
     p.add_argument("--limit", type=int, default=6, help="episodes of the iid split to simulate (default: %(default)s)")
