@@ -84,8 +84,8 @@ def fit_familiarity(
             f"{model_dir}: ensemble members hold out different episodes (split seeds {sorted(seeds)}); the typical"
             " distance needs episodes no member trained on"
         )
-    limit = None if data.get("complete", True) else data["episodes"]
-    tr = load_split(data["split"], data_dir, limit, generate_missing=True, workers=workers)
+    train_limit = None if data.get("complete", True) else data["episodes"]
+    tr = load_split(data["split"], data_dir, train_limit, generate_missing=True, workers=workers)
     train_idx, held_idx = split_episodes(len(tr), train["val_fraction"], episode_split_seed(train))
     fam = Familiarity.fit(
         tr.obs[train_idx], tr.obs[held_idx], chunk=cfg.chunk, zero_rest=cfg.zero_rest, prior=Prior.from_meta(meta),

@@ -15,8 +15,10 @@ each of ``M`` reference training episodes is a running sum over chunks, so it st
     s_l = sqrt( mean over the n nearest references of D^2_l / typical_l )
 
 with ``typical_l`` the median of the same mean over episodes of the training distribution
-that are not in the reference set (those training held out). ``s`` is about 1 on familiar
-inputs and grows with the distance; it is a nearest-neighbour distance on the curved
+that are not in the reference set (those training held out), but at least ``(l + 1) F``: a
+prefix within one ``std_floor`` of its neighbours in every feature and chunk is familiar (at
+rest, before any touch, every training episode reads the same and the median is 0). ``s`` is
+about 1 on familiar inputs and grows with the distance; it is a nearest-neighbour distance on the curved
 manifold the training data span over k, size and pose, not a distance to one Gaussian.
 
 **Epistemic belief.** With ``w(s) = 1 / (1 + (s0 / s)^a)`` the belief is the moment-matched
@@ -219,9 +221,8 @@ class Familiarity:
         scale = np.maximum(ref.std(0), config.std_floor)
         fam = cls(config, chunk, zero_rest, ref, scale, np.ones(ref.shape[1]), prior)
         held = fam.mean_knn_d2(chunk_features(heldout_obs, chunk, zero_rest, config.features))
-        typical = np.median(held, axis=0)
-        if not (typical > 0).all():
-            raise ValueError("held-out episodes repeat reference episodes exactly; give episodes the references lack")
+        floor = (np.arange(ref.shape[1]) + 1.0) * ref.shape[2]  # one std_floor per feature and chunk
+        typical = np.maximum(np.median(held, axis=0), floor)
         return cls(config, chunk, zero_rest, ref, scale, typical, prior, fitted={"heldout_episodes": len(held)})
 
     def with_epistemic(self, epistemic: EpistemicMap, fitted: dict | None = None) -> Familiarity:

@@ -453,7 +453,11 @@ def _cmd_familiarity(args: argparse.Namespace) -> int:
 
     splits = tuple(s.strip() for s in args.val.split(",") if s.strip())
     cfg = FamiliarityConfig(features=args.features, neighbours=args.neighbours, std_floor=args.std_floor)
-    fam, report = fit_familiarity(args.model, splits, config=cfg, data_dir=args.data_dir, workers=args.workers)
+    if args.limit is not None:
+        _positive(args.limit, "--limit")
+    fam, report = fit_familiarity(
+        args.model, splits, config=cfg, data_dir=args.data_dir, workers=args.workers, limit=args.limit
+    )
     e = fam.epistemic
     print(
         f"familiarity of {args.model}: {cfg.features} features, {len(fam.reference)} references;"
@@ -742,6 +746,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--features", default="sensors", help="sensors (q and q_dot, default), q or q_dot")
     p.add_argument("--neighbours", type=int, default=5, help="nearest reference episodes (default: %(default)s)")
     p.add_argument("--std-floor", type=float, default=5e-3, help="floor on a feature's spread (default: %(default)s)")
+    p.add_argument("--limit", type=int, default=None, help="the first N episodes of each validation split (quick runs)")
     _common(p, out=None)
     p.set_defaults(func=_cmd_familiarity)
 
