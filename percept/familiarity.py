@@ -12,14 +12,21 @@ each scaled by the spread of the reference episodes at that chunk (floored at
 each of ``M`` reference training episodes is a running sum over chunks, so it streams at
 ``O(M F)`` per chunk. The score is
 
-    s_l = sqrt( mean over the n nearest references of D^2_l / typical_l )
+    s_l = sqrt( max(mean over the n nearest references of D^2_l - N_l, 0) / typical_l )
 
 with ``typical_l`` the median of the same mean over episodes of the training distribution
-that are not in the reference set (those training held out), but at least ``(l + 1) F``: a
-prefix within one ``std_floor`` of its neighbours in every feature and chunk is familiar (at
-rest, before any touch, every training episode reads the same and the median is 0). ``s`` is
+that are not in the reference set (those training held out), but at least
+``TYPICAL_FLOOR (l + 1) F``: at rest, before any touch, every training episode reads the same
+and the median is 0, so a few hundredths of a ``std_floor`` per feature and chunk still count
+as familiar there. ``s`` is
 about 1 on familiar inputs and grows with the distance; it is a nearest-neighbour distance on the curved
 manifold the training data span over k, size and pose, not a distance to one Gaussian.
+
+``N_l`` is what white sensor noise adds to ``D^2_l`` in expectation (the references are
+noise-free): the episode's own noise variance, read causally from first differences of its q
+and q_dot samples at rest (Table 1's first 0.2 s, where the hand does not move; the variance
+of a difference of two white samples is twice theirs), times the variance a chunk mean keeps
+of it. Noise the model was trained to ignore thus adds nothing to the score on average.
 
 **Epistemic belief.** With ``w(s) = 1 / (1 + (s0 / s)^a)`` the belief is the moment-matched
 mixture of the network's belief (weight ``1 - w``) and the training prior (weight ``w``)::
@@ -49,7 +56,7 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import minimize
 
-from percept.model import SENSED_DIM
+from percept.model import REST_SAMPLES, SENSED_DIM
 
 FEATURES = ("sensors", "q", "q_dot")
 """Channels a chunk is summarised by: q and q_dot (``sensors``), or one of them."""
@@ -58,6 +65,7 @@ FAMILIARITY_VERSION = 1
 _N_DOF = SENSED_DIM // 2
 _CHANNELS = {"sensors": slice(0, SENSED_DIM), "q": slice(0, _N_DOF), "q_dot": slice(_N_DOF, SENSED_DIM)}
 _NLL_CONST = 0.5 * math.log(2 * math.pi)
+TYPICAL_FLOOR = 0.05  # floor of the typical squared distance per feature and chunk, in std_floor units
 LR_THRESHOLD = 0.5 * 5.991  # half the chi-square(2) 95 % quantile: the log-likelihood gain a fit must show
 
 
@@ -72,14 +80,19 @@ class FamiliarityConfig:
             training episode reads the same, and a zero spread would turn sensor noise
             into an infinite distance.
         max_reference: Most reference episodes kept (a seeded subset beyond it).
+        noise_rest: Samples at the start of an episode where the hand is at rest, from which
+            its white-noise level is read (Table 1: 200); 0 turns the noise correction off.
     """
 
     features: str = "sensors"
     neighbours: int = 5
     std_floor: float = 5e-3
     max_reference: int = 2000
+    noise_rest: int = REST_SAMPLES
 
     def __post_init__(self) -> None:
+        if isinstance(self.noise_rest, bool) or not isinstance(self.noise_rest, int) or self.noise_rest < 0:
+            raise ValueError(f"noise_rest={self.noise_rest!r} must be an integer >= 0 (samples)")
         if self.features not in FEATURES:
             raise ValueError(f"unknown familiarity features {self.features!r}; expected one of {FEATURES}")
         if isinstance(self.neighbours, bool) or not isinstance(self.neighbours, int) or self.neighbours < 1:
@@ -128,6 +141,41 @@ class Prior:
         """The prior a checkpoint's ``config.json`` records."""
         p = meta["prior"]
         return cls(float(p["k_mean"]), float(p["k_var"]), tuple(float(x) for x in p["shape_probs"]))
+
+
+def rest_noise_var(obs: np.ndarray, chunk: int, rest: int = REST_SAMPLES) -> np.ndarray:
+    """(N, T, 33) observations -> (N, L, 2): the white-noise variance of q and of q_dot at chunk l.
+
+    Read causally from the samples at rest up to the end of chunk l: half the mean squared
+    first difference, pooled over the 11 channels of each group.
+    """
+    obs = np.asarray(obs, dtype=np.float64)
+    lam = obs.shape[1] // chunk
+    n = min(rest, lam * chunk)
+    if n < 2:
+        raise ValueError(f"the noise level needs >= 2 samples at rest, got rest={rest} of {obs.shape[1]}")
+    d2 = np.diff(obs[:, :n, :SENSED_DIM], axis=1) ** 2  # (N, n - 1, 22)
+    groups = np.stack([d2[..., :_N_DOF].mean(-1), d2[..., _N_DOF:].mean(-1)], axis=-1)  # (N, n - 1, 2)
+    cum = np.cumsum(groups, axis=1)
+    ends = np.minimum((np.arange(lam) + 1) * chunk, n) - 1  # differences available at each chunk's end
+    return cum[:, ends - 1] / ends[None, :, None] / 2.0
+
+
+def noise_keep(chunk: int, n_chunks: int, zero_rest: int) -> np.ndarray:
+    """(L,) the share of a white sample's variance that chunk l's feature keeps.
+
+    A chunk mean keeps 1/K; with rest zeroing each sample also loses its running rest mean, a
+    linear combination of earlier samples, so the exact share is the squared norm of the
+    chunk feature's coefficients on the samples.
+    """
+    if not zero_rest:
+        return np.full(n_chunks, 1.0 / chunk)
+    steps = n_chunks * chunk
+    t = np.arange(steps)
+    last = np.minimum(t, zero_rest - 1)  # sample t subtracts the mean of samples 0 .. last[t]
+    coef = np.eye(steps) - (np.arange(steps)[None, :] <= last[:, None]) / (last[:, None] + 1.0)
+    chunk_coef = coef.reshape(n_chunks, chunk, steps).mean(1)  # (L, T)
+    return (chunk_coef**2).sum(1)
 
 
 def chunk_features(obs: np.ndarray, chunk: int, zero_rest: int, features: str) -> np.ndarray:
@@ -188,6 +236,7 @@ class Familiarity:
         self.reference = np.ascontiguousarray(reference / scale, dtype=np.float64)  # scaled once
         self.scale, self.typical, self.prior, self.epistemic = scale, typical, prior, epistemic
         self.fitted = dict(fitted or {})
+        self.keep = noise_keep(self.chunk, lam, self.zero_rest)
 
     @property
     def n_chunks(self) -> int:
@@ -221,7 +270,7 @@ class Familiarity:
         scale = np.maximum(ref.std(0), config.std_floor)
         fam = cls(config, chunk, zero_rest, ref, scale, np.ones(ref.shape[1]), prior)
         held = fam.mean_knn_d2(chunk_features(heldout_obs, chunk, zero_rest, config.features))
-        floor = (np.arange(ref.shape[1]) + 1.0) * ref.shape[2]  # one std_floor per feature and chunk
+        floor = TYPICAL_FLOOR * (np.arange(ref.shape[1]) + 1.0) * ref.shape[2]
         typical = np.maximum(np.median(held, axis=0), floor)
         return cls(config, chunk, zero_rest, ref, scale, typical, prior, fitted={"heldout_episodes": len(held)})
 
@@ -242,6 +291,13 @@ class Familiarity:
 
     # --- scores ---
 
+    def noise_d2(self, noise_var: np.ndarray) -> np.ndarray:
+        """(N, L, 2) noise variances -> (N, L) what that noise adds to a prefix's D^2 in expectation."""
+        lam = noise_var.shape[1]
+        per_sample = np.repeat(noise_var, _N_DOF, axis=-1)[..., _CHANNELS[self.config.features]]  # (N, L, F)
+        terms = per_sample * self.keep[None, :lam, None] / self.scale[None, :lam] ** 2
+        return np.cumsum(terms.sum(-1), axis=1)
+
     def mean_knn_d2(self, feats: np.ndarray, batch: int = 16) -> np.ndarray:
         """(N, L, F) features -> (N, L) mean squared prefix distance to the nearest references."""
         lam = min(feats.shape[1], self.n_chunks)
@@ -257,11 +313,14 @@ class Familiarity:
         return out
 
     def scores(self, obs: np.ndarray) -> np.ndarray:
-        """Shift score (N, L) of every chunk of (N, T, 33) episodes (about 1: familiar)."""
+        """Shift score (N, L) of every chunk of (N, T, 33) episodes (at most about 1: familiar)."""
         feats = chunk_features(obs, self.chunk, self.zero_rest, self.config.features)
         if feats.shape[1] > self.n_chunks:
             raise ValueError(f"episodes of {feats.shape[1]} chunks are longer than the reference's {self.n_chunks}")
-        return np.sqrt(self.mean_knn_d2(feats) / self.typical[: feats.shape[1]])
+        d2 = self.mean_knn_d2(feats)
+        if self.config.noise_rest:
+            d2 = d2 - self.noise_d2(rest_noise_var(obs, self.chunk, self.config.noise_rest))
+        return np.sqrt(np.maximum(d2, 0.0) / self.typical[: feats.shape[1]])
 
     def stream(self) -> FamiliarityStream:
         """A causal scorer fed one observation at a time (equal to :meth:`scores`)."""
@@ -355,6 +414,10 @@ class FamiliarityStream:
         """Start a new episode."""
         self._sum = np.zeros(SENSED_DIM)
         self._rest = np.zeros(SENSED_DIM)
+        self._prev = None  # the previous sample at rest, for the noise estimate
+        self._diff2 = np.zeros(2)  # summed squared first differences at rest: q, q_dot (group means)
+        self._ndiff = 0
+        self._noise_d2 = 0.0
         self._filled = 0
         self._steps = 0
         self._chunk = 0
@@ -364,6 +427,12 @@ class FamiliarityStream:
         """Add one observation; return the chunk's shift score when it completes one."""
         fam = self.fam
         x = np.asarray(y, dtype=np.float64)[:SENSED_DIM]
+        if self._steps < fam.config.noise_rest:
+            if self._prev is not None:
+                d2 = (x - self._prev) ** 2
+                self._diff2 += (d2[:_N_DOF].mean(), d2[_N_DOF:].mean())
+                self._ndiff += 1
+            self._prev = x
         if fam.zero_rest:
             if self._steps < fam.zero_rest:
                 self._rest += x
@@ -378,8 +447,13 @@ class FamiliarityStream:
             raise ValueError(f"chunk {lo} is past the {fam.n_chunks} chunks of the familiarity reference")
         z = (self._sum / fam.chunk)[self._channels] / fam.scale[lo]
         self._d2 += ((z[None, :] - fam.reference[:, lo, :]) ** 2).sum(-1)
+        if fam.config.noise_rest:
+            noise = self._diff2 / max(self._ndiff, 1) / 2.0
+            per_sample = np.repeat(noise, _N_DOF)[self._channels]
+            self._noise_d2 += float((per_sample * fam.keep[lo] / fam.scale[lo] ** 2).sum())
         n = fam.config.neighbours
-        score = math.sqrt(float(np.partition(self._d2, n - 1)[:n].mean()) / fam.typical[lo])
+        d2 = float(np.partition(self._d2, n - 1)[:n].mean()) - self._noise_d2
+        score = math.sqrt(max(d2, 0.0) / fam.typical[lo])
         self._sum[:] = 0.0
         self._filled = 0
         self._chunk += 1

@@ -35,7 +35,7 @@ from percept.model import zero_rest_chunks
 from percept.train import episode_split_seed, split_episodes
 from sim.dataset import load_split
 
-FLOORS = (2e-3, 5e-3, 1e-2)
+FLOORS = (2e-3, 5e-3, 1e-2, 2e-2)
 MARGIN = 0.04
 
 

@@ -20,13 +20,16 @@ PRIOR = Prior(100.0, 3000.0, (1 / 3, 1 / 3, 1 / 3))
 CHUNK, STEPS = 10, 60
 
 
-def _episodes(n, seed, bump=0.0, offset=0.0):
-    """Rest for 20 samples, then a ramp whose slope varies by episode (a 1-D 'manifold')."""
+def _episodes(n, seed, bump=0.0, offset=0.0, noise=0.0):
+    """Rest for 20 samples, then a ramp whose slope varies by episode and channel.
+
+    Noise-free unless ``noise`` (white, on q and q_dot), as the simulated training data are.
+    """
     rng = np.random.default_rng(seed)
     t = np.arange(STEPS)[None, :, None]
-    slope = rng.uniform(0.5, 1.5, (n, 1, 1))
+    slope = rng.uniform(0.5, 1.5, (n, 1, 1)) * rng.uniform(0.5, 1.5, (n, 1, 22))
     obs = np.zeros((n, STEPS, 33), np.float32)
-    obs[..., :22] = np.where(t >= 20, slope * (t - 20) * 0.01, 0.0) + rng.normal(0, 1e-3, (n, STEPS, 22))
+    obs[..., :22] = np.where(t >= 20, slope * (t - 20) * 0.01, 0.0) + rng.normal(0, 1, (n, STEPS, 22)) * noise
     obs[:, 30:, :22] += bump
     obs[..., :22] += offset
     obs[..., 22:] = t * 0.01
@@ -41,22 +44,38 @@ def fam():
         chunk=CHUNK,
         zero_rest=20,
         prior=PRIOR,
-        config=FamiliarityConfig(neighbours=3),
+        config=FamiliarityConfig(neighbours=3, noise_rest=20),
     )
 
 
 def test_familiar_episodes_score_about_one_and_shifted_ones_far_more(fam):
-    familiar, shifted = fam.scores(_episodes(30, 2)), fam.scores(_episodes(30, 3, bump=0.05))
+    familiar, shifted = fam.scores(_episodes(30, 2)), fam.scores(_episodes(30, 2, bump=0.3))
     assert familiar.shape == (30, STEPS // CHUNK)
-    assert 0.5 < np.median(familiar[:, -1]) < 2.0
-    assert np.all(shifted[:, :3] == pytest.approx(familiar[:, :3], rel=0.5))  # the bump starts at sample 30
-    assert np.median(shifted[:, -1]) > 5 * np.median(familiar[:, -1])
+    assert np.median(familiar[:, -1]) < 1.5
+    np.testing.assert_array_equal(shifted[:, :3], familiar[:, :3])  # the bump starts at sample 30
+    assert np.median(shifted[:, -1]) > 2.5 * np.median(familiar[:, -1])
     assert auroc(familiar[:, -1], shifted[:, -1]) == 1.0
 
 
 def test_held_out_episodes_define_the_typical_distance(fam):
     held = fam.scores(_episodes(30, 1))
-    np.testing.assert_allclose(np.median(held, axis=0), 1.0, rtol=1e-3)  # an even count: the middle pair
+    from percept.familiarity import TYPICAL_FLOOR
+
+    floor = TYPICAL_FLOOR * (np.arange(fam.n_chunks) + 1.0) * fam.scale.shape[1]
+    above = fam.typical > floor  # where the held-out median, not the floor, sets it
+    assert above.any() and np.all(np.median(held, axis=0) <= 1.0 + 1e-3)
+    np.testing.assert_allclose(np.median(held, axis=0)[above], 1.0, rtol=1e-3)  # an even count: the middle pair
+
+
+def test_white_sensor_noise_adds_nothing_to_the_score_on_average(fam):
+    clean, noisy = fam.scores(_episodes(40, 2)), fam.scores(_episodes(40, 2, noise=0.01))
+    shifted = fam.scores(_episodes(40, 3, bump=0.2, noise=0.01))
+    assert abs(np.median(noisy[:, -1]) - np.median(clean[:, -1])) < 0.3
+    assert auroc(noisy[:, -1], shifted[:, -1]) > 0.95
+    from percept.familiarity import rest_noise_var
+
+    est = rest_noise_var(_episodes(40, 2, noise=0.01), CHUNK, rest=20)
+    np.testing.assert_allclose(est[:, -1].mean(), 1e-4, rtol=0.1)  # the variance at rest, read causally
 
 
 def test_streaming_scores_equal_the_batch_scores_and_are_causal(fam):
@@ -75,7 +94,7 @@ def test_streaming_scores_equal_the_batch_scores_and_are_causal(fam):
 def test_rest_zeroing_makes_a_sensor_offset_familiar_and_without_it_the_offset_is_flagged():
     train, held = _episodes(60, 0), _episodes(30, 1)
     offset = _episodes(30, 5, offset=0.03)
-    cfg = FamiliarityConfig(neighbours=3)
+    cfg = FamiliarityConfig(neighbours=3, noise_rest=20)
     zeroing = Familiarity.fit(train, held, chunk=CHUNK, zero_rest=20, prior=PRIOR, config=cfg)
     plain = Familiarity.fit(train, held, chunk=CHUNK, zero_rest=0, prior=PRIOR, config=cfg)
     assert np.median(zeroing.scores(offset)[:, -1]) < 2.0

@@ -149,7 +149,7 @@ def test_streaming_with_a_familiarity_equals_the_batch_pass_and_carries_the_shif
     train = rng.normal(size=(30, 60, 33)).astype(np.float32) * 0.1
     fam = Familiarity.fit(
         train[:20], train[20:], chunk=10, zero_rest=0, prior=Prior(100.0, 3000.0, (1 / 3, 1 / 3, 1 / 3)),
-        config=FamiliarityConfig(neighbours=3),
+        config=FamiliarityConfig(neighbours=3, noise_rest=0),  # these episodes never rest
     ).with_epistemic(EpistemicMap(3.0, 2.0, 3.0, 2.0))  # fmt: skip
     far = _episode() * 3.0  # ten times the training spread: unfamiliar
     stream = StreamingEstimator(model, familiarity=fam).run(far)
