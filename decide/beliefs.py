@@ -1,8 +1,10 @@
-"""The belief over one object: a Gaussian over stiffness and a categorical over shape.
+"""The belief over one object: a Gaussian over stiffness, a categorical over shape, and familiarity.
 
 A :class:`Belief` is what the estimator outputs after one grasp and what :func:`decide.fuse`
 outputs after several. It is a plain frozen value (hashable, comparable); everything that
 acts on it (fusion, the grip rule, planners) lives in the other modules of :mod:`decide`.
+Besides stiffness and shape it may carry the estimator's shift score (how unlike its training
+data the grasp looked); a belief without one is taken as familiar.
 """
 
 from __future__ import annotations
@@ -20,6 +22,10 @@ N_SHAPES = len(SHAPES)
 PROB_SUM_TOL = 1e-6
 """How far the shape probabilities may sum from 1 (issue 5)."""
 
+TYPICAL_SHIFT = 1.0
+"""The shift score typical of the estimator's training data (``percept.familiarity`` scales its
+nearest-neighbour distance so that familiar inputs score about 1)."""
+
 _LOG_N_SHAPES = math.log(N_SHAPES)
 _INF = math.inf
 _STD_NORMAL = NormalDist()
@@ -35,6 +41,9 @@ class Belief:
         stiffness_var: Variance of that Gaussian ((N/m)^2), finite and > 0.
         shape_probs: Probabilities of the shapes, in :data:`SHAPES` order, stored as a tuple
             of floats; each finite and >= 0, summing to 1 within :data:`PROB_SUM_TOL`.
+        shift: The estimator's shift score, a finite float >= 0: higher is less familiar,
+            about :data:`TYPICAL_SHIFT` on the estimator's training data. ``None`` (the
+            default): no score, taken as familiar.
 
     Raises:
         ValueError: On construction, for any value outside the ranges above.
@@ -43,6 +52,7 @@ class Belief:
     stiffness_mean: float
     stiffness_var: float
     shape_probs: tuple[float, ...]
+    shift: float | None = None
 
     def __post_init__(self) -> None:
         # Plain floats and a tuple of floats (what fuse and the estimator pass) skip the
@@ -50,6 +60,9 @@ class Belief:
         mean = self.stiffness_mean
         var = self.stiffness_var
         probs = self.shape_probs
+        shift = self.shift
+        if shift is not None and not (type(shift) is float and 0.0 <= shift < _INF):
+            object.__setattr__(self, "shift", _as_shift(shift))
         if type(mean) is not float:
             mean = _as_float(mean, "stiffness_mean")
             object.__setattr__(self, "stiffness_mean", mean)
@@ -71,13 +84,16 @@ class Belief:
         object.__setattr__(self, "shape_probs", _as_probs(probs))
 
     @classmethod
-    def from_std(cls, stiffness_mean: float, stiffness_std: float, shape_probs: Sequence[float]) -> Belief:
+    def from_std(
+        cls, stiffness_mean: float, stiffness_std: float, shape_probs: Sequence[float], shift: float | None = None
+    ) -> Belief:
         """Build a belief from a standard deviation (N/m) instead of a variance.
 
         Args:
             stiffness_mean: Mean stiffness (N/m).
             stiffness_std: Standard deviation (N/m), finite and > 0.
             shape_probs: Shape probabilities in :data:`SHAPES` order.
+            shift: The estimator's shift score (finite, >= 0), or None for none.
 
         Returns:
             The belief.
@@ -85,7 +101,7 @@ class Belief:
         std = _as_float(stiffness_std, "stiffness_std")
         if not (math.isfinite(std) and std > 0.0):
             raise ValueError(f"stiffness_std must be a finite number > 0 (N/m), got {stiffness_std!r}")
-        return cls(stiffness_mean, std * std, tuple(shape_probs))
+        return cls(stiffness_mean, std * std, tuple(shape_probs), shift)
 
     @property
     def std(self) -> float:
@@ -163,6 +179,18 @@ def _as_float(value: object, name: str) -> float:
         return float(value)  # type: ignore[arg-type]
     except (TypeError, ValueError):
         raise ValueError(f"{name} must be a real number, got {value!r}") from None
+
+
+def _as_shift(value: object) -> float:
+    if isinstance(value, bool | str | bytes):
+        raise ValueError(f"shift must be a shift score (a finite number >= 0) or None, got {value!r}")
+    try:
+        score = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise ValueError(f"shift must be a shift score (a finite number >= 0) or None, got {value!r}") from None
+    if not 0.0 <= score < _INF:  # also refuses NaN
+        raise ValueError(f"shift must be a finite shift score >= 0 (higher: less familiar), got {value!r}")
+    return score
 
 
 def _level(value: object, name: str) -> float:

@@ -38,6 +38,20 @@ carry the information of ``m / (1 + (m - 1) rho)`` independent ones, and it is e
 factor GLS applies to m equally precise Gaussian grasps. With rho = 0 this is the product of
 the grasps divided by the prior ``n - 1`` times.
 
+Shift score (familiarity), over the grasps that carry one::
+
+    shift = fsum(s_i) / m        (None when no grasp carries a score)
+
+The mean, not the maximum. A shift score measures the object and the sensing conditions,
+which every grasp of one object shares; the grasps differ only by pose jitter and sensor
+noise. Their mean estimates the object's own score with noise that shrinks as grasps are
+added, so a bound on it (:class:`decide.ThresholdPlanner`'s ``max_shift``) means the same at
+any number of grasps. The maximum of m noisy scores grows with m even on a familiar object
+(P(max > b) = 1 - (1 - q)^m), so a bound on it would abstain more the more a planner
+probes, and one pose glitch would decide for every later grasp. Grasps without a score are
+left out (absent is not evidence of familiarity); the prior's score, if any, is ignored:
+the prior is not a grasp.
+
 All sums use :func:`math.fsum` (exactly rounded), so the result does not depend on the order
 of the grasps, to the last bit.
 """
@@ -67,7 +81,8 @@ def fuse(beliefs: Iterable[Belief], prior: Belief | None = None, *, rho: float =
         rho: Correlation of the grasps' stiffness errors, in [0, 1); 0 is independent.
 
     Returns:
-        The fused belief.
+        The fused belief; its shift score is the mean of the grasps' scores (None if no grasp
+        has one; the rule and why it is the mean are in the module docstring).
 
     Raises:
         TypeError: If ``beliefs`` is not an iterable of :class:`Belief`, or ``prior`` is
@@ -80,7 +95,14 @@ def fuse(beliefs: Iterable[Belief], prior: Belief | None = None, *, rho: float =
     rho = _check_rho(rho)
     mean, var = _fuse_stiffness(grasps, prior, rho)
     probs = _fuse_shape(grasps, prior, rho)
-    return Belief(mean, var, probs)
+    return Belief(mean, var, probs, _fuse_shift(grasps))
+
+
+def _fuse_shift(grasps: tuple[Belief, ...]) -> float | None:
+    scores = [b.shift for b in grasps if b.shift is not None]
+    if not scores:
+        return None
+    return math.fsum(scores) / len(scores)
 
 
 def _fuse_stiffness(grasps: tuple[Belief, ...], prior: Belief | None, rho: float) -> tuple[float, float]:

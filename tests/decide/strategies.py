@@ -28,3 +28,11 @@ def beliefs(draw, mean=(-20.0, 300.0), var=(1e-2, 1e4), allow_zero=True):
 
 def belief_lists(min_size=1, max_size=6, **kwargs):
     return st.lists(beliefs(**kwargs), min_size=min_size, max_size=max_size)
+
+
+@st.composite
+def scored_beliefs(draw, **kwargs):
+    """A belief from :func:`beliefs` with a shift score, or none (absent), at random."""
+    b = draw(beliefs(**kwargs))
+    shift = draw(st.none() | st.floats(0.0, 50.0))
+    return Belief(b.stiffness_mean, b.stiffness_var, b.shape_probs, shift)

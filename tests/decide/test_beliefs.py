@@ -116,3 +116,33 @@ def test_levels_outside_unit_interval_refused(level):
         b.quantile(level)
     with pytest.raises(ValueError):
         b.interval(level)
+
+
+def test_shift_is_optional_and_normalised():
+    assert Belief(1.0, 1.0, (1.0, 0.0, 0.0)).shift is None  # absent: familiar
+    b = Belief(1.0, 1.0, (1.0, 0.0, 0.0), np.float32(2.5))
+    assert b.shift == 2.5 and type(b.shift) is float
+    assert Belief(1.0, 1.0, (1.0, 0.0, 0.0), 0).shift == 0.0 and type(Belief(1.0, 1.0, (1.0, 0, 0), 3).shift) is float
+    assert Belief.from_std(50.0, 3.0, (0.2, 0.3, 0.5), shift=1.5).shift == 1.5
+
+
+@pytest.mark.parametrize("bad", [-0.1, -math.inf, math.nan, math.inf, True, False, "1.0", b"1", [1.0], object()])
+def test_refuses_bad_shift_scores(bad):
+    with pytest.raises(ValueError, match="shift"):
+        Belief(50.0, 4.0, (0.2, 0.3, 0.5), bad)
+
+
+def test_shift_is_part_of_the_frozen_hashable_value():
+    a = Belief(10.0, 1.0, (1.0, 0.0, 0.0), 1.0)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        a.shift = 2.0
+    assert a == Belief(10.0, 1.0, (1.0, 0.0, 0.0), 1.0) and hash(a) == hash(Belief(10, 1, [1, 0, 0], 1))
+    assert a != Belief(10.0, 1.0, (1.0, 0.0, 0.0)) and a != Belief(10.0, 1.0, (1.0, 0.0, 0.0), 1.5)
+    assert len({a, Belief(10.0, 1.0, (1.0, 0.0, 0.0)), Belief(10.0, 1.0, (1.0, 0.0, 0.0), 1.0)}) == 2
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.floats(0.0, 1e6) | st.integers(0, 10**6))
+def test_any_finite_non_negative_score_is_kept_as_a_float(score):
+    b = Belief(1.0, 1.0, (0.5, 0.5, 0.0), score)
+    assert type(b.shift) is float and b.shift == float(score)

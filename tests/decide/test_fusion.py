@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from decide import SHAPE_PROB_FLOOR, Belief, fuse
 
-from .strategies import belief_lists, beliefs, probabilities
+from .strategies import belief_lists, beliefs, probabilities, scored_beliefs
 
 PRIOR = Belief(99.0, 57.0**2, (1 / 3, 1 / 3, 1 / 3))
 """A training-prior-like belief: uniform stiffness on [1, 197] N/m has mean 99 and sd ~57."""
@@ -244,3 +244,40 @@ def test_result_is_a_valid_belief(grasps, prior_probs, rho):
     fused = fuse(grasps, prior, rho=rho)
     assert isinstance(fused, Belief)  # construction validated it
     assert fused.stiffness_var <= PRIOR.stiffness_var * (1 + 1e-12)
+
+
+def test_shift_scores_fuse_to_the_mean_of_those_present():
+    g = [Belief(40.0, 25.0, (0.7, 0.2, 0.1), s) for s in (1.0, None, 3.0, 2.0)]
+    assert fuse(g, PRIOR, rho=0.3).shift == 2.0  # absent scores are left out
+    assert fuse(g[:2]).shift == 1.0
+    assert fuse([g[1], g[1]], PRIOR).shift is None  # no score at all: none (familiar)
+    scored_prior = Belief(PRIOR.stiffness_mean, PRIOR.stiffness_var, PRIOR.shape_probs, 9.0)
+    assert fuse([g[0]], scored_prior).shift == 1.0  # the prior is not a grasp
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(scored_beliefs(), min_size=1, max_size=6), rhos, st.booleans(), st.randoms(use_true_random=False))
+def test_shift_fusion_is_order_free_and_leaves_stiffness_and_shape_alone(grasps, rho, with_prior, rnd):
+    prior = PRIOR if with_prior else None
+    fused = fuse(grasps, prior, rho=rho)
+    shuffled = list(grasps)
+    rnd.shuffle(shuffled)
+    assert fuse(shuffled, prior, rho=rho) == fused  # bit for bit, the shift score included
+    present = [b.shift for b in grasps if b.shift is not None]
+    if present:
+        assert min(present) <= fused.shift <= max(present)
+        assert fused.shift == pytest.approx(sum(present) / len(present), rel=1e-12, abs=1e-300)
+    else:
+        assert fused.shift is None
+    plain = fuse([Belief(b.stiffness_mean, b.stiffness_var, b.shape_probs) for b in grasps], prior, rho=rho)
+    assert (plain.stiffness_mean, plain.stiffness_var, plain.shape_probs) == (
+        fused.stiffness_mean,
+        fused.stiffness_var,
+        fused.shape_probs,
+    )
+
+
+def test_repeating_the_same_scored_grasp_keeps_its_score():
+    g = Belief(40.0, 25.0, (0.7, 0.2, 0.1), 1.7)
+    for n in (1, 2, 3, 7):
+        assert fuse([g] * n, rho=0.4).shift == pytest.approx(1.7, rel=1e-15)
