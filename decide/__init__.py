@@ -1,11 +1,11 @@
-"""Decisions on beliefs: fusion over repeated grasps, the grip rule, costs and re-probe planners.
+"""Decisions on beliefs: fusion over repeated grasps, the grip rule, costs and planners (re-probe, grip, hand over).
 
 Works on :class:`Belief` values only (numpy and scipy): importing it loads neither torch nor
 MuJoCo, nor the ``sim``, ``percept`` or ``scenarios`` packages.
 """
 
-from decide.bank import ProbeBank, estimate_rho
-from decide.beliefs import PROB_SUM_TOL, SHAPES, Belief, shape_index
+from decide.bank import BANK_SCHEMA, ProbeBank, estimate_rho
+from decide.beliefs import PROB_SUM_TOL, SHAPES, TYPICAL_SHIFT, Belief, shape_index
 from decide.closed_loop import (
     FusedPrefixes,
     ObjectResult,
@@ -16,10 +16,12 @@ from decide.closed_loop import (
     success_reliability,
     summarise,
 )
-from decide.env import ENV_ID, RegraspEnv, register
+from decide.env import ENV_ID, ENV_ID_V1, RegraspAbstainEnv, RegraspEnv, register
 from decide.fusion import SHAPE_PROB_FLOOR, fuse
 from decide.grip import GripChoice, grip_rule, optimal_window_low, success_probability
 from decide.outcome import (
+    ABSTAIN_COST_SWEEP,
+    C_ABSTAIN,
     C_FAIL,
     C_PROBE,
     DEFAULT_WINDOW,
@@ -34,8 +36,10 @@ from decide.outcome import (
     realised_reward,
 )
 from decide.planners import (
+    DEFAULT_ABSTAIN_BELOW,
     DEFAULT_MAX_PROBES,
     PLANNERS,
+    Abstain,
     Action,
     ExpectedCostPlanner,
     FixedProbesPlanner,
@@ -46,12 +50,21 @@ from decide.planners import (
     ThresholdPlanner,
     make_planner,
 )
-from decide.sources import BankSource, ObjectTruth, ProbeOrders, ProbeSource
+from decide.sources import BankSource, MixedSource, ObjectTruth, ProbeOrders, ProbeSource
 
-register()  # grasp_belief/Regrasp-v0 is available as soon as decide is imported
+register()  # grasp_belief/Regrasp-v0 and -v1 are available as soon as decide is imported
 
 __all__ = [
+    "ABSTAIN_COST_SWEEP",
+    "BANK_SCHEMA",
+    "C_ABSTAIN",
+    "DEFAULT_ABSTAIN_BELOW",
     "ENV_ID",
+    "ENV_ID_V1",
+    "TYPICAL_SHIFT",
+    "Abstain",
+    "MixedSource",
+    "RegraspAbstainEnv",
     "BankSource",
     "FusedPrefixes",
     "ObjectResult",

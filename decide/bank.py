@@ -11,9 +11,15 @@ and variance, shape probabilities) and the truth. It is an ``.npz`` (read with
 ``var``        (n, p) f8       grasp j's stiffness variance ((N/m)^2)
 ``probs``      (n, p, 3) f8    grasp j's shape probabilities
 ``seed``       (n, p) u8       the seed of grasp j (pose and sensor noise)
+``shift``      (n, p) f8       optional: grasp j's shift score (finite, >= 0; about 1 on
+                               the estimator's training data, higher = less familiar)
 ``metadata``   () unicode      JSON: schema_version, split, model, model_fingerprint,
                                probes, prior {k_mean, k_var, shape_probs}, rho, ...
 =============  ==============  ============================================================
+
+Schema 2 added ``shift``; a bank without it (every schema-1 bank, and any bank whose
+estimator gives no score) loads with ``shift = None`` and its beliefs carry no score, which
+the planners take as familiar.
 
 A bank saved with a ``.json`` suffix is one JSON object with the same names: the arrays as
 nested lists (floats written exactly, seeds as integers), ``metadata`` as an object, for
@@ -33,12 +39,19 @@ import numpy as np
 
 from decide.beliefs import N_SHAPES, SHAPES, Belief
 
-BANK_SCHEMA = 1
+BANK_SCHEMA = 2
+"""The schema banks are written in; :data:`READABLE_SCHEMAS` are read."""
+
+READABLE_SCHEMAS = (1, 2)
+"""Schema 1: no shift scores (read as ``shift = None``)."""
 
 
 @dataclass(frozen=True)
 class ProbeBank:
-    """Beliefs of ``probes`` grasps of each of ``len(stiffness)`` objects, plus the truth."""
+    """Beliefs of ``probes`` grasps of each of ``len(stiffness)`` objects, plus the truth.
+
+    ``shift`` (optional, (n, p)) holds each grasp's shift score; None: the bank has none.
+    """
 
     stiffness: np.ndarray
     shape: np.ndarray
@@ -47,6 +60,7 @@ class ProbeBank:
     probs: np.ndarray
     seed: np.ndarray
     metadata: dict = field(default_factory=dict)
+    shift: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n, p = np.shape(self.mean)
@@ -67,6 +81,20 @@ class ProbeBank:
             raise ValueError("bank variances must be > 0")
         if np.any((self.shape < 0) | (self.shape >= N_SHAPES)):
             raise ValueError(f"bank shapes must be indices into {SHAPES}")
+        if self.shift is not None:
+            shift = np.asarray(self.shift)
+            if shift.shape != (n, p):
+                raise ValueError(f"bank array 'shift' must have shape {(n, p)} (or be absent), got {shift.shape}")
+            if shift.dtype.kind not in "iuf":
+                raise ValueError(f"bank array 'shift' must hold shift scores (numbers), got dtype {shift.dtype}")
+            shift = shift.astype(np.float64)
+            bad = ~(np.isfinite(shift) & (shift >= 0.0))
+            if bad.any():
+                i, j = np.argwhere(bad)[0]
+                raise ValueError(
+                    f"bank shift scores must be finite and >= 0, got {float(shift[i, j])!r} at object {i}, grasp {j}"
+                )
+            object.__setattr__(self, "shift", shift)
 
     @property
     def n_objects(self) -> int:
@@ -98,7 +126,10 @@ class ProbeBank:
         if not 0 <= probe < self.probes:
             raise IndexError(f"probe {probe} out of range: the bank holds {self.probes} grasps per object")
         return Belief(
-            float(self.mean[obj, probe]), float(self.var[obj, probe]), tuple(float(x) for x in self.probs[obj, probe])
+            float(self.mean[obj, probe]),
+            float(self.var[obj, probe]),
+            tuple(float(x) for x in self.probs[obj, probe]),
+            None if self.shift is None else float(self.shift[obj, probe]),
         )
 
     def with_metadata(self, **updates: object) -> ProbeBank:
@@ -109,10 +140,12 @@ class ProbeBank:
         """Write atomically: .npz (no pickle), or JSON when ``path`` ends in ``.json``."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        meta = {"schema_version": BANK_SCHEMA, "shapes": list(SHAPES), **self.metadata}
+        # A bank read from an older schema is written in the current one.
+        meta = {**self.metadata, "schema_version": BANK_SCHEMA, "shapes": list(SHAPES)}
         if path.suffix == ".json":
             return self._save_json(path, meta)
         tmp = path.with_name(f".{path.name}.tmp{os.getpid()}.npz")
+        optional = {} if self.shift is None else {"shift": self.shift.astype(np.float64)}
         try:
             np.savez(
                 tmp,
@@ -123,6 +156,7 @@ class ProbeBank:
                 probs=self.probs.astype(np.float64),
                 seed=self.seed.astype(np.uint64),
                 metadata=np.array(json.dumps(meta, sort_keys=True)),
+                **optional,
             )
             os.replace(tmp, path)
         finally:
@@ -140,6 +174,8 @@ class ProbeBank:
             "probs": self.probs.astype(np.float64).tolist(),
             "seed": self.seed.astype(np.uint64).tolist(),
         }
+        if self.shift is not None:
+            doc["shift"] = self.shift.astype(np.float64).tolist()
         tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
         try:
             tmp.write_text(json.dumps(doc, sort_keys=True, allow_nan=False) + "\n")
@@ -151,7 +187,10 @@ class ProbeBank:
 
     @classmethod
     def load(cls, path: Path) -> ProbeBank:
-        """Read and validate a bank (.npz, or JSON by its suffix); refuse another schema or shape order."""
+        """Read and validate a bank (.npz, or JSON by its suffix); refuse an unknown schema or another shape order.
+
+        Schema-1 banks (no shift scores) load with ``shift = None``.
+        """
         path = Path(path)
         if path.suffix == ".json":
             doc = json.loads(path.read_text())
@@ -166,14 +205,18 @@ class ProbeBank:
             if "metadata" not in arrays:
                 raise ValueError(f"{path}: no 'metadata'; not a probe bank")
             meta = json.loads(str(arrays.pop("metadata")))
-        if meta.get("schema_version") != BANK_SCHEMA:
-            raise ValueError(f"{path}: bank schema {meta.get('schema_version')!r}, expected {BANK_SCHEMA}")
+        schema = meta.get("schema_version")
+        if schema not in READABLE_SCHEMAS or isinstance(schema, bool):
+            raise ValueError(f"{path}: bank schema {schema!r}, expected one of {READABLE_SCHEMAS}")
+        if schema == 1 and "shift" in arrays:
+            raise ValueError(f"{path}: a schema-1 bank holds no 'shift' array; this one does (re-save it as schema 2)")
         if meta.get("shapes") != list(SHAPES):
             raise ValueError(f"{path}: shape order {meta.get('shapes')} differs from {list(SHAPES)}")
         missing = {"stiffness", "shape", "mean", "var", "probs", "seed"} - set(arrays)
         if missing:
             raise ValueError(f"{path}: missing bank arrays {sorted(missing)}")
-        return cls(metadata=meta, **{k: arrays[k] for k in ("stiffness", "shape", "mean", "var", "probs", "seed")})
+        names = ("stiffness", "shape", "mean", "var", "probs", "seed")
+        return cls(metadata=meta, shift=arrays.get("shift"), **{k: arrays[k] for k in names})
 
 
 def estimate_rho(bank: ProbeBank) -> float:

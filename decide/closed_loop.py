@@ -1,15 +1,17 @@
-"""The closed loop: probe, fuse, ask the planner, grip; and its outcome statistics.
+"""The closed loop: probe, fuse, ask the planner, grip or hand over; and its outcome statistics.
 
 Per object: reset the planner (and tell an oracle the truth), take grasp 0, then repeat
-``fuse -> planner.decide(fused, probes_used)`` until it grips or ``max_probes`` grasps are
-made; a re-probe asked for at the maximum grips at the grip rule's depth instead (the same
-convention as the Gymnasium environment). The grip's outcome follows
+``fuse -> planner.decide(fused, probes_used)`` until it grips or abstains, or ``max_probes``
+grasps are made; a re-probe asked for at the maximum grips at the grip rule's depth instead
+(the same convention as the Gymnasium environment). The grip's outcome follows
 :func:`decide.outcome.grip_outcome`; the cost is ``c_probe`` per grasp plus ``c_fail`` for a
-crush or a drop.
+crush or a drop, or ``c_abstain`` for an abstention (:func:`decide.outcome.realised_cost`).
+An abstention is counted apart: it is neither a success nor a failure.
 
 Results carry a ``group``: the object they belong to when a source replays one object several
-times (:class:`decide.sources.ProbeOrders`); bootstrap intervals resample groups, so episodes
-that share an object's grasps are never counted as independent.
+times (:class:`decide.sources.ProbeOrders`, :class:`decide.sources.MixedSource`); bootstrap
+intervals resample groups, so episodes that share an object's grasps are never counted as
+independent.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from decide.beliefs import Belief
 from decide.fusion import fuse
 from decide.grip import grip_rule
 from decide.outcome import CostConfig, GripConfig, Outcome, grip_outcome, realised_cost
-from decide.planners import DEFAULT_MAX_PROBES, Grip, Planner, Reprobe
+from decide.planners import DEFAULT_MAX_PROBES, Abstain, Grip, Planner, Reprobe
 from decide.sources import ProbeSource
 
 BOOTSTRAP = 1000
@@ -31,11 +33,14 @@ BOOTSTRAP = 1000
 
 @dataclass(frozen=True)
 class ObjectResult:
-    """What happened to one object (``group``: the source's object behind it, for intervals)."""
+    """What happened to one object (``group``: the source's object behind it, for intervals).
+
+    ``depth_m`` is the grip's depth (m), None for an abstention (``outcome`` ABSTAIN).
+    """
 
     obj: int
     probes: int
-    depth_m: float
+    depth_m: float | None
     outcome: Outcome
     cost: float
     group: int | None = None
@@ -82,7 +87,8 @@ def run_object(
     """Run the loop on one object (``fused``: a memo of ``source``'s fused beliefs to reuse)."""
     grip = grip or GripConfig()
     costs = costs or CostConfig()
-    limit = max_probes if source.max_probes is None else min(max_probes, source.max_probes)
+    held = source.max_probes
+    limit = max_probes if held is None else min(max_probes, held)
     if limit < 1:
         raise ValueError(f"max_probes={max_probes} must be >= 1")
     if fused is not None and fused.source is not source:
@@ -102,21 +108,28 @@ def run_object(
             posterior = fused(obj, n)
         action = planner.decide(posterior, n)
         if isinstance(action, Grip):
-            depth = action.depth_m
+            depth: float | None = action.depth_m
+            break
+        if isinstance(action, Abstain):
+            depth = None
             break
         if not isinstance(action, Reprobe):
-            raise TypeError(f"planner {planner!r} returned {action!r}; expected Reprobe() or Grip(depth_m)")
+            raise TypeError(f"planner {planner!r} returned {action!r}; expected Reprobe(), Grip(depth_m) or Abstain()")
         if n >= limit:
             depth = grip_rule(posterior, grip).depth_m
             break
-    outcome = grip_outcome(truth.stiffness, truth.shape, depth, grip)
+    outcome = Outcome.ABSTAIN if depth is None else grip_outcome(truth.stiffness, truth.shape, depth, grip)
     return ObjectResult(obj, n, depth, outcome, realised_cost(outcome, n, costs), _group(source, obj))
 
 
 def _group(source: ProbeSource, obj: int) -> int:
-    """The source's object behind ``obj`` (itself unless the source replays objects)."""
-    object_of = getattr(source, "object_of", None)
-    return obj if object_of is None else int(object_of(obj))
+    """The source's object behind ``obj`` (itself unless the source replays or mixes objects).
+
+    A source that names it says so by ``group_of(obj)`` (or, as :class:`ProbeOrders` always
+    has, ``object_of(obj)``).
+    """
+    group_of = getattr(source, "group_of", None) or getattr(source, "object_of", None)
+    return obj if group_of is None else int(group_of(obj))
 
 
 def run_policy(
@@ -127,7 +140,7 @@ def run_policy(
     return [run_object(planner, source, i, **kwargs) for i in objects]
 
 
-_STATISTICS = ("success", "crush", "drop", "failure", "mean_probes", "expected_cost")
+_STATISTICS = ("success", "crush", "drop", "failure", "abstain", "mean_probes", "expected_cost")
 
 
 def summarise(results: Sequence[ObjectResult], n_boot: int = BOOTSTRAP, seed: int = 0) -> dict:
@@ -135,8 +148,9 @@ def summarise(results: Sequence[ObjectResult], n_boot: int = BOOTSTRAP, seed: in
 
     Each entry is ``{"value", "lo", "hi"}``: the statistic and its 95 % percentile-bootstrap
     interval over objects (results of one ``group`` are resampled together). Keys: success,
-    crush, drop, failure, mean_probes, expected_cost; and ``objects`` (groups) and
-    ``episodes`` (results).
+    crush, drop, failure (crush or drop), abstain (handed over: neither success nor failure;
+    success + failure + abstain = 1), mean_probes, expected_cost; and ``objects`` (groups)
+    and ``episodes`` (results).
     """
     if not results:
         raise ValueError("no results to summarise")
@@ -147,7 +161,8 @@ def summarise(results: Sequence[ObjectResult], n_boot: int = BOOTSTRAP, seed: in
                 r.outcome is Outcome.SUCCESS,
                 r.outcome is Outcome.CRUSH,
                 r.outcome is Outcome.DROP,
-                r.outcome is not Outcome.SUCCESS,
+                r.outcome is Outcome.CRUSH or r.outcome is Outcome.DROP,
+                r.outcome is Outcome.ABSTAIN,
                 r.probes,
                 r.cost,
             )

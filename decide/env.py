@@ -1,4 +1,6 @@
-"""Gymnasium environment ``grasp_belief/Regrasp-v0``: re-probe or grip, one object per episode.
+"""Gymnasium environments ``grasp_belief/Regrasp-v0`` and ``-v1``: one object per episode.
+
+``Regrasp-v0`` (:class:`RegraspEnv`):
 
 Observation (Box(6), float32): fused stiffness mean (N/m), its standard deviation (both
 clipped to +-:data:`OBS_STIFFNESS_BOUND`), the three shape probabilities (in
@@ -13,6 +15,19 @@ episode's return equals :func:`decide.outcome.realised_reward`. A re-probe asked
 ``max_probes`` grips instead (at the grip rule's depth). The episode terminates on the
 grip. Ground truth is only in ``info``. ``reset(options={"object": i})`` picks object i;
 otherwise one is drawn from ``self.np_random``.
+
+``Regrasp-v1`` (:class:`RegraspAbstainEnv`) adds the hand-over. Observation (Box(7),
+float32): v0's six values, then the fused shift score (:func:`decide.fuse`'s mean of the
+grasps' scores, clipped to [0, :data:`OBS_SHIFT_BOUND`]; 0 where the beliefs carry none,
+as familiar beliefs do). Actions (Discrete(3)): 0 re-probe, 1 grip at the grip rule's depth,
+2 abstain (hand the object over). Rewards are minus the realised cost, as every planner
+counts it: ``-c_probe`` for each re-probe, and on the end ``-c_probe`` for the first grasp
+plus ``-c_fail`` for a crush or a drop, ``-c_abstain`` for an abstention, nothing more for a
+success; an episode's return is ``-realised_cost`` (:func:`decide.outcome.realised_cost`).
+Without v0's +1 for a success, a hand-over forgoes no reward, so the return ranks the three
+ends exactly as the costs do. It terminates on the grip or the abstention.
+
+In both, once an episode has terminated, ``step`` raises until ``reset`` starts the next.
 
 The default source is the shipped probe bank :data:`DEFAULT_BANK` (real probes of the iid
 split by the shipped standard model).
@@ -30,15 +45,19 @@ from gymnasium import spaces
 from decide.beliefs import Belief
 from decide.fusion import fuse
 from decide.grip import grip_rule
-from decide.outcome import CostConfig, GripConfig, Outcome, grip_outcome
+from decide.outcome import CostConfig, GripConfig, Outcome, grip_outcome, realised_cost
 from decide.planners import DEFAULT_MAX_PROBES
 from decide.sources import BankSource, ProbeSource
 
 ENV_ID = "grasp_belief/Regrasp-v0"
-DEFAULT_BANK = Path(__file__).resolve().parent / "banks" / "iid_standard.npz"
-DEFAULT_VAL_BANK = Path(__file__).resolve().parent / "banks" / "val_log_standard.npz"
-REPROBE, GRIP = 0, 1
+ENV_ID_V1 = "grasp_belief/Regrasp-v1"
+BANKS_DIR = Path(__file__).resolve().parent / "banks"
+"""The shipped probe banks, named ``SPLIT_MODEL.npz``."""
+DEFAULT_BANK = BANKS_DIR / "iid_standard.npz"
+DEFAULT_VAL_BANK = BANKS_DIR / "val_log_standard.npz"
+REPROBE, GRIP, ABSTAIN = 0, 1, 2
 OBS_STIFFNESS_BOUND = 1000.0  # N/m: observed mean and std are clipped to +-this (training k spans 1-197)
+OBS_SHIFT_BOUND = 100.0  # observed shift score clipped to this (about 1 on the training data)
 
 
 class RegraspEnv(gym.Env):
@@ -75,6 +94,7 @@ class RegraspEnv(gym.Env):
         self._obj = 0
         self._beliefs: list[Belief] = []
         self._fused: Belief | None = None
+        self._done = False
 
     def _observe(self) -> np.ndarray:
         b = self._fused
@@ -95,6 +115,7 @@ class RegraspEnv(gym.Env):
             raise ValueError(f"object {obj} out of range 0..{self.source.n_objects - 1}")
         self._obj = int(obj)
         self._beliefs = []
+        self._done = False
         self._probe()
         return self._observe(), self._info()
 
@@ -108,24 +129,81 @@ class RegraspEnv(gym.Env):
             **extra,
         }
 
-    def step(self, action: int):
-        """Re-probe (0) or grip (1); see the module docstring for rewards."""
+    def _check_step(self, action: int, meaning: str) -> None:
         if self._fused is None:
             raise RuntimeError("call reset() before step()")
+        if self._done:
+            raise RuntimeError("the episode has terminated (the object was gripped or handed over): call reset()")
         if not self.action_space.contains(action):
-            raise ValueError(f"action {action!r} must be 0 (re-probe) or 1 (grip)")
+            raise ValueError(f"action {action!r} must be {meaning}")
+
+    def _grip(self) -> tuple[Outcome, float]:
+        truth = self.source.truth(self._obj)
+        depth = grip_rule(self._fused, self.grip).depth_m
+        return grip_outcome(truth.stiffness, truth.shape, depth, self.grip), depth
+
+    def step(self, action: int):
+        """Re-probe (0) or grip (1); see the module docstring for rewards."""
+        self._check_step(action, "0 (re-probe) or 1 (grip)")
         if int(action) == REPROBE and len(self._beliefs) < self.max_probes:
             self._probe()
             return self._observe(), -self.costs.c_probe, False, False, self._info()
-        truth = self.source.truth(self._obj)
-        depth = grip_rule(self._fused, self.grip).depth_m
-        outcome = grip_outcome(truth.stiffness, truth.shape, depth, self.grip)
+        outcome, depth = self._grip()
         reward = (1.0 if outcome is Outcome.SUCCESS else -self.costs.c_fail) - self.costs.c_probe
+        self._done = True
         obs = self._observe()
         return obs, reward, True, False, self._info(outcome=outcome.value, depth_m=depth)
 
 
+class RegraspAbstainEnv(RegraspEnv):
+    """Decide, from the fused belief and its shift score, to grasp again, grip, or hand the object over.
+
+    ``grasp_belief/Regrasp-v1``: the module docstring gives the observation, the actions and
+    the rewards. The constructor is :class:`RegraspEnv`'s; ``costs.c_abstain`` prices the
+    hand-over.
+    """
+
+    def __init__(
+        self,
+        source: ProbeSource | None = None,
+        *,
+        grip: GripConfig | None = None,
+        costs: CostConfig | None = None,
+        max_probes: int = DEFAULT_MAX_PROBES,
+    ) -> None:
+        super().__init__(source, grip=grip, costs=costs, max_probes=max_probes)
+        low, high = self.observation_space.low, self.observation_space.high
+        self.observation_space = spaces.Box(
+            low=np.append(low, np.float32(0.0)), high=np.append(high, np.float32(OBS_SHIFT_BOUND)), dtype=np.float32
+        )
+        self.action_space = spaces.Discrete(3)
+
+    def _observe(self) -> np.ndarray:
+        b = self._fused
+        shift = 0.0 if b.shift is None else b.shift
+        obs = np.array([b.stiffness_mean, b.std, *b.shape_probs, len(self._beliefs), shift], dtype=np.float32)
+        return np.clip(obs, self.observation_space.low, self.observation_space.high)
+
+    def step(self, action: int):
+        """Re-probe (0), grip (1) or abstain (2); the reward is minus the cost (module docstring)."""
+        self._check_step(action, "0 (re-probe), 1 (grip) or 2 (abstain)")
+        if int(action) == REPROBE and len(self._beliefs) < self.max_probes:
+            self._probe()
+            return self._observe(), -self.costs.c_probe, False, False, self._info()
+        self._done = True
+        # The re-probes were paid as they were made; the first grasp (made at reset) is paid
+        # now, with the end's cost: realised_cost of one probe.
+        if int(action) == ABSTAIN:
+            reward = -realised_cost(Outcome.ABSTAIN, 1, self.costs)
+            return self._observe(), reward, True, False, self._info(outcome=Outcome.ABSTAIN.value, depth_m=None)
+        outcome, depth = self._grip()
+        reward = -realised_cost(outcome, 1, self.costs)
+        return self._observe(), reward, True, False, self._info(outcome=outcome.value, depth_m=depth)
+
+
 def register() -> None:
-    """Register ``grasp_belief/Regrasp-v0`` with Gymnasium (idempotent)."""
+    """Register ``grasp_belief/Regrasp-v0`` and ``-v1`` with Gymnasium (idempotent)."""
     if ENV_ID not in gym.registry:
         gym.register(id=ENV_ID, entry_point="decide.env:RegraspEnv")
+    if ENV_ID_V1 not in gym.registry:
+        gym.register(id=ENV_ID_V1, entry_point="decide.env:RegraspAbstainEnv")

@@ -6,6 +6,11 @@ the object if ``k d > W F_hold(shape)``. Equivalently, a depth ``d`` succeeds ex
 true stiffness lies in the window ``[F_hold / d, W F_hold / d]``: a depth chosen from a
 stiffness estimate succeeds while the estimate's relative error stays within ``sqrt(W)``
 (a factor 1.5 for the default W = 2.25). Every reward, metric and planner uses this module.
+
+Instead of gripping, a planner may abstain: hand the object over (to a person, or to another
+sensor). An abstention is neither a success nor a failure; it costs ``c_abstain``, more than
+a probe and at most a failure, so it pays exactly when the grip would fail with probability
+above ``c_abstain / c_fail``.
 """
 
 from __future__ import annotations
@@ -31,13 +36,26 @@ C_PROBE = 0.05
 C_FAIL = 1.0
 """Cost of a failed grip, a crush or a drop (issue 5)."""
 
+C_ABSTAIN = 0.3
+"""Cost of handing an object over instead of gripping it (issue 15): between a probe's and a
+failure's, so abstaining beats gripping when the grip fails with probability above 0.3."""
+
+ABSTAIN_COST_SWEEP: tuple[float, ...] = (0.1, 0.3, 0.5)
+"""The abstention costs every report sweeps (issue 15)."""
+
 
 class Outcome(enum.StrEnum):
-    """What a grip does to the object."""
+    """What happened to the object: a grip's outcome, or an abstention (no grip)."""
 
     SUCCESS = "success"
     CRUSH = "crush"
     DROP = "drop"
+    ABSTAIN = "abstain"
+
+    @property
+    def failed(self) -> bool:
+        """A crush or a drop (an abstention is not a failure)."""
+        return self is Outcome.CRUSH or self is Outcome.DROP
 
 
 @dataclass(frozen=True)
@@ -94,17 +112,29 @@ class CostConfig:
     Attributes:
         c_probe: Cost of every probe made on an object, the first one included (>= 0).
         c_fail: Cost of a crush or a drop (>= 0).
+        c_abstain: Cost of handing the object over instead of gripping, in (0, c_fail]: free
+            abstention would make every grip a needless risk, and one dearer than a failure
+            would never be chosen.
     """
 
     c_probe: float = C_PROBE
     c_fail: float = C_FAIL
+    c_abstain: float = C_ABSTAIN
 
     def __post_init__(self) -> None:
-        for name in ("c_probe", "c_fail"):
-            value = float(getattr(self, name))
+        for name in ("c_probe", "c_fail", "c_abstain"):
+            raw = getattr(self, name)
+            try:
+                if isinstance(raw, bool | str | bytes):
+                    raise TypeError
+                value = float(raw)
+            except (TypeError, ValueError):
+                raise ValueError(f"{name} must be a real number (a cost), got {raw!r}") from None
             if not (math.isfinite(value) and value >= 0.0):
-                raise ValueError(f"{name} must be a finite cost >= 0, got {getattr(self, name)!r}")
+                raise ValueError(f"{name} must be a finite cost >= 0, got {raw!r}")
             object.__setattr__(self, name, value)
+        if not 0.0 < self.c_abstain <= self.c_fail:
+            raise ValueError(f"c_abstain must be a cost in (0, c_fail] = (0, {self.c_fail:g}], got {self.c_abstain!r}")
 
 
 def contact_force(stiffness: float, depth_m: float) -> float:
@@ -135,32 +165,39 @@ def grip_outcome(stiffness: float, shape: str, depth_m: float, config: GripConfi
 
 
 def realised_cost(outcome: Outcome | str, probes_used: int, costs: CostConfig | None = None) -> float:
-    """Cost of one object: ``c_probe`` per probe (every probe, the first included) plus ``c_fail`` on failure.
+    """Cost of one object: ``c_probe`` per probe (every probe, the first included) plus its end's cost.
 
     Args:
-        outcome: The grip's outcome.
-        probes_used: Number of grasps made on the object before gripping (>= 0).
+        outcome: The grip's outcome, or :attr:`Outcome.ABSTAIN`.
+        probes_used: Number of grasps made on the object before gripping or abstaining (>= 0).
         costs: Cost parameters (default :class:`CostConfig()`).
 
     Returns:
-        ``c_probe * probes_used + c_fail * [outcome is not SUCCESS]``.
+        ``c_probe * probes_used`` plus ``c_fail`` for a crush or a drop, ``c_abstain`` for an
+        abstention, nothing for a success.
     """
     cfg = costs if costs is not None else _DEFAULT_COSTS
     result = Outcome(outcome)
     n = _check_probes(probes_used)
-    return cfg.c_probe * n + (0.0 if result is Outcome.SUCCESS else cfg.c_fail)
+    if result is Outcome.SUCCESS:
+        end = 0.0
+    elif result is Outcome.ABSTAIN:
+        end = cfg.c_abstain
+    else:
+        end = cfg.c_fail
+    return cfg.c_probe * n + end
 
 
 def realised_reward(outcome: Outcome | str, probes_used: int, costs: CostConfig | None = None) -> float:
     """Reward of one object: 1 for a success, minus :func:`realised_cost`.
 
     Args:
-        outcome: The grip's outcome.
-        probes_used: Number of grasps made on the object before gripping (>= 0).
+        outcome: The grip's outcome, or :attr:`Outcome.ABSTAIN` (no success: minus its cost).
+        probes_used: Number of grasps made on the object before gripping or abstaining (>= 0).
         costs: Cost parameters (default :class:`CostConfig()`).
 
     Returns:
-        ``[success] - c_probe * probes_used - c_fail * [failure]``.
+        ``[success] - realised_cost(outcome, probes_used, costs)``.
     """
     success = 1.0 if Outcome(outcome) is Outcome.SUCCESS else 0.0
     return success - realised_cost(outcome, probes_used, costs)

@@ -1,15 +1,19 @@
-"""Re-probe planners: after each grasp, grasp the object again or grip it.
+"""Planners: after each grasp, grasp the object again, grip it, or hand it over.
 
 Protocol: the closed loop calls ``reset()`` once per object, then, after every probe,
 ``decide(belief, probes_used)`` with the *fused* belief of all probes so far (the caller
 fuses, with :func:`decide.fuse` and its own prior and rho: fusion is a separate layer, so a
 planner never re-fuses and cannot disagree with the loop about the posterior) and the number
-of probes made on the object so far (>= 1). The answer is :class:`Reprobe` or
-:class:`Grip`. Every planner grips once ``probes_used`` reaches its maximum.
+of probes made on the object so far (>= 1). The answer is :class:`Reprobe`, :class:`Grip`
+or :class:`Abstain`. Every planner grips or abstains once ``probes_used`` reaches its
+maximum.
 
 Built in, by name (:data:`PLANNERS`, :func:`make_planner`): ``single-shot``, ``fixed-2``,
-``fixed-3``, ``fixed-5``, ``threshold``, ``expected-cost`` and ``oracle``. A user's planner
-plugs in as ``"module:Class"``.
+``fixed-3``, ``fixed-5``, ``threshold``, ``expected-cost`` and ``oracle``; and, for
+comparisons with and without the hand-over, ``threshold-no-abstain`` and
+``expected-cost-no-abstain``: the same planners restricted to re-probe and grip. The fixed-N
+planners and the oracle never abstain. A user's planner plugs in as ``"module:Class"`` and
+may answer any of the three actions.
 """
 
 from __future__ import annotations
@@ -25,7 +29,7 @@ import numpy as np
 
 from decide.beliefs import Belief
 from decide.grip import best_log_inverse_depth, grip_rule
-from decide.outcome import CostConfig, GripConfig
+from decide.outcome import C_ABSTAIN, C_FAIL, CostConfig, GripConfig
 
 DEFAULT_MAX_PROBES = 5
 """Most probes per object when a planner or source sets no other limit: fixed-5's budget, the
@@ -34,6 +38,12 @@ planners use every grasp a bank holds)."""
 
 QUADRATURE_NODES = 16
 """Gauss-Hermite nodes over the next probe's posterior mean (expected-cost planner)."""
+
+DEFAULT_ABSTAIN_BELOW = 1.0 - C_ABSTAIN / C_FAIL
+"""The threshold planner's default floor on the grip rule's success probability (0.7): below
+it, a grip's expected failure cost ``c_fail (1 - p)`` exceeds the hand-over's ``c_abstain``
+at the default costs, so handing over is the cheaper end. Comparisons tune it on validation
+objects (the claimed probability may be miscalibrated)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -54,7 +64,12 @@ class Grip:
         object.__setattr__(self, "depth_m", depth)
 
 
-Action = Reprobe | Grip
+@dataclass(frozen=True, slots=True)
+class Abstain:
+    """Do not grip: hand the object over (to a person, or to another sensor)."""
+
+
+Action = Reprobe | Grip | Abstain
 
 
 @runtime_checkable
@@ -65,8 +80,8 @@ class Planner(Protocol):
         """Forget any per-object state; called before each new object."""
         ...
 
-    def decide(self, belief: Belief, probes_used: int) -> Reprobe | Grip:
-        """Re-probe or grip, given the fused belief after ``probes_used`` (>= 1) probes."""
+    def decide(self, belief: Belief, probes_used: int) -> Reprobe | Grip | Abstain:
+        """Re-probe, grip or abstain, given the fused belief after ``probes_used`` (>= 1) probes."""
         ...
 
 
@@ -101,16 +116,25 @@ class ThresholdPlanner:
     """Re-probe while sigma, entropy or the grip's success probability misses its threshold.
 
     Checks run cheapest first (sigma, entropy, then the grip rule), up to ``max_probes``.
+    Where it would grip (every threshold met, or the maximum reached) it hands the object over
+    instead if the grip rule's success probability is under ``abstain_below``: the floor
+    turns a grip into an abstention at the same point and never changes when it re-probes.
+    Before any of that, a fused shift score above ``max_shift`` hands the object over at
+    once: the belief of an object unlike the estimator's training data is not to be trusted,
+    and another grasp of the same object would not make it familiar.
 
     Args:
         max_std: Largest acceptable stiffness standard deviation (N/m); ``inf`` ignores it.
         max_entropy: Largest acceptable shape entropy (eq. 12, in [0, 1]); 1 ignores it.
         min_success: Smallest acceptable success probability of the grip rule's depth.
-        max_probes: Grip at this many probes whatever the belief, >= 1.
+        max_probes: Grip (or abstain) at this many probes whatever the belief, >= 1.
+        abstain_below: Floor on the success probability of a grip, in [0, 1]; 0 never
+            abstains on it. Default :data:`DEFAULT_ABSTAIN_BELOW` (the default costs'
+            break-even, 0.7).
+        max_shift: Largest acceptable fused shift score (finite, >= 0), or None (default) to
+            ignore the score. A belief without a score is never refused by it.
         grip: Outcome parameters of the grip rule (default :class:`GripConfig()`).
     """
-
-    name = "threshold"
 
     def __init__(
         self,
@@ -119,6 +143,8 @@ class ThresholdPlanner:
         min_success: float = 0.9,
         *,
         max_probes: int = DEFAULT_MAX_PROBES,
+        abstain_below: float = DEFAULT_ABSTAIN_BELOW,
+        max_shift: float | None = None,
         grip: GripConfig | None = None,
     ) -> None:
         self.max_std = float(max_std)
@@ -130,16 +156,29 @@ class ThresholdPlanner:
             raise ValueError(f"max_entropy must be in [0, 1], got {max_entropy!r}")
         if not 0.0 <= self.min_success <= 1.0:
             raise ValueError(f"min_success must be a probability in [0, 1], got {min_success!r}")
+        self.abstain_below = _check_probability(abstain_below, "abstain_below")
+        self.max_shift = _check_max_shift(max_shift)
         self.max_probes = _check_count(max_probes, "max_probes")
         self.grip = grip if grip is not None else GripConfig()
+        self.name = "threshold" if self.abstains else "threshold-no-abstain"
+
+    @property
+    def abstains(self) -> bool:
+        """Whether this planner can answer :class:`Abstain` at all."""
+        return self.abstain_below > 0.0 or self.max_shift is not None
 
     def reset(self) -> None:
         """Stateless: nothing to forget."""
 
-    def decide(self, belief: Belief, probes_used: int) -> Reprobe | Grip:
-        """Grip when every threshold is met or the maximum is reached, else re-probe."""
+    def decide(self, belief: Belief, probes_used: int) -> Reprobe | Grip | Abstain:
+        """Abstain on an unfamiliar belief; grip when every threshold is met or the maximum is reached, else re-probe.
+
+        A grip whose success probability is under ``abstain_below`` is an abstention instead.
+        """
         _check_belief(belief)
         at_max = _check_count(probes_used, "probes_used") >= self.max_probes
+        if _too_unfamiliar(belief, self.max_shift):
+            return Abstain()
         if not at_max and (
             (self.max_std < math.inf and belief.std > self.max_std)  # inf and 1 ignore: skip the work
             or (self.max_entropy < 1.0 and belief.entropy > self.max_entropy)
@@ -148,17 +187,20 @@ class ThresholdPlanner:
         choice = grip_rule(belief, self.grip)
         if not at_max and choice.p_success < self.min_success:
             return Reprobe()
+        if choice.p_success < self.abstain_below:
+            return Abstain()
         return Grip(choice.depth_m)
 
     def __repr__(self) -> str:
         return (
             f"ThresholdPlanner(max_std={self.max_std}, max_entropy={self.max_entropy}, "
-            f"min_success={self.min_success}, max_probes={self.max_probes})"
+            f"min_success={self.min_success}, max_probes={self.max_probes}, "
+            f"abstain_below={self.abstain_below}, max_shift={self.max_shift})"
         )
 
 
 class ExpectedCostPlanner:
-    r"""Re-probe only when the predicted drop in failure cost exceeds the cost of a probe.
+    r"""Grip, re-probe or hand over: whichever the one-step preposterior expects to cost least.
 
     One-step preposterior of the fusion model. After n probes the belief is ``N(mu, s^2)``.
     The next probe is one more grasp whose likelihood has precision g (below), its error
@@ -180,6 +222,20 @@ class ExpectedCostPlanner:
     It grips without quadrature when ``c_fail (1 - P*(mu, s^2)) <= c_probe`` (no probe can
     save more than the whole failure cost), so a near-certain grip is never re-probed.
 
+    Three-way (``abstain=True``, the default). Ending now costs
+    ``stop = min(c_fail (1 - P*(mu, s^2)), c_abstain)``: grip, or hand over when that is
+    cheaper (a tie grips). A probe costs ``c_probe`` and leads, under the same preposterior,
+    to the same choice one grasp later::
+
+        E[cost | re-probe] = c_probe + E_m[min(c_fail (1 - P*(m, s'^2)), c_abstain)]
+
+    so the planner re-probes iff ``saving = stop - E_m[min(...)] > c_probe``
+    (:meth:`expected_saving`), and otherwise ends by the cheaper of grip and abstain; at
+    ``max_probes`` it ends. It ends without quadrature when ``stop <= c_probe``. With the
+    hand-over unavailable (``abstain=False``) every ``min`` is the grip's cost and this is
+    the two-way rule above, exactly. The model of the next probe (the preposterior) is the
+    same in both.
+
     g, the likelihood precision of one grasp: from ``probe_var`` when given (the variance of
     one grasp's belief, as the estimator outputs it): ``g = 1 / probe_var - 1 / prior_var``
     (``1 / probe_var`` without a prior); else inferred from the belief itself under the
@@ -192,11 +248,12 @@ class ExpectedCostPlanner:
         rho: Equicorrelation of the grasps' stiffness errors, in [0, 1), as given to fuse.
         prior: The prior given to fuse (None if fuse runs without one).
         probe_var: Variance of one grasp's belief ((N/m)^2); None infers it (above).
-        max_probes: Grip at this many probes whatever the belief, >= 1.
+        max_probes: End (grip or abstain) at this many probes whatever the belief, >= 1.
         nodes: Gauss-Hermite nodes (default :data:`QUADRATURE_NODES`).
+        abstain: Whether handing over (cost ``costs.c_abstain``) is one of the choices.
+        max_shift: Hand over at once when the fused shift score exceeds this (finite, >= 0);
+            None (default) ignores the score. A belief without a score is never refused by it.
     """
-
-    name = "expected-cost"
 
     def __init__(
         self,
@@ -208,7 +265,14 @@ class ExpectedCostPlanner:
         probe_var: float | None = None,
         max_probes: int = DEFAULT_MAX_PROBES,
         nodes: int = QUADRATURE_NODES,
+        abstain: bool = True,
+        max_shift: float | None = None,
     ) -> None:
+        if not isinstance(abstain, bool):
+            raise ValueError(f"abstain must be True or False, got {abstain!r}")
+        self.abstain = abstain
+        self.max_shift = _check_max_shift(max_shift)
+        self.name = "expected-cost" if abstain or self.max_shift is not None else "expected-cost-no-abstain"
         self.costs = costs if costs is not None else CostConfig()
         self.grip = grip if grip is not None else GripConfig()
         self.rho = float(rho)
@@ -229,18 +293,57 @@ class ExpectedCostPlanner:
     def reset(self) -> None:
         """Stateless: nothing to forget."""
 
-    def decide(self, belief: Belief, probes_used: int) -> Reprobe | Grip:
-        """Grip unless the expected saving of one more probe exceeds its cost."""
+    def decide(self, belief: Belief, probes_used: int) -> Reprobe | Grip | Abstain:
+        """End now (grip or abstain, the cheaper) unless one more probe is expected to save more than it costs."""
         _check_belief(belief)
         n = _check_count(probes_used, "probes_used")
+        if _too_unfamiliar(belief, self.max_shift):
+            return Abstain()
         cfg = self.grip
+        costs = self.costs
         t, p_now = best_log_inverse_depth(
             belief.stiffness_mean, belief.std, belief.shape_probs, cfg.f_hold_n, cfg.window
         )
-        grip = Grip(math.exp(-t))
-        if n >= self.max_probes or self.costs.c_fail * (1.0 - p_now) <= self.costs.c_probe:
-            return grip
-        return Reprobe() if self.expected_drop(belief, n, p_now) > self.costs.c_probe else grip
+        grip_cost = costs.c_fail * (1.0 - p_now)
+        if not self.abstain:
+            grip = Grip(math.exp(-t))
+            if n >= self.max_probes or grip_cost <= costs.c_probe:
+                return grip
+            return Reprobe() if self.expected_drop(belief, n, p_now) > costs.c_probe else grip
+        stop: Grip | Abstain = Abstain() if costs.c_abstain < grip_cost else Grip(math.exp(-t))
+        if n >= self.max_probes or min(grip_cost, costs.c_abstain) <= costs.c_probe:
+            return stop
+        return Reprobe() if self.expected_saving(belief, n, p_now) > costs.c_probe else stop
+
+    def expected_saving(self, belief: Belief, probes_used: int, p_now: float | None = None) -> float:
+        """Predicted drop in the cost of ending (grip or abstain) from one more probe (class docstring).
+
+        Args:
+            belief: Fused belief after ``probes_used`` probes.
+            probes_used: Probes made so far, >= 1.
+            p_now: The grip rule's success probability under ``belief``, if known.
+
+        Returns:
+            ``min(c_fail (1 - P*), c_abstain) - E[min(c_fail (1 - P*'), c_abstain)]`` (without
+            the hand-over, ``c_abstain`` drops out: :meth:`expected_drop`); >= 0 up to rounding.
+        """
+        if not self.abstain:
+            return self.expected_drop(belief, probes_used, p_now)
+        cfg = self.grip
+        if p_now is None:
+            p_now = best_log_inverse_depth(
+                belief.stiffness_mean, belief.std, belief.shape_probs, cfg.f_hold_n, cfg.window
+            )[1]
+        c_fail, c_abstain = self.costs.c_fail, self.costs.c_abstain
+        stop = min(c_fail * (1.0 - p_now), c_abstain)
+        sd_mean, var_post = self.preposterior(belief, probes_used)
+        if sd_mean == 0.0:
+            return 0.0
+        after = _node_success(belief, sd_mean, var_post, cfg, self._nodes)
+        expected = 0.0
+        for p, w in zip(after, self._weights, strict=True):
+            expected += w * min(c_fail * (1.0 - p), c_abstain)
+        return stop - expected
 
     def expected_drop(self, belief: Belief, probes_used: int, p_now: float | None = None) -> float:
         """Predicted drop in failure cost from one more probe (see the class docstring).
@@ -292,16 +395,25 @@ class ExpectedCostPlanner:
     def __repr__(self) -> str:
         return (
             f"ExpectedCostPlanner(costs={self.costs}, rho={self.rho}, probe_var={self.probe_var}, "
-            f"max_probes={self.max_probes}, nodes={len(self._nodes)})"
+            f"max_probes={self.max_probes}, nodes={len(self._nodes)}, abstain={self.abstain}, "
+            f"max_shift={self.max_shift})"
         )
 
 
 PREPOSTERIOR_CACHE_SIZE = 1 << 15
-"""Preposterior expectations remembered: a sweep of the expected-cost planner's probe price asks
-the same (belief, next-probe model) once per price."""
+"""Preposterior nodes remembered: a sweep of the expected-cost planner's probe price (or of the
+hand-over's cost) asks the same (belief, next-probe model) once per setting."""
 
 
 @functools.lru_cache(maxsize=PREPOSTERIOR_CACHE_SIZE)
+def _node_success(
+    belief: Belief, sd_mean: float, var_post: float, cfg: GripConfig, nodes: tuple[float, ...]
+) -> tuple[float, ...]:
+    """The grip rule's success probability after the next probe, at each quadrature node of the next mean."""
+    mu, probs, sd_post = belief.stiffness_mean, belief.shape_probs, math.sqrt(var_post)
+    return tuple(best_log_inverse_depth(mu + sd_mean * x, sd_post, probs, cfg.f_hold_n, cfg.window)[1] for x in nodes)
+
+
 def _expected_success(
     belief: Belief,
     sd_mean: float,
@@ -310,17 +422,16 @@ def _expected_success(
     nodes: tuple[float, ...],
     weights: tuple[float, ...],
 ) -> float:
-    """E[P*] after the next probe: the grip rule's success at each quadrature node of the next mean."""
-    mu, probs, sd_post = belief.stiffness_mean, belief.shape_probs, math.sqrt(var_post)
+    """E[P*] after the next probe: the quadrature over :func:`_node_success`."""
     expected = 0.0
-    for x, w in zip(nodes, weights, strict=True):
-        expected += w * best_log_inverse_depth(mu + sd_mean * x, sd_post, probs, cfg.f_hold_n, cfg.window)[1]
+    for p, w in zip(_node_success(belief, sd_mean, var_post, cfg, nodes), weights, strict=True):
+        expected += w * p
     return expected
 
 
 def clear_preposterior_cache() -> None:
-    """Forget remembered preposterior expectations (benchmarks time the planner uncached)."""
-    _expected_success.cache_clear()
+    """Forget remembered preposterior nodes (benchmarks time the planner uncached)."""
+    _node_success.cache_clear()
 
 
 class OraclePlanner:
@@ -383,7 +494,9 @@ PLANNERS: dict[str, Callable[..., Planner]] = {
     "fixed-3": functools.partial(FixedProbesPlanner, n_probes=3),
     "fixed-5": functools.partial(FixedProbesPlanner, n_probes=5),
     "threshold": ThresholdPlanner,
+    "threshold-no-abstain": functools.partial(ThresholdPlanner, abstain_below=0.0),
     "expected-cost": ExpectedCostPlanner,
+    "expected-cost-no-abstain": functools.partial(ExpectedCostPlanner, abstain=False),
     "oracle": OraclePlanner,
 }
 """Built-in planners by name; each value is called with :func:`make_planner`'s keyword arguments."""
@@ -427,7 +540,7 @@ def make_planner(name_or_spec: str, **kwargs: object) -> Planner:
         if not callable(getattr(planner, method, None)):
             raise TypeError(
                 f"planner {name_or_spec!r} builds a {type(planner).__name__} without a {method}() method; "
-                "a planner needs decide(belief, probes_used) -> Reprobe() | Grip(depth_m) and reset()"
+                "a planner needs decide(belief, probes_used) -> Reprobe() | Grip(depth_m) | Abstain() and reset()"
             )
     return planner  # type: ignore[return-value]
 
@@ -435,6 +548,31 @@ def make_planner(name_or_spec: str, **kwargs: object) -> Planner:
 def _check_belief(belief: Belief) -> None:
     if type(belief) is not Belief and not isinstance(belief, Belief):
         raise TypeError(f"belief must be a Belief, got {type(belief).__name__}")
+
+
+def _check_probability(value: float, name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+        raise ValueError(f"{name} must be a probability in [0, 1], got {value!r}")
+    p = float(value)
+    if not 0.0 <= p <= 1.0:  # also refuses NaN
+        raise ValueError(f"{name} must be a probability in [0, 1], got {value!r}")
+    return p
+
+
+def _check_max_shift(value: float | None) -> float | None:
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+        raise ValueError(f"max_shift must be a finite shift score >= 0 or None (no bound), got {value!r}")
+    bound = float(value)
+    if not 0.0 <= bound < math.inf:  # also refuses NaN
+        raise ValueError(f"max_shift must be a finite shift score >= 0 or None (no bound), got {value!r}")
+    return bound
+
+
+def _too_unfamiliar(belief: Belief, max_shift: float | None) -> bool:
+    """Whether the belief's shift score is above the bound (never for a missing score or bound)."""
+    return max_shift is not None and belief.shift is not None and belief.shift > max_shift
 
 
 def _check_count(value: int, name: str) -> int:

@@ -1,5 +1,7 @@
 """Synthetic probe banks with a known error structure (test doubles)."""
 
+import dataclasses
+
 import numpy as np
 
 from decide import SHAPES, ProbeBank
@@ -50,3 +52,29 @@ def bayesian_bank(n=1000, probes=2, rho=0.0, noise_sd=40.0, seed=0) -> ProbeBank
     mean = var * (k_mean / k_var + (k[:, None] + e) / noise_sd**2)
     prior = {"k_mean": k_mean, "k_var": k_var, "shape_probs": [1 / 3, 1 / 3, 1 / 3]}
     return _bank(k, shape, mean, var, 0.998, {"split": "synthetic-bayesian", "prior": prior, "rho": rho})
+
+
+def with_shift(bank: ProbeBank, level=1.0, spread=0.1, seed=0) -> ProbeBank:
+    """The bank with shift scores: each object's own level (about ``level``) plus per-grasp noise."""
+    rng = np.random.default_rng(seed)
+    n, probes = bank.mean.shape
+    own = level * np.exp(spread * rng.normal(size=(n, 1)))
+    shift = own * np.exp(0.5 * spread * rng.normal(size=(n, probes)))
+    return dataclasses.replace(bank, shift=shift)
+
+
+def shifted_bank(n=120, probes=5, rho=0.3, scale=1.8, rel_sd=0.08, level=3.0, seed=0) -> ProbeBank:
+    """Objects the estimator does not know: confident beliefs ``scale`` times off, and high shift scores.
+
+    The means are ``scale`` k (a bigger object read stiffer) with a narrow relative spread, so
+    a grip at the grip rule's depth fails although the belief claims success; the shift
+    scores sit around ``level`` (familiar data: about 1). Same prior as :func:`synthetic_bank`.
+    """
+    rng = np.random.default_rng(seed)
+    k = rng.uniform(5, 195, n)
+    shape = rng.integers(0, len(SHAPES), n)
+    sd = rel_sd * scale * k[:, None] * np.ones((n, probes))
+    z = np.sqrt(rho) * rng.normal(size=(n, 1)) + np.sqrt(1 - rho) * rng.normal(size=(n, probes))
+    mean = scale * k[:, None] + sd * z
+    bank = _bank(k, shape, mean, sd**2, 0.9, {"split": "synthetic-shifted", "prior": PRIOR, "rho": rho})
+    return with_shift(bank, level=level, spread=0.1, seed=seed + 1)

@@ -4,11 +4,14 @@ import numpy as np
 import pytest
 
 from decide import (
+    Abstain,
     BankSource,
+    CostConfig,
     Grip,
     GripConfig,
     Outcome,
     Reprobe,
+    grip_rule,
     make_planner,
     paired_cost_difference,
     reprobe_value_check,
@@ -152,3 +155,70 @@ def test_the_reliability_table_refuses_bad_bins_and_missing_grasps(source):
         success_reliability(source, edges=(0.0, 0.9, 0.5, 1.0))
     with pytest.raises(ValueError, match="holds 5 grasps per object; asked for 6"):
         success_reliability(source, probes_used=6)
+
+
+class _HandOver:
+    def __init__(self, n):
+        self.n = n
+
+    def reset(self):
+        pass
+
+    def decide(self, belief, probes_used):
+        return Reprobe() if probes_used < self.n else Abstain()
+
+
+def test_an_abstention_ends_the_object_without_a_grip(source):
+    r = run_object(_HandOver(2), source, 3, costs=CostConfig(c_abstain=0.2))
+    assert (r.outcome, r.probes, r.depth_m) == (Outcome.ABSTAIN, 2, None)
+    assert r.cost == pytest.approx(2 * 0.05 + 0.2)
+
+
+def test_abstentions_are_counted_apart_from_successes_and_failures(source):
+    # Hand over every third object: its rates, and the others', add up separately.
+    class Some:
+        def reset(self):
+            pass
+
+        def decide(self, belief, probes_used):
+            return Abstain() if self.obj % 3 == 0 else Grip(grip_rule(belief).depth_m)
+
+    planner = Some()
+    results = []
+    for obj in range(source.n_objects):
+        planner.obj = obj
+        results.append(run_object(planner, source, obj))
+    s = summarise(results, n_boot=100)
+    handed = [r for r in results if r.outcome is Outcome.ABSTAIN]
+    assert s["abstain"]["value"] == pytest.approx(len(handed) / len(results)) and len(handed) == 67
+    assert s["failure"]["value"] == pytest.approx(s["crush"]["value"] + s["drop"]["value"])
+    assert s["success"]["value"] + s["failure"]["value"] + s["abstain"]["value"] == pytest.approx(1.0)
+    assert s["abstain"]["lo"] <= s["abstain"]["value"] <= s["abstain"]["hi"]
+    gripped = summarise([r for r in results if r.outcome is not Outcome.ABSTAIN], n_boot=0)
+    assert gripped["abstain"]["value"] == 0.0
+
+
+def test_the_threshold_floor_only_turns_grips_into_hand_overs(source):
+    base = run_policy(make_planner("threshold-no-abstain", min_success=0.95), source)
+    floored = run_policy(make_planner("threshold", min_success=0.95, abstain_below=0.9), source)
+    assert [r.probes for r in base] == [r.probes for r in floored]
+    changed = [(a, b) for a, b in zip(base, floored, strict=True) if a.outcome != b.outcome]
+    assert changed and all(b.outcome is Outcome.ABSTAIN for _, b in changed)
+
+
+def test_with_honest_beliefs_the_hand_over_lowers_the_expected_cost():
+    # Exact posteriors with a tight window: some objects stay uncertain after every grasp,
+    # and for them handing over is cheaper than the grip they would have had.
+    src = BankSource(bayesian_bank(n=1000, probes=3, rho=0.3, noise_sd=17.0, seed=7))
+    grip, costs = GripConfig(window=1.5), CostConfig(c_abstain=0.2)
+    kw = {"rho": 0.3, "prior": src.prior, "max_probes": 3, "grip": grip, "costs": costs}
+    three = run_policy(make_planner("expected-cost", **kw), src, grip=grip, costs=costs)
+    two = run_policy(make_planner("expected-cost-no-abstain", **kw), src, grip=grip, costs=costs)
+    d = paired_cost_difference(three, two, n_boot=300)
+    s = summarise(three, n_boot=0)
+    assert d["hi"] < 0.0 and 0.1 < s["abstain"]["value"] < 0.5  # it hands over some objects, not all
+    assert s["failure"]["value"] < summarise(two, n_boot=0)["failure"]["value"]
+
+
+def test_the_oracle_never_abstains(source):
+    assert summarise(run_policy(make_planner("oracle"), source), n_boot=0)["abstain"]["value"] == 0.0

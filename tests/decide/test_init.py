@@ -35,6 +35,15 @@ def test_public_api():
         "Planner",
         "PLANNERS",
         "make_planner",
+        "Abstain",
+        "C_ABSTAIN",
+        "ABSTAIN_COST_SWEEP",
+        "DEFAULT_ABSTAIN_BELOW",
+        "TYPICAL_SHIFT",
+        "MixedSource",
+        "ENV_ID_V1",
+        "RegraspAbstainEnv",
+        "BANK_SCHEMA",
     ):
         assert hasattr(decide, name), name
         assert name in decide.__all__

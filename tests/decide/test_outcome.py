@@ -5,6 +5,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from decide import (
+    ABSTAIN_COST_SWEEP,
+    C_ABSTAIN,
     C_FAIL,
     C_PROBE,
     SHAPES,
@@ -118,9 +120,43 @@ def test_reward_counts_every_probe():
 
 
 @settings(max_examples=50, deadline=None)
-@given(st.sampled_from(list(Outcome)), st.integers(0, 10), st.floats(0, 1), st.floats(0, 5))
-def test_reward_is_success_minus_cost(outcome, n, c_probe, c_fail):
-    costs = CostConfig(c_probe, c_fail)
+@given(st.sampled_from(list(Outcome)), st.integers(0, 10), st.floats(0, 1), st.floats(1e-3, 5), st.floats(1e-3, 1))
+def test_reward_is_success_minus_cost(outcome, n, c_probe, c_fail, abstain_share):
+    costs = CostConfig(c_probe, c_fail, c_abstain=abstain_share * c_fail)
     success = 1.0 if outcome is Outcome.SUCCESS else 0.0
     assert realised_reward(outcome, n, costs) == pytest.approx(success - realised_cost(outcome, n, costs))
     assert realised_cost(outcome, n + 1, costs) - realised_cost(outcome, n, costs) == pytest.approx(c_probe)
+
+
+def test_the_hand_over_costs_c_abstain_and_is_neither_success_nor_failure():
+    assert (C_ABSTAIN, ABSTAIN_COST_SWEEP) == (0.3, (0.1, 0.3, 0.5))
+    assert CostConfig().c_abstain == 0.3
+    assert realised_cost(Outcome.ABSTAIN, 2) == pytest.approx(2 * C_PROBE + C_ABSTAIN)
+    assert realised_cost("abstain", 1, CostConfig(c_abstain=0.1)) == pytest.approx(C_PROBE + 0.1)
+    assert realised_reward(Outcome.ABSTAIN, 3) == pytest.approx(-(3 * C_PROBE + C_ABSTAIN))  # no success
+    assert not Outcome.ABSTAIN.failed and not Outcome.SUCCESS.failed
+    assert Outcome.CRUSH.failed and Outcome.DROP.failed
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "fragment"),
+    [
+        ({"c_abstain": 0.0}, r"c_abstain must be a cost in \(0, c_fail\] = \(0, 1\], got 0.0"),
+        ({"c_abstain": -0.1}, "c_abstain must be a finite cost >= 0"),
+        ({"c_abstain": 1.5}, r"c_abstain must be a cost in \(0, c_fail\]"),
+        ({"c_abstain": 0.3, "c_fail": 0.2}, r"\(0, 0.2\], got 0.3"),
+        ({"c_abstain": math.nan}, "c_abstain must be a finite cost"),
+        ({"c_abstain": math.inf}, "c_abstain must be a finite cost"),
+        ({"c_abstain": True}, "c_abstain must be a real number"),
+        ({"c_abstain": "0.3"}, "c_abstain must be a real number"),
+        ({"c_probe": "0.05"}, "c_probe must be a real number"),
+    ],
+)
+def test_bad_costs_are_refused(kwargs, fragment):
+    with pytest.raises(ValueError, match=fragment):
+        CostConfig(**kwargs)
+
+
+def test_abstaining_at_most_a_failures_cost_is_allowed():
+    assert CostConfig(c_abstain=1.0).c_abstain == 1.0
+    assert CostConfig(c_fail=2.0, c_abstain=2.0).c_abstain == 2.0

@@ -6,8 +6,12 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from decide import (
+    C_ABSTAIN,
+    C_FAIL,
+    DEFAULT_ABSTAIN_BELOW,
     PLANNERS,
     SHAPES,
+    Abstain,
     Belief,
     CostConfig,
     ExpectedCostPlanner,
@@ -77,8 +81,11 @@ def test_fixed_planners_probe_exactly_n_times(name, n):
 @settings(max_examples=50, deadline=None)
 @given(beliefs(), st.integers(1, 8))
 def test_threshold_planner_stops_at_the_maximum(belief, max_probes):
-    # Thresholds nothing can meet: re-probe until the maximum, then grip by the grip rule.
-    planner = ThresholdPlanner(max_std=1e-12, max_entropy=0.0, min_success=1.0, max_probes=max_probes)
+    # Thresholds nothing can meet: re-probe until the maximum, then grip by the grip rule
+    # (without the hand-over's floor: test_threshold_floor_turns_grips_into_abstentions).
+    planner = ThresholdPlanner(
+        max_std=1e-12, max_entropy=0.0, min_success=1.0, max_probes=max_probes, abstain_below=0.0
+    )
     for used in range(1, max_probes):
         assert planner.decide(belief, used) == Reprobe()
     assert planner.decide(belief, max_probes) == Grip(grip_rule(belief).depth_m)
@@ -124,18 +131,19 @@ def test_expected_cost_never_reprobes_a_near_certain_grip(belief, used, rho, wit
 
 
 def test_expected_cost_reprobes_only_when_worth_it():
-    assert ExpectedCostPlanner().decide(UNCERTAIN, 1) == Reprobe()
-    drop = ExpectedCostPlanner().expected_drop(UNCERTAIN, 1)
+    # The two-way rule (no hand-over): re-probe iff the predicted drop in failure cost > c_probe.
+    assert ExpectedCostPlanner(abstain=False).decide(UNCERTAIN, 1) == Reprobe()
+    drop = ExpectedCostPlanner(abstain=False).expected_drop(UNCERTAIN, 1)
     assert 0.0 < drop < 1.0 - grip_rule(UNCERTAIN).p_success
     # A probe dearer than the predicted saving is not made.
-    assert ExpectedCostPlanner(CostConfig(c_probe=drop * 1.01)).decide(UNCERTAIN, 1) == Grip(
+    assert ExpectedCostPlanner(CostConfig(c_probe=drop * 1.01), abstain=False).decide(UNCERTAIN, 1) == Grip(
         grip_rule(UNCERTAIN).depth_m
     )
-    assert ExpectedCostPlanner(CostConfig(c_probe=drop * 0.99)).decide(UNCERTAIN, 1) == Reprobe()
+    assert ExpectedCostPlanner(CostConfig(c_probe=drop * 0.99), abstain=False).decide(UNCERTAIN, 1) == Reprobe()
     # Correlated probes tell less, so they are worth less.
     assert ExpectedCostPlanner(rho=0.8).expected_drop(UNCERTAIN, 1) < drop
     # At the maximum it grips whatever the belief.
-    assert ExpectedCostPlanner(max_probes=3).decide(UNCERTAIN, 3) == Grip(grip_rule(UNCERTAIN).depth_m)
+    assert ExpectedCostPlanner(max_probes=3, abstain=False).decide(UNCERTAIN, 3) == Grip(grip_rule(UNCERTAIN).depth_m)
 
 
 @pytest.mark.parametrize("rho", [0.0, 0.3, 0.7])
@@ -216,13 +224,23 @@ def test_oracle_truth_lifecycle():
 
 
 def test_registry_builds_every_planner():
-    assert set(PLANNERS) == {"single-shot", "fixed-2", "fixed-3", "fixed-5", "threshold", "expected-cost", "oracle"}
+    assert set(PLANNERS) == {
+        "single-shot",
+        "fixed-2",
+        "fixed-3",
+        "fixed-5",
+        "threshold",
+        "threshold-no-abstain",
+        "expected-cost",
+        "expected-cost-no-abstain",
+        "oracle",
+    }
     for name in PLANNERS:
         planner = make_planner(name)
         assert isinstance(planner, Planner)
         planner.reset()
         if name != "oracle":
-            assert isinstance(planner.decide(UNCERTAIN, 1), Reprobe | Grip)
+            assert isinstance(planner.decide(UNCERTAIN, 1), Reprobe | Grip | Abstain)
 
 
 def test_registry_passes_keyword_arguments():
@@ -273,11 +291,15 @@ def test_decide_validates_its_arguments():
 @given(beliefs(mean=(1.0, 300.0)), probabilities(), st.integers(1, 5))
 def test_every_planner_answers_with_an_action(belief, probs, used):
     b = Belief(belief.stiffness_mean, belief.stiffness_var, probs)
-    for name in ("single-shot", "fixed-3", "threshold", "expected-cost"):
+    for name in PLANNERS:
+        if name == "oracle":
+            continue
         action = make_planner(name).decide(b, used)
-        assert isinstance(action, Reprobe | Grip)
+        assert isinstance(action, Reprobe | Grip | Abstain)
         if isinstance(action, Grip):
             assert 0 < action.depth_m < math.inf
+        if name.endswith("-no-abstain") or name.startswith(("single-shot", "fixed-")):
+            assert not isinstance(action, Abstain)  # the baselines never hand over
 
 
 def test_remembered_preposterior_expectations_are_keyed_by_the_planners_model():
@@ -292,3 +314,171 @@ def test_remembered_preposterior_expectations_are_keyed_by_the_planners_model():
     fresh = ExpectedCostPlanner(rho=0.3, nodes=4).expected_drop(b, 1)
     assert first == again == fresh and other != first
     assert ExpectedCostPlanner(rho=0.6, nodes=4).expected_drop(b, 1) != fresh  # another next-probe model
+
+
+class HandOver:
+    """A user's planner that hands every object over after ``n`` probes (the module:Class hook)."""
+
+    def __init__(self, n=1):
+        self.n = n
+
+    def reset(self):
+        pass
+
+    def decide(self, belief, probes_used):
+        return Reprobe() if probes_used < self.n else Abstain()
+
+
+def _scored(belief, shift):
+    return Belief(belief.stiffness_mean, belief.stiffness_var, belief.shape_probs, shift)
+
+
+def test_abstain_is_a_plain_value():
+    assert Abstain() == Abstain() and hash(Abstain()) == hash(Abstain()) and Abstain() != Reprobe()
+
+
+def test_the_threshold_planners_default_floor_is_the_default_costs_break_even():
+    assert DEFAULT_ABSTAIN_BELOW == pytest.approx(1 - C_ABSTAIN / C_FAIL) and DEFAULT_ABSTAIN_BELOW == 0.7
+    assert ThresholdPlanner().abstain_below == DEFAULT_ABSTAIN_BELOW and ThresholdPlanner().max_shift is None
+    assert make_planner("threshold-no-abstain").abstain_below == 0.0
+    assert make_planner("threshold").name == "threshold"
+    assert make_planner("threshold-no-abstain").name == "threshold-no-abstain"
+    assert make_planner("expected-cost").abstain and not make_planner("expected-cost-no-abstain").abstain
+    assert make_planner("expected-cost-no-abstain").name == "expected-cost-no-abstain"
+
+
+def test_threshold_floor_turns_grips_into_abstentions():
+    p = grip_rule(UNCERTAIN).p_success  # ~0.78
+    grip = Grip(grip_rule(UNCERTAIN).depth_m)
+    at_max = {"min_success": 1.0, "max_probes": 2}
+    assert ThresholdPlanner(abstain_below=p + 1e-9, **at_max).decide(UNCERTAIN, 2) == Abstain()
+    assert ThresholdPlanner(abstain_below=p - 1e-9, **at_max).decide(UNCERTAIN, 2) == grip
+    assert ThresholdPlanner(abstain_below=p + 1e-9, **at_max).decide(UNCERTAIN, 1) == Reprobe()  # not yet at max
+    # Where every threshold is met early, the floor still holds: no grip below it.
+    assert ThresholdPlanner(min_success=0.5, abstain_below=p + 1e-9).decide(UNCERTAIN, 1) == Abstain()
+    assert ThresholdPlanner(min_success=0.5, abstain_below=0.0).decide(UNCERTAIN, 1) == grip
+
+
+@settings(max_examples=80, deadline=None)
+@given(beliefs(), st.integers(1, 6), st.floats(0.0, 1.0), st.sampled_from([0.3, 0.9, 0.999]))
+def test_the_floor_never_changes_when_the_threshold_planner_reprobes(belief, used, floor, min_success):
+    base = ThresholdPlanner(min_success=min_success, max_probes=4, abstain_below=0.0).decide(belief, used)
+    action = ThresholdPlanner(min_success=min_success, max_probes=4, abstain_below=floor).decide(belief, used)
+    if isinstance(base, Reprobe):
+        assert action == base
+    else:
+        assert action == (Abstain() if grip_rule(belief).p_success < floor else base)
+
+
+def test_threshold_hands_an_unfamiliar_object_over_at_once():
+    planner = ThresholdPlanner(min_success=0.0, max_shift=2.0, abstain_below=0.0)
+    assert planner.decide(_scored(UNCERTAIN, 2.5), 1) == Abstain()  # above the bound: before any other check
+    assert isinstance(planner.decide(_scored(UNCERTAIN, 2.0), 1), Grip)  # at the bound: familiar enough
+    assert isinstance(planner.decide(UNCERTAIN, 1), Grip)  # no score: never refused by the bound
+    assert isinstance(ThresholdPlanner(min_success=0.0, abstain_below=0.0).decide(_scored(UNCERTAIN, 99.0), 1), Grip)
+
+
+def test_expected_cost_hands_an_unfamiliar_object_over_at_once():
+    sharp = Belief.from_std(60.0, 1.0, (1.0, 0.0, 0.0), shift=4.0)
+    assert isinstance(ExpectedCostPlanner().decide(sharp, 1), Grip)  # the shift score alone is no reason
+    assert ExpectedCostPlanner(max_shift=3.0).decide(sharp, 1) == Abstain()
+    assert ExpectedCostPlanner(max_shift=3.0, abstain=False).decide(sharp, 1) == Abstain()  # the bound is a hand-over
+    assert isinstance(ExpectedCostPlanner(max_shift=3.0).decide(_scored(sharp, None), 1), Grip)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "fragment"),
+    [
+        ({"abstain_below": -0.1}, "abstain_below must be a probability"),
+        ({"abstain_below": 1.5}, "abstain_below must be a probability"),
+        ({"abstain_below": math.nan}, "abstain_below must be a probability"),
+        ({"abstain_below": "0.5"}, "abstain_below must be a probability"),
+        ({"max_shift": -1.0}, "max_shift must be a finite shift score"),
+        ({"max_shift": math.inf}, "max_shift must be a finite shift score"),
+        ({"max_shift": True}, "max_shift must be a finite shift score"),
+    ],
+)
+def test_bad_hand_over_settings_are_refused(kwargs, fragment):
+    with pytest.raises(ValueError, match=fragment):
+        ThresholdPlanner(**kwargs)
+    if "max_shift" in kwargs:
+        with pytest.raises(ValueError, match=fragment):
+            ExpectedCostPlanner(**kwargs)
+    with pytest.raises(ValueError, match="abstain must be True or False"):
+        ExpectedCostPlanner(abstain=1)
+
+
+@settings(max_examples=60, deadline=None)
+@given(beliefs(mean=(0.5, 250.0)), st.floats(0.02, 1.0))
+def test_at_its_maximum_expected_cost_ends_by_the_cheaper_of_grip_and_hand_over(belief, c_abstain):
+    costs = CostConfig(c_abstain=c_abstain)
+    choice = grip_rule(belief)
+    action = ExpectedCostPlanner(costs, max_probes=2).decide(belief, 2)
+    if c_abstain < costs.c_fail * (1.0 - choice.p_success):
+        assert action == Abstain()
+    else:
+        assert action == Grip(choice.depth_m)
+    # without the hand-over it grips there, at the same depth
+    assert ExpectedCostPlanner(costs, max_probes=2, abstain=False).decide(belief, 2) == Grip(choice.depth_m)
+
+
+@settings(max_examples=60, deadline=None)
+@given(beliefs(mean=(0.5, 250.0)), st.integers(1, 3), st.sampled_from([0.0, 0.3]), st.floats(0.02, 1.0))
+def test_the_three_way_choice_is_the_cheapest_by_its_own_expectations(belief, used, rho, c_abstain):
+    costs = CostConfig(c_abstain=c_abstain)
+    planner = ExpectedCostPlanner(costs, rho=rho, prior=PRIOR)
+    grip_cost = costs.c_fail * (1.0 - grip_rule(belief).p_success)
+    stop = min(grip_cost, c_abstain)
+    saving = planner.expected_saving(belief, used)
+    action = planner.decide(belief, used)
+    assert saving >= -1e-9 and saving <= stop + 1e-9  # a probe cannot cost more than nothing, nor save more than all
+    if isinstance(action, Reprobe):
+        assert saving > costs.c_probe
+    else:
+        assert (saving <= costs.c_probe) or stop <= costs.c_probe
+        assert isinstance(action, Abstain) == (c_abstain < grip_cost)
+
+
+@settings(max_examples=60, deadline=None)
+@given(beliefs(mean=(0.5, 250.0)), st.integers(1, 3), st.sampled_from([0.0, 0.3]))
+def test_a_hand_over_as_dear_as_a_failure_is_never_chosen_and_leaves_the_two_way_rule(belief, used, rho):
+    costs = CostConfig(c_abstain=1.0)  # = c_fail: abstaining never saves anything
+    three = ExpectedCostPlanner(costs, rho=rho, prior=PRIOR)
+    two = ExpectedCostPlanner(costs, rho=rho, prior=PRIOR, abstain=False)
+    saving, drop = three.expected_saving(belief, used), two.expected_drop(belief, used)
+    assert saving == pytest.approx(drop, abs=1e-12)
+    assume(abs(drop - costs.c_probe) > 1e-9)  # rounding may split an exact tie
+    assert three.decide(belief, used) == two.decide(belief, used)
+
+
+def test_expected_saving_matches_simulated_probes_through_fuse():
+    # Monte Carlo of the three-way model: the next grasp's mean from the predictive, fused by
+    # decide.fuse, then the cheaper end; against the planner's quadrature.
+    rng = np.random.default_rng(4)
+    now = Belief.from_std(60.0, 18.0, (0.7, 0.2, 0.1))
+    r = 18.0**2
+    costs = CostConfig(c_abstain=0.2)
+    planner = ExpectedCostPlanner(costs, probe_var=r)
+    stop = min(1.0 - grip_rule(now).p_success, 0.2)
+    zs = rng.normal(now.stiffness_mean, math.sqrt(now.stiffness_var + r), size=2000)
+    after = np.array(
+        [min(1.0 - grip_rule(fuse([now, Belief(z, r, (1 / 3, 1 / 3, 1 / 3))])).p_success, 0.2) for z in zs]
+    )
+    simulated = stop - after.mean()
+    se = after.std() / math.sqrt(len(after))
+    saving = planner.expected_saving(now, 1)
+    assert abs(saving - simulated) < 4 * se
+    # and it is not the two-way drop in failure cost: the hand-over caps what a grip can lose
+    assert abs(saving - planner.expected_drop(now, 1)) > 8 * se
+
+
+def test_a_user_planner_may_hand_over():
+    planner = make_planner(f"{__name__}:HandOver", n=2)
+    assert planner.decide(UNCERTAIN, 1) == Reprobe() and planner.decide(UNCERTAIN, 2) == Abstain()
+
+
+@settings(max_examples=30, deadline=None)
+@given(beliefs(), st.floats(0.0, 100.0), st.integers(1, 5))
+def test_the_oracle_never_hands_over(belief, shift, used):
+    planner = OraclePlanner(50.0, "box")
+    assert isinstance(planner.decide(_scored(belief, shift), used), Grip)

@@ -5,10 +5,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from decide import BankSource, fuse, make_planner, run_policy, summarise
+from decide import BankSource, MixedSource, fuse, make_planner, run_policy, summarise
 from decide.closed_loop import FusedPrefixes, run_object
 from decide.sources import ProbeOrders
-from tests.decide.banks import synthetic_bank
+from tests.decide.banks import synthetic_bank, with_shift
 
 
 @pytest.fixture(scope="module")
@@ -98,3 +98,84 @@ def test_the_environment_takes_a_replayed_source(source):
     obs, info = env.reset(seed=0, options={"object": 7})  # object 1, its grasps from the third on
     assert info["stiffness"] == source.truth(1).stiffness
     assert obs[0] == np.float32(source.probe(1, 2).stiffness_mean)
+
+
+def _mix(n=500, seed=0, weights=(0.7, 0.3)):
+    a = BankSource(synthetic_bank(n=30, probes=5, rho=0.3, seed=1))
+    b = BankSource(with_shift(synthetic_bank(n=12, probes=4, rho=0.3, seed=2), level=3.0))
+    return MixedSource([("a", a, weights[0]), ("b", b, weights[1])], n, seed), a, b
+
+
+def test_a_mixed_stream_draws_its_components_by_weight_and_is_seeded():
+    mix, a, b = _mix(n=2000)
+    labels = [mix.label_of(i) for i in range(mix.n_objects)]
+    assert labels.count("b") / 2000 == pytest.approx(0.3, abs=0.03)
+    assert [mix.label_of(i) for i in range(50)] == [_mix(n=2000)[0].label_of(i) for i in range(50)]
+    assert [mix.label_of(i) for i in range(50)] != [_mix(n=2000, seed=1)[0].label_of(i) for i in range(50)]
+    assert mix.max_probes == 4 and mix.prior == a.prior and mix.rho == a.rho  # the fewest grasps of any component
+    # entries are the components' own objects: truth and grasps (with their shift scores) pass through
+    i = labels.index("b")
+    obj = mix.group_of(i) - 30
+    assert mix.truth(i) == b.truth(obj) and mix.probe(i, 3) == b.probe(obj, 3) and mix.probe(i, 0).shift > 0
+    with pytest.raises(IndexError, match="holds 4 grasps"):
+        mix.probe(i, 4)
+    with pytest.raises(IndexError, match="out of range"):
+        mix.truth(2000)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(1, 300), st.integers(0, 2**32 - 1), st.floats(0.05, 0.95))
+def test_each_component_shows_every_object_once_before_any_twice(n, seed, w):
+    mix, a, b = _mix(n=n, seed=seed, weights=(w, 1.0 - w))
+    groups = {"a": [], "b": []}
+    for i in range(n):
+        groups[mix.label_of(i)].append(mix.group_of(i))
+    for label, size in (("a", a.n_objects), ("b", b.n_objects)):
+        drawn = groups[label]
+        for start in range(0, len(drawn), size):  # every full pass is a permutation of the component
+            chunk = drawn[start : start + size]
+            assert len(set(chunk)) == len(chunk)
+    assert set(groups["a"]).isdisjoint(groups["b"])  # physical objects are numbered across components
+
+
+def test_a_replayed_component_groups_by_its_physical_objects():
+    a = BankSource(synthetic_bank(n=10, probes=5, rho=0.3, seed=1))
+    b = BankSource(synthetic_bank(n=10, probes=5, rho=0.3, seed=2))
+    mix = MixedSource([("a", ProbeOrders(a, 5), 0.5), ("b", b, 0.5)], 400, seed=3)
+    groups = {mix.group_of(i) for i in range(400)}
+    assert len(groups) == 20  # 50 virtual objects of a, 10 of b: 20 physical objects
+    results = run_policy(make_planner("single-shot"), mix)
+    assert summarise(results, n_boot=20)["objects"] == 20
+    replay = ProbeOrders(mix, 2)
+    assert replay.group_of(7) == mix.group_of(3)
+
+
+@pytest.mark.parametrize(
+    ("parts", "n", "fragment"),
+    [
+        ([], 10, "at least one component"),
+        ([("a", 0.5), ("b", 0.6)], 10, "must sum to 1"),
+        ([("a", 0.5), ("b", 0.5 + 2e-9)], 10, "must sum to 1"),
+        ([("a", 1.0), ("b", 0.0)], 10, "weight of 'b' must be a number > 0"),
+        ([("a", 1.2), ("b", -0.2)], 10, "weight of 'b' must be a number > 0"),
+        ([("a", True), ("b", 0.0)], 10, "weight of 'a' must be a number > 0"),
+        ([("a", 0.5), ("a", 0.5)], 10, "distinct"),
+        ([("a", 1.0)], 0, "n_objects must be an integer >= 1"),
+        ([("a", 1.0)], 2.5, "n_objects must be an integer >= 1"),
+    ],
+)
+def test_bad_mixtures_are_refused(parts, n, fragment):
+    src = BankSource(synthetic_bank(n=5, probes=3))
+    with pytest.raises(ValueError, match=fragment):
+        MixedSource([(label, src, w) for label, w in parts], n)
+
+
+def test_a_mixture_needs_one_prior_and_one_rho():
+    a = BankSource(synthetic_bank(n=5, probes=3, rho=0.3))
+    other_rho = BankSource(synthetic_bank(n=5, probes=3, rho=0.2))
+    with pytest.raises(ValueError, match="fuses with rho = 0.2"):
+        MixedSource([("a", a, 0.5), ("b", other_rho, 0.5)], 10)
+    assert MixedSource([("a", a, 0.5), ("b", BankSource(other_rho.bank, rho=0.3), 0.5)], 10).rho == 0.3
+    other_prior = BankSource(synthetic_bank(n=5, probes=3, rho=0.3).with_metadata(prior=None))
+    with pytest.raises(ValueError, match="another prior"):
+        MixedSource([("a", a, 0.5), ("b", other_prior, 0.5)], 10)
