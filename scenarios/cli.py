@@ -25,7 +25,17 @@ from sim.episode import UnstableEpisodeError  # noqa: E402
 from sim.objects import OBJECT_MODELS  # noqa: E402
 from sim.splits import DEFAULT_SEED, SPLITS, TUNING_SPLIT, get_split  # noqa: E402
 
-PLANNER_NAMES = ("single-shot", "fixed-2", "fixed-3", "fixed-5", "threshold", "expected-cost", "oracle")
+PLANNER_NAMES = (
+    "single-shot",
+    "fixed-2",
+    "fixed-3",
+    "fixed-5",
+    "threshold-no-abstain",
+    "threshold",
+    "expected-cost-no-abstain",
+    "expected-cost",
+    "oracle",
+)
 
 
 def _common(
@@ -233,41 +243,68 @@ def _cmd_probe_bank(args: argparse.Namespace) -> int:
 
 
 def _cmd_closed_loop(args: argparse.Namespace) -> int:
-    from decide import BankSource
-    from decide.env import DEFAULT_BANK, DEFAULT_VAL_BANK
+    from decide import C_ABSTAIN, BankSource, CostConfig
+    from decide.env import BANKS_DIR, DEFAULT_BANK, DEFAULT_VAL_BANK
     from decide.outcome import WINDOW_SWEEP
     from scenarios.closed_loop import (
+        MIX_OBJECTS,
         POLICIES,
         compare,
         coverage_table,
         equal_budget,
         format_report,
+        mixed_source,
         write_report,
     )
 
     policies = POLICIES if args.policies == "all" else tuple(p.strip() for p in args.policies.split(","))
-    val = BankSource(args.val_bank or DEFAULT_VAL_BANK)
-    if args.live is not None or args.split is not None:
+    costs = CostConfig(c_abstain=C_ABSTAIN if args.c_abstain is None else args.c_abstain)
+    model_name = Path(args.model).name
+    draws = MIX_OBJECTS if args.mix_objects is None else args.mix_objects
+    if args.val_mix is not None and args.val_bank is not None:
+        raise ValueError("give --val-bank or --val-mix, not both")
+    if args.val_mix is not None:
+        val = mixed_source(args.val_mix, BANKS_DIR, model=model_name, n_objects=draws, seed=args.seed)
+    else:
+        val = BankSource(args.val_bank or DEFAULT_VAL_BANK)
+    val_given = args.val_bank is not None or args.val_mix is not None
+    if args.mix is not None:
+        if args.bank is not None or args.split is not None or args.live is not None:
+            raise ValueError("--mix is the test world: give it without --bank, --split or --live")
+        test = mixed_source(args.mix, BANKS_DIR, model=model_name, n_objects=draws, seed=args.seed)
+        shipped = val.bank.metadata.get("model_fingerprint") if not val_given else None
+        for label, src in zip(test.labels, test.sources, strict=True):
+            made_by = src.bank.metadata.get("model_fingerprint")
+            if not val_given and made_by != shipped:
+                raise ValueError(
+                    f"the --mix bank {label!r} was made by another model than the shipped validation bank"
+                    f" (fingerprint {str(made_by)[:12]} vs {str(shipped)[:12]}); give --val-bank FILE or --val-mix,"
+                    " validation banks of the same model (grasp-belief probe-bank --split val_log --model M)"
+                )
+    elif args.live is not None or args.split is not None:
         from scenarios.closed_loop import BANK_PROBES
         from scenarios.probes import LiveSource, build_bank, model_fingerprint
 
-        if args.val_bank is None and val.bank.metadata.get("model_fingerprint") != model_fingerprint(args.model):
+        if not val_given and val.bank.metadata.get("model_fingerprint") != model_fingerprint(args.model):
             # Tune and take rho on the beliefs of the estimator the test objects get.
             print(f"building a {args.val_split} bank of {BANK_PROBES} grasps per object with {args.model}")
             val = BankSource(
                 build_bank(args.val_split, args.model, BANK_PROBES, data_dir=args.data_dir, workers=args.workers)
             )
         if args.live is not None:
-            test = LiveSource(args.split or "iid", args.model, rho=val.bank.rho, n_objects=args.live)
+            test = LiveSource(args.split or "iid", args.model, rho=val.rho, n_objects=args.live)
         else:
             bank = build_bank(
-                args.split, args.model, BANK_PROBES, data_dir=args.data_dir, workers=args.workers, rho=val.bank.rho
+                args.split, args.model, BANK_PROBES, data_dir=args.data_dir, workers=args.workers, rho=val.rho
             )
             test = BankSource(bank)
     else:
         test = BankSource(args.bank or DEFAULT_BANK)
-        made_by = (test.bank.metadata.get("model_fingerprint"), val.bank.metadata.get("model_fingerprint"))
-        if args.val_bank is None and made_by[0] != made_by[1]:
+        made_by = (
+            test.bank.metadata.get("model_fingerprint"),
+            None if val_given else val.bank.metadata.get("model_fingerprint"),
+        )
+        if not val_given and made_by[0] != made_by[1]:
             # Thresholds tuned on another estimator's beliefs would not mean the same thing.
             raise ValueError(
                 f"the test bank {args.bank} was made by another model than the shipped validation bank"
@@ -277,7 +314,14 @@ def _cmd_closed_loop(args: argparse.Namespace) -> int:
     windows = WINDOW_SWEEP if args.window == "all" else (float(args.window),)
     for w in windows:
         result = compare(
-            test, val, policies=policies, window=w, n_boot=args.bootstrap, tune=args.tune, orders=args.orders
+            test,
+            val,
+            policies=policies,
+            window=w,
+            costs=costs,
+            n_boot=args.bootstrap,
+            tune=args.tune,
+            orders=args.orders,
         )
         if isinstance(test, BankSource):
             result["coverage_90"] = coverage_table(test.bank)
@@ -713,7 +757,28 @@ def build_parser() -> argparse.ArgumentParser:
         " default): rates over the episodes, intervals over objects; 1 runs each object once",
     )
     p.add_argument("--bootstrap", type=int, default=1000, help="bootstrap resamples (default: %(default)s)")
-    _common(p, out="results/closed_loop")
+    p.add_argument(
+        "--c-abstain",
+        type=float,
+        default=None,
+        help="cost of handing an object over, in (0, c_fail] (default: decide.C_ABSTAIN; the report also sweeps"
+        " decide.ABSTAIN_COST_SWEEP)",
+    )
+    p.add_argument(
+        "--mix",
+        default=None,
+        metavar="NAME=W,...",
+        help="test on a mixed world: a seeded stream drawn from banks (names of the shipped banks, SPLIT for"
+        " SPLIT_MODEL, or files) with weights summing to 1, e.g. iid=0.8,bigger=0.1,smaller=0.1",
+    )
+    p.add_argument("--val-mix", default=None, metavar="NAME=W,...", help="tune on a mixed world of validation banks")
+    p.add_argument(
+        "--mix-objects",
+        type=int,
+        default=None,
+        help="draws in a mixed world's stream (default: scenarios.closed_loop.MIX_OBJECTS)",
+    )
+    _common(p, out="results/closed_loop", seed_help="base seed of every episode, and of a mixed world's draw")
     p.set_defaults(func=_cmd_closed_loop)
 
     p = sub.add_parser("paper", help="the paper's evaluation on every test split, as a Markdown report with figures")

@@ -1,16 +1,34 @@
-"""Closed-loop comparison of decision policies on a probe source.
+"""Closed-loop comparison of decision policies on a probe source, or on a mixed world.
 
 Thresholds are tuned on a validation source only (``val`` bank) and then evaluated on the
-test source. Reports, per policy: success, crush, drop and failure rates, mean probes and
-expected cost with 95 % bootstrap intervals over objects; the threshold planner's curve of
-failure rate against mean probes as its threshold is swept (and fixed-N as points); and the
-fused 90 % interval's coverage after 1, 2, 3, 5 grasps for rho = 0 and the bank's rho.
+test source. Reports, per policy: success, crush, drop, failure and abstain rates, mean
+probes and expected cost with 95 % bootstrap intervals over objects; the threshold planner's
+curve of failure rate against mean probes as its threshold is swept (and fixed-N as points);
+and the fused 90 % interval's coverage after 1, 2, 3, 5 grasps for rho = 0 and the bank's rho.
+
+The hand-over: ``threshold`` and ``expected-cost`` may abstain; ``threshold-no-abstain`` and
+``expected-cost-no-abstain`` are the same planners without it, run beside them. Every part of
+the report about re-probing (the swept curves, the equal-budget reading, the paired
+comparison of expected-cost with the cheapest threshold, the value of a second grasp) uses
+the planners without the hand-over, so it reads the same with or without it. The threshold
+planner's abstention floor (and, where the validation beliefs carry shift scores, its bound on
+the score and expected-cost's) is tuned on the validation source for expected cost; the
+comparison is repeated for every cost of abstaining in ``ABSTAIN_COST_SWEEP``, each
+abstaining policy set against the others by paired differences.
+
+A mixed world (:class:`decide.MixedSource`, ``--mix`` on the command line) is a seeded
+stream of objects drawn from several banks; the report then breaks every rate down by the
+bank an object came from, beside the pooled ones.
 """
 
 from __future__ import annotations
 
 import json
+import math
+import os
 import weakref
+from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 
 import matplotlib
@@ -25,20 +43,38 @@ from decide import (  # noqa: E402
     CostConfig,
     FixedProbesPlanner,
     GripConfig,
+    MixedSource,
     ProbeBank,
     make_planner,
     paired_cost_difference,
+    realised_cost,
     reprobe_value_check,
     run_policy,
     success_reliability,
     summarise,
 )
 from decide.bank import fused_coverage  # noqa: E402
+from decide.beliefs import TYPICAL_SHIFT  # noqa: E402
 from decide.closed_loop import FusedPrefixes  # noqa: E402
+from decide.outcome import ABSTAIN_COST_SWEEP  # noqa: E402
 from decide.planners import DEFAULT_MAX_PROBES  # noqa: E402
-from decide.sources import ProbeOrders, ProbeSource  # noqa: E402
+from decide.sources import MIX_WEIGHT_TOL, ProbeOrders, ProbeSource  # noqa: E402
 
-POLICIES = ("single-shot", "fixed-2", "fixed-3", "fixed-5", "threshold", "expected-cost", "oracle")
+POLICIES = (
+    "single-shot",
+    "fixed-2",
+    "fixed-3",
+    "fixed-5",
+    "threshold-no-abstain",
+    "threshold",
+    "expected-cost-no-abstain",
+    "expected-cost",
+    "oracle",
+)
+# Each planner that may hand over, and the same planner without the hand-over.
+ABSTAINING = {"threshold": "threshold-no-abstain", "expected-cost": "expected-cost-no-abstain"}
+THRESHOLDS = ("threshold", "threshold-no-abstain")
+EXPECTED_COSTS = ("expected-cost", "expected-cost-no-abstain")
 # min_success values swept (and tuned over on val); up to 1.0, which re-probes to the maximum
 # (= fixed-5), so the curve spans every budget of the fixed-N policies.
 THRESHOLD_SWEEP = (
@@ -77,6 +113,15 @@ BANK_PROBES = 10
 # design-card rule; cost is what expected-cost optimises). "cost": the lowest expected cost
 # under the shared CostConfig.
 TUNING_OBJECTIVES = ("failure", "cost")
+# The threshold planner's abstention floor, tuned on val for expected cost once min_success and
+# the maximum are (a failure objective would hand everything over). The break-even of the
+# comparison's costs, 1 - c_abstain / c_fail, is always among them and wins ties.
+ABSTAIN_FLOOR_SWEEP = (0.0, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95)
+# Bounds on the fused shift score tried on val (None: no bound), in units of the score typical
+# of the estimator's training data; only where the val beliefs carry scores.
+MAX_SHIFT_SWEEP = (None, 1.25, 1.5, 2.0, 3.0, 5.0)
+# Objects in a mixed world's stream, unless the caller says otherwise.
+MIX_OBJECTS = 2000
 
 
 def _limit(source: ProbeSource) -> int:
@@ -91,7 +136,7 @@ _MEMOS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 def _memo(source: ProbeSource) -> FusedPrefixes | None:
     """The fused-belief memo of a bank-backed source; None for a live one (not replayed)."""
-    if not isinstance(source, (BankSource, ProbeOrders)):
+    if not isinstance(source, (BankSource, ProbeOrders, MixedSource)):
         return None
     if source not in _MEMOS:
         _MEMOS[source] = FusedPrefixes(source)
@@ -102,19 +147,20 @@ def _run(planner, source: ProbeSource, grip: GripConfig, costs: CostConfig) -> l
     return run_policy(planner, source, grip=grip, costs=costs, max_probes=_limit(source), fused=_memo(source))
 
 
-def _planner(
-    name: str,
-    source: BankSource,
-    grip: GripConfig,
-    costs: CostConfig,
-    min_success: float | None,
-    threshold_max: int | None = None,
-):
+def _planner(name: str, source: ProbeSource, grip: GripConfig, costs: CostConfig, tuned: dict | None = None):
+    """A policy's planner; ``tuned`` holds what validation chose (min_success, max_probes, ...)."""
     max_probes = _limit(source)
-    if name == "threshold":
-        return make_planner(name, min_success=min_success, max_probes=threshold_max or max_probes, grip=grip)
-    if name == "expected-cost":
-        return make_planner(name, costs=costs, grip=grip, rho=source.rho, prior=source.prior, max_probes=max_probes)
+    tuned = tuned or {}
+    if name in THRESHOLDS:
+        kwargs = {"min_success": tuned["min_success"], "max_probes": tuned.get("max_probes") or max_probes}
+        if name == "threshold":
+            kwargs |= {"abstain_below": tuned["abstain_below"], "max_shift": tuned.get("max_shift")}
+        return make_planner(name, grip=grip, **kwargs)
+    if name in EXPECTED_COSTS:
+        kwargs = {"max_shift": tuned.get("ec_max_shift")} if name == "expected-cost" else {}
+        return make_planner(
+            name, costs=costs, grip=grip, rho=source.rho, prior=source.prior, max_probes=max_probes, **kwargs
+        )
     if name.startswith("fixed-") or name in ("single-shot", "oracle"):
         return make_planner(name, grip=grip)
     return make_planner(name)
@@ -125,12 +171,14 @@ def threshold_curve(
 ) -> list[dict]:
     """Failure rate, mean probes and expected cost of the threshold planner per min_success.
 
-    ``max_probes`` is the planner's maximum (default: every grasp the source holds).
+    ``max_probes`` is the planner's maximum (default: every grasp the source holds). The
+    planner never abstains here: the curve is the trade-off between probes and failures.
     """
     limit = _limit(source) if max_probes is None else min(int(max_probes), _limit(source))
     rows = []
     for t in THRESHOLD_SWEEP:
-        s = summarise(_run(_planner("threshold", source, grip, costs, t, limit), source, grip, costs), n_boot=0)
+        planner = _planner("threshold-no-abstain", source, grip, costs, {"min_success": t, "max_probes": limit})
+        s = summarise(_run(planner, source, grip, costs), n_boot=0)
         rows.append(
             {
                 "min_success": t,
@@ -147,11 +195,13 @@ def expected_cost_curve(source: ProbeSource, grip: GripConfig, costs: CostConfig
     """Failure rate, mean probes and expected cost of expected-cost per decision probe price.
 
     Each row's planner decides with ``c_probe = probe_price`` (EXPECTED_COST_PROBE_PRICES);
-    its episodes are costed with ``costs``, so the rows are comparable with every policy.
+    its episodes are costed with ``costs``, so the rows are comparable with every policy. The
+    planner never abstains here (as :func:`threshold_curve`).
     """
     rows = []
     for price in EXPECTED_COST_PROBE_PRICES:
-        planner = _planner("expected-cost", source, grip, CostConfig(c_probe=price, c_fail=costs.c_fail), None)
+        priced = CostConfig(c_probe=price, c_fail=costs.c_fail, c_abstain=costs.c_abstain)
+        planner = _planner("expected-cost-no-abstain", source, grip, priced)
         s = summarise(_run(planner, source, grip, costs), n_boot=0)
         rows.append(
             {
@@ -191,9 +241,133 @@ def tune_threshold(
     return best_setting(threshold_grid(val, grip, costs), objective)
 
 
+def _break_even(costs: CostConfig) -> float:
+    """The success probability below which handing over is cheaper than gripping."""
+    return 1.0 - costs.c_abstain / costs.c_fail
+
+
+def _has_shift(source: ProbeSource) -> bool:
+    """Whether any first grasp of the source carries a shift score."""
+    return any(source.probe(i, 0).shift is not None for i in range(source.n_objects))
+
+
+def _recost(results: list, costs: CostConfig) -> list:
+    """The same episodes costed under ``costs`` (exact for a planner whose decisions ignore costs)."""
+    return [replace(r, cost=realised_cost(r.outcome, r.probes, costs)) for r in results]
+
+
+def tune_abstain(
+    val: ProbeSource,
+    grip: GripConfig,
+    costs: Sequence[CostConfig],
+    min_success: float | None,
+    max_probes: int | None,
+    planners: tuple[str, ...] = tuple(ABSTAINING),
+) -> list[tuple[dict, list[dict]]]:
+    """What the validation source prefers for the hand-over, for expected cost under each of ``costs``.
+
+    ``threshold`` keeps ``min_success`` and ``max_probes`` (tuned without the hand-over) and
+    gets the floor of ABSTAIN_FLOOR_SWEEP, or the break-even ``1 - c_abstain / c_fail``,
+    that costs least on val; ties keep the floor nearest the break-even, then no bound on the
+    shift score. Where the val beliefs carry shift scores, its bound (MAX_SHIFT_SWEEP) is
+    tuned with the floor, and ``expected-cost``'s bound on its own (which is all there is to
+    tune of it: its three-way choice follows from the costs). The threshold planner's
+    decisions do not depend on the costs, so each of its settings is run once and costed
+    under every entry of ``costs``.
+
+    Args:
+        val: The validation source.
+        grip: Outcome parameters.
+        costs: The costs to choose a setting for, one choice each.
+        min_success: The threshold planner's tuned min_success (needed with ``threshold``).
+        max_probes: Its tuned maximum (None: all the source holds).
+        planners: Which of ``threshold`` and ``expected-cost`` to tune.
+
+    Returns:
+        Per entry of ``costs``: ``({"abstain_below", "max_shift", "ec_max_shift"}, rows)``,
+        the choice (None for what was not tuned) and one row per setting tried (``planner``,
+        the setting, failure, abstain, mean_probes, expected_cost).
+    """
+    if "threshold" in planners and min_success is None:
+        raise ValueError("tuning the threshold planner's floor needs its tuned min_success")
+    bounds: list[float | None] = [None]
+    if _has_shift(val):
+        bounds = [None if m is None else m * TYPICAL_SHIFT for m in MAX_SHIFT_SWEEP]
+    thr_runs: dict[tuple, list] = {}
+
+    def loosest(bound: float | None) -> tuple[int, float]:
+        return (0, 0.0) if bound is None else (1, -bound)  # ties: no bound, then the loosest
+
+    def row(name: str, setting: dict, results: list) -> dict:
+        s = summarise(results, n_boot=0)
+        return {"planner": name, **setting} | {
+            k: s[k]["value"] for k in ("failure", "abstain", "mean_probes", "expected_cost")
+        }
+
+    out = []
+    for cost in costs:
+        choice: dict = {"abstain_below": None, "max_shift": None, "ec_max_shift": None}
+        rows: list[dict] = []
+        if "threshold" in planners:
+            even = _break_even(cost)
+            tried = []
+            for bound in bounds:
+                for floor in sorted(set(ABSTAIN_FLOOR_SWEEP) | {even}):
+                    setting = {"abstain_below": floor, "max_shift": bound}
+                    if (floor, bound) not in thr_runs:
+                        tuned = {"min_success": min_success, "max_probes": max_probes, **setting}
+                        thr_runs[floor, bound] = _run(_planner("threshold", val, grip, cost, tuned), val, grip, cost)
+                    tried.append(row("threshold", setting, _recost(thr_runs[floor, bound], cost)))
+            best = min(
+                tried,
+                key=lambda r: (
+                    r["expected_cost"],
+                    abs(r["abstain_below"] - even),
+                    r["abstain_below"],
+                    loosest(r["max_shift"]),
+                ),
+            )
+            choice |= {"abstain_below": best["abstain_below"], "max_shift": best["max_shift"]}
+            rows += tried
+        if "expected-cost" in planners and len(bounds) > 1:
+            tried = []
+            for bound in bounds:
+                planner = _planner("expected-cost", val, grip, cost, {"ec_max_shift": bound})
+                tried.append(row("expected-cost", {"ec_max_shift": bound}, _run(planner, val, grip, cost)))
+            choice["ec_max_shift"] = min(tried, key=lambda r: (r["expected_cost"], loosest(r["ec_max_shift"])))[
+                "ec_max_shift"
+            ]
+            rows += tried
+        out.append((choice, rows))
+    return out
+
+
+def _labels(source: ProbeSource) -> list[str] | None:
+    """The component each object of a mixed source (or a replay of one) was drawn from; None otherwise."""
+    if isinstance(source, MixedSource):
+        return [source.label_of(i) for i in range(source.n_objects)]
+    if isinstance(source, ProbeOrders):
+        inner = _labels(source.source)
+        return None if inner is None else [inner[source.object_of(i)] for i in range(source.n_objects)]
+    return None
+
+
+def _by_source(results: list, labels: list[str], n_boot: int) -> dict:
+    """Summaries of the results of each component of a mixture, in the mixture's order."""
+    order = list(dict.fromkeys(labels))
+    return {
+        lab: summarise([r for r, x in zip(results, labels, strict=True) if x == lab], n_boot=n_boot) for lab in order
+    }
+
+
+def _versus(runs: dict, name: str, others: list[str], n_boot: int) -> dict:
+    """Paired differences in cost per object: ``name`` minus each of ``others``."""
+    return {o: paired_cost_difference(runs[name], runs[o], n_boot=n_boot) for o in others if o in runs}
+
+
 def compare(
-    test: BankSource,
-    val: BankSource | None,
+    test: ProbeSource,
+    val: ProbeSource | None,
     *,
     policies: tuple[str, ...] = POLICIES,
     window: float = 2.25,
@@ -201,13 +375,19 @@ def compare(
     n_boot: int = 1000,
     tune: str = "failure",
     orders: int | str = 1,
+    abstain_costs: tuple[float, ...] = ABSTAIN_COST_SWEEP,
 ) -> dict:
     """Run every policy on ``test``; thresholds tuned on ``val`` (required for 'threshold').
 
     ``orders`` > 1 replays every bank object (test and val) in that many cyclic orders of its
     grasps (:class:`decide.sources.ProbeOrders`; ``"all"``: as many as it holds grasps, so
     every grasp is a first grasp once): rates over the episodes, intervals over objects. A
-    live test source is run once per object.
+    live test source is run once per object; a mixed one draws from its replayed components.
+
+    The abstaining policies (``threshold``, ``expected-cost``) are run again at every cost of
+    abstaining in ``abstain_costs`` (``abstain_sweep``; the threshold's floor re-tuned on
+    ``val`` each time), beside the policies that never abstain, whose costs do not depend on
+    it; their differences are paired over objects.
     """
     costs = costs or CostConfig()
     test, val = _replayed(test, orders), _replayed(val, orders)
@@ -216,43 +396,76 @@ def compare(
     if unknown:
         raise ValueError(f"unknown policies {unknown}; expected any of {list(PLANNERS)}")
     _check_objective(tune)
-    if "threshold" in policies and val is None:
+    wants_threshold = any(p in THRESHOLDS for p in policies)
+    if wants_threshold and val is None:
         raise ValueError("the threshold planner is tuned on a validation bank: give one")
     val_grid = threshold_grid(val, grip, costs) if val is not None else None
-    tuned, tuned_max = best_setting(val_grid, tune) if "threshold" in policies else (None, None)
+    tuned, tuned_max = best_setting(val_grid, tune) if wants_threshold else (None, None)
+    abstainers = tuple(p for p in policies if p in ABSTAINING)
+    setting: dict = {"min_success": tuned, "max_probes": tuned_max}
+    swept = [costs] + [
+        CostConfig(c_probe=costs.c_probe, c_fail=costs.c_fail, c_abstain=c)
+        for c in abstain_costs
+        if 0.0 < c <= costs.c_fail and c != costs.c_abstain
+    ]
+    choices: list[dict] = [{} for _ in swept]
+    abstain_rows = None
+    if abstainers and val is not None:
+        tuning = tune_abstain(val, grip, swept, tuned, tuned_max, abstainers)
+        choices = [choice for choice, _ in tuning]
+        abstain_rows = tuning[0][1]
+        setting |= choices[0]
     val_split = _split_name(val) if val is not None else None
+    labels = _labels(test)
     out = {
         "window": window,
-        "costs": {"c_probe": costs.c_probe, "c_fail": costs.c_fail},
+        "costs": {"c_probe": costs.c_probe, "c_fail": costs.c_fail, "c_abstain": costs.c_abstain},
         "rho": test.rho,
-        "objects": test.source.n_objects if isinstance(test, ProbeOrders) else test.n_objects,
+        "objects": _objects(test),
         "max_probes": test.max_probes,
         "threshold_min_success": tuned,
         "threshold_max_probes": tuned_max,
         "threshold_tuned_for": tune if tuned is not None else None,
         "threshold_tuned_on": val_split if tuned is not None else None,
-        "orders": test.orders if isinstance(test, ProbeOrders) else 1,
+        "threshold_abstain_below": setting.get("abstain_below") if "threshold" in policies else None,
+        "threshold_max_shift": setting.get("max_shift") if "threshold" in policies else None,
+        "expected_cost_max_shift": setting.get("ec_max_shift") if "expected-cost" in policies else None,
+        "abstain_tuned_on": val_split if abstain_rows else None,
+        "orders": _orders(test),
         "val_split": val_split,
         "policies": {},
     }
+    if labels is not None:
+        out["mix"] = _mix_description(test)
     runs = {}
     for name in policies:
-        runs[name] = _run(_planner(name, test, grip, costs, tuned, tuned_max), test, grip, costs)
+        runs[name] = _run(_planner(name, test, grip, costs, setting), test, grip, costs)
         out["policies"][name] = summarise(runs[name], n_boot=n_boot)
+    # The threshold planner's episodes at each of its hand-over settings (they ignore costs).
+    thr_runs = {}
+    if "threshold" in runs:
+        thr_runs[setting["abstain_below"], setting["max_shift"]] = runs["threshold"]
+    if labels is not None:
+        per = {name: _by_source(r, labels, n_boot) for name, r in runs.items()}
+        out["sources"] = {lab: {name: per[name][lab] for name in runs} for lab in dict.fromkeys(labels)}
     if test.max_probes is not None:  # the all-probes bound: fuse every grasp the source holds, then grip
         bound = FixedProbesPlanner(test.max_probes, grip=grip)
         out["all_probes"] = summarise(_run(bound, test, grip, costs), n_boot=n_boot)
     out["threshold_grid"] = grid = threshold_grid(test, grip, costs)
     out["threshold_curve"] = [r for r in grid if r["max_probes"] == _limit(test)]  # up to all the source holds
     out["success_reliability"] = success_reliability(test, grip=grip)
-    if "expected-cost" in runs:
-        # The threshold setting (min_success and maximum) cheapest on the test objects
-        # themselves: the hardest bar; and, per maximum, the cheapest min_success.
+    if any(p in EXPECTED_COSTS for p in policies):
+        # Re-probing, compared without the hand-over: the threshold setting (min_success and
+        # maximum) cheapest on the test objects themselves, the hardest bar; and, per maximum,
+        # the cheapest min_success.
+        base = runs.get("expected-cost-no-abstain")
+        if base is None:
+            base = _run(_planner("expected-cost-no-abstain", test, grip, costs), test, grip, costs)
 
         def versus(rows: list[dict]) -> dict:
             best, best_max = best_setting(rows, "cost")
-            thr = _run(_planner("threshold", test, grip, costs, best, best_max), test, grip, costs)
-            diff = paired_cost_difference(runs["expected-cost"], thr, n_boot=n_boot)
+            planner = _planner("threshold-no-abstain", test, grip, costs, {"min_success": best, "max_probes": best_max})
+            diff = paired_cost_difference(base, _run(planner, test, grip, costs), n_boot=n_boot)
             return {"min_success": best, "max_probes": best_max, "difference": diff}
 
         per_max = {
@@ -265,18 +478,106 @@ def compare(
             out["expected_cost_vs_val_tuned_threshold"] = versus(val_grid)
         out["expected_cost_curve"] = expected_cost_curve(test, grip, costs)
         if test.max_probes is None or test.max_probes >= 2:
-            ec = _planner("expected-cost", test, grip, costs, None)
+            ec = _planner("expected-cost-no-abstain", test, grip, costs)
             out["expected_cost_value_check"] = reprobe_value_check(ec, test, grip=grip, costs=costs, n_boot=n_boot)
     if val_grid is not None:
         out["threshold_grid_val"] = val_grid
+    if abstain_rows:
+        out["abstain_tuning_val"] = abstain_rows
+    if abstainers:
+        by_cost = {c.c_abstain: (c, setting | choice) for c, choice in zip(swept, choices, strict=True)}
+        out["abstain_sweep"] = [
+            _abstain_row(*by_cost[c], costs, runs, thr_runs, test, grip, labels, n_boot)
+            for c in sorted(set(abstain_costs) & set(by_cost))
+        ]
     return out
+
+
+def _abstain_row(
+    costs: CostConfig,
+    chosen: dict,
+    main: CostConfig,
+    runs: dict,
+    thr_runs: dict,
+    test: ProbeSource,
+    grip: GripConfig,
+    labels: list[str] | None,
+    n_boot: int,
+) -> dict:
+    """The abstaining policies at one cost of abstaining, against those that never abstain (paired).
+
+    ``runs`` are the comparison's episodes (under ``main``); the policies that never abstain cost the same at
+    any c_abstain, the abstaining ones are run with ``chosen`` (the threshold planner's
+    episodes shared through ``thr_runs`` and re-costed: its decisions ignore costs).
+    """
+    here = dict(runs)
+    if "threshold" in runs:
+        key = (chosen["abstain_below"], chosen["max_shift"])
+        if key not in thr_runs:
+            thr_runs[key] = _run(_planner("threshold", test, grip, costs, chosen), test, grip, costs)
+        here["threshold"] = _recost(thr_runs[key], costs)
+    if "expected-cost" in runs and costs != main:
+        here["expected-cost"] = _run(_planner("expected-cost", test, grip, costs, chosen), test, grip, costs)
+    never = [n for n in runs if n not in ABSTAINING and n != "oracle"]
+    row = {
+        "c_abstain": costs.c_abstain,
+        "threshold_abstain_below": chosen.get("abstain_below") if "threshold" in runs else None,
+        "threshold_max_shift": chosen.get("max_shift") if "threshold" in runs else None,
+        "expected_cost_max_shift": chosen.get("ec_max_shift") if "expected-cost" in runs else None,
+        "policies": {name: summarise(here[name], n_boot=n_boot) for name in ABSTAINING if name in runs},
+        "versus": {name: _versus(here, name, never, n_boot) for name in ABSTAINING if name in runs},
+    }
+    if labels is not None:
+        row["sources"] = {name: _by_source(here[name], labels, n_boot) for name in ABSTAINING if name in runs}
+    return row
+
+
+def _objects(source: ProbeSource) -> int:
+    """Physical objects behind a source: a replay's source's, a mixture's distinct draws."""
+    if isinstance(source, ProbeOrders) and not isinstance(source.source, MixedSource):
+        return source.source.n_objects
+    if isinstance(source, MixedSource | ProbeOrders):
+        return len({source.group_of(i) for i in range(source.n_objects)})
+    return source.n_objects
+
+
+def _orders(source: ProbeSource) -> int:
+    """Orders of its grasps each object is replayed in (a mixture: the most of its components)."""
+    if isinstance(source, ProbeOrders):
+        return source.orders
+    if isinstance(source, MixedSource):
+        return max(_orders(s) for s in source.sources)
+    return 1
+
+
+def _mix_description(source: ProbeSource) -> dict:
+    """Weights, stream length and seed of a mixed source (or a replay of one)."""
+    while isinstance(source, ProbeOrders):
+        source = source.source
+    assert isinstance(source, MixedSource)
+    return {
+        "weights": dict(zip(source.labels, source.weights, strict=True)),
+        "draws": source.n_objects,
+        "seed": source.seed,
+        "component_objects": {lab: _objects(s) for lab, s in zip(source.labels, source.sources, strict=True)},
+    }
 
 
 ORDERS_ALL = "all"
 
 
 def _replayed(source: ProbeSource | None, orders: int | str) -> ProbeSource | None:
-    """A bank source replayed in ``orders`` orders (ORDERS_ALL: one per grasp it holds)."""
+    """A bank source replayed in ``orders`` orders (ORDERS_ALL: one per grasp it holds).
+
+    A mixed source is rebuilt from its components replayed so (the same draw of components
+    and objects, each object now one of its replays).
+    """
+    if isinstance(source, MixedSource):
+        parts = [
+            (lab, _replayed(s, orders), w)
+            for lab, s, w in zip(source.labels, source.sources, source.weights, strict=True)
+        ]
+        return MixedSource(parts, source.n_objects, source.seed)
     if orders == ORDERS_ALL:
         orders = source.max_probes if isinstance(source, BankSource) else 1
     if isinstance(orders, bool) or not isinstance(orders, int):
@@ -287,8 +588,12 @@ def _replayed(source: ProbeSource | None, orders: int | str) -> ProbeSource | No
 
 
 def _split_name(source: ProbeSource) -> str:
-    """The split a bank-backed source was built from ('val' if it does not say)."""
-    bank = source.source.bank if isinstance(source, ProbeOrders) else getattr(source, "bank", None)
+    """The split a bank-backed source was built from ('val' if it does not say); a mixture's weights."""
+    if isinstance(source, ProbeOrders):
+        return _split_name(source.source)
+    if isinstance(source, MixedSource):
+        return ",".join(f"{lab}={w:g}" for lab, w in zip(source.labels, source.weights, strict=True))
+    bank = getattr(source, "bank", None)
     return bank.metadata.get("split", "val") if bank is not None else "val"
 
 
@@ -350,14 +655,45 @@ def coverage_table(bank: ProbeBank, level: float = 0.9) -> list[dict]:
     return rows
 
 
+def _fmt(value: float | None) -> str:
+    return "-" if value is None else f"{value:g}"
+
+
+def _policy_table(policies: dict, indent: str = "  ") -> list[str]:
+    """One line per policy: outcome rates (failure = crush + drop), abstentions, probes, cost."""
+    width = max([24, *(len(n) for n in policies)])
+    lines = [
+        f"{indent}{'policy':<{width}s} {'success':>7s} {'crush':>6s} {'drop':>6s} {'failure':>20s}"
+        f" {'abstain':>20s} {'probes':>6s} {'exp. cost':>20s}"
+    ]
+    for name, s in policies.items():
+        f, a, c = s["failure"], s["abstain"], s["expected_cost"]
+        lines.append(
+            f"{indent}{name:<{width}s} {s['success']['value']:7.3f} {s['crush']['value']:6.3f}"
+            f" {s['drop']['value']:6.3f} {f['value']:6.3f} [{f['lo']:.3f},{f['hi']:.3f}]"
+            f" {a['value']:6.3f} [{a['lo']:.3f},{a['hi']:.3f}]"
+            f" {s['mean_probes']['value']:6.2f} {c['value']:6.3f} [{c['lo']:.3f},{c['hi']:.3f}]"
+        )
+    return lines
+
+
 def format_report(result: dict) -> str:
     """Plain-text table of the comparison."""
     orders = result.get("orders", 1)
     replayed = f" x {orders} orders of their grasps" if orders > 1 else ""
     unit = "episodes" if orders > 1 else "objects"
+    costs = result["costs"]
+    if "mix" in result:
+        mix = result["mix"]
+        weights = ", ".join(f"{lab} {w:g}" for lab, w in mix["weights"].items())
+        replayed = f" (draws of {weights}; each draw one object in one of up to {orders} orders of its grasps)"
+        head = f"{mix['draws']} draws of {result['objects']} objects{replayed}"
+        unit = "draws"
+    else:
+        head = f"{result['objects']} objects{replayed}"
     lines = [
-        f"{result['objects']} objects{replayed}, W = {result['window']:g}, rho = {result['rho']:.3f},"
-        f" c_probe = {result['costs']['c_probe']:g}, c_fail = {result['costs']['c_fail']:g}"
+        f"{head}, W = {result['window']:g}, rho = {result['rho']:.3f},"
+        f" c_probe = {costs['c_probe']:g}, c_fail = {costs['c_fail']:g}, c_abstain = {costs.get('c_abstain', 0):g}"
         + (
             f", threshold min_success = {result['threshold_min_success']:g}"
             f" up to {result['threshold_max_probes']} probes"
@@ -366,18 +702,14 @@ def format_report(result: dict) -> str:
             else ""
         )
     ]
-    lines.append(
-        f"  {'policy':<14s} {'success':>16s} {'crush':>7s} {'drop':>7s} {'failure':>16s}"
-        f" {'probes':>6s} {'exp. cost':>18s}"
-    )
-    for name, s in result["policies"].items():
-        f = s["failure"]
-        c = s["expected_cost"]
+    if result.get("threshold_abstain_below") is not None or result.get("expected_cost_max_shift") is not None:
+        floor, bound = result.get("threshold_abstain_below"), result.get("threshold_max_shift")
         lines.append(
-            f"  {name:<14s} {s['success']['value']:7.3f}          {s['crush']['value']:7.3f}"
-            f" {s['drop']['value']:7.3f} {f['value']:6.3f} [{f['lo']:.3f},{f['hi']:.3f}]"
-            f" {s['mean_probes']['value']:6.2f} {c['value']:6.3f} [{c['lo']:.3f},{c['hi']:.3f}]"
+            f"  hand-over tuned on {result.get('abstain_tuned_on') or 'val'} for cost: threshold abstains below"
+            f" {_fmt(floor)} success, above shift {_fmt(bound)};"
+            f" expected-cost above shift {_fmt(result.get('expected_cost_max_shift'))}"
         )
+    lines.extend(_policy_table(result["policies"]))
     if "all_probes" in result:
         f = result["all_probes"]["failure"]
         lines.append(
@@ -419,6 +751,30 @@ def format_report(result: dict) -> str:
                     f"  expected-cost's value of a 2nd grasp, {label} ({count}):"
                     f" predicted {part['predicted']:.3f}, realised {r['value']:+.3f} [{r['lo']:+.3f},{r['hi']:+.3f}]"
                 )
+    for label, policies in result.get("sources", {}).items():
+        n = next(iter(policies.values()))
+        lines.append(f"  from {label} ({n['objects']} objects, {n['episodes']} draws):")
+        lines.extend(_policy_table(policies, indent="    "))
+    for row in result.get("abstain_sweep", []):
+        lines.append(
+            f"  c_abstain = {row['c_abstain']:g} (threshold abstains below {_fmt(row['threshold_abstain_below'])},"
+            f" shift bounds {_fmt(row['threshold_max_shift'])} / {_fmt(row['expected_cost_max_shift'])}):"
+        )
+        for name, s in row["policies"].items():
+            f, a, c = s["failure"], s["abstain"], s["expected_cost"]
+            vs = row["versus"][name]
+            paired = ", ".join(f"{o} {d['value']:+.3f} [{d['lo']:+.3f},{d['hi']:+.3f}]" for o, d in vs.items())
+            lines.append(
+                f"    {name}: failure {f['value']:.3f} [{f['lo']:.3f},{f['hi']:.3f}], abstain {a['value']:.3f},"
+                f" cost {c['value']:.3f} [{c['lo']:.3f},{c['hi']:.3f}]; minus (paired) {paired}"
+            )
+            for label, part in row.get("sources", {}).get(name, {}).items():
+                f, a, c = part["failure"], part["abstain"], part["expected_cost"]
+                lines.append(
+                    f"      from {label}: failure {f['value']:.3f} [{f['lo']:.3f},{f['hi']:.3f}],"
+                    f" abstain {a['value']:.3f} [{a['lo']:.3f},{a['hi']:.3f}],"
+                    f" probes {part['mean_probes']['value']:.2f}, cost {c['value']:.3f} [{c['lo']:.3f},{c['hi']:.3f}]"
+                )
     return "\n".join(lines)
 
 
@@ -437,8 +793,9 @@ def plot_tradeoff(result: dict, path: Path) -> Path:
         _plot_curve(ax, [r for r in rows if r.get("max_probes") == m], "-o", label, ms=2.5)
     if "expected_cost_curve" in result:
         _plot_curve(ax, result["expected_cost_curve"], "--^", "expected-cost (probe price swept)", ms=3, color="0.3")
+    star = "threshold-no-abstain" if "threshold-no-abstain" in result["policies"] else "threshold"
     for name, s in result["policies"].items():
-        if name == "threshold":
+        if name == star:
             continue
         f = s["failure"]
         ax.errorbar(
@@ -450,9 +807,9 @@ def plot_tradeoff(result: dict, path: Path) -> Path:
             capsize=3,
             label=name,
         )
-    if "threshold" in result["policies"]:
-        s = result["policies"]["threshold"]
-        ax.plot(s["mean_probes"]["value"], s["failure"]["value"], "*", ms=12, color="k", label="threshold (tuned)")
+    if star in result["policies"]:  # the tuned point of the swept curves
+        s = result["policies"][star]
+        ax.plot(s["mean_probes"]["value"], s["failure"]["value"], "*", ms=12, color="k", label=f"{star} (tuned)")
     ax.set_xlabel("mean probes per object")
     ax.set_ylabel("failure rate (crush or drop)")
     orders = result.get("orders", 1)
@@ -460,17 +817,193 @@ def plot_tradeoff(result: dict, path: Path) -> Path:
     ax.set_title(f"W = {result['window']:g}, {result['objects']} objects{replayed}")
     ax.legend(fontsize=7)
     fig.tight_layout()
+    return _save_figure(fig, path)
+
+
+def _errorbar(ax, x: float, stat: dict, **style: object) -> None:
+    ax.errorbar(x, stat["value"], yerr=[[stat["value"] - stat["lo"]], [stat["hi"] - stat["value"]]], capsize=3, **style)
+
+
+def plot_abstain(result: dict, path: Path) -> Path:
+    """The hand-over: expected cost against c_abstain, failure against abstain rate, and per source.
+
+    Left: each abstaining policy's expected cost at every swept cost of abstaining, the
+    policies that never abstain as horizontal lines (their cost does not depend on it).
+    Middle: failure rate against abstain rate, one point per swept cost. Right (a mixed world
+    only): failure and abstain rates of every policy per source, at the comparison's c_abstain.
+    """
+    sweep = result["abstain_sweep"]
+    panels = 3 if "sources" in result else 2
+    fig, axes = plt.subplots(1, panels, figsize=(5.0 * panels, 4))
+    ax, ax2 = axes[0], axes[1]
+    cs = [row["c_abstain"] for row in sweep]
+    never = [n for n in result["policies"] if n not in ABSTAINING and n != "oracle"]
+    for i, name in enumerate(never):
+        c = result["policies"][name]["expected_cost"]["value"]
+        ax.axhline(c, ls=":", lw=1, color=f"C{i % 10}", label=f"{name} (never abstains)")
+        f = result["policies"][name]["failure"]
+        _errorbar(ax2, 0.0, f, fmt="s", ms=4, color=f"C{i % 10}", label=name)
+    for j, name in enumerate(n for n in ABSTAINING if n in sweep[0]["policies"]):
+        color = f"C{(len(never) + j) % 10}"
+        stats = [row["policies"][name] for row in sweep]
+        ax.plot(cs, [s["expected_cost"]["value"] for s in stats], "-", lw=1, color=color)
+        ax2.plot([s["abstain"]["value"] for s in stats], [s["failure"]["value"] for s in stats], "-", lw=1, color=color)
+        for k, (c, s) in enumerate(zip(cs, stats, strict=True)):
+            label = name if k == 0 else None
+            _errorbar(ax, c, s["expected_cost"], fmt="o", ms=5, color=color, label=label)
+            _errorbar(ax2, s["abstain"]["value"], s["failure"], fmt="o", ms=5, color=color, label=label)
+            ax2.annotate(
+                f"{c:g}",
+                (s["abstain"]["value"], s["failure"]["value"]),
+                fontsize=6,
+                xytext=(3, 3),
+                textcoords="offset points",
+            )
+    ax.set_xlabel("cost of abstaining, c_abstain")
+    ax.set_ylabel("expected cost per object")
+    ax.legend(fontsize=6)
+    ax2.set_xlabel("abstain rate (points: c_abstain)")
+    ax2.set_ylabel("failure rate (crush or drop)")
+    ax2.legend(fontsize=6)
+    if panels == 3:
+        ax3 = axes[2]
+        labels = list(result["sources"])
+        names = list(result["policies"])
+        width = 0.8 / len(names)
+        for i, name in enumerate(names):
+            xs = [k + (i - (len(names) - 1) / 2) * width for k in range(len(labels))]
+            fail = [result["sources"][lab][name]["failure"]["value"] for lab in labels]
+            abst = [result["sources"][lab][name]["abstain"]["value"] for lab in labels]
+            ax3.bar(xs, fail, width, color=f"C{i % 10}", label=name)
+            ax3.bar(xs, abst, width, bottom=fail, color=f"C{i % 10}", alpha=0.35)
+        ax3.set_xticks(range(len(labels)), labels)
+        ax3.set_ylabel("failure (solid) and abstain (light) rate")
+        ax3.set_title(f"per source, c_abstain = {result['costs']['c_abstain']:g}", fontsize=9)
+        ax3.legend(fontsize=6)
+    orders = result.get("orders", 1)
+    replayed = f" x {orders} orders of their grasps" if orders > 1 else ""
+    fig.suptitle(f"W = {result['window']:g}, {result['objects']} objects{replayed}", fontsize=10)
+    fig.tight_layout()
+    return _save_figure(fig, path)
+
+
+def _save_figure(fig, path: Path) -> Path:
+    """Write a figure atomically (a temporary file in the same folder, then a rename)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}{path.suffix}")
+    try:
+        fig.savefig(tmp, dpi=110)
+        os.replace(tmp, path)
+    finally:
+        plt.close(fig)
+        if tmp.exists():
+            tmp.unlink()
+    return path
+
+
+def _write_text(path: Path, text: str) -> Path:
+    """Write a text file atomically."""
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
     return path
 
 
 def write_report(result: dict, out_dir: Path, name: str = "closed_loop") -> list[Path]:
-    """JSON and PNG of one comparison."""
+    """JSON and PNG of one comparison (and a PNG of the hand-over where it swept c_abstain)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    js = out_dir / f"{name}.json"
-    js.write_text(json.dumps(result, indent=2) + "\n")
-    return [js, plot_tradeoff(result, out_dir / f"{name}.png")]
+    paths = [_write_text(out_dir / f"{name}.json", json.dumps(result, indent=2) + "\n")]
+    paths.append(plot_tradeoff(result, out_dir / f"{name}.png"))
+    if result.get("abstain_sweep"):
+        paths.append(plot_abstain(result, out_dir / f"{name}_abstain.png"))
+    return paths
+
+
+def parse_mix(text: str) -> list[tuple[str, float]]:
+    """``NAME=WEIGHT,NAME=WEIGHT,...`` (``--mix``) as (name, weight) pairs.
+
+    Raises:
+        ValueError: For an entry without ``=``, a weight that is not a number > 0, a name
+            given twice, or weights that do not sum to 1 (within MIX_WEIGHT_TOL).
+    """
+    entries = [e.strip() for e in str(text).split(",") if e.strip()]
+    if not entries:
+        raise ValueError(f"--mix {text!r}: expected NAME=WEIGHT,... (for example iid=0.8,bigger=0.1,smaller=0.1)")
+    out: list[tuple[str, float]] = []
+    for entry in entries:
+        name, eq, raw = entry.rpartition("=")
+        name = name.strip()
+        if not eq or not name:
+            raise ValueError(f"--mix entry {entry!r}: expected NAME=WEIGHT (a bank name or file, then its weight)")
+        try:
+            weight = float(raw)
+        except ValueError:
+            raise ValueError(f"--mix entry {entry!r}: the weight {raw.strip()!r} is not a number") from None
+        if not 0.0 < weight < math.inf:
+            raise ValueError(f"--mix entry {entry!r}: the weight must be a number > 0, got {raw.strip()!r}")
+        if name in (n for n, _ in out):
+            raise ValueError(f"--mix names {name!r} twice")
+        out.append((name, weight))
+    total = math.fsum(w for _, w in out)
+    if abs(total - 1.0) > MIX_WEIGHT_TOL:
+        raise ValueError(
+            f"--mix {text!r}: the weights must sum to 1 (within {MIX_WEIGHT_TOL:g}), they sum to {total!r}"
+        )
+    return out
+
+
+BANK_SUFFIXES = (".npz", ".json")
+
+
+def known_banks(banks_dir: Path, model: str | None = None) -> dict[str, Path]:
+    """Bank names in ``banks_dir``: every file's stem, and for ``model``'s banks (``SPLIT_MODEL``) the split alone."""
+    found: dict[str, Path] = {}
+    for path in sorted(Path(banks_dir).glob("*")):
+        if path.suffix in BANK_SUFFIXES and not path.name.startswith("."):
+            found.setdefault(path.stem, path)
+    if model:
+        suffix = f"_{model}"
+        for stem, path in list(found.items()):
+            if stem.endswith(suffix) and len(stem) > len(suffix):
+                found.setdefault(stem[: -len(suffix)], path)
+    return found
+
+
+def resolve_bank(name: str, banks_dir: Path, model: str | None = None) -> Path:
+    """The bank file ``name`` means: a path to a file, or a name of :func:`known_banks`.
+
+    Raises:
+        ValueError: For a name that is neither, naming the known banks.
+    """
+    path = Path(name)
+    if path.suffix in BANK_SUFFIXES or len(path.parts) > 1:
+        if not path.is_file():
+            raise ValueError(f"bank file {name!r} does not exist")
+        return path
+    known = known_banks(banks_dir, model)
+    if name not in known:
+        names = ", ".join(sorted(known)) or "none"
+        raise ValueError(
+            f"unknown bank {name!r}; known banks (in {banks_dir}, model {model!r}): {names}; or give a bank file's path"
+        )
+    return known[name]
+
+
+def mixed_source(
+    spec: str | list[tuple[str, float]],
+    banks_dir: Path,
+    *,
+    model: str | None = None,
+    n_objects: int = MIX_OBJECTS,
+    seed: int = 0,
+) -> MixedSource:
+    """A mixed world of banks: ``spec`` as ``--mix`` takes it (names or files, weights summing to 1)."""
+    pairs = parse_mix(spec) if isinstance(spec, str) else list(spec)
+    parts = [(name, BankSource(resolve_bank(name, banks_dir, model)), w) for name, w in pairs]
+    return MixedSource(parts, n_objects, seed)

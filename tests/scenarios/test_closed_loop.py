@@ -1,10 +1,24 @@
+import hashlib
+import json
+import re
+
 import pytest
 
-from decide import BankSource, CostConfig, GripConfig, Outcome, grip_outcome, grip_rule
+from decide import BankSource, CostConfig, GripConfig, MixedSource, Outcome, ProbeBank, grip_outcome, grip_rule
+from decide.env import DEFAULT_BANK, DEFAULT_VAL_BANK
 from scenarios.cli import main
-from scenarios.closed_loop import TUNING_OBJECTIVES, compare, equal_budget, threshold_grid, tune_threshold
+from scenarios.closed_loop import (
+    TUNING_OBJECTIVES,
+    compare,
+    equal_budget,
+    parse_mix,
+    resolve_bank,
+    threshold_grid,
+    tune_abstain,
+    tune_threshold,
+)
 from sim.splits import TUNING_SPLIT
-from tests.decide.banks import synthetic_bank
+from tests.decide.banks import shifted_bank, synthetic_bank, with_shift
 
 
 @pytest.fixture(scope="module")
@@ -59,8 +73,9 @@ def test_every_grasp_a_bank_holds_is_available_to_the_planners():
 
 
 def test_expected_cost_is_compared_paired_with_the_cheapest_threshold(val):
-    result = compare(val, val, policies=("expected-cost",), n_boot=50)
-    ec = result["policies"]["expected-cost"]["expected_cost"]["value"]
+    # Re-probing is compared without the hand-over (its own comparison: the abstain sweep).
+    result = compare(val, val, policies=("expected-cost-no-abstain",), n_boot=50)
+    ec = result["policies"]["expected-cost-no-abstain"]["expected_cost"]["value"]
 
     def check(e, rows):
         cheapest = min(rows, key=lambda r: (r["expected_cost"], r["min_success"], r["max_probes"]))
@@ -78,12 +93,12 @@ def test_expected_cost_is_compared_paired_with_the_cheapest_threshold(val):
 
 def test_expected_cost_is_also_compared_with_the_threshold_val_would_pick_for_cost(val):
     test = BankSource(synthetic_bank(n=60, probes=4, rho=0.3, rel_sd=0.2, seed=9))
-    result = compare(test, val, policies=("expected-cost",), n_boot=50)
+    result = compare(test, val, policies=("expected-cost-no-abstain",), n_boot=50)
     tuned = result["expected_cost_vs_val_tuned_threshold"]
     setting = tune_threshold(val, GripConfig(), CostConfig(), "cost")
     assert (tuned["min_success"], tuned["max_probes"]) == setting
     row = next(r for r in result["threshold_grid"] if (r["min_success"], r["max_probes"]) == setting)
-    ec = result["policies"]["expected-cost"]["expected_cost"]["value"]
+    ec = result["policies"]["expected-cost-no-abstain"]["expected_cost"]["value"]
     assert tuned["difference"]["value"] == pytest.approx(ec - row["expected_cost"])
 
 
@@ -161,9 +176,9 @@ def test_expected_cost_with_a_cheaper_probe_price_never_probes_less(val):
     assert [r["probe_price"] for r in curve] == list(EXPECTED_COST_PROBE_PRICES)
     probes = [r["mean_probes"] for r in curve]  # prices ascend
     assert all(a >= b for a, b in zip(probes, probes[1:], strict=False)) and probes[0] > probes[-1]
-    # the row at the shared c_probe is the policy itself, costed the same way
-    result = compare(val, val, policies=("expected-cost",), n_boot=0)
-    ec = result["policies"]["expected-cost"]
+    # the row at the shared c_probe is the policy (without the hand-over) itself, costed the same way
+    result = compare(val, val, policies=("expected-cost-no-abstain",), n_boot=0)
+    ec = result["policies"]["expected-cost-no-abstain"]
     row = next(r for r in curve if r["probe_price"] == CostConfig().c_probe)
     assert (row["failure"], row["mean_probes"]) == (ec["failure"]["value"], ec["mean_probes"]["value"])
     assert row["expected_cost"] == pytest.approx(ec["expected_cost"]["value"])
@@ -188,3 +203,237 @@ def test_a_bank_of_another_model_is_not_tuned_on_the_shipped_val_bank(tmp_path, 
     val = bank.with_metadata(model_fingerprint="another model").save(tmp_path / "val.npz")
     argv = ["closed-loop", "--bank", str(path), "--val-bank", str(val), "--policies", "single-shot,threshold"]
     assert main([*argv, "--bootstrap", "0", "--out", str(tmp_path)]) == 0
+
+
+# The shipped banks' comparison as it stood before the hand-over (recorded from that code):
+# the policies that never abstain, and every part of the report about re-probing, must give
+# the same figures to the last bit. Digest: sha256 of the parts below (see _digest).
+BEFORE_THE_HAND_OVER = {
+    1: ("cd92f6431d12cca1dfd7161aa7dbf2ac0fb47399d2e738b5a0b2f6342602d2c4", (0.93, 3)),
+    2: ("eb8acd8e564a7182ea95b8a761815e72c99ff4b2fdbccd1080e8c942660fcc57", (0.95, 3)),
+}
+BEFORE_POLICIES_ORDERS_1 = {  # (failure, mean_probes, expected_cost) values with their intervals, n_boot = 200
+    "single-shot": ((0.05714285714285714, 0.02857142857142857, 0.09047619047619047), (1.0, 1.0, 1.0)),
+    "threshold-no-abstain": (
+        (0.023809523809523808, 0.004761904761904762, 0.04773809523809526),
+        (1.2857142857142858, 1.2, 1.380952380952381),
+        (0.08809523809523839, 0.07044047619047653, 0.11338095238095272),
+    ),
+    "expected-cost-no-abstain": (
+        (0.01904761904761905, 0.0, 0.0380952380952381),
+        (1.1285714285714286, 1.0903571428571428, 1.1761904761904762),
+        (0.07547619047619075, 0.056660714285714384, 0.09502380952380989),
+    ),
+}
+_OLD_STATS = ("success", "crush", "drop", "failure", "mean_probes", "expected_cost")
+
+
+def _digest(result):
+    def rows(part, keys):
+        return [[r[k] for k in keys] for r in result[part]]
+
+    grid = ("min_success", "max_probes", "failure", "mean_probes", "expected_cost")
+    parts = {
+        "threshold_grid": rows("threshold_grid", grid),
+        "threshold_grid_val": rows("threshold_grid_val", grid),
+        "expected_cost_curve": rows("expected_cost_curve", ("probe_price", "failure", "mean_probes", "expected_cost")),
+        "versus": [
+            [e["min_success"], e["max_probes"], e["difference"]]
+            for e in [
+                result["expected_cost_vs_best_threshold"],
+                result["expected_cost_vs_val_tuned_threshold"],
+                *result["expected_cost_vs_best_threshold_per_max"],
+            ]
+        ],
+        "value_check": result["expected_cost_value_check"],
+        "reliability": result["success_reliability"],
+        "all_probes": [result["all_probes"][k] for k in _OLD_STATS],
+    }
+    return hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()
+
+
+@pytest.mark.parametrize("orders", [1, 2])
+def test_without_the_hand_over_the_shipped_banks_give_the_figures_of_before(orders):
+    test, val = BankSource(DEFAULT_BANK), BankSource(DEFAULT_VAL_BANK)
+    result = compare(test, val, n_boot=200, orders=orders)
+    digest, tuned = BEFORE_THE_HAND_OVER[orders]
+    assert _digest(result) == digest
+    assert (result["threshold_min_success"], result["threshold_max_probes"]) == tuned
+    if orders == 1:
+        for name, stats in BEFORE_POLICIES_ORDERS_1.items():
+            s = result["policies"][name]
+            for key, want in zip(("failure", "mean_probes", "expected_cost"), stats, strict=False):
+                assert (s[key]["value"], s[key]["lo"], s[key]["hi"]) == want, (name, key)
+    for name in ("single-shot", "fixed-2", "fixed-5", "threshold-no-abstain", "expected-cost-no-abstain", "oracle"):
+        assert result["policies"][name]["abstain"]["value"] == 0.0
+
+
+def test_a_bound_on_the_shift_score_changes_nothing_where_there_are_no_scores(tmp_path):
+    # A bank without scores, saved as schema 2: the bound is inert, the figures are the same.
+    bank = synthetic_bank(n=40, probes=4, rho=0.2, seed=7)
+    test = BankSource(ProbeBank.load(bank.save(tmp_path / "b.npz")))
+    grip, costs = GripConfig(), CostConfig()
+    for name, kw in (("threshold", {"min_success": 0.95, "abstain_below": 0.8}), ("expected-cost", {})):
+        free = _run_named(name, test, grip, costs, kw)
+        bounded = _run_named(name, test, grip, costs, kw | {"max_shift": 0.0})
+        assert free == bounded
+
+
+def _run_named(name, source, grip, costs, kw):
+    from decide import make_planner, run_policy
+
+    if name == "expected-cost":
+        kw = kw | {"costs": costs, "rho": source.rho, "prior": source.prior}
+    return run_policy(make_planner(name, grip=grip, **kw), source, grip=grip, costs=costs)
+
+
+@pytest.fixture(scope="module")
+def mixed():
+    familiar = BankSource(with_shift(synthetic_bank(n=60, probes=4, rho=0.3, seed=1), seed=2))
+    shifted = BankSource(shifted_bank(n=30, probes=4, rho=0.3, seed=3))
+    test = MixedSource([("familiar", familiar, 0.8), ("shifted", shifted, 0.2)], 240, seed=0)
+    val_f = BankSource(with_shift(synthetic_bank(n=50, probes=4, rho=0.3, seed=11), seed=12))
+    val_s = BankSource(shifted_bank(n=25, probes=4, rho=0.3, seed=13))
+    val = MixedSource([("familiar", val_f, 0.8), ("shifted", val_s, 0.2)], 200, seed=1)
+    return test, val, compare(test, val, n_boot=100)
+
+
+def test_a_mixed_world_reports_every_source_beside_the_pool(mixed):
+    test, _, result = mixed
+    assert result["mix"]["weights"] == {"familiar": 0.8, "shifted": 0.2} and result["mix"]["draws"] == 240
+    assert list(result["sources"]) == ["familiar", "shifted"]
+    for name, pooled in result["policies"].items():
+        parts = [result["sources"][lab][name] for lab in ("familiar", "shifted")]
+        assert sum(p["episodes"] for p in parts) == pooled["episodes"] == 240
+        assert sum(p["objects"] for p in parts) == pooled["objects"] == result["objects"]
+        for key in ("failure", "abstain", "mean_probes", "expected_cost"):  # the pool is the draws' mixture
+            mixed_value = sum(p[key]["value"] * p["episodes"] for p in parts) / 240
+            assert pooled[key]["value"] == pytest.approx(mixed_value, abs=1e-12)
+    labels = [test.label_of(i) for i in range(240)]
+    assert result["sources"]["shifted"]["single-shot"]["episodes"] == labels.count("shifted")
+
+
+def test_in_a_mixed_world_the_shift_aware_planners_hand_the_unfamiliar_objects_over(mixed):
+    _, _, result = mixed
+    shifted, familiar = result["sources"]["shifted"], result["sources"]["familiar"]
+    # tuned on the mixed validation world, which has shift scores: a bound is chosen
+    assert result["threshold_max_shift"] is not None and result["expected_cost_max_shift"] is not None
+    for name in ("threshold", "expected-cost"):
+        assert shifted[name]["abstain"]["value"] > 0.9 and shifted[name]["failure"]["value"] < 0.05
+        assert familiar[name]["abstain"]["value"] < 0.5
+    for name in ("single-shot", "fixed-3", "threshold-no-abstain", "expected-cost-no-abstain"):
+        assert shifted[name]["failure"]["value"] > 0.5  # confident and wrong: gripped anyway
+    row = next(r for r in result["abstain_sweep"] if r["c_abstain"] == 0.3)
+    for other, d in row["versus"]["expected-cost"].items():  # paired, below every policy without the hand-over
+        assert d["hi"] < 0.0, other
+    assert set(row["versus"]["expected-cost"]) == {
+        "single-shot",
+        "fixed-2",
+        "fixed-3",
+        "fixed-5",
+        "threshold-no-abstain",
+        "expected-cost-no-abstain",
+    }
+
+
+def test_the_report_sweeps_the_cost_of_abstaining(mixed):
+    _, val, result = mixed
+    sweep = result["abstain_sweep"]
+    assert [r["c_abstain"] for r in sweep] == [0.1, 0.3, 0.5]
+    main = next(r for r in sweep if r["c_abstain"] == result["costs"]["c_abstain"])
+    for name in ("threshold", "expected-cost"):
+        assert main["policies"][name] == result["policies"][name]  # the comparison's own row
+        assert set(sweep[0]["sources"][name]) == {"familiar", "shifted"}
+        rates = [r["policies"][name]["abstain"]["value"] for r in sweep]
+        assert rates[0] >= rates[-1]  # dearer hand-overs, fewer of them
+        costs = [r["policies"][name]["expected_cost"]["value"] for r in sweep]
+        assert costs[0] < costs[-1]
+    # each row's floor is what the validation world prefers at that cost
+    for r in sweep:
+        choice = tune_abstain(val, GripConfig(), [CostConfig(c_abstain=r["c_abstain"])], *_stage_1(result))[0][0]
+        assert (choice["abstain_below"], choice["max_shift"]) == (
+            r["threshold_abstain_below"],
+            r["threshold_max_shift"],
+        )
+        assert choice["ec_max_shift"] == r["expected_cost_max_shift"]
+
+
+def _stage_1(result):
+    return result["threshold_min_success"], result["threshold_max_probes"]
+
+
+def test_the_floor_is_tuned_for_cost_and_ties_keep_the_break_even(val):
+    # Familiar validation objects without scores: no floor changes anything above some level,
+    # and among equally cheap floors the break-even one (1 - c_abstain / c_fail) is kept.
+    grip = GripConfig()
+    (choice, rows), *_ = tune_abstain(val, grip, [CostConfig(c_abstain=0.25)], 0.9, 4)
+    assert choice["max_shift"] is None and choice["ec_max_shift"] is None  # no scores: no bound tuned
+    tried = [r for r in rows if r["planner"] == "threshold"]
+    assert 0.75 in {r["abstain_below"] for r in tried}
+    cheapest = min(r["expected_cost"] for r in tried)
+    best = [r["abstain_below"] for r in tried if r["expected_cost"] == cheapest]
+    assert choice["abstain_below"] == min(best, key=lambda f: abs(f - 0.75))
+
+
+@pytest.mark.parametrize(
+    ("text", "fragment"),
+    [
+        ("iid=0.8,bigger=0.3", "must sum to 1"),
+        ("iid=0.5,bigger=0.5000001", "must sum to 1"),
+        ("iid=1.0,bigger=0", "weight must be a number > 0"),
+        ("iid=1.5,bigger=-0.5", "weight must be a number > 0"),
+        ("iid=0.5,bigger=half", "'half' is not a number"),
+        ("iid", "expected NAME=WEIGHT"),
+        ("=1", "expected NAME=WEIGHT"),
+        ("iid=0.5,iid=0.5", "names 'iid' twice"),
+        ("", "expected NAME=WEIGHT"),
+    ],
+)
+def test_bad_mixes_are_refused(text, fragment):
+    with pytest.raises(ValueError, match=fragment):
+        parse_mix(text)
+
+
+def test_mix_names_resolve_to_the_shipped_banks_or_files(tmp_path):
+    from decide.env import BANKS_DIR
+
+    assert parse_mix("iid=0.8,bigger=0.1,smaller=0.1") == [("iid", 0.8), ("bigger", 0.1), ("smaller", 0.1)]
+    assert resolve_bank("iid", BANKS_DIR, "standard") == DEFAULT_BANK  # SPLIT for SPLIT_MODEL
+    assert resolve_bank("iid_standard", BANKS_DIR) == DEFAULT_BANK
+    path = synthetic_bank(n=3, probes=2).save(tmp_path / "mine.json")
+    assert resolve_bank(str(path), BANKS_DIR) == path
+    known = r"unknown bank 'nowhere'; known banks \(in .*, model 'standard'\): (.*, )?iid, iid_standard, .*file's path"
+    with pytest.raises(ValueError, match=known):
+        resolve_bank("nowhere", BANKS_DIR, "standard")
+    with pytest.raises(ValueError, match="does not exist"):
+        resolve_bank(str(tmp_path / "missing.npz"), BANKS_DIR)
+
+
+def test_the_cli_runs_a_mixed_world_and_writes_the_hand_over_report(tmp_path, capsys):
+    a = with_shift(synthetic_bank(n=20, probes=3, rho=0.2, seed=1), seed=2).save(tmp_path / "a.npz")
+    b = shifted_bank(n=10, probes=3, rho=0.2, seed=3).save(tmp_path / "b.json")
+    val = with_shift(synthetic_bank(n=20, probes=3, rho=0.2, seed=4), seed=5).save(tmp_path / "val.npz")
+    argv = ["closed-loop", "--mix", f"{a}=0.7,{b}=0.3", "--val-bank", str(val), "--mix-objects", "60"]
+    argv += ["--policies", "single-shot,threshold,expected-cost,expected-cost-no-abstain", "--bootstrap", "20"]
+    assert main([*argv, "--c-abstain", "0.2", "--out", str(tmp_path / "out")]) == 0
+    out = capsys.readouterr().out
+    assert "60 draws of" in out and f"from {b}" in out and "c_abstain = 0.5" in out
+    result = json.loads((tmp_path / "out" / "closed_loop_W2.25.json").read_text())
+    assert result["costs"]["c_abstain"] == 0.2 and set(result["sources"]) == {str(a), str(b)}
+    assert [r["c_abstain"] for r in result["abstain_sweep"]] == [0.1, 0.3, 0.5]
+    assert (tmp_path / "out" / "closed_loop_W2.25_abstain.png").stat().st_size > 0
+
+
+@pytest.mark.parametrize(
+    ("extra", "fragment"),
+    [
+        (["--mix", "iid=0.8,nowhere=0.2"], "unknown bank 'nowhere'; known banks"),
+        (["--mix", "iid=0.8,iid_standard=0.3"], "must sum to 1"),
+        (["--mix", "iid=1", "--bank", str(DEFAULT_BANK)], "without --bank"),
+        (["--c-abstain", "1.5"], r"c_abstain must be a cost in \(0, c_fail\]"),
+        (["--c-abstain", "0"], r"c_abstain must be a cost in \(0, c_fail\]"),
+    ],
+)
+def test_the_cli_refuses_bad_mixes_and_costs(tmp_path, capsys, extra, fragment):
+    assert main(["closed-loop", *extra, "--bootstrap", "0", "--out", str(tmp_path)]) == 2
+    assert re.search(fragment, capsys.readouterr().err)
