@@ -182,20 +182,44 @@ def best_log_inverse_depth(
     Returns:
         ``(t, p)``: the maximiser ``t = ln(1 / depth)`` and the success probability there.
     """
-    k_lo = optimal_window_low(mu, sigma, window)
-    log_k = math.log(k_lo)
+    return _best(mu, sigma, window, _shape_terms(sigma, probs, forces, window))
+
+
+def best_success_at_means(
+    mus: Sequence[float], sigma: float, probs: Sequence[float], forces: Sequence[float], window: float
+) -> tuple[float, ...]:
+    """``best_log_inverse_depth(mu, sigma, ...)[1]`` for every mean in ``mus``, to the last bit.
+
+    What depends only on sigma and the shapes is worked out once (the preposterior asks for
+    one sigma at many means).
+    """
+    terms = _shape_terms(sigma, probs, forces, window)
+    return tuple([_best(mu, sigma, window, terms)[1] for mu in mus])
+
+
+def _shape_terms(sigma: float, probs: Sequence[float], forces: Sequence[float], window: float) -> tuple:
+    """The parts of :func:`best_log_inverse_depth` that do not depend on the mean."""
     active = [(p, f) for p, f in zip(probs, forces, strict=True) if p > 0.0]
     log_f = [math.log(f) for _, f in active]
     if len(active) == 1:
-        t = log_k - log_f[0]
-        return t, _value(t, mu, sigma, active, window)
-    hi_f, lo_f = max(log_f), min(log_f)
-    t_min = log_k - hi_f
-    t_max = log_k - lo_f
-    kappa = -mu / sigma
+        return active, log_f, 0.0, 0.0, 0.0, None, 0.0
     log_w = math.log(window)
     log_sigma = math.log(sigma)
     terms = [(math.log(p) + lf - log_sigma, f / sigma) for (p, f), lf in zip(active, log_f, strict=True)]
+    weighted = sum(p * lf for (p, _), lf in zip(active, log_f, strict=True))
+    return active, log_f, max(log_f), min(log_f), log_w, terms, weighted
+
+
+def _best(mu: float, sigma: float, window: float, shape_terms: tuple) -> tuple[float, float]:
+    active, log_f, hi_f, lo_f, log_w, terms, weighted = shape_terms
+    k_lo = optimal_window_low(mu, sigma, window)
+    log_k = math.log(k_lo)
+    if len(active) == 1:
+        t = log_k - log_f[0]
+        return t, _value(t, mu, sigma, active, window)
+    t_min = log_k - hi_f
+    t_max = log_k - lo_f
+    kappa = -mu / sigma
     if hi_f - lo_f <= log_w:
         # Every pair of windows overlaps: unimodal. Start a sharp belief in the middle of the
         # zero-noise overlap of all windows, a broad one at the probability-weighted per-shape
@@ -203,7 +227,7 @@ def best_log_inverse_depth(
         if mu > 0.0 and sigma < SHARP_REL * mu:
             t0 = math.log(mu) - 0.5 * (hi_f + lo_f + log_w)
         else:
-            t0 = log_k - sum(p * lf for (p, _), lf in zip(active, log_f, strict=True))
+            t0 = log_k - weighted
         t0 = min(max(t0, t_min), t_max)
         r0, dr0 = _balance(t0, kappa, terms, window, log_w)
         if r0 == 0.0:

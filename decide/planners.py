@@ -28,7 +28,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from decide.beliefs import Belief
-from decide.grip import best_log_inverse_depth, grip_rule
+from decide.grip import best_log_inverse_depth, best_success_at_means, grip_rule
 from decide.outcome import C_ABSTAIN, C_FAIL, CostConfig, GripConfig
 
 DEFAULT_MAX_PROBES = 5
@@ -410,8 +410,9 @@ def _node_success(
     belief: Belief, sd_mean: float, var_post: float, cfg: GripConfig, nodes: tuple[float, ...]
 ) -> tuple[float, ...]:
     """The grip rule's success probability after the next probe, at each quadrature node of the next mean."""
-    mu, probs, sd_post = belief.stiffness_mean, belief.shape_probs, math.sqrt(var_post)
-    return tuple(best_log_inverse_depth(mu + sd_mean * x, sd_post, probs, cfg.f_hold_n, cfg.window)[1] for x in nodes)
+    mu = belief.stiffness_mean
+    means = [mu + sd_mean * x for x in nodes]
+    return best_success_at_means(means, math.sqrt(var_post), belief.shape_probs, cfg.f_hold_n, cfg.window)
 
 
 def _expected_success(

@@ -19,7 +19,7 @@ from decide import (
     success_probability,
 )
 
-from .strategies import probabilities
+from .strategies import beliefs, probabilities
 
 windows = st.sampled_from((*WINDOW_SWEEP, 1.2, 1.65, 8.0))
 
@@ -181,3 +181,17 @@ def test_remembered_answers_are_keyed_by_belief_and_config():
         t, p = best_log_inverse_depth(b.stiffness_mean, b.std, b.shape_probs, cfg.f_hold_n, w)
         assert grip_rule(b, cfg) == (math.exp(-t), p)
     assert grip_rule(Belief(40.0, 91.0, (0.2, 0.5, 0.3))).p_success != grip_rule(b).p_success
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    beliefs(mean=(-20.0, 300.0)),
+    st.lists(st.floats(-50.0, 400.0), min_size=1, max_size=8),
+    windows,  # the multimodal path (windows that cannot all overlap) too
+)
+def test_success_at_many_means_is_the_grip_rules_to_the_last_bit(belief, mus, window):
+    from decide.grip import best_log_inverse_depth, best_success_at_means
+
+    cfg = GripConfig(window=window)
+    args = (belief.std, belief.shape_probs, cfg.f_hold_n, window)
+    assert best_success_at_means(mus, *args) == tuple(best_log_inverse_depth(mu, *args)[1] for mu in mus)
