@@ -1,11 +1,14 @@
 """Decision-layer speed, measured side by side in one run.
 
-Microseconds per ``fuse`` (1, 3 and 5 grasps, rho = 0 and the bank's rho), per ``threshold``
-decision and per ``expected-cost`` decision, on real beliefs from a probe bank (the grip rule's
-and the preposterior's memos cleared before every pass, so each decision computes), and
-seconds for the whole closed-loop comparison (every policy, threshold tuning on val_log,
-sweeps, bootstrap) on that bank, once per object and over every order of its grasps (the
-CLI's default).
+Microseconds per ``fuse`` (1, 3 and 5 grasps, rho = 0 and the bank's rho, without and with
+shift scores), per ``threshold`` decision (without and with the hand-over) and per
+``expected-cost`` decision (two-way, and three-way with the hand-over; over all the bank's
+fused beliefs, and over those that need the preposterior's quadrature), on real beliefs from
+a probe bank (the grip rule's and the preposterior's memos cleared before every pass, so each
+decision computes); and seconds for the whole closed-loop comparison (every policy, threshold
+tuning on val_log, sweeps, the hand-over's tuning and its c_abstain sweep, bootstrap) on that
+bank, once per object and over every order of its grasps (the CLI's default), beside the same
+comparison without the hand-over (the policies and report of before).
 
     python benchmarks/bench_decide.py [--bank decide/banks/iid_standard.npz] [--val-bank ...]
 """
@@ -15,11 +18,13 @@ from __future__ import annotations
 import argparse
 import time
 
-from decide import BankSource, fuse, make_planner
+import numpy as np
+
+from decide import BankSource, Belief, CostConfig, fuse, make_planner
 from decide.env import DEFAULT_BANK, DEFAULT_VAL_BANK
-from decide.grip import clear_grip_cache
+from decide.grip import clear_grip_cache, grip_rule
 from decide.planners import clear_preposterior_cache
-from scenarios.closed_loop import compare
+from scenarios.closed_loop import ABSTAINING, POLICIES, compare
 
 
 def per_call_us(fn, items, repeats: int = 5) -> float:
@@ -35,6 +40,14 @@ def per_call_us(fn, items, repeats: int = 5) -> float:
     return best * 1e6
 
 
+def _whole(src, val, orders, **kwargs) -> float:
+    clear_grip_cache()
+    clear_preposterior_cache()
+    t0 = time.perf_counter()
+    compare(src, val, orders=orders, **kwargs)
+    return time.perf_counter() - t0
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--bank", default=DEFAULT_BANK)
@@ -43,25 +56,46 @@ def main() -> None:
     src, val = BankSource(args.bank), BankSource(args.val_bank)
     prior, rho = src.prior, src.rho
     objs = range(src.n_objects)
+    rng = np.random.default_rng(0)
     print(f"bank {args.bank}: {src.n_objects} objects x {src.max_probes} grasps, rho = {rho:.3f}")
     for n in (1, 3, 5):
         groups = [[src.probe(i, j) for j in range(n)] for i in objs]
+        scored = [
+            [Belief(b.stiffness_mean, b.stiffness_var, b.shape_probs, float(rng.gamma(4, 0.25))) for b in g]
+            for g in groups
+        ]
         for r in (0.0, rho):
             us = per_call_us(lambda g, r=r: fuse(g, prior, rho=r), groups)
-            print(f"  fuse, {n} grasp(s), rho = {r:.3f}: {us:8.1f} us   (goal <= 20 us)")
+            us_s = per_call_us(lambda g, r=r: fuse(g, prior, rho=r), scored)
+            print(
+                f"  fuse, {n} grasp(s), rho = {r:.3f}: {us:8.1f} us, with shift scores {us_s:8.1f} us   (goal <= 20 us)"
+            )
     fused = [fuse([src.probe(i, 0), src.probe(i, 1)], prior, rho=rho) for i in objs]
-    thr = make_planner("threshold", min_success=0.9)
-    ec = make_planner("expected-cost", rho=rho, prior=prior)
-    print(f"  threshold decision:      {per_call_us(lambda b: thr.decide(b, 2), fused):8.1f} us   (goal <= 20 us)")
-    print(f"  expected-cost decision:  {per_call_us(lambda b: ec.decide(b, 2), fused):8.1f} us   (goal <= 1000 us)")
-    for orders in (1, "all"):
-        clear_grip_cache()
-        clear_preposterior_cache()
-        t0 = time.perf_counter()
-        compare(src, val, orders=orders)
+    costs = CostConfig()
+    thr = make_planner("threshold-no-abstain", min_success=0.9)
+    thr_a = make_planner("threshold", min_success=0.9, max_shift=2.0)
+    ec2 = make_planner("expected-cost-no-abstain", costs=costs, rho=rho, prior=prior)
+    ec3 = make_planner("expected-cost", costs=costs, rho=rho, prior=prior)
+    # The beliefs on which the three-way planner integrates (neither end is obviously cheapest).
+    hard = [b for b in fused if min(costs.c_fail * (1 - grip_rule(b).p_success), costs.c_abstain) > costs.c_probe]
+    t2, t3 = (per_call_us(lambda b, pl=pl: pl.decide(b, 2), fused) for pl in (thr, thr_a))
+    print(f"  threshold decision:                   {t2:8.1f} us, with the hand-over {t3:8.1f} us   (goal <= 20 us)")
+    e2, e3 = (per_call_us(lambda b, pl=pl: pl.decide(b, 2), fused) for pl in (ec2, ec3))
+    print(f"  expected-cost decision, two-way:      {e2:8.1f} us, three-way {e3:8.1f} us   (goal <= 100 us)")
+    if hard:
+        h2, h3 = (per_call_us(lambda b, pl=pl: pl.decide(b, 2), hard) for pl in (ec2, ec3))
         print(
-            f"  whole comparison (7 policies, tuning, sweeps, 1000 bootstrap), orders = {orders}:"
-            f" {time.perf_counter() - t0:6.2f} s   (goal <= 10 s)"
+            f"    on the {len(hard)} beliefs that need the quadrature: two-way {h2:8.1f} us,"
+            f" three-way {h3:8.1f} us   (goal <= 100 us)"
+        )
+    before = tuple(p for p in POLICIES if p not in ABSTAINING)
+    for orders in (1, "all"):
+        now = _whole(src, val, orders)
+        old = _whole(src, val, orders, policies=before, abstain_costs=())
+        print(
+            f"  whole comparison (1000 bootstrap), orders = {orders}: {now:6.2f} s with the hand-over"
+            f" ({len(POLICIES)} policies, its tuning, c_abstain sweep); {old:6.2f} s without ({len(before)} policies)"
+            "   (goal <= 10 s)"
         )
 
 
