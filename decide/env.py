@@ -18,8 +18,8 @@ otherwise one is drawn from ``self.np_random``.
 
 ``Regrasp-v1`` (:class:`RegraspAbstainEnv`) adds the hand-over. Observation (Box(7),
 float32): v0's six values, then the fused shift score (:func:`decide.fuse`'s mean of the
-grasps' scores, clipped to [0, :data:`OBS_SHIFT_BOUND`]; 0 where the beliefs carry none,
-as familiar beliefs do). Actions (Discrete(3)): 0 re-probe, 1 grip at the grip rule's depth,
+grasps' scores, clipped to [0, :data:`OBS_SHIFT_BOUND`]; 0 where the beliefs carry none:
+an absent score is taken as familiar). Actions (Discrete(3)): 0 re-probe, 1 grip at the grip rule's depth,
 2 abstain (hand the object over). Rewards are minus the realised cost, as every planner
 counts it: ``-c_probe`` for each re-probe, and on the end ``-c_probe`` for the first grasp
 plus ``-c_fail`` for a crush or a drop, ``-c_abstain`` for an abstention, nothing more for a

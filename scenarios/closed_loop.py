@@ -812,9 +812,7 @@ def plot_tradeoff(result: dict, path: Path) -> Path:
         ax.plot(s["mean_probes"]["value"], s["failure"]["value"], "*", ms=12, color="k", label=f"{star} (tuned)")
     ax.set_xlabel("mean probes per object")
     ax.set_ylabel("failure rate (crush or drop)")
-    orders = result.get("orders", 1)
-    replayed = f" x {orders} orders of their grasps" if orders > 1 else ""
-    ax.set_title(f"W = {result['window']:g}, {result['objects']} objects{replayed}")
+    ax.set_title(_title(result))
     ax.legend(fontsize=7)
     fig.tight_layout()
     return _save_figure(fig, path)
@@ -837,14 +835,15 @@ def plot_abstain(result: dict, path: Path) -> Path:
     fig, axes = plt.subplots(1, panels, figsize=(5.0 * panels, 4))
     ax, ax2 = axes[0], axes[1]
     cs = [row["c_abstain"] for row in sweep]
+    colour = {name: f"C{i % 10}" for i, name in enumerate(result["policies"])}  # one colour per policy
     never = [n for n in result["policies"] if n not in ABSTAINING and n != "oracle"]
-    for i, name in enumerate(never):
+    for name in never:
         c = result["policies"][name]["expected_cost"]["value"]
-        ax.axhline(c, ls=":", lw=1, color=f"C{i % 10}", label=f"{name} (never abstains)")
+        ax.axhline(c, ls=":", lw=1, color=colour[name], label=f"{name} (never abstains)")
         f = result["policies"][name]["failure"]
-        _errorbar(ax2, 0.0, f, fmt="s", ms=4, color=f"C{i % 10}", label=name)
-    for j, name in enumerate(n for n in ABSTAINING if n in sweep[0]["policies"]):
-        color = f"C{(len(never) + j) % 10}"
+        _errorbar(ax2, 0.0, f, fmt="s", ms=4, color=colour[name], label=name)
+    for name in (n for n in ABSTAINING if n in sweep[0]["policies"]):
+        color = colour[name]
         stats = [row["policies"][name] for row in sweep]
         ax.plot(cs, [s["expected_cost"]["value"] for s in stats], "-", lw=1, color=color)
         ax2.plot([s["abstain"]["value"] for s in stats], [s["failure"]["value"] for s in stats], "-", lw=1, color=color)
@@ -874,17 +873,25 @@ def plot_abstain(result: dict, path: Path) -> Path:
             xs = [k + (i - (len(names) - 1) / 2) * width for k in range(len(labels))]
             fail = [result["sources"][lab][name]["failure"]["value"] for lab in labels]
             abst = [result["sources"][lab][name]["abstain"]["value"] for lab in labels]
-            ax3.bar(xs, fail, width, color=f"C{i % 10}", label=name)
-            ax3.bar(xs, abst, width, bottom=fail, color=f"C{i % 10}", alpha=0.35)
+            ax3.bar(xs, fail, width, color=colour[name], label=name)
+            ax3.bar(xs, abst, width, bottom=fail, color=colour[name], alpha=0.35)
         ax3.set_xticks(range(len(labels)), labels)
         ax3.set_ylabel("failure (solid) and abstain (light) rate")
         ax3.set_title(f"per source, c_abstain = {result['costs']['c_abstain']:g}", fontsize=9)
         ax3.legend(fontsize=6)
-    orders = result.get("orders", 1)
-    replayed = f" x {orders} orders of their grasps" if orders > 1 else ""
-    fig.suptitle(f"W = {result['window']:g}, {result['objects']} objects{replayed}", fontsize=10)
+    fig.suptitle(_title(result), fontsize=10)
     fig.tight_layout()
     return _save_figure(fig, path)
+
+
+def _title(result: dict) -> str:
+    orders = result.get("orders", 1)
+    replayed = f" x {orders} orders of their grasps" if orders > 1 else ""
+    if "mix" in result:
+        mix = result["mix"]
+        weights = ", ".join(f"{lab} {w:g}" for lab, w in mix["weights"].items())
+        return f"W = {result['window']:g}, {mix['draws']} draws of {result['objects']} objects\n({weights})"
+    return f"W = {result['window']:g}, {result['objects']} objects{replayed}"
 
 
 def _save_figure(fig, path: Path) -> Path:
