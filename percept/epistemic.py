@@ -25,6 +25,7 @@ import numpy as np
 from percept.checkpoint import load_checkpoint
 from percept.evaluation import predict
 from percept.familiarity import Familiarity, FamiliarityConfig, Prior, auroc
+from percept.metrics import LATE_S
 from percept.train import AUG_LOG10_SIGMA, episode_split_seed, split_episodes
 
 FLAG_PERCENTILE = 98.0  # of familiar validation scores: the flag threshold (about 2 % false alarms there)
@@ -51,11 +52,13 @@ def fit_familiarity(
     data_dir: Path | None = None,
     workers: int | None = None,
     limit: int | None = None,
+    keep_mean: bool = True,
     save: bool = True,
 ) -> tuple[Familiarity, dict]:
     """Fit a checkpoint's familiarity and epistemic map (module docstring); return it and a report.
 
-    ``limit`` takes the first episodes of each validation split only (quick runs).
+    ``limit`` takes the first episodes of each validation split only (quick runs);
+    ``keep_mean`` chooses the form of the epistemic belief (:class:`EpistemicMap`).
     """
     from sim.dataset import load_split
     from sim.splits import get_split
@@ -99,19 +102,21 @@ def fit_familiarity(
         parts.append((name, ds.obs, ds.stiffness, ds.shape.astype(int)))
         if i == 0:
             parts.append((f"{name}+noise", augmentation_noise(ds.obs, aug), ds.stiffness, ds.shape.astype(int)))
-    mus, vars_, probs, ks, shapes, shifts, owner = [], [], [], [], [], [], []
+    mus, vars_, probs, ks, shapes, shifts, owner, whole = [], [], [], [], [], [], [], {}
     for name, obs, k, shape in parts:
-        mu, var, p, _ = predict(model, obs)
+        mu, var, p, times = predict(model, obs)
         s = fam.scores(obs)
-        mus.append(mu[:, s.shape[1] - 1])
-        vars_.append(var[:, s.shape[1] - 1])
-        probs.append(p[:, s.shape[1] - 1])
+        lam = s.shape[1]
+        whole[name] = (mu[:, :lam], var[:, :lam], p[:, :lam], s, times[:lam])
+        mus.append(mu[:, lam - 1])
+        vars_.append(var[:, lam - 1])
+        probs.append(p[:, lam - 1])
         shifts.append(s[:, -1])
         ks.append(k)
         shapes.append(shape)
         owner += [name] * len(k)
     cat = np.concatenate
-    fam = fam.fit_epistemic(cat(mus), cat(vars_), cat(probs), cat(ks), cat(shapes), cat(shifts))
+    fam = fam.fit_epistemic(cat(mus), cat(vars_), cat(probs), cat(ks), cat(shapes), cat(shifts), keep_mean)
     owner = np.array(owner)
     familiar = cat(shifts[:2])
     threshold = float(np.percentile(familiar, FLAG_PERCENTILE))
@@ -130,7 +135,12 @@ def fit_familiarity(
         mu2, var2, p2 = fam.apply(cat(mus)[m], cat(vars_)[m], cat(probs)[m], cat(shifts)[m])
         k, shape, s = cat(ks)[m], cat(shapes)[m], cat(shifts)[m]
         z2 = (k - mu2) ** 2 / var2
+        wm, wv, wp, ws, times = whole[name]
+        late = times > LATE_S
+        lm, lv, _ = fam.apply(wm[:, late], wv[:, late], wp[:, late], ws[:, late])
+        sig, err = np.sqrt(lv).ravel(), np.abs(k[:, None] - lm).ravel()
         report["by_part"][name] = {
+            "r_late": float(np.corrcoef(sig, err)[0, 1]) if sig.std() > 0 and err.std() > 0 else None,
             "episodes": int(m.sum()),
             "median_shift": float(np.median(s)),
             "flagged": float((s > threshold).mean()),

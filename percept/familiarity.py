@@ -28,15 +28,22 @@ and q_dot samples at rest (Table 1's first 0.2 s, where the hand does not move; 
 of a difference of two white samples is twice theirs), times the variance a chunk mean keeps
 of it. Noise the model was trained to ignore thus adds nothing to the score on average.
 
-**Epistemic belief.** With ``w(s) = 1 / (1 + (s0 / s)^a)`` the belief is the moment-matched
-mixture of the network's belief (weight ``1 - w``) and the training prior (weight ``w``)::
+**Epistemic belief.** ``w(s) = 1 / (1 + (s0 / s)^a)`` is read as the probability that the
+network's belief is uninformed, the truth then a draw from the training prior (m0, v0, p0).
+The estimate stays the network's mean; its variance becomes the expected squared error of
+that mean under the mixture (its second moment about ``mu``)::
 
-    mu'  = (1 - w) mu + w m0
-    var' = (1 - w) var + w v0 + w (1 - w) (mu - m0)^2
+    mu'  = mu
+    var' = (1 - w) var + w (v0 + (mu - m0)^2)
     p'   = (1 - w_c) p + w_c p0        (its own a_c, s0_c)
 
-so an input far from everything the model was trained on returns to what is known before
-any grasp, and a familiar one (``w`` near 0) keeps the network's belief unchanged. ``a`` and
+so the farther an input lies from everything the model was trained on, the closer its
+variance comes to what the prior and the distance of the reading from the prior mean imply,
+and a familiar one (``w`` near 0) keeps the network's belief unchanged. With
+``keep_mean=False`` the belief is instead the moment-matched mixture itself (``mu' = (1 - w)
+mu + w m0``, ``var' = (1 - w) var + w v0 + w (1 - w) (mu - m0)^2``): better calibrated far from
+the data on validation, but its sigma no longer ranks the errors there (every far input
+returns to the same prior), which the paper's r measures. ``a`` and
 ``s0`` are fitted by maximum likelihood of the final-chunk belief (Gaussian NLL of k; shape
 NLL for ``a_c``, ``s0_c``) on validation episodes that the caller constructs (familiar and
 shifted ones), never on a test split. A fit that finds no gain leaves ``w`` near 0: whether
@@ -105,14 +112,21 @@ class FamiliarityConfig:
 
 @dataclass(frozen=True)
 class EpistemicMap:
-    """``w(s) = 1 / (1 + (s0 / s)^a)`` for the stiffness and for the shape; a = 0 turns it off."""
+    """``w(s) = 1 / (1 + (s0 / s)^a)`` for the stiffness and for the shape; a = 0 turns it off.
+
+    ``keep_mean``: the estimate stays the network's mean (module docstring); False moves it
+    toward the prior mean with the mixture.
+    """
 
     a: float = 0.0
     s0: float = 1.0
     a_shape: float = 0.0
     s0_shape: float = 1.0
+    keep_mean: bool = True
 
     def __post_init__(self) -> None:
+        if not isinstance(self.keep_mean, bool):
+            raise ValueError(f"EpistemicMap.keep_mean={self.keep_mean!r} must be True or False")
         for name in ("a", "s0", "a_shape", "s0_shape"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v)) or v < 0 or (name.startswith("s0") and v <= 0):
@@ -234,6 +248,9 @@ class Familiarity:
             raise ValueError(f"{len(reference)} reference episodes, fewer than neighbours={config.neighbours}")
         self.config, self.chunk, self.zero_rest = config, int(chunk), int(zero_rest)
         self.reference = np.ascontiguousarray(reference / scale, dtype=np.float64)  # scaled once
+        # per chunk: references as (M, F) blocks and their squared norms, for |z - r|^2 = |z|^2 - 2 z.r + |r|^2
+        self._ref_blocks = np.ascontiguousarray(self.reference.transpose(1, 0, 2))  # (L, M, F)
+        self._ref_norm2 = (self._ref_blocks**2).sum(-1)  # (L, M)
         self.scale, self.typical, self.prior, self.epistemic = scale, typical, prior, epistemic
         self.fitted = dict(fitted or {})
         self.keep = noise_keep(self.chunk, lam, self.zero_rest)
@@ -308,7 +325,8 @@ class Familiarity:
             q = z[a : a + batch]
             d2 = np.zeros((len(q), len(self.reference)))
             for lo in range(lam):
-                d2 += ((q[:, None, lo, :] - self.reference[None, :, lo, :]) ** 2).sum(-1)
+                ql = q[:, lo, :]
+                d2 += (ql**2).sum(-1)[:, None] - 2.0 * ql @ self._ref_blocks[lo].T + self._ref_norm2[lo][None, :]
                 out[a : a + len(q), lo] = np.partition(d2, n - 1, axis=1)[:, :n].mean(1)
         return out
 
@@ -335,10 +353,17 @@ class Familiarity:
         return epistemic_belief(mu, var, probs, shift, self.prior, self.epistemic)
 
     def fit_epistemic(
-        self, mu: np.ndarray, var: np.ndarray, probs: np.ndarray, k: np.ndarray, shape: np.ndarray, shift: np.ndarray
+        self,
+        mu: np.ndarray,
+        var: np.ndarray,
+        probs: np.ndarray,
+        k: np.ndarray,
+        shape: np.ndarray,
+        shift: np.ndarray,
+        keep_mean: bool = True,
     ) -> Familiarity:
         """Fit the epistemic map on final-chunk beliefs (N,) of validation episodes."""
-        emap, info = fit_epistemic_map(mu, var, probs, k, shape, shift, self.prior)
+        emap, info = fit_epistemic_map(mu, var, probs, k, shape, shift, self.prior, keep_mean)
         return self.with_epistemic(emap, {"epistemic_fit": info})
 
     # --- storage ---
@@ -446,7 +471,7 @@ class FamiliarityStream:
         if lo >= fam.n_chunks:
             raise ValueError(f"chunk {lo} is past the {fam.n_chunks} chunks of the familiarity reference")
         z = (self._sum / fam.chunk)[self._channels] / fam.scale[lo]
-        self._d2 += ((z[None, :] - fam.reference[:, lo, :]) ** 2).sum(-1)
+        self._d2 += (z @ z) - 2.0 * (fam._ref_blocks[lo] @ z) + fam._ref_norm2[lo]
         if fam.config.noise_rest:
             noise = self._diff2 / max(self._ndiff, 1) / 2.0
             per_sample = np.repeat(noise, _N_DOF)[self._channels]
@@ -469,8 +494,12 @@ def epistemic_belief(
     w = EpistemicMap.weight(shift, emap.a, emap.s0)
     wc = EpistemicMap.weight(shift, emap.a_shape, emap.s0_shape)[..., None]
     m0, v0 = prior.k_mean, prior.k_var
-    mu2 = (1.0 - w) * mu + w * m0
-    var2 = (1.0 - w) * var + w * v0 + w * (1.0 - w) * (mu - m0) ** 2
+    if emap.keep_mean:
+        mu2 = mu
+        var2 = (1.0 - w) * var + w * (v0 + (mu - m0) ** 2)
+    else:
+        mu2 = (1.0 - w) * mu + w * m0
+        var2 = (1.0 - w) * var + w * v0 + w * (1.0 - w) * (mu - m0) ** 2
     probs2 = (1.0 - wc) * probs + wc * np.asarray(prior.shape_probs)
     return mu2, var2, probs2
 
@@ -483,6 +512,7 @@ def fit_epistemic_map(
     shape: np.ndarray,
     shift: np.ndarray,
     prior: Prior,
+    keep_mean: bool = True,
 ) -> tuple[EpistemicMap, dict]:
     """Maximum-likelihood (a, s0) and (a_shape, s0_shape) on final-chunk beliefs of N episodes.
 
@@ -503,7 +533,9 @@ def fit_epistemic_map(
     log_s = np.log(np.maximum(shift, 1e-12))
 
     def k_nll(theta: np.ndarray | None) -> float:
-        emap = EpistemicMap() if theta is None else EpistemicMap(a=math.exp(theta[0]), s0=math.exp(theta[1]))
+        emap = EpistemicMap(keep_mean=keep_mean)
+        if theta is not None:
+            emap = EpistemicMap(a=math.exp(theta[0]), s0=math.exp(theta[1]), keep_mean=keep_mean)
         m2, v2, _ = epistemic_belief(mu, var, probs, shift, prior, emap)
         return float((0.5 * np.log(v2) + (k - m2) ** 2 / (2 * v2)).mean() + _NLL_CONST)
 
@@ -527,7 +559,9 @@ def fit_epistemic_map(
             "nll_off": off,
             "nll_fitted": float(run.fun) if keep else off,
         }
-    emap = EpistemicMap(best["stiffness"]["a"], best["stiffness"]["s0"], best["shape"]["a"], best["shape"]["s0"])
+    emap = EpistemicMap(
+        best["stiffness"]["a"], best["stiffness"]["s0"], best["shape"]["a"], best["shape"]["s0"], keep_mean
+    )
     return emap, best | {"episodes": n}
 
 

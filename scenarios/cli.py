@@ -500,7 +500,13 @@ def _cmd_familiarity(args: argparse.Namespace) -> int:
     if args.limit is not None:
         _positive(args.limit, "--limit")
     fam, report = fit_familiarity(
-        args.model, splits, config=cfg, data_dir=args.data_dir, workers=args.workers, limit=args.limit
+        args.model,
+        splits,
+        config=cfg,
+        data_dir=args.data_dir,
+        workers=args.workers,
+        limit=args.limit,
+        keep_mean=not args.move_mean,
     )
     e = fam.epistemic
     print(
@@ -513,7 +519,7 @@ def _cmd_familiarity(args: argparse.Namespace) -> int:
         print(
             f"  {name:18s} median score {part['median_shift']:7.2f}, flagged {part['flagged']:.3f},"
             f" AUROC {'-' if a is None else f'{a:.3f}'}, MAE {part['mae']:.1f}, z^2 {part['mean_z2']:.2f},"
-            f" 90 % coverage {part['coverage_90']:.3f}"
+            f" 90 % coverage {part['coverage_90']:.3f}, r {part['r_late'] or float('nan'):.3f}"
         )
     out = args.model / "familiarity_fit.json"
     out.write_text(json.dumps(report, indent=2) + "\n")
@@ -812,6 +818,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--neighbours", type=int, default=5, help="nearest reference episodes (default: %(default)s)")
     p.add_argument("--std-floor", type=float, default=5e-3, help="floor on a feature's spread (default: %(default)s)")
     p.add_argument("--limit", type=int, default=None, help="the first N episodes of each validation split (quick runs)")
+    p.add_argument(
+        "--move-mean",
+        action="store_true",
+        help="let the epistemic term move the mean toward the prior (the moment-matched mixture) instead of keeping"
+        " the network's estimate and widening its variance (default)",
+    )
     _common(p, out=None)
     p.set_defaults(func=_cmd_familiarity)
 

@@ -118,7 +118,7 @@ def test_the_map_turned_off_keeps_the_belief_and_a_far_input_returns_to_the_prio
     same = epistemic_belief(mu, var, probs, np.array([50.0, 50.0]), PRIOR, EpistemicMap())
     for a, b in zip(same, (mu, var, probs), strict=True):
         np.testing.assert_array_equal(a, b)
-    emap = EpistemicMap(a=4.0, s0=2.0, a_shape=4.0, s0_shape=2.0)
+    emap = EpistemicMap(a=4.0, s0=2.0, a_shape=4.0, s0_shape=2.0, keep_mean=False)
     m2, v2, p2 = epistemic_belief(mu, var, probs, np.array([1e6, 1e6]), PRIOR, emap)
     np.testing.assert_allclose(m2, PRIOR.k_mean, rtol=1e-6)
     np.testing.assert_allclose(v2, PRIOR.k_var, rtol=1e-4)
@@ -126,6 +126,19 @@ def test_the_map_turned_off_keeps_the_belief_and_a_far_input_returns_to_the_prio
     m1, v1, _ = epistemic_belief(mu, var, probs, np.array([2.0, 2.0]), PRIOR, emap)  # w = 1/2 at s0
     np.testing.assert_allclose(m1, (mu + PRIOR.k_mean) / 2)
     np.testing.assert_allclose(v1, (var + PRIOR.k_var) / 2 + (mu - PRIOR.k_mean) ** 2 / 4)
+
+
+def test_the_kept_mean_form_widens_by_the_mixtures_squared_error_about_the_network_mean():
+    mu, var, probs = np.array([10.0, 150.0]), np.array([4.0, 100.0]), np.array([[0.9, 0.05, 0.05]] * 2)
+    emap = EpistemicMap(a=4.0, s0=2.0)
+    assert emap.keep_mean
+    m2, v2, _ = epistemic_belief(mu, var, probs, np.array([1e6, 1e6]), PRIOR, emap)
+    np.testing.assert_array_equal(m2, mu)  # the estimate is the network's
+    np.testing.assert_allclose(v2, PRIOR.k_var + (mu - PRIOR.k_mean) ** 2, rtol=1e-4)  # E[(k - mu)^2], k ~ prior
+    m1, v1, _ = epistemic_belief(mu, var, probs, np.array([2.0, 2.0]), PRIOR, emap)
+    np.testing.assert_allclose(v1, (var + PRIOR.k_var + (mu - PRIOR.k_mean) ** 2) / 2)
+    # far readings are wider than central ones: sigma keeps ranking the distance from the prior
+    assert v2[0] > v2[1]  # 10 N/m lies farther from the prior mean (100) than 150 does
 
 
 @settings(max_examples=60, deadline=None)
@@ -139,17 +152,13 @@ def test_the_map_turned_off_keeps_the_belief_and_a_far_input_returns_to_the_prio
 def test_the_mixture_lies_between_the_belief_and_the_prior_and_is_at_least_as_wide_as_the_narrower(
     mu, var, shift, a, s0
 ):
-    m2, v2, p2 = epistemic_belief(
-        np.array([mu]),
-        np.array([var]),
-        np.array([[0.2, 0.3, 0.5]]),
-        np.array([shift]),
-        PRIOR,
-        EpistemicMap(a, s0, a, s0),
-    )
+    args = (np.array([mu]), np.array([var]), np.array([[0.2, 0.3, 0.5]]), np.array([shift]), PRIOR)
+    m2, v2, p2 = epistemic_belief(*args, EpistemicMap(a, s0, a, s0, keep_mean=False))
     lo, hi = sorted((mu, PRIOR.k_mean))
     assert lo - 1e-9 <= m2[0] <= hi + 1e-9
     assert v2[0] >= min(var, PRIOR.k_var) * (1 - 1e-12)
+    m3, v3, _ = epistemic_belief(*args, EpistemicMap(a, s0, a, s0))
+    assert m3[0] == mu and v3[0] >= min(var, PRIOR.k_var) * (1 - 1e-12)
     assert p2.sum() == pytest.approx(1.0)
     w = EpistemicMap.weight(np.array([shift]), a, s0)[0]
     assert 0.0 <= w <= 1.0
