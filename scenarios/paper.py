@@ -23,7 +23,8 @@ from tqdm.auto import tqdm
 
 from decide import estimate_rho
 from percept.checkpoint import load_checkpoint
-from percept.evaluation import predict, reference_metrics
+from percept.evaluation import predict, predict_with_familiarity, reference_metrics
+from percept.familiarity import Familiarity, auroc
 from percept.metrics import BOOTSTRAP, LATE_S, Predictions, evaluate
 from percept.reference import ReferenceEstimator
 from scenarios import figures
@@ -31,7 +32,7 @@ from scenarios.baseline_sweep import plot_sweep
 from scenarios.closed_loop import coverage_table
 from scenarios.probes import RHO_PROBES, build_bank, model_fingerprint
 from sim.dataset import load_split
-from sim.splits import TEST_SPLITS, TUNING_SPLIT, get_split
+from sim.splits import PAPER_TEST_SPLITS, TEST_SPLITS, TUNING_SPLIT, WORLD_TEST_SPLITS, get_split
 
 REPO = Path(__file__).resolve().parents[1]
 MODELS_DIR = REPO / "models"
@@ -74,7 +75,9 @@ class PaperConfig:
     out: Path = DEFAULT_OUT
     report: Path | None = None  # the Markdown file (default: out/report.md)
     models: tuple[tuple[str, Path], ...] = (("standard", MODELS_DIR / "standard"), ("full", MODELS_DIR / "full"))
-    splits: tuple[str, ...] = TEST_SPLITS
+    splits: tuple[str, ...] = PAPER_TEST_SPLITS
+    # test splits of random objects, evaluated for the distribution-shift section only (no figures)
+    shift_splits: tuple[str, ...] = WORLD_TEST_SPLITS
     limit: int | None = None  # episodes per test split (None: all)
     reference_limit: int | None = None  # training episodes for the reference (None: the model's own)
     n_boot: int = BOOTSTRAP
@@ -87,7 +90,7 @@ class PaperConfig:
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        for s in self.splits:
+        for s in (*self.splits, *self.shift_splits):
             if get_split(s).role != "test":
                 raise ValueError(f"split {s!r} is not a test split; expected some of {TEST_SPLITS}")
         if not self.models:
@@ -184,20 +187,41 @@ def evaluate_model(name: str, model_dir: Path, cfg: PaperConfig, fig_dir: Path) 
         "figures": {},
     }
     preds: dict[str, Predictions] = {}
-    for split in tqdm(cfg.splits, desc=f"paper: {name}", unit="split"):
+    fam = Familiarity.load(model_dir)
+    if fam is not None:
+        out["familiarity"] = {"features": fam.config.features, "std_floor": fam.config.std_floor}
+    out["shift"] = {}
+    for split in tqdm((*cfg.splits, *cfg.shift_splits), desc=f"paper: {name}", unit="split"):
         ds = load_split(split, cfg.data_dir, cfg.limit, generate_missing=True, workers=cfg.workers)
         mu, var, probs, times = predict(model, ds.obs)
         p = Predictions(mu, var, probs, ds.stiffness, ds.shape.astype(int), times)
+        shift = {"episodes": len(ds), "metrics": evaluate(p, n_boot=cfg.n_boot)}
+        if fam is not None:
+            mu, var, probs, times, s = predict_with_familiarity(model, ds.obs, fam)
+            q = Predictions(mu, var, probs, ds.stiffness, ds.shape.astype(int), times)
+            threshold = fam.fitted.get("flag_threshold")
+            shift |= {
+                "epistemic": evaluate(q, n_boot=cfg.n_boot),
+                "shift_final": [float(x) for x in s[:, -1]],
+                "flagged": None if threshold is None else float((s[:, -1] > threshold).mean()),
+            }
+        out["shift"][split] = shift
+        if split not in cfg.splits:
+            continue
         preds[split] = p
         out["splits"][split] = {
             "episodes": len(ds),
             "complete": ds.metadata["complete"],
-            "metrics": evaluate(p, n_boot=cfg.n_boot),
+            "metrics": shift["metrics"],
             "reference": reference_metrics(ref, ds.obs, ds.stiffness, ds.shape.astype(int), cfg.n_boot),
             "reliability": figures.reliability(p).tolist(),
         }
         path = figures.plot_estimates(p, f"{name} model on {split}", fig_dir / f"estimates_{name}_{split}.png")
         out["figures"][f"estimates_{split}"] = path.name
+    base = out["shift"].get("iid", {}).get("shift_final")
+    for split, sh in out["shift"].items():
+        if base is not None and split != "iid" and "shift_final" in sh:
+            sh["auroc"] = auroc(base, sh["shift_final"])
     f = out["figures"]
     if "iid" in preds:
         p = preds["iid"]
@@ -266,6 +290,7 @@ def run_paper(cfg: PaperConfig) -> dict:
 def _config_dict(cfg: PaperConfig) -> dict:
     return {
         "splits": list(cfg.splits),
+        "shift_splits": list(cfg.shift_splits),
         "episodes_per_split": cfg.limit or "all",
         "reference_episodes": cfg.reference_limit or "all of the model's training split",
         "bootstrap": cfg.n_boot,
@@ -358,6 +383,7 @@ def format_report(result: dict) -> str:
             theirs = {r["k"]: r["mae"] for r in s["reference"]["by_stiffness"]}
             cells = [f"{ours[k]:.1f} / {theirs[k]:.1f}" if k in ours else "-" for k in ks]
             lines.append(f"| {split} | " + " | ".join(cells) + " |")
+    lines += _shift_section(result)
     lines += _findings(result, differs)
     lines += ["", "## Figures", ""]
     for name, m in result["models"].items():
@@ -389,6 +415,41 @@ def format_report(result: dict) -> str:
     lines += _fused_section(result)
     lines += _sweep_section(result)
     return "\n".join(lines).rstrip() + "\n"
+
+
+def _shift_section(result: dict) -> list[str]:
+    """Every model on every shifted split: the network's belief beside the one with the epistemic term."""
+    lines = ["", "## Distribution shift: beliefs off the training grid", ""]
+    lines.append(
+        "Final chunk unless noted; r is Table 3's (after 0.75 s). 'network' is the estimator's own belief, 'epistemic'"
+        " the same with its familiarity's epistemic term (percept/familiarity.py), where the checkpoint has one;"
+        " AUROC is that of the final shift score between iid episodes and the split's, 'flagged' the share of the"
+        " split's episodes above the flag threshold chosen on validation."
+    )
+    lines += [
+        "",
+        "| model | split | paper r | r: network / epistemic | MAE | 90 % coverage: network / epistemic"
+        " | mean z²: network / epistemic | AUROC | flagged |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for name, m in result["models"].items():
+        for split, sh in m.get("shift", {}).items():
+            if split == "iid" and "epistemic" not in sh:
+                continue
+            net, epi = sh["metrics"], sh.get("epistemic")
+            paper = PAPER_TABLE3.get(name, {}).get(split)
+
+            def pair(key: str, digits: int, net=net, epi=epi) -> str:
+                text = _ci(net[key], digits)
+                return text if epi is None else f"{text} / {_ci(epi[key], digits)}"
+
+            auc, flagged = sh.get("auroc"), sh.get("flagged")
+            lines.append(
+                f"| {name} | {split} | {'-' if paper is None else f'{paper:.3f}'} | {pair('r', 3)}"
+                f" | {_ci(net['mae'], 1)} | {pair('coverage_90', 3)} | {pair('mean_z2', 2)}"
+                f" | {'-' if auc is None else f'{auc:.3f}'} | {'-' if flagged is None else f'{flagged:.3f}'} |"
+            )
+    return lines
 
 
 def _fig(result: dict, name: str) -> str:

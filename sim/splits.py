@@ -210,6 +210,8 @@ SPLITS: dict[str, SplitDef] = {
     )
 }
 TEST_SPLITS = tuple(n for n, s in SPLITS.items() if s.role == "test")
+PAPER_TEST_SPLITS = tuple(n for n in TEST_SPLITS if SPLITS[n].objects is None)  # the paper's grids (+ offsets)
+WORLD_TEST_SPLITS = tuple(n for n in TEST_SPLITS if SPLITS[n].objects is not None)  # random objects
 # The split that the decision layer's rho and planner thresholds are tuned on (issue 5).
 TUNING_SPLIT = "val_log"
 

@@ -39,6 +39,13 @@ def test_quick_report_covers_every_test_split_with_the_papers_numbers(quick_repo
     for link in links:
         assert (out / link).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "Figure 8: baseline sweep" in report and "Not in this report" in report
+    # the distribution-shift section: every shifted split, the world ones included, network beside epistemic
+    shift = result["models"]["standard"]["shift"]
+    assert set(shift) == set(splits) | {"world_test", "world_offset", "world_beyond"}
+    assert "## Distribution shift" in report and "| standard | world_beyond |" in report
+    for split, sh in shift.items():
+        assert "epistemic" in sh and sh["episodes"] == 6  # models/standard ships a familiarity
+        assert split == "iid" or 0.0 <= sh["auroc"] <= 1.0
 
 
 def test_quick_report_is_reproducible_byte_for_byte(quick_report, tmp_path):
