@@ -2,7 +2,9 @@
 
 - streaming latency: the ``StreamingEstimator`` push that completes a chunk (batch 1, one
   thread; the 0.3 ms goal), any other push, and a whole chunk's pushes against the 50 ms
-  the chunk spans (the real-time bound); the raw torch LSTM step, for reference;
+  the chunk spans (the real-time bound); the raw torch LSTM step, for reference; for a
+  checkpoint with a familiarity (shift score and epistemic term), the same pushes with it,
+  side by side;
 - training throughput: sequences (episodes of 44 chunks) per second of a full optimiser
   step at batch 64, on all threads.
 
@@ -22,6 +24,7 @@ from threadpoolctl import threadpool_limits
 
 from percept.checkpoint import load_checkpoint
 from percept.ensemble import Ensemble
+from percept.familiarity import Familiarity
 from percept.losses import nll_ce
 from percept.model import Estimator, EstimatorConfig
 from percept.streaming import StreamingEstimator
@@ -36,7 +39,9 @@ def _median_time(fn, repeats: int) -> float:
     return statistics.median(times)
 
 
-def streaming_latency(model: Estimator, chunks: int = 44, episodes: int = 20) -> dict[str, float]:
+def streaming_latency(
+    model: Estimator, chunks: int = 44, episodes: int = 20, familiarity: Familiarity | None = None
+) -> dict[str, float]:
     """Median seconds of the push that emits a belief, of the other pushes, of a whole chunk.
 
     The input product is accumulated as samples arrive, so the chunk-completing push (the
@@ -46,7 +51,7 @@ def streaming_latency(model: Estimator, chunks: int = 44, episodes: int = 20) ->
     """
     torch.set_num_threads(1)
     threadpool_limits(1)  # NumPy's BLAS too
-    est = StreamingEstimator(model)
+    est = StreamingEstimator(model, familiarity=familiarity)
     k = model.config.chunk
     obs = np.random.default_rng(0).normal(size=(chunks * k, 33)).astype(np.float32)
     completing, others, whole = [], [], []
@@ -114,6 +119,8 @@ def main() -> None:
     rate = training_rate(model.config.members[0] if isinstance(model, Ensemble) else model.config)
     torch.set_num_threads(threads)
     lat = streaming_latency(model)
+    fam = Familiarity.load(args.model) if args.hidden is None else None
+    lat_fam = streaming_latency(model, familiarity=fam) if fam is not None else None
     print(f"{label}: {n_params / 1e6:.2f} M parameters, chunk K={model.config.chunk}, torch {torch.__version__}")
     print(f"  streaming, chunk-completing push (batch 1)  {lat['completing'] * 1e3:7.3f} ms   (goal <= 0.3 ms)")
     print(f"  streaming, any other push                   {lat['other'] * 1e6:7.1f} us")
@@ -126,6 +133,13 @@ def main() -> None:
         f"   ({lat['one_shot'] / lat['completing']:.1f}x the chunk-completing push)"
     )
     print(f"  raw torch LSTM + heads step (batch 1)       {lat['raw'] * 1e3:7.3f} ms")
+    if lat_fam is not None:
+        print(
+            f"  with the familiarity ({len(fam.reference)} references):"
+            f" chunk-completing push {lat_fam['completing'] * 1e3:.3f} ms"
+            f" ({lat_fam['completing'] / lat['completing']:.2f}x), other push {lat_fam['other'] * 1e6:.1f} us"
+            f" ({lat_fam['other'] / lat['other']:.2f}x), whole chunk {lat_fam['chunk'] * 1e3:.3f} ms"
+        )
     print(
         f"  training, batch 64, {threads} threads          {rate:7.1f} sequences/s"
         f"  ({1050 / rate:.1f} s per epoch of 1,050 episodes)"
