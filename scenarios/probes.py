@@ -3,7 +3,8 @@
 A probe of object ``i`` (episode ``i`` of a split) is grasp ``j``: ``j = 0`` is the split's
 own episode, ``j >= 1`` a re-grasp at a fresh pose (and fresh sensor noise on the noise
 splits) from the object's own seed stream (:func:`sim.splits.grasp_spec`). Its belief is the
-estimator's output at the final chunk.
+estimator's output at the final chunk; a checkpoint with a familiarity
+(:mod:`percept.familiarity`) gives beliefs with its epistemic term and their shift scores.
 """
 
 from __future__ import annotations
@@ -15,7 +16,8 @@ import numpy as np
 
 from decide import SHAPES, Belief, ObjectTruth, ProbeBank, estimate_rho
 from percept.checkpoint import WEIGHTS, load_checkpoint
-from percept.evaluation import predict
+from percept.evaluation import predict_with_familiarity
+from percept.familiarity import FAMILIARITY_FILE, Familiarity
 from percept.streaming import StreamingEstimator
 from sim.dataset import load_split
 from sim.episode import run_episode
@@ -25,8 +27,12 @@ RHO_PROBES = 3  # grasps per validation object used to estimate rho
 
 
 def model_fingerprint(model_dir: Path) -> str:
-    """SHA-256 of a checkpoint's weights file."""
-    return hashlib.sha256((Path(model_dir) / WEIGHTS).read_bytes()).hexdigest()
+    """SHA-256 of what makes a checkpoint's beliefs: its weights file, and its familiarity if it has one."""
+    h = hashlib.sha256((Path(model_dir) / WEIGHTS).read_bytes())
+    fam = Path(model_dir) / FAMILIARITY_FILE
+    if fam.exists():  # the epistemic term changes every belief
+        h.update(fam.read_bytes())
+    return h.hexdigest()
 
 
 def _prior(meta: dict) -> Belief:
@@ -49,9 +55,10 @@ class LiveSource:
         self.split = get_split(split)
         self.model, meta = load_checkpoint(model_dir)
         self._prior = _prior(meta)
+        self.familiarity = Familiarity.load(model_dir)
         self._labels = episode_labels(self.split)[: n_objects or self.split.n_episodes]
         self._rho, self._seed = float(rho), base_seed
-        self._stream = StreamingEstimator(self.model)
+        self._stream = StreamingEstimator(self.model, familiarity=self.familiarity)
         self._cache: dict[tuple[int, int], Belief] = {}  # grasps are deterministic: simulate each once
 
     @property
@@ -87,7 +94,7 @@ class LiveSource:
             if not result.stable:
                 raise RuntimeError(f"grasp {probe} of object {obj} was unstable: {result.warnings}")
             b = self._stream.run(result.obs)[-1]
-            self._cache[key] = Belief(b.stiffness_mean, b.stiffness_var, b.shape_probs)
+            self._cache[key] = Belief(b.stiffness_mean, b.stiffness_var, b.shape_probs, b.shift)
         return self._cache[key]
 
 
@@ -112,7 +119,8 @@ def build_bank(
     if probes < 1:
         raise ValueError(f"probes={probes} must be >= 1")
     model, meta = load_checkpoint(model_dir)
-    means, vars_, probs, seeds = [], [], [], []
+    fam = Familiarity.load(model_dir)
+    means, vars_, probs, seeds, shifts = [], [], [], [], []
     truth = None
     for j in range(probes):
         ds = load_split(split, data_dir, limit, base_seed=base_seed, generate_missing=True, workers=workers, probe=j)
@@ -120,11 +128,13 @@ def build_bank(
             truth = (ds.stiffness, ds.shape)
         elif not (np.array_equal(truth[0], ds.stiffness) and np.array_equal(truth[1], ds.shape)):
             raise ValueError(f"re-grasp {j} of {split!r} holds other objects than grasp 0")
-        mu, var, pr, _ = predict(model, ds.obs)
+        mu, var, pr, _, shift = predict_with_familiarity(model, ds.obs, fam)
         means.append(mu[:, -1])
         vars_.append(var[:, -1])
         probs.append(pr[:, -1])
         seeds.append(ds.seed)
+        if shift is not None:
+            shifts.append(shift[:, -1])
     bank = ProbeBank(
         stiffness=truth[0],
         shape=truth[1],
@@ -132,6 +142,7 @@ def build_bank(
         var=np.stack(vars_, 1),
         probs=np.stack(probs, 1),
         seed=np.stack(seeds, 1),
+        shift=np.stack(shifts, 1) if shifts else None,
         metadata={
             "split": split,
             "model": str(model_dir),
@@ -141,6 +152,7 @@ def build_bank(
             "base_seed": base_seed,
             "shapes": list(SHAPES),
             "objects": "all" if limit is None else f"first {limit}",
+            "epistemic": fam is not None,
         },
     )
     est = estimate_rho(bank) if rho is None and probes >= 2 else None
