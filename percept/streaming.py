@@ -65,8 +65,9 @@ class _NumpyStep:
 
     The input product W_ih x, whose 6.7 MB matrix makes a chunk step memory-bound, can also
     be accumulated sample by sample (:meth:`accumulate`, one 33-column block per sample as it
-    arrives), so the step that completes a chunk is left with W_hh h and the heads alone:
-    the same arithmetic, spread over the 50 ms the chunk spans.
+    arrives), and the recurrent product W_hh h of the previous state taken when the chunk's
+    first sample arrives (:meth:`start`), so the step that completes a chunk is left with the
+    gates and the heads alone: the same arithmetic, spread over the 50 ms the chunk spans.
     """
 
     def __init__(self, model: Estimator) -> None:
@@ -106,28 +107,92 @@ class _NumpyStep:
         mean = self.mean[self._row(index), slot * d : (slot + 1) * d]
         acc += self.w_ih_blocks[slot] @ ((y - mean) * self.inv_std_sample)
 
+    def start(self, acc: np.ndarray, h: np.ndarray) -> None:
+        """Begin a chunk's input product with the recurrent term: ``acc = W_hh h + b``."""
+        np.matmul(self.w_hh, h, out=acc)
+        acc += self.bias
+
     def finish(self, acc: np.ndarray, h: np.ndarray, c: np.ndarray, index: int):
-        """The chunk step once ``acc`` holds W_ih x of the whole chunk."""
-        return self._cell(acc + self.w_hh @ h + self.bias, c, index)
+        """The chunk step once ``acc`` holds W_hh h + b + W_ih x of the whole chunk (``h`` unused)."""
+        return self._cell(acc, c, index)
 
     def __call__(self, x: np.ndarray, h: np.ndarray, c: np.ndarray, index: int):
         xn = (x - self.mean[self._row(index)]) * self.inv_std
         return self._cell(self.w_ih @ xn + self.w_hh @ h + self.bias, c, index)
 
     def _cell(self, g: np.ndarray, c: np.ndarray, index: int):
-        n = self.hidden
-        # sigmoid as 0.5 (1 + tanh(x / 2)): no overflow for large |x|
-        i, f_, o = (0.5 * (1.0 + np.tanh(0.5 * g[a * n : (a + 1) * n])) for a in (0, 1, 3))
-        c = f_ * c + i * np.tanh(g[2 * n : 3 * n])
-        h = o * np.tanh(c)
-        out = self.w_out @ h + self.b_out
+        h, c = _lstm_gates(g, c, self.hidden)
+        mu, log_var, logits = self.heads(self.w_out @ h + self.b_out, index)
+        return mu, log_var, logits, h, c
+
+    def heads(self, out: np.ndarray, index: int):
+        """(mu, log_var, logits) of chunk ``index`` from the heads' raw outputs, calibration applied."""
         mu, log_var = stiffness_moments(out[0], out[1], self.config, np)
         log_var = log_var + self.log_var_offset[min(index, self.max_chunks - 1)]
         if self.mean_knots is not None:
             mu = mu + np.float32(np.interp(mu, self.mean_knots, self.mean_shift))
         if self.knots is not None:
             log_var = log_var + np.interp(mu, self.knots, self.knot_values)
-        return mu, log_var, out[2:], h, c
+        return mu, log_var, out[2:]
+
+
+def _lstm_gates(g: np.ndarray, c: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """New (h, c) from the gate pre-activations g (..., 4 n) in torch's i, f, g, o order."""
+    # sigmoid as 0.5 (1 + tanh(x / 2)): no overflow for large |x|
+    i, f_, o = (0.5 * (1.0 + np.tanh(0.5 * g[..., a * n : (a + 1) * n])) for a in (0, 1, 3))
+    c = f_ * c + i * np.tanh(g[..., 2 * n : 3 * n])
+    return o * np.tanh(c), c
+
+
+class _NumpyStack:
+    """The chunk steps of an ensemble's members at once: each matrix product batched over members.
+
+    The same arithmetic as one :class:`_NumpyStep` per member, with one call per product
+    instead of one per member (members must share their hidden size and chunking).
+    """
+
+    def __init__(self, steps: list[_NumpyStep]) -> None:
+        self.steps = steps
+        self.hidden = steps[0].hidden
+        self.obs_dim = steps[0].obs_dim
+        self.w_ih_blocks = np.ascontiguousarray(np.stack([s.w_ih_blocks for s in steps], 1))  # (K, M, 4H, 33)
+        self.mean = np.stack([s.mean for s in steps])  # (M, rows, 33 K)
+        self.inv_std_sample = np.stack([s.inv_std_sample for s in steps])  # (M, 33)
+        self.w_hh = np.stack([s.w_hh for s in steps])  # (M, 4H, H)
+        self.bias = np.stack([s.bias for s in steps])  # (M, 4H)
+        self.w_out = np.stack([s.w_out for s in steps])  # (M, 5, H)
+        self.b_out = np.stack([s.b_out for s in steps])  # (M, 5)
+
+    @staticmethod
+    def fits(steps: list[_NumpyStep]) -> bool:
+        """Whether the members can be stacked (one hidden size, one chunk, one normalisation)."""
+        first = steps[0]
+        return len(steps) > 1 and all(
+            s.hidden == first.hidden
+            and s.w_ih_blocks.shape == first.w_ih_blocks.shape
+            and s.mean.shape == first.mean.shape
+            and s.time_rows == first.time_rows
+            for s in steps
+        )
+
+    def accumulate(self, acc: np.ndarray, y: np.ndarray, slot: int, index: int) -> None:
+        """Add sample ``slot`` of chunk ``index`` to every member's input product ``acc`` (M, 4H)."""
+        d = self.obs_dim
+        row = self.steps[0]._row(index)
+        yn = (y[None, :] - self.mean[:, row, slot * d : (slot + 1) * d]) * self.inv_std_sample
+        acc += np.matmul(self.w_ih_blocks[slot], yn[:, :, None])[:, :, 0]
+
+    def start(self, acc: np.ndarray, h: np.ndarray) -> None:
+        """Begin every member's input product with its recurrent term, W_hh h + b."""
+        acc[:] = np.matmul(self.w_hh, h[:, :, None])[:, :, 0] + self.bias
+
+    def finish(self, acc: np.ndarray, h: np.ndarray, c: np.ndarray, index: int):
+        """Every member's chunk step: (mu (M,), log_var (M,), logits (M, C), h, c); ``h`` unused."""
+        h, c = _lstm_gates(acc, c, self.hidden)
+        out = np.matmul(self.w_out, h[:, :, None])[:, :, 0] + self.b_out
+        heads = [s.heads(o, index) for s, o in zip(self.steps, out, strict=True)]
+        mu, log_var, logits = (np.array(x) for x in zip(*heads, strict=True))
+        return mu, log_var, logits, h, c
 
 
 def _mixture_np(mu: np.ndarray, log_var: np.ndarray, logits: np.ndarray, log_scale: float):
@@ -145,7 +210,8 @@ class StreamingEstimator:
     A 1-layer model on the CPU runs its chunk steps in NumPy (:class:`_NumpyStep`, the same
     function in float32, its input product accumulated as the samples arrive); anything else
     runs the torch module with its state carried. An :class:`~percept.ensemble.Ensemble`
-    steps every member and mixes their beliefs per chunk.
+    steps every member (members of one size at once, :class:`_NumpyStack`) and mixes their
+    beliefs per chunk.
     """
 
     def __init__(self, model: Estimator | Ensemble, dt: float = 1e-3, familiarity: Familiarity | None = None) -> None:
@@ -162,6 +228,7 @@ class StreamingEstimator:
         members = list(model.members) if self._ensemble else [model]
         numpy_ok = all(m.config.layers == 1 for m in members) and self._device.type == "cpu"
         self._numpy = [_NumpyStep(m) for m in members] if numpy_ok else None
+        self._stack = _NumpyStack(self._numpy) if numpy_ok and _NumpyStack.fits(self._numpy) else None
         self._log_scale = float(model.log_var_scale) if self._ensemble else 0.0
         self.reset()
 
@@ -170,7 +237,11 @@ class StreamingEstimator:
         self._buffer = np.empty((self.model.config.chunk, self.model.config.obs_dim), np.float32)
         self._filled = 0
         self._state = None
-        if self._numpy is not None:
+        if self._stack is not None:
+            m, n = len(self._numpy), self._stack.hidden
+            self._state = (np.zeros((m, n), np.float32), np.zeros((m, n), np.float32))
+            self._acc = np.zeros((m, 4 * n), np.float32)
+        elif self._numpy is not None:
             self._state = [(np.zeros(s.hidden, np.float32),) * 2 for s in self._numpy]
             self._acc = [np.zeros(4 * s.hidden, np.float32) for s in self._numpy]
         self._steps = 0
@@ -191,8 +262,16 @@ class StreamingEstimator:
                 self._rest_sum += y[:SENSED_DIM]
             y = y.copy()
             y[:SENSED_DIM] = (y[:SENSED_DIM] - self._rest_sum / min(self._steps + 1, rest)).astype(np.float32)
-        if self._numpy is not None:
-            for step, acc in zip(self._numpy, self._acc, strict=True):
+        # The recurrent product W_hh h of the chunk that ends now was taken at its first sample,
+        # so the push that completes a chunk is left with the gates and the heads.
+        if self._stack is not None:
+            if self._filled == 0:
+                self._stack.start(self._acc, self._state[0])
+            self._stack.accumulate(self._acc, y, self._filled, self._chunks)
+        elif self._numpy is not None:
+            for i, (step, acc) in enumerate(zip(self._numpy, self._acc, strict=True)):
+                if self._filled == 0:
+                    step.start(acc, self._state[i][0])
                 step.accumulate(acc, y, self._filled, self._chunks)
         else:
             self._buffer[self._filled] = y
@@ -201,11 +280,17 @@ class StreamingEstimator:
         if self._filled < self.model.config.chunk:
             return None
         self._filled = 0
-        if self._numpy is not None:
+        if self._stack is not None:
+            mu, log_var, logits, h, c = self._stack.finish(self._acc, *self._state, self._chunks)
+            self._state = (h, c)
+            mu, log_var, logits = _mixture_np(
+                mu.astype(float), log_var.astype(float), logits.astype(float), self._log_scale
+            )
+            mu, log_var, logits = np.array([mu], float), np.array([log_var], float), np.asarray(logits, float)[None]
+        elif self._numpy is not None:
             outs = []
             for i, (step, acc) in enumerate(zip(self._numpy, self._acc, strict=True)):
                 mu, log_var, logits, h, c = step.finish(acc, *self._state[i], self._chunks)
-                acc[:] = 0.0
                 self._state[i] = (h, c)
                 outs.append((float(mu), float(log_var), np.asarray(logits, float)))
             if self._ensemble:

@@ -109,3 +109,17 @@ def test_the_scale_makes_mean_z2_one_and_refuses_bad_input():
         fit_variance_factor(mu, -var, k)
     with pytest.raises(ValueError, match="matching 1-D"):
         fit_variance_factor(mu[:3], var, k)
+
+
+def test_members_of_one_size_stream_as_one_stack_equal_to_the_batch_pass():
+    ens = Ensemble.of([_member(1, pool=5), _member(2, pool=5), _member(3, pool=5)])
+    ens.log_var_scale.fill_(np.log(1.3))
+    obs = _obs(n=1, seed=4)[0]
+    stream = StreamingEstimator(ens)
+    assert stream._stack is not None  # one batched product per step instead of one per member
+    streamed, batch = stream.run(obs), batch_beliefs(ens, obs[None])[0]
+    for s, b in zip(streamed, batch, strict=True):
+        assert s.stiffness_mean == pytest.approx(b.stiffness_mean, rel=1e-5)
+        assert s.stiffness_var == pytest.approx(b.stiffness_var, rel=1e-4)
+        np.testing.assert_allclose(s.shape_probs, b.shape_probs, rtol=1e-5)
+    assert StreamingEstimator(Ensemble.of([_member(1), _member(2, hidden=8)]))._stack is None  # mixed sizes

@@ -118,6 +118,7 @@ def test_accumulated_input_product_equals_the_one_shot_step(model):
     h = np.random.default_rng(1).normal(size=model.config.hidden).astype(np.float32) * 0.1
     c = np.random.default_rng(2).normal(size=model.config.hidden).astype(np.float32) * 0.1
     acc = np.zeros(4 * model.config.hidden, np.float32)
+    step.start(acc, h)  # the recurrent term first, at the chunk's first sample
     for slot, y in enumerate(x):
         step.accumulate(acc, y, slot, 2)
     streamed, whole = step.finish(acc, h, c, 2), step(x.reshape(-1), h, c, 2)
