@@ -61,7 +61,11 @@ def read_log(path: Path) -> np.ndarray:
 
 
 def write_beliefs_csv(beliefs: Sequence[ChunkBelief], path: Path) -> Path:
-    """One row per chunk: time, stiffness mean / variance / std, shape probabilities, entropy."""
+    """One row per chunk: time, stiffness mean / variance / std, shape probabilities, entropy.
+
+    Beliefs that carry a shift score (a checkpoint with a familiarity) add a ``shift`` column.
+    """
+    with_shift = any(b.shift is not None for b in beliefs)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     with path.open("w", newline="") as fh:
@@ -75,6 +79,7 @@ def write_beliefs_csv(beliefs: Sequence[ChunkBelief], path: Path) -> Path:
                 "stiffness_std",
                 *[f"p_{s}" for s in SHAPES],
                 "entropy",
+                *(["shift"] if with_shift else []),
             ]
         )
         for b in beliefs:
@@ -87,6 +92,7 @@ def write_beliefs_csv(beliefs: Sequence[ChunkBelief], path: Path) -> Path:
                     f"{np.sqrt(b.stiffness_var):.6g}",
                     *[f"{p:.6g}" for p in b.shape_probs],
                     f"{b.entropy:.6g}",
+                    *([f"{b.shift:.6g}"] if with_shift else []),
                 ]
             )
     return path

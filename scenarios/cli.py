@@ -115,8 +115,10 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     ds = read_dataset(path)
     print(ds.summary())
     print(f"data set: {path}")
+    from percept.familiarity import Familiarity
+
     model, _ = load_checkpoint(args.model)
-    stream = StreamingEstimator(model)
+    stream = StreamingEstimator(model, familiarity=Familiarity.load(args.model))
     print(f"estimates of {args.model} at the final chunk (streamed sample by sample):")
     for i in range(len(ds)):
         beliefs = stream.run(ds.obs[i])
@@ -125,6 +127,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         print(
             f"  {shape:>8s} k = {ds.stiffness[i]:5.1f} N/m -> k = {b.stiffness_mean:5.1f} +- "
             f"{b.stiffness_var**0.5:4.1f}, shape {guess} (p = {max(b.shape_probs):.2f})"
+            + ("" if b.shift is None else f", shift score {b.shift:.2f}")
         )
         if i == 0:
             print(f"wrote {plot_beliefs(beliefs, args.out / 'beliefs_episode0.png', ds.stiffness[i], shape)}")
@@ -204,11 +207,12 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
 def _cmd_estimate(args: argparse.Namespace) -> int:
     from percept.checkpoint import load_checkpoint
+    from percept.familiarity import Familiarity
     from percept.streaming import StreamingEstimator
     from percept.user_data import plot_beliefs, read_log, write_beliefs_csv
 
     model, _ = load_checkpoint(args.model)
-    beliefs = StreamingEstimator(model).run(read_log(args.input))
+    beliefs = StreamingEstimator(model, familiarity=Familiarity.load(args.model)).run(read_log(args.input))
     if not beliefs:
         raise ValueError(f"{args.input}: shorter than one chunk ({model.config.chunk} samples)")
     last = beliefs[-1]
@@ -216,6 +220,7 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
     print(
         f"{len(beliefs)} beliefs; at t = {last.time:.2f} s: k = {last.stiffness_mean:.1f}"
         f" +- {last.stiffness_var**0.5:.1f} N/m, shape {shape} (entropy {last.entropy:.3f})"
+        + ("" if last.shift is None else f", shift score {last.shift:.2f} (about 1 or below: familiar)")
     )
     for p in (write_beliefs_csv(beliefs, args.out / "beliefs.csv"), plot_beliefs(beliefs, args.out / "beliefs.png")):
         print(f"wrote {p}")

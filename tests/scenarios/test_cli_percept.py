@@ -183,3 +183,21 @@ def test_train_refuses_an_unknown_stiffness_space(tmp_path, capsys):
     assert main([*args, "--data-dir", str(tmp_path / "data"), "--epochs", "1"]) == 2
     assert "unknown stiffness_space 'cubic'; expected one of ('linear', 'log')" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_estimate_with_the_shipped_model_reports_its_shift_score(tmp_path, capsys):
+    import csv
+
+    import numpy as np
+
+    from tests.percept.test_shipped_model import MODEL
+
+    log = np.zeros((2200, 33), np.float32)
+    log[:, :22] = np.random.default_rng(0).normal(0.0, 0.3, (2200, 22))  # nothing like a grasp
+    np.savez(tmp_path / "log.npz", obs=log)
+    argv = ["estimate", "--model", str(MODEL), "--input", str(tmp_path / "log.npz"), "--out", str(tmp_path / "out")]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "shift score" in out
+    rows = list(csv.DictReader((tmp_path / "out" / "beliefs.csv").open()))
+    assert len(rows) == 44 and float(rows[-1]["shift"]) > 2.0  # flagged as unfamiliar
