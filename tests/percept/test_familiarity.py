@@ -248,3 +248,25 @@ def test_bad_maps_and_fit_inputs_are_refused():
         fit_epistemic_map(mu, var, probs, k, shape, -shift, PRIOR)
     with pytest.raises(ValueError, match="non-finite"):
         fit_epistemic_map(mu * np.nan, var, probs, k, shape, shift, PRIOR)
+
+
+def test_an_ensemble_whose_members_hold_out_different_episodes_is_refused(tmp_path):
+    import torch
+
+    from percept.checkpoint import save_checkpoint
+    from percept.ensemble import Ensemble
+    from percept.epistemic import fit_familiarity
+    from percept.model import Estimator, EstimatorConfig
+
+    torch.manual_seed(0)
+    ens = Ensemble.of([Estimator(EstimatorConfig(hidden=8)).eval(), Estimator(EstimatorConfig(hidden=8)).eval()])
+    train = {"seed": 0, "split_seed": None, "val_fraction": 0.3}
+    meta = {
+        "data": {"split": "standard", "episodes": 10, "complete": False},
+        "train": train,
+        "prior": {"k_mean": 99.0, "k_var": 3000.0, "shape_probs": [1 / 3] * 3},
+        "members": [{"train": train}, {"train": train | {"seed": 1}}],  # seeds 0 and 1, no shared split seed
+    }
+    save_checkpoint(tmp_path / "ens", ens, meta)
+    with pytest.raises(ValueError, match=r"hold out different episodes \(split seeds \[0, 1\]\)"):
+        fit_familiarity(tmp_path / "ens", ["val"], data_dir=tmp_path / "nodata")
