@@ -4,13 +4,14 @@
 
 1. references and the typical distance from the checkpoint's own training split (the
    episodes it trained on, and the ones it held out: both already chosen by training);
-2. the epistemic map fitted on validation splits the caller names (never a test split:
+2. (after 3) the epistemic map fitted on validation splits the caller names (never a test split:
    refused), on the final-chunk beliefs of the network. The first validation split is the
    familiar one; it is also used a second time with white sensor noise at levels drawn as
    the model's training augmentation draws them, so that noise the model was trained to
    ignore does not read as unfamiliar;
 3. a flag threshold: the 98th percentile of the familiar validation episodes' final shift
-   scores (clean and noisy together), the score above which a belief counts as unfamiliar.
+   scores (clean and noisy together), the score above which a belief counts as unfamiliar
+   and the epistemic term begins (``s_min``; below it the network's belief is kept as it is).
 
 The result is written to ``familiarity.npz`` in the checkpoint folder.
 """
@@ -116,10 +117,12 @@ def fit_familiarity(
         shapes.append(shape)
         owner += [name] * len(k)
     cat = np.concatenate
-    fam = fam.fit_epistemic(cat(mus), cat(vars_), cat(probs), cat(ks), cat(shapes), cat(shifts), keep_mean)
-    owner = np.array(owner)
     familiar = cat(shifts[:2])
     threshold = float(np.percentile(familiar, FLAG_PERCENTILE))
+    fam = fam.fit_epistemic(
+        cat(mus), cat(vars_), cat(probs), cat(ks), cat(shapes), cat(shifts), keep_mean, s_min=threshold
+    )
+    owner = np.array(owner)
     report = {
         "model": str(model_dir),
         "config": config.__dict__,

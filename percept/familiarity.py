@@ -28,10 +28,11 @@ and q_dot samples at rest (Table 1's first 0.2 s, where the hand does not move; 
 of a difference of two white samples is twice theirs), times the variance a chunk mean keeps
 of it. Noise the model was trained to ignore thus adds nothing to the score on average.
 
-**Epistemic belief.** ``w(s) = 1 / (1 + (s0 / s)^a)`` is read as the probability that the
-network's belief is uninformed, the truth then a draw from the training prior (m0, v0, p0).
-The estimate stays the network's mean; its variance becomes the expected squared error of
-that mean under the mixture (its second moment about ``mu``)::
+**Epistemic belief.** ``w(s) = 1 / (1 + (s0 / (s - s_min))^a)`` above ``s_min`` and 0 at or
+below it is read as the probability that the network's belief is uninformed, the truth then
+a draw from the training prior (m0, v0, p0). The estimate stays the network's mean; its
+variance becomes the expected squared error of that mean under the mixture (its second
+moment about ``mu``)::
 
     mu'  = mu
     var' = (1 - w) var + w (v0 + (mu - m0)^2)
@@ -39,7 +40,10 @@ that mean under the mixture (its second moment about ``mu``)::
 
 so the farther an input lies from everything the model was trained on, the closer its
 variance comes to what the prior and the distance of the reading from the prior mean imply,
-and a familiar one (``w`` near 0) keeps the network's belief unchanged. With
+and a familiar one keeps the network's belief exactly. ``s_min`` is the flag threshold (the
+98th percentile of the familiar validation scores): a smooth ``w`` fitted by likelihood on
+familiar and shifted episodes together also widened every familiar belief a little, which
+for the sharp beliefs of soft objects is a lot (``standard``: mean z^2 0.20 on ``val``). With
 ``keep_mean=False`` the belief is instead the moment-matched mixture itself (``mu' = (1 - w)
 mu + w m0``, ``var' = (1 - w) var + w v0 + w (1 - w) (mu - m0)^2``): better calibrated far from
 the data on validation, but its sigma no longer ranks the errors there (every far input
@@ -112,7 +116,9 @@ class FamiliarityConfig:
 
 @dataclass(frozen=True)
 class EpistemicMap:
-    """``w(s) = 1 / (1 + (s0 / s)^a)`` for the stiffness and for the shape; a = 0 turns it off.
+    """``w(s) = 1 / (1 + (s0 / (s - s_min))^a)`` above ``s_min`` (0 below) for the stiffness and the shape.
+
+    a = 0 turns it off.
 
     ``keep_mean``: the estimate stays the network's mean (module docstring); False moves it
     toward the prior mean with the mixture.
@@ -123,23 +129,26 @@ class EpistemicMap:
     a_shape: float = 0.0
     s0_shape: float = 1.0
     keep_mean: bool = True
+    s_min: float = 0.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.keep_mean, bool):
             raise ValueError(f"EpistemicMap.keep_mean={self.keep_mean!r} must be True or False")
-        for name in ("a", "s0", "a_shape", "s0_shape"):
+        for name in ("a", "s0", "a_shape", "s0_shape", "s_min"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v)) or v < 0 or (name.startswith("s0") and v <= 0):
                 raise ValueError(f"EpistemicMap.{name}={v!r} must be finite and {'> 0' if 's0' in name else '>= 0'}")
 
     @staticmethod
-    def weight(s: np.ndarray, a: float, s0: float) -> np.ndarray:
-        """The prior's weight ``w(s)`` in [0, 1) (0 where a = 0)."""
+    def weight(s: np.ndarray, a: float, s0: float, s_min: float = 0.0) -> np.ndarray:
+        """The prior's weight ``w(s)`` in [0, 1) (0 where a = 0 and wherever s <= s_min)."""
         s = np.asarray(s, dtype=float)
         if a == 0.0:
             return np.zeros_like(s)
-        # 1 / (1 + exp(a (log s0 - log s))), written to stay finite for s -> 0
-        return 0.5 * (1.0 + np.tanh(0.5 * a * (np.log(np.maximum(s, 1e-300)) - math.log(s0))))
+        excess = s - s_min
+        # 1 / (1 + exp(a (log s0 - log excess))), written to stay finite as excess -> 0
+        w = 0.5 * (1.0 + np.tanh(0.5 * a * (np.log(np.maximum(excess, 1e-300)) - math.log(s0))))
+        return np.where(excess > 0.0, w, 0.0)
 
 
 @dataclass(frozen=True)
@@ -361,9 +370,10 @@ class Familiarity:
         shape: np.ndarray,
         shift: np.ndarray,
         keep_mean: bool = True,
+        s_min: float = 0.0,
     ) -> Familiarity:
-        """Fit the epistemic map on final-chunk beliefs (N,) of validation episodes."""
-        emap, info = fit_epistemic_map(mu, var, probs, k, shape, shift, self.prior, keep_mean)
+        """Fit the epistemic map on final-chunk beliefs (N,) of validation episodes (w = 0 up to ``s_min``)."""
+        emap, info = fit_epistemic_map(mu, var, probs, k, shape, shift, self.prior, keep_mean, s_min)
         return self.with_epistemic(emap, {"epistemic_fit": info})
 
     # --- storage ---
@@ -491,8 +501,8 @@ def epistemic_belief(
     """The moment-matched mixture of the network's belief and the prior (module docstring)."""
     mu, var, shift = (np.asarray(a, dtype=float) for a in (mu, var, shift))
     probs = np.asarray(probs, dtype=float)
-    w = EpistemicMap.weight(shift, emap.a, emap.s0)
-    wc = EpistemicMap.weight(shift, emap.a_shape, emap.s0_shape)[..., None]
+    w = EpistemicMap.weight(shift, emap.a, emap.s0, emap.s_min)
+    wc = EpistemicMap.weight(shift, emap.a_shape, emap.s0_shape, emap.s_min)[..., None]
     m0, v0 = prior.k_mean, prior.k_var
     if emap.keep_mean:
         mu2 = mu
@@ -513,6 +523,7 @@ def fit_epistemic_map(
     shift: np.ndarray,
     prior: Prior,
     keep_mean: bool = True,
+    s_min: float = 0.0,
 ) -> tuple[EpistemicMap, dict]:
     """Maximum-likelihood (a, s0) and (a_shape, s0_shape) on final-chunk beliefs of N episodes.
 
@@ -530,19 +541,20 @@ def fit_epistemic_map(
             raise ValueError(f"{name} holds non-finite values")
     if (var <= 0).any() or (shift < 0).any():
         raise ValueError("variances must be > 0 and shift scores >= 0")
-    log_s = np.log(np.maximum(shift, 1e-12))
+    above = shift > s_min
+    log_s = np.log(shift[above] - s_min) if above.any() else np.zeros(1)  # where the fit's starts lie
 
     def k_nll(theta: np.ndarray | None) -> float:
-        emap = EpistemicMap(keep_mean=keep_mean)
+        emap = EpistemicMap(keep_mean=keep_mean, s_min=s_min)
         if theta is not None:
-            emap = EpistemicMap(a=math.exp(theta[0]), s0=math.exp(theta[1]), keep_mean=keep_mean)
+            emap = EpistemicMap(a=math.exp(theta[0]), s0=math.exp(theta[1]), keep_mean=keep_mean, s_min=s_min)
         m2, v2, _ = epistemic_belief(mu, var, probs, shift, prior, emap)
         return float((0.5 * np.log(v2) + (k - m2) ** 2 / (2 * v2)).mean() + _NLL_CONST)
 
     def shape_nll(theta: np.ndarray | None) -> float:
-        emap = (
-            EpistemicMap() if theta is None else EpistemicMap(a_shape=math.exp(theta[0]), s0_shape=math.exp(theta[1]))
-        )
+        emap = EpistemicMap(s_min=s_min)
+        if theta is not None:
+            emap = EpistemicMap(a_shape=math.exp(theta[0]), s0_shape=math.exp(theta[1]), s_min=s_min)
         _, _, p2 = epistemic_belief(mu, var, probs, shift, prior, emap)
         return float(-np.log(np.clip(p2[np.arange(n), shape], 1e-12, 1.0)).mean())
 
@@ -560,7 +572,7 @@ def fit_epistemic_map(
             "nll_fitted": float(run.fun) if keep else off,
         }
     emap = EpistemicMap(
-        best["stiffness"]["a"], best["stiffness"]["s0"], best["shape"]["a"], best["shape"]["s0"], keep_mean
+        best["stiffness"]["a"], best["stiffness"]["s0"], best["shape"]["a"], best["shape"]["s0"], keep_mean, s_min
     )
     return emap, best | {"episodes": n}
 

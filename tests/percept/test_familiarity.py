@@ -270,3 +270,16 @@ def test_an_ensemble_whose_members_hold_out_different_episodes_is_refused(tmp_pa
     save_checkpoint(tmp_path / "ens", ens, meta)
     with pytest.raises(ValueError, match=r"hold out different episodes \(split seeds \[0, 1\]\)"):
         fit_familiarity(tmp_path / "ens", ["val"], data_dir=tmp_path / "nodata")
+
+
+def test_below_the_hinge_the_network_belief_is_kept_exactly():
+    mu, var, probs = np.array([5.0, 5.0]), np.array([1.0, 1.0]), np.array([[0.8, 0.1, 0.1]] * 2)
+    emap = EpistemicMap(a=2.0, s0=1.0, a_shape=2.0, s0_shape=1.0, s_min=1.5)
+    m2, v2, p2 = epistemic_belief(mu, var, probs, np.array([1.4, 3.0]), PRIOR, emap)
+    assert (m2[0], v2[0], tuple(p2[0])) == (5.0, 1.0, (0.8, 0.1, 0.1))  # at or below s_min: untouched
+    assert v2[1] > 100.0 and p2[1, 0] < 0.8
+    mu, var, probs, k, shape, shift = _errors_growing_with_the_score()
+    fitted, _ = fit_epistemic_map(mu, var, probs, k, shape, shift, PRIOR, s_min=2.0)
+    assert fitted.s_min == 2.0 and fitted.a > 0
+    _, v3, _ = epistemic_belief(mu, var, probs, shift, PRIOR, fitted)
+    np.testing.assert_array_equal(v3[shift <= 2.0], var[shift <= 2.0])
