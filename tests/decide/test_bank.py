@@ -69,7 +69,11 @@ def test_a_json_bank_round_trips_exactly_and_is_plain_json(tmp_path):
         ProbeBank.load(tmp_path / "list.json")
 
 
-SHIPPED = sorted((Path(decide.__file__).resolve().parent / "banks").glob("*.npz"))
+# Schema-1 banks: the one still shipped without scores, and the banks shipped before the shift score.
+SCHEMA_1 = [
+    Path(decide.__file__).resolve().parent / "banks" / "val_standard.npz",
+    *sorted((Path(__file__).resolve().parents[1] / "scenarios" / "data").glob("*_before_familiarity.npz")),
+]
 
 
 def test_banks_are_written_in_schema_2_and_shift_scores_round_trip(tmp_path):
@@ -83,8 +87,8 @@ def test_banks_are_written_in_schema_2_and_shift_scores_round_trip(tmp_path):
     assert plain.shift is None and plain.belief(1, 1).shift is None
 
 
-@pytest.mark.parametrize("path", SHIPPED, ids=[p.name for p in SHIPPED])
-def test_the_shipped_schema_1_banks_load_as_familiar(path):
+@pytest.mark.parametrize("path", SCHEMA_1, ids=[p.name for p in SCHEMA_1])
+def test_schema_1_banks_load_as_familiar(path):
     bank = ProbeBank.load(path)
     assert bank.metadata["schema_version"] == 1 and bank.shift is None
     assert BankSource(bank).probe(0, 0).shift is None

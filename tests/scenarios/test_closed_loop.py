@@ -1,11 +1,12 @@
 import hashlib
 import json
 import re
+from pathlib import Path
 
 import pytest
 
 from decide import BankSource, CostConfig, GripConfig, MixedSource, Outcome, ProbeBank, grip_outcome, grip_rule
-from decide.env import DEFAULT_BANK, DEFAULT_VAL_BANK
+from decide.env import DEFAULT_BANK
 from scenarios.cli import main
 from scenarios.closed_loop import (
     TUNING_OBJECTIVES,
@@ -205,9 +206,12 @@ def test_a_bank_of_another_model_is_not_tuned_on_the_shipped_val_bank(tmp_path, 
     assert main([*argv, "--bootstrap", "0", "--out", str(tmp_path)]) == 0
 
 
-# The shipped banks' comparison as it stood before the hand-over (recorded from that code):
-# the policies that never abstain, and every part of the report about re-probing, must give
-# the same figures to the last bit. Digest: sha256 of the parts below (see _digest).
+# The comparison on the banks shipped before the hand-over and the epistemic term (kept in
+# tests/scenarios/data; the shipped banks are now built with standard's familiarity), as it
+# stood before the hand-over (recorded from that code): the policies that never abstain,
+# and every part of the report about re-probing, must give the same figures to the last bit.
+# Digest: sha256 of the parts below (see _digest).
+BANKS_BEFORE = Path(__file__).parent / "data"
 BEFORE_THE_HAND_OVER = {
     1: ("cd92f6431d12cca1dfd7161aa7dbf2ac0fb47399d2e738b5a0b2f6342602d2c4", (0.93, 3)),
     2: ("eb8acd8e564a7182ea95b8a761815e72c99ff4b2fdbccd1080e8c942660fcc57", (0.95, 3)),
@@ -254,7 +258,8 @@ def _digest(result):
 
 @pytest.mark.parametrize("orders", [1, 2])
 def test_without_the_hand_over_the_shipped_banks_give_the_figures_of_before(orders):
-    test, val = BankSource(DEFAULT_BANK), BankSource(DEFAULT_VAL_BANK)
+    test = BankSource(BANKS_BEFORE / "iid_standard_before_familiarity.npz")
+    val = BankSource(BANKS_BEFORE / "val_log_standard_before_familiarity.npz")
     result = compare(test, val, n_boot=200, orders=orders)
     digest, tuned = BEFORE_THE_HAND_OVER[orders]
     assert _digest(result) == digest

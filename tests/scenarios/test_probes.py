@@ -33,6 +33,9 @@ def test_shipped_banks_match_the_shipped_model():
         assert bank.metadata["model_fingerprint"] == model_fingerprint(MODEL)
         assert 0.0 <= bank.rho < 1.0 and bank.probes >= 3
     assert ProbeBank.load(DEFAULT_BANK).metadata["split"] == "iid"
+    for path in (DEFAULT_BANK, DEFAULT_VAL_BANK):  # built with the model's familiarity: every grasp has a score
+        bank = ProbeBank.load(path)
+        assert bank.shift is not None and bank.metadata["epistemic"] and (bank.shift > 0).all()
     assert ProbeBank.load(DEFAULT_VAL_BANK).metadata["split"] == TUNING_SPLIT
 
 
