@@ -53,8 +53,10 @@ ENV_ID = "grasp_belief/Regrasp-v0"
 ENV_ID_V1 = "grasp_belief/Regrasp-v1"
 BANKS_DIR = Path(__file__).resolve().parent / "banks"
 """The shipped probe banks, named ``SPLIT_MODEL.npz``."""
-DEFAULT_BANK = BANKS_DIR / "iid_standard.npz"
-DEFAULT_VAL_BANK = BANKS_DIR / "val_log_standard.npz"
+DEFAULT_MODEL_NAME = "standard"
+"""The shipped default estimator (``models/<name>``), whose banks are the default ones."""
+DEFAULT_BANK = BANKS_DIR / f"iid_{DEFAULT_MODEL_NAME}.npz"
+DEFAULT_VAL_BANK = BANKS_DIR / f"val_log_{DEFAULT_MODEL_NAME}.npz"
 REPROBE, GRIP, ABSTAIN = 0, 1, 2
 OBS_STIFFNESS_BOUND = 1000.0  # N/m: observed mean and std are clipped to +-this (training k spans 1-197)
 OBS_SHIFT_BOUND = 100.0  # observed shift score clipped to this (about 1 on the training data)

@@ -19,12 +19,14 @@ import sys  # noqa: E402
 from collections.abc import Sequence  # noqa: E402
 from pathlib import Path  # noqa: E402
 
+from decide.env import DEFAULT_MODEL_NAME  # noqa: E402
 from sim.constants import SHAPES  # noqa: E402
 from sim.dataset import default_data_dir, generate, read_dataset  # noqa: E402
 from sim.episode import UnstableEpisodeError  # noqa: E402
 from sim.objects import OBJECT_MODELS  # noqa: E402
 from sim.splits import DEFAULT_SEED, SPLITS, TUNING_SPLIT, get_split  # noqa: E402
 
+DEFAULT_MODEL = Path("models") / DEFAULT_MODEL_NAME  # the shipped default estimator (its banks: decide/banks)
 PLANNER_NAMES = (
     "single-shot",
     "fixed-2",
@@ -684,7 +686,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_train)
 
     p = sub.add_parser("evaluate", help="metrics of a trained model on a split (JSON + table)")
-    p.add_argument("--model", type=Path, default=Path("models/standard"), help="checkpoint folder")
+    p.add_argument("--model", type=Path, default=DEFAULT_MODEL, help="checkpoint folder")
     p.add_argument("--split", default="iid", choices=list(SPLITS), metavar="NAME", help=f"one of {', '.join(SPLITS)}")
     p.add_argument("--bootstrap", type=int, default=1000, help="bootstrap resamples (default: %(default)s)")
     p.add_argument(
@@ -697,7 +699,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_evaluate)
 
     p = sub.add_parser("calibrate", help="recalibrate the variance on held-out episodes (per chunk and by mean)")
-    p.add_argument("--model", type=Path, default=Path("models/standard"), help="checkpoint folder (updated)")
+    p.add_argument("--model", type=Path, default=DEFAULT_MODEL, help="checkpoint folder (updated)")
     p.add_argument(
         "--split",
         default="held-out",
@@ -727,7 +729,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_ensemble)
 
     p = sub.add_parser("estimate", help="run the estimator on your own (T, 33) log (npz or CSV)")
-    p.add_argument("--model", type=Path, default=Path("models/standard"), help="checkpoint folder")
+    p.add_argument("--model", type=Path, default=DEFAULT_MODEL, help="checkpoint folder")
     p.add_argument("--input", type=Path, required=True, help=".npz with 'obs' (T, 33) or .csv with named columns")
     p.add_argument("--out", type=Path, default=Path("results/estimate"), help="output folder (default: %(default)s)")
     p.set_defaults(func=_cmd_estimate)
@@ -735,7 +737,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("probe-bank", help="beliefs of repeated grasps of a split's objects, for replay")
     p.add_argument("--split", default="iid", choices=list(SPLITS), metavar="NAME", help=f"one of {', '.join(SPLITS)}")
     p.add_argument("--probes", type=int, default=5, help="grasps per object (default: %(default)s)")
-    p.add_argument("--model", type=Path, default=Path("models/standard"), help="checkpoint folder")
+    p.add_argument("--model", type=Path, default=DEFAULT_MODEL, help="checkpoint folder")
     p.add_argument("--rho", type=float, default=None, help="equicorrelation to store (default: estimated on val_log)")
     p.add_argument("--rho-from", type=Path, default=None, help="take rho from this (validation) bank")
     _common(p, out="results/banks/iid.npz")
@@ -751,7 +753,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="validation split of the tuning bank built with --split/--live (default: %(default)s)",
     )
     p.add_argument("--split", default=None, choices=list(SPLITS), metavar="NAME", help="build a bank of this split")
-    p.add_argument("--model", type=Path, default=Path("models/standard"), help="checkpoint (with --split/--live)")
+    p.add_argument("--model", type=Path, default=DEFAULT_MODEL, help="checkpoint (with --split/--live)")
     p.add_argument("--policies", default="all", help=f"'all' or a comma list of {', '.join(PLANNER_NAMES)}")
     p.add_argument("--window", default="2.25", help="success window W, or 'all' for 1.5, 2.25, 4")
     p.add_argument("--live", type=int, default=None, metavar="N", help="grasp N objects live instead of a bank")
@@ -833,7 +835,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_familiarity)
 
     p = sub.add_parser("shift", help="a model's honesty on a shifted split: metrics, shift-score AUROC, plots")
-    p.add_argument("--model", type=Path, default=Path("models/standard"), help="checkpoint folder")
+    p.add_argument("--model", type=Path, default=DEFAULT_MODEL, help="checkpoint folder")
     p.add_argument("--split", required=True, choices=list(SPLITS), metavar="NAME", help=f"one of {', '.join(SPLITS)}")
     p.add_argument("--limit", type=int, default=None, help="the first N episodes of each split only (quick runs)")
     p.add_argument("--bootstrap", type=int, default=1000, help="bootstrap resamples (default: %(default)s)")
@@ -842,7 +844,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("demo", help="the main job on the shipped default: simulate grasps, estimate, snapshot")
     p.add_argument("--limit", type=int, default=6, help="episodes of the iid split to simulate (default: %(default)s)")
-    p.add_argument("--model", type=Path, default=Path("models/standard"), help="checkpoint folder")
+    p.add_argument("--model", type=Path, default=DEFAULT_MODEL, help="checkpoint folder")
     _common(p, out="results/demo")
     p.set_defaults(func=_cmd_demo)
     return parser
