@@ -27,7 +27,7 @@ import json
 import math
 import os
 import weakref
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
 
@@ -59,6 +59,7 @@ from decide.closed_loop import FusedPrefixes  # noqa: E402
 from decide.outcome import ABSTAIN_COST_SWEEP  # noqa: E402
 from decide.planners import DEFAULT_MAX_PROBES  # noqa: E402
 from decide.sources import MIX_WEIGHT_TOL, ProbeOrders, ProbeSource  # noqa: E402
+from scenarios.policies import is_plugin, plugin_planner  # noqa: E402
 
 POLICIES = (
     "single-shot",
@@ -376,8 +377,14 @@ def compare(
     tune: str = "failure",
     orders: int | str = 1,
     abstain_costs: tuple[float, ...] = ABSTAIN_COST_SWEEP,
+    policy_args: Mapping[str, Mapping[str, object]] | None = None,
 ) -> dict:
     """Run every policy on ``test``; thresholds tuned on ``val`` (required for 'threshold').
+
+    A policy is a built-in name or a ``module:Class`` plug-in (:func:`decide.make_planner`),
+    built with ``policy_args[spec]`` as its keyword arguments and nothing else: it is not
+    tuned, and never sees the window or the costs. Its decisions are taken to ignore the
+    costs, so the abstain sweep re-costs its episodes at each c_abstain.
 
     ``orders`` > 1 replays every bank object (test and val) in that many cyclic orders of its
     grasps (:class:`decide.sources.ProbeOrders`; ``"all"``: as many as it holds grasps, so
@@ -392,9 +399,13 @@ def compare(
     costs = costs or CostConfig()
     test, val = _replayed(test, orders), _replayed(val, orders)
     grip = GripConfig(window=window)
-    unknown = [p for p in policies if p not in PLANNERS]
+    unknown = [p for p in policies if p not in PLANNERS and not is_plugin(p)]
     if unknown:
-        raise ValueError(f"unknown policies {unknown}; expected any of {list(PLANNERS)}")
+        raise ValueError(f"unknown policies {unknown}; expected any of {list(PLANNERS)} or 'module:Class'")
+    policy_args = {name: dict(kwargs) for name, kwargs in (policy_args or {}).items()}
+    stray = [name for name in policy_args if not is_plugin(name) or name not in policies]
+    if stray:
+        raise ValueError(f"policy arguments for {stray}: only the module:Class policies compared take them")
     _check_objective(tune)
     wants_threshold = any(p in THRESHOLDS for p in policies)
     if wants_threshold and val is None:
@@ -437,9 +448,16 @@ def compare(
     }
     if labels is not None:
         out["mix"] = _mix_description(test)
+    plugins = [name for name in policies if is_plugin(name)]
+    if plugins:  # what each plug-in was built with, for the report (values the JSON cannot hold as repr)
+        out["policy_args"] = {name: _jsonable(policy_args.get(name, {})) for name in plugins}
     runs = {}
     for name in policies:
-        runs[name] = _run(_planner(name, test, grip, costs, setting), test, grip, costs)
+        if is_plugin(name):
+            planner = plugin_planner(name, policy_args.get(name))
+        else:
+            planner = _planner(name, test, grip, costs, setting)
+        runs[name] = _run(planner, test, grip, costs)
         out["policies"][name] = summarise(runs[name], n_boot=n_boot)
     # The threshold planner's episodes at each of its hand-over settings (they ignore costs).
     thr_runs = {}
@@ -511,6 +529,8 @@ def _abstain_row(
     episodes shared through ``thr_runs`` and re-costed: its decisions ignore costs).
     """
     here = dict(runs)
+    for name in filter(is_plugin, runs):  # a plug-in never sees the costs: its episodes hold at any c_abstain
+        here[name] = _recost(runs[name], costs)
     if "threshold" in runs:
         key = (chosen["abstain_below"], chosen["max_shift"])
         if key not in thr_runs:
@@ -530,6 +550,18 @@ def _abstain_row(
     if labels is not None:
         row["sources"] = {name: _by_source(here[name], labels, n_boot) for name in ABSTAINING if name in runs}
     return row
+
+
+def _jsonable(kwargs: Mapping[str, object]) -> dict[str, object]:
+    """Keyword arguments as the JSON report can hold them: JSON values kept, anything else as its repr."""
+    out: dict[str, object] = {}
+    for key, value in kwargs.items():
+        try:
+            json.dumps(value)
+        except (TypeError, ValueError):
+            value = repr(value)
+        out[key] = value
+    return out
 
 
 def _objects(source: ProbeSource) -> int:
@@ -709,6 +741,9 @@ def format_report(result: dict) -> str:
             f" {_fmt(floor)} success, above shift {_fmt(bound)};"
             f" expected-cost above shift {_fmt(result.get('expected_cost_max_shift'))}"
         )
+    for name, kwargs in result.get("policy_args", {}).items():
+        built = ", ".join(f"{k}={json.dumps(v)}" for k, v in kwargs.items()) or "no arguments"
+        lines.append(f"  plug-in {name}: built with {built} (not tuned)")
     lines.extend(_policy_table(result["policies"]))
     if "all_probes" in result:
         f = result["all_probes"]["failure"]
@@ -839,9 +874,12 @@ def plot_abstain(result: dict, path: Path) -> Path:
     never = [n for n in result["policies"] if n not in ABSTAINING and n != "oracle"]
     for name in never:
         c = result["policies"][name]["expected_cost"]["value"]
-        ax.axhline(c, ls=":", lw=1, color=colour[name], label=f"{name} (never abstains)")
+        # a plug-in may abstain: its line is its cost at the comparison's c_abstain only
+        held = "never abstains" if not is_plugin(name) else f"at c_abstain {result['costs']['c_abstain']:g}"
+        ax.axhline(c, ls=":", lw=1, color=colour[name], label=f"{name} ({held})")
         f = result["policies"][name]["failure"]
-        _errorbar(ax2, 0.0, f, fmt="s", ms=4, color=colour[name], label=name)
+        abstains = result["policies"][name]["abstain"]["value"]  # 0 but for a plug-in that hands over
+        _errorbar(ax2, abstains, f, fmt="s", ms=4, color=colour[name], label=name)
     for name in (n for n in ABSTAINING if n in sweep[0]["policies"]):
         color = colour[name]
         stats = [row["policies"][name] for row in sweep]
