@@ -263,8 +263,11 @@ def _cmd_closed_loop(args: argparse.Namespace) -> int:
         mixed_source,
         write_report,
     )
+    from scenarios.policies import check_policies, parse_policies, parse_policy_args
 
-    policies = POLICIES if args.policies == "all" else tuple(p.strip() for p in args.policies.split(","))
+    policies = parse_policies(args.policies, POLICIES)
+    policy_args = parse_policy_args(args.policy_arg, policies)
+    check_policies(policies, policy_args)  # a bad plug-in fails here, before any bank is read or built
     costs = CostConfig(c_abstain=C_ABSTAIN if args.c_abstain is None else args.c_abstain)
     model_name = Path(args.model).name
     draws = MIX_OBJECTS if args.mix_objects is None else args.mix_objects
@@ -324,6 +327,7 @@ def _cmd_closed_loop(args: argparse.Namespace) -> int:
             test,
             val,
             policies=policies,
+            policy_args=policy_args,
             window=w,
             costs=costs,
             n_boot=args.bootstrap,
@@ -754,7 +758,22 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--split", default=None, choices=list(SPLITS), metavar="NAME", help="build a bank of this split")
     p.add_argument("--model", type=Path, default=DEFAULT_MODEL, help="checkpoint (with --split/--live)")
-    p.add_argument("--policies", default="all", help=f"'all' or a comma list of {', '.join(PLANNER_NAMES)}")
+    p.add_argument(
+        "--policies",
+        default="all",
+        help=f"comma list of built-in policies ({', '.join(PLANNER_NAMES)}; 'all', the default: every one)"
+        " and your own planners as module:Class, imported from the current folder or the installed packages"
+        " (e.g. examples.my_planner:MyPlanner from the repository root); a plug-in is not tuned and gets only"
+        " its --policy-arg values (not --window or the costs)",
+    )
+    p.add_argument(
+        "--policy-arg",
+        action="append",
+        default=[],
+        metavar="MODULE:CLASS.KEY=JSON",
+        help="a keyword argument of a module:Class planner's constructor, the value as JSON (strings in double"
+        " quotes), e.g. examples.my_planner:MyPlanner.max_probes=3; repeatable",
+    )
     p.add_argument("--window", default="2.25", help="success window W, or 'all' for 1.5, 2.25, 4")
     p.add_argument("--live", type=int, default=None, metavar="N", help="grasp N objects live instead of a bank")
     p.add_argument(
