@@ -25,6 +25,10 @@ A bank saved with a ``.json`` suffix is one JSON object with the same names: the
 nested lists (floats written exactly, seeds as integers), ``metadata`` as an object, for
 planners outside Python. Whatever produced the beliefs (the simulator and the estimator) is
 not needed to read one.
+
+Whatever is wrong with a bank file (cut short, empty, invalid JSON, arrays of the wrong
+shape or type, a seed outside 0 .. 2^64 - 1, a stored rho outside [0, 1)) raises
+:class:`BankError` naming the file; a missing file, FileNotFoundError.
 """
 
 from __future__ import annotations
@@ -38,12 +42,24 @@ from pathlib import Path
 import numpy as np
 
 from decide.beliefs import N_SHAPES, SHAPES, Belief
+from decide.files import check_file, describe_head, file_head, read_npz, temp_path
 
 BANK_SCHEMA = 2
 """The schema banks are written in; :data:`READABLE_SCHEMAS` are read."""
 
 READABLE_SCHEMAS = (1, 2)
 """Schema 1: no shift scores (read as ``shift = None``)."""
+
+_ARRAYS = ("stiffness", "shape", "mean", "var", "probs", "seed")
+
+
+class BankError(ValueError):
+    """A probe-bank file that cannot be used: names the file, what was expected and what was found."""
+
+    def __init__(self, path: Path | str, problem: str) -> None:
+        self.path = Path(path)
+        self.problem = problem
+        super().__init__(f"{path}: {problem}")
 
 
 @dataclass(frozen=True)
@@ -63,6 +79,15 @@ class ProbeBank:
     shift: np.ndarray | None = None
 
     def __post_init__(self) -> None:
+        if np.ndim(self.mean) != 2:
+            raise ValueError(f"bank array 'mean' must have shape (objects, grasps), got {np.shape(self.mean)}")
+        for name in _ARRAYS:
+            kind = np.asarray(getattr(self, name)).dtype.kind
+            if kind not in ("iu" if name in ("shape", "seed") else "iuf"):
+                want = "integers" if name in ("shape", "seed") else "numbers"
+                raise ValueError(
+                    f"bank array {name!r} must hold {want}, got dtype {np.asarray(getattr(self, name)).dtype}"
+                )
         n, p = np.shape(self.mean)
         for name, want in (
             ("stiffness", (n,)),
@@ -144,7 +169,7 @@ class ProbeBank:
         meta = {**self.metadata, "schema_version": BANK_SCHEMA, "shapes": list(SHAPES)}
         if path.suffix == ".json":
             return self._save_json(path, meta)
-        tmp = path.with_name(f".{path.name}.tmp{os.getpid()}.npz")
+        tmp = temp_path(path, ".npz")  # np.savez appends .npz to other names; removes killed writes' temps
         optional = {} if self.shift is None else {"shift": self.shift.astype(np.float64)}
         try:
             np.savez(
@@ -176,7 +201,7 @@ class ProbeBank:
         }
         if self.shift is not None:
             doc["shift"] = self.shift.astype(np.float64).tolist()
-        tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+        tmp = temp_path(path)  # also removes the temp files of killed writes in this folder
         try:
             tmp.write_text(json.dumps(doc, sort_keys=True, allow_nan=False) + "\n")
             os.replace(tmp, path)
@@ -189,34 +214,120 @@ class ProbeBank:
     def load(cls, path: Path) -> ProbeBank:
         """Read and validate a bank (.npz, or JSON by its suffix); refuse an unknown schema or another shape order.
 
-        Schema-1 banks (no shift scores) load with ``shift = None``.
+        Schema-1 banks (no shift scores) load with ``shift = None``. Anything wrong with the
+        file raises :class:`BankError` naming it; a missing file, FileNotFoundError.
         """
-        path = Path(path)
+        path = check_file(Path(path), BankError, "a probe bank file")
         if path.suffix == ".json":
-            doc = json.loads(path.read_text())
-            if not isinstance(doc, dict) or not isinstance(doc.get("metadata"), dict):
-                raise ValueError(f"{path}: no 'metadata' object; not a probe bank")
-            meta = doc.pop("metadata")
-            dtypes = {"shape": np.int8, "seed": np.uint64}
-            arrays = {k: np.asarray(v, dtype=dtypes.get(k, np.float64)) for k, v in doc.items()}
+            meta, arrays = _read_json_bank(path)
         else:
-            with np.load(path, allow_pickle=False) as z:
-                arrays = {k: z[k] for k in z.files}
+            arrays = read_npz(path, BankError, "a probe bank (.npz)")
             if "metadata" not in arrays:
-                raise ValueError(f"{path}: no 'metadata'; not a probe bank")
-            meta = json.loads(str(arrays.pop("metadata")))
+                raise BankError(path, f"no 'metadata' (found {sorted(arrays)}); not a probe bank")
+            meta = _metadata_of(path, arrays.pop("metadata"))
         schema = meta.get("schema_version")
         if schema not in READABLE_SCHEMAS or isinstance(schema, bool):
-            raise ValueError(f"{path}: bank schema {schema!r}, expected one of {READABLE_SCHEMAS}")
+            raise BankError(path, f"bank schema {schema!r}, expected one of {READABLE_SCHEMAS}")
         if schema == 1 and "shift" in arrays:
-            raise ValueError(f"{path}: a schema-1 bank holds no 'shift' array; this one does (re-save it as schema 2)")
+            raise BankError(path, "a schema-1 bank holds no 'shift' array; this one does (re-save it as schema 2)")
         if meta.get("shapes") != list(SHAPES):
-            raise ValueError(f"{path}: shape order {meta.get('shapes')} differs from {list(SHAPES)}")
-        missing = {"stiffness", "shape", "mean", "var", "probs", "seed"} - set(arrays)
+            raise BankError(path, f"shape order {meta.get('shapes')} differs from {list(SHAPES)}")
+        missing = set(_ARRAYS) - set(arrays)
         if missing:
-            raise ValueError(f"{path}: missing bank arrays {sorted(missing)}")
-        names = ("stiffness", "shape", "mean", "var", "probs", "seed")
-        return cls(metadata=meta, shift=arrays.get("shift"), **{k: arrays[k] for k in names})
+            raise BankError(path, f"missing bank arrays {sorted(missing)}")
+        _check_stored_values(path, meta)
+        try:
+            return cls(metadata=meta, shift=arrays.get("shift"), **{k: arrays[k] for k in _ARRAYS})
+        except ValueError as err:  # the in-memory checks, here about this file
+            raise BankError(path, str(err)) from None
+
+
+def _metadata_of(path: Path, entry: np.ndarray) -> dict:
+    """The JSON object an .npz bank's ``metadata`` entry holds."""
+    if entry.shape != () or entry.dtype.kind != "U":
+        raise BankError(path, f"'metadata' must be a JSON string, found a {entry.dtype} array of shape {entry.shape}")
+    try:
+        meta = json.loads(str(entry))
+    except (ValueError, RecursionError) as err:
+        raise BankError(path, f"'metadata' must be JSON, found invalid JSON ({err})") from None
+    if not isinstance(meta, dict):
+        raise BankError(path, f"'metadata' must be a JSON object, found a JSON {type(meta).__name__}")
+    return meta
+
+
+def _read_json_bank(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
+    """A JSON bank's metadata and arrays, every value checked before numpy converts it."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise BankError(path, f"expected a JSON probe bank, found {describe_head(file_head(path))}") from None
+    if not text.strip():
+        raise BankError(path, "expected a JSON probe bank (one object), found an empty file")
+    try:
+        doc = json.loads(text)
+    except (ValueError, RecursionError) as err:  # JSONDecodeError, a number too long to convert, deep nesting
+        raise BankError(path, f"expected a JSON probe bank, found invalid JSON ({err})") from None
+    if not isinstance(doc, dict) or not isinstance(doc.get("metadata"), dict):
+        found = f"a JSON {type(doc).__name__}" if not isinstance(doc, dict) else "no 'metadata' object"
+        raise BankError(path, f"expected a JSON object with a 'metadata' object, found {found}; not a probe bank")
+    meta = doc.pop("metadata")
+    arrays = {}
+    for name, value in doc.items():
+        integers = name in ("shape", "seed")
+        flat = _leaves(value)
+        wanted = int if integers else (int, float)
+        if flat is None or any(isinstance(x, bool) or not isinstance(x, wanted) for x in flat):
+            raise BankError(
+                path,
+                f"{name!r} must be a (nested) list of {'integers' if integers else 'numbers'}, found {_short(value)}",
+            )
+        if name == "seed" and any(not 0 <= x < 2**64 for x in flat):
+            bad = next(x for x in flat if not 0 <= x < 2**64)
+            raise BankError(path, f"'seed' values must be integers in 0 .. 2^64 - 1, found {bad}")
+        if name == "shape" and any(not 0 <= x < N_SHAPES for x in flat):
+            bad = next(x for x in flat if not 0 <= x < N_SHAPES)
+            raise BankError(path, f"'shape' values must be indices into {SHAPES}, found {bad}")
+        try:
+            arrays[name] = np.asarray(value, dtype={"shape": np.int8, "seed": np.uint64}.get(name, np.float64))
+        except (ValueError, OverflowError) as err:  # ragged lists
+            raise BankError(path, f"{name!r} must be a rectangular array, found {_short(value)} ({err})") from None
+    return meta, arrays
+
+
+def _leaves(value: object) -> list | None:
+    """The scalars of a nested list (None if something else than lists and scalars is in it)."""
+    if not isinstance(value, list):
+        return [value] if isinstance(value, (int, float)) else None
+    out: list = []
+    for item in value:
+        leaves = _leaves(item)
+        if leaves is None:
+            return None
+        out.extend(leaves)
+    return out
+
+
+def _short(value: object) -> str:
+    text = json.dumps(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _check_stored_values(path: Path, meta: dict) -> None:
+    """The metadata values the bank's readers use: its rho and its prior."""
+    rho = meta.get("rho")
+    if rho is not None and (
+        isinstance(rho, bool) or not isinstance(rho, (int, float)) or not (math.isfinite(rho) and 0.0 <= rho < 1.0)
+    ):
+        raise BankError(path, f"stored rho must be a number in [0, 1) (or absent), found {rho!r}")
+    prior = meta.get("prior")
+    if prior is not None:
+        try:
+            Belief(prior["k_mean"], prior["k_var"], tuple(prior["shape_probs"]))
+        except (KeyError, TypeError, ValueError) as err:
+            raise BankError(
+                path,
+                f"stored prior must be {{k_mean, k_var, shape_probs}} of a valid belief, found {_short(prior)} ({err})",
+            ) from None
 
 
 def estimate_rho(bank: ProbeBank) -> float:

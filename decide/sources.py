@@ -65,8 +65,10 @@ class BankSource:
     def __init__(self, bank: ProbeBank | Path | str, rho: float | None = None) -> None:
         self.bank = bank if isinstance(bank, ProbeBank) else ProbeBank.load(Path(bank))
         self._rho = self.bank.rho if rho is None else float(rho)
-        if not 0.0 <= self._rho < 1.0:
-            raise ValueError(f"rho must be in [0, 1), got {rho!r}")
+        if not 0.0 <= self._rho < 1.0:  # also NaN
+            # Name the value used: the bank's own when none is given.
+            whose = "the bank's stored rho" if rho is None else "rho"
+            raise ValueError(f"{whose} must be in [0, 1), got {self._rho!r}")
         self._truth = tuple(
             ObjectTruth(float(k), SHAPES[int(c)]) for k, c in zip(self.bank.stiffness, self.bank.shape, strict=True)
         )
