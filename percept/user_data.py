@@ -22,25 +22,47 @@ import numpy as np  # noqa: E402
 
 from percept.streaming import ChunkBelief  # noqa: E402
 from sim.constants import CHANNELS, SHAPES  # noqa: E402
+from sim.files import DataFileError, check_file, read_npz  # noqa: E402
 
 
 def read_log(path: Path) -> np.ndarray:
-    """Read a (T, 33) float32 log from .npz or .csv; refuse anything else clearly."""
+    """Read a (T, 33) float32 log from .npz or .csv; refuse anything else clearly.
+
+    Every problem with the file raises :class:`sim.files.DataFileError` naming it (a
+    ``ValueError``); a missing file, FileNotFoundError.
+    """
     path = Path(path)
+    if path.suffix not in (".npz", ".csv"):
+        raise DataFileError(path, f"unknown log format {path.suffix!r}; expected .npz or .csv")
+    check_file(path, what="a log file (.npz or .csv)")
     if path.suffix == ".npz":
-        with np.load(path, allow_pickle=False) as z:
-            if "obs" not in z.files:
-                raise ValueError(f"{path}: no array 'obs' (found {z.files})")
-            obs = np.asarray(z["obs"], dtype=np.float32)
-    elif path.suffix == ".csv":
-        with path.open(newline="") as fh:
+        arrays = read_npz(path, what="a log (.npz with an array 'obs')")
+        if "obs" not in arrays:
+            raise DataFileError(path, f"no array 'obs' (found {sorted(arrays)})")
+        if arrays["obs"].dtype.kind not in "iuf":
+            raise DataFileError(path, f"'obs' must hold numbers, found dtype {arrays['obs'].dtype}")
+        obs = np.asarray(arrays["obs"], dtype=np.float32)
+    else:
+        obs = _read_csv(path)
+    if obs.ndim != 2 or obs.shape[1] != len(CHANNELS) or obs.shape[0] == 0:
+        raise DataFileError(path, f"log must have shape (T, {len(CHANNELS)}), got {obs.shape}")
+    if not np.isfinite(obs).all():
+        t, c = np.argwhere(~np.isfinite(obs))[0]
+        raise DataFileError(path, f"value at step {t}, channel {CHANNELS[c]} is not finite")
+    return obs
+
+
+def _read_csv(path: Path) -> np.ndarray:
+    try:
+        with path.open(newline="", encoding="utf-8") as fh:
             reader = csv.reader(fh)
             header = [h.strip() for h in next(reader, [])]
             missing = [c for c in CHANNELS if c not in header]
             if missing:
-                raise ValueError(
-                    f"{path}: missing columns {missing[:5]}{' ...' if len(missing) > 5 else ''};"
-                    f" expected the 33 channels {CHANNELS[0]} .. {CHANNELS[-1]}"
+                raise DataFileError(
+                    path,
+                    f"missing columns {missing[:5]}{' ...' if len(missing) > 5 else ''};"
+                    f" expected the 33 channels {CHANNELS[0]} .. {CHANNELS[-1]}",
                 )
             cols = [header.index(c) for c in CHANNELS]
             rows = []
@@ -48,16 +70,14 @@ def read_log(path: Path) -> np.ndarray:
                 try:
                     rows.append([float(row[c]) for c in cols])
                 except (ValueError, IndexError):
-                    raise ValueError(f"{path}: line {n} is not a row of numbers for the 33 channels") from None
-        obs = np.asarray(rows, dtype=np.float32).reshape(-1, len(CHANNELS))
-    else:
-        raise ValueError(f"{path}: unknown log format {path.suffix!r}; expected .npz or .csv")
-    if obs.ndim != 2 or obs.shape[1] != len(CHANNELS) or obs.shape[0] == 0:
-        raise ValueError(f"{path}: log must have shape (T, {len(CHANNELS)}), got {obs.shape}")
-    if not np.isfinite(obs).all():
-        t, c = np.argwhere(~np.isfinite(obs))[0]
-        raise ValueError(f"{path}: value at step {t}, channel {CHANNELS[c]} is not finite")
-    return obs
+                    raise DataFileError(path, f"line {n} is not a row of numbers for the 33 channels") from None
+    except UnicodeDecodeError as err:
+        raise DataFileError(
+            path, f"expected a UTF-8 CSV log, found bytes that are not text (at byte {err.start})"
+        ) from None
+    except csv.Error as err:
+        raise DataFileError(path, f"expected a CSV log, found a malformed CSV ({err})") from None
+    return np.asarray(rows, dtype=np.float32).reshape(-1, len(CHANNELS))
 
 
 def write_beliefs_csv(beliefs: Sequence[ChunkBelief], path: Path) -> Path:

@@ -42,6 +42,7 @@ from tqdm.auto import tqdm
 
 from sim.constants import CHANNELS, EPISODE_STEPS, OBS_DELAY_STEPS, OBS_DIM, SHAPES, SIZE_SCALE, SIZES, TIMESTEP
 from sim.episode import EpisodeSpec, UnstableEpisodeError, noisy_observation, run_episodes
+from sim.files import DataFileError, read_npz, temp_path
 from sim.objects import DEFAULT_OBJECT_MODEL, size_label
 from sim.profiles import TABLE1, CommandProfile
 from sim.splits import DEFAULT_SEED, SplitDef, get_split, split_episodes
@@ -149,7 +150,7 @@ def write_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
     """Write arrays as an uncompressed .npz, atomically and byte-reproducibly."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    tmp = temp_path(path)  # also removes the temp files of killed writes in this folder
     try:
         with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_STORED, allowZip64=True) as zf:
             for name, arr in arrays.items():
@@ -378,45 +379,86 @@ def _contained_split(
 
 
 def read_dataset(path: Path) -> Dataset:
-    """Read and validate a data set file; refuse other schemas or malformed arrays."""
+    """Read and validate a data set file; refuse other schemas or malformed arrays.
+
+    Every problem with the file (missing entries, a damaged archive, metadata that is not
+    this format's) raises :class:`sim.files.DataFileError` naming the file; a missing
+    file, FileNotFoundError.
+    """
     path = Path(path)
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            arrays = {k: z[k] for k in z.files}
-    except ValueError as err:
-        raise ValueError(f"{path}: not a grasp-belief data set ({err})") from None
+    arrays = read_npz(path, what="a grasp-belief data set (.npz)")
     if "metadata" not in arrays:
-        raise ValueError(f"{path}: no 'metadata' entry; not a grasp-belief data set")
-    meta = json.loads(str(arrays.pop("metadata")))
-    version = meta.get("schema_version")
-    if version not in READABLE_SCHEMAS:
-        raise ValueError(f"{path}: schema version {version!r}, this reader reads {READABLE_SCHEMAS}; regenerate it")
-    if version == 1:
+        raise DataFileError(path, f"no 'metadata' entry (found {sorted(arrays)}); not a grasp-belief data set")
+    meta = _metadata_of(path, arrays.pop("metadata"))
+    if meta["schema_version"] == 1:
         arrays, meta = _from_schema1(path, arrays, meta)
     obs = arrays.get("obs")
     n = meta["episodes"]
     expected = (n, meta.get("steps", EPISODE_STEPS), OBS_DIM)
     if obs is None or obs.dtype != np.float32 or obs.shape != expected:
         got = None if obs is None else (obs.shape, str(obs.dtype))
-        raise ValueError(f"{path}: 'obs' must be float32 of shape {expected}, got {got}")
+        raise DataFileError(path, f"'obs' must be float32 of shape {expected}, got {got}")
     if meta.get("channels") != list(CHANNELS):
-        raise ValueError(f"{path}: channel names differ from this version's {len(CHANNELS)} channels")
+        raise DataFileError(path, f"channel names differ from this version's {len(CHANNELS)} channels")
     for name, (tail, dtype) in _LABEL_ARRAYS.items():
         arr = arrays.get(name)
         if arr is None or arr.dtype != dtype or arr.shape != (n, *tail):
             got = None if arr is None else (arr.shape, str(arr.dtype))
-            raise ValueError(f"{path}: {name!r} must be {np.dtype(dtype)} of shape {(n, *tail)}, got {got}")
+            raise DataFileError(path, f"{name!r} must be {np.dtype(dtype)} of shape {(n, *tail)}, got {got}")
     return Dataset(obs=obs, metadata=meta, **{k: arrays[k] for k in _LABEL_ARRAYS})
+
+
+# Metadata entries the readers index directly, and the JSON types they must have.
+_META_TYPES = {
+    "episodes": int,
+    "steps": int,
+    "complete": bool,
+    "split": dict,
+    "split_episodes": int,
+    "base_seed": int,
+    "channels": list,
+}
+
+
+def _metadata_of(path: Path, entry: np.ndarray) -> dict:
+    """The JSON object a data set's ``metadata`` entry holds, with the entries readers index checked."""
+    if entry.shape != () or entry.dtype.kind != "U":
+        raise DataFileError(
+            path, f"'metadata' must be a JSON string, found a {entry.dtype} array of shape {entry.shape}"
+        )
+    try:
+        meta = json.loads(str(entry))
+    except (ValueError, RecursionError) as err:
+        raise DataFileError(path, f"'metadata' must be JSON, found invalid JSON ({err})") from None
+    if not isinstance(meta, dict):
+        raise DataFileError(path, f"'metadata' must be a JSON object, found {type(meta).__name__}")
+    version = meta.get("schema_version")
+    if version not in READABLE_SCHEMAS or isinstance(version, bool):
+        raise DataFileError(path, f"schema version {version!r}, this reader reads {READABLE_SCHEMAS}; regenerate it")
+    for key, kind in _META_TYPES.items():
+        value = meta.get(key)
+        ok = isinstance(value, kind) and (kind is bool or not isinstance(value, bool))
+        if key == "steps" and value is None:
+            continue  # older files leave it out (EPISODE_STEPS)
+        if not ok or (kind is int and value < 0):
+            raise DataFileError(
+                path, f"metadata {key!r} must be a {kind.__name__}{' >= 0' if kind is int else ''}, found {value!r}"
+            )
+    if not isinstance(meta["split"].get("name"), str):
+        raise DataFileError(path, f"metadata 'split' must name its split, found {meta['split']!r}")
+    return meta
 
 
 def _from_schema1(path: Path, arrays: dict[str, np.ndarray], meta: dict) -> tuple[dict, dict]:
     """A schema-1 file's arrays with its ``size`` index turned into the ``scale`` label."""
     size = arrays.pop("size", None)
     names = meta.get("sizes", list(SIZES))
+    if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+        raise DataFileError(path, f"schema-1 metadata 'sizes' must be a list of size names, found {names!r}")
     if size is None or size.dtype != np.int8 or size.ndim != 1 or np.any((size < 0) | (size >= len(names))):
-        raise ValueError(f"{path}: schema-1 'size' must be int8 indices into {names}")
+        raise DataFileError(path, f"schema-1 'size' must be int8 indices into {names}")
     if any(n not in SIZE_SCALE for n in names):
-        raise ValueError(f"{path}: schema-1 sizes {names} are not all named in {sorted(SIZE_SCALE)}")
+        raise DataFileError(path, f"schema-1 sizes {names} are not all named in {sorted(SIZE_SCALE)}")
     arrays["scale"] = np.array([SIZE_SCALE[names[i]] for i in size], dtype=np.float64)
     return arrays, meta
 
@@ -465,16 +507,17 @@ def load_split(
     want = split.n_episodes if limit is None else limit
     m = ds.metadata
     if m["split"]["name"] != name or m["episodes"] != want or m["complete"] != (want == split.n_episodes):
-        raise ValueError(
-            f"{path}: holds {m['episodes']} episodes of {m['split']['name']!r}"
-            f" (complete={m['complete']}), expected {want} of {name!r}"
+        raise DataFileError(
+            path,
+            f"holds {m['episodes']} episodes of {m['split']['name']!r}"
+            f" (complete={m['complete']}), expected {want} of {name!r}",
         )
     if m["split"] != json.loads(json.dumps(split.to_dict())):
-        raise ValueError(f"{path}: its split definition differs from this version's {name!r}; regenerate it")
+        raise DataFileError(path, f"its split definition differs from this version's {name!r}; regenerate it")
     if m.get("probe", 0) != probe:
-        raise ValueError(f"{path}: holds re-grasp {m.get('probe', 0)}, expected {probe}")
+        raise DataFileError(path, f"holds re-grasp {m.get('probe', 0)}, expected {probe}")
     if m["base_seed"] != base_seed:
-        raise ValueError(f"{path}: generated with seed {m['base_seed']}, expected {base_seed}")
+        raise DataFileError(path, f"generated with seed {m['base_seed']}, expected {base_seed}")
     return ds
 
 
