@@ -20,6 +20,17 @@ from collections.abc import Sequence  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 from decide.env import DEFAULT_MODEL_NAME  # noqa: E402
+from scenarios.cli_args import (  # noqa: E402
+    add_ranges,
+    closed_unit_interval,
+    finite_float,
+    non_negative_float,
+    non_negative_int,
+    open_unit_interval,
+    positive_float,
+    positive_int,
+    unit_interval,
+)
 from sim.constants import SHAPES  # noqa: E402
 from sim.dataset import default_data_dir, generate, read_dataset  # noqa: E402
 from sim.episode import UnstableEpisodeError  # noqa: E402
@@ -57,8 +68,8 @@ def _common(
             default=None,
             help=f"data-set cache (default: ${'GRASP_BELIEF_DATA'} or {default_data_dir()})",
         )
-    p.add_argument("--seed", type=int, default=DEFAULT_SEED, help=f"{seed_help} (default: %(default)s)")
-    p.add_argument("--workers", type=int, default=None, help="simulation threads (default: all cores)")
+    p.add_argument("--seed", type=non_negative_int, default=DEFAULT_SEED, help=f"{seed_help} (default: %(default)s)")
+    p.add_argument("--workers", type=positive_int, default=None, help="simulation threads (default: all cores)")
 
 
 def _orders_arg(text: str) -> int | str:
@@ -213,8 +224,21 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
     from percept.streaming import StreamingEstimator
     from percept.user_data import plot_beliefs, read_log, write_beliefs_csv
 
+    if args.input.is_dir():  # checked before the model is loaded: no work on a bad argument
+        raise ValueError(f"--input {args.input} is a folder; expected a log file (.npz or .csv)")
+    if not args.input.exists():
+        raise FileNotFoundError(f"--input {args.input} does not exist")
+    obs = read_log(args.input)
     model, _ = load_checkpoint(args.model)
-    beliefs = StreamingEstimator(model, familiarity=Familiarity.load(args.model)).run(read_log(args.input))
+    horizon = model.config.max_chunks * model.config.chunk
+    if len(obs) > horizon:
+        # The estimator (its time normalisation, its familiarity) covers one grasp's episode.
+        print(
+            f"{args.input}: {len(obs)} samples; using the first {horizon} ({horizon / 1000:g} s at 1 kHz),"
+            " the grasp the estimator was trained on"
+        )
+        obs = obs[:horizon]
+    beliefs = StreamingEstimator(model, familiarity=Familiarity.load(args.model)).run(obs)
     if not beliefs:
         raise ValueError(f"{args.input}: shorter than one chunk ({model.config.chunk} samples)")
     last = beliefs[-1]
@@ -600,15 +624,16 @@ def _cmd_paper(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     parser = argparse.ArgumentParser(prog="grasp-belief", description=__doc__.splitlines()[0])
+    parser.add_argument("--debug", action="store_true", help="show the traceback of an error instead of one line")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("generate", help="simulate a split into a data-set file")
     p.add_argument("--split", required=True, choices=list(SPLITS), metavar="NAME", help=f"one of {', '.join(SPLITS)}")
-    p.add_argument("--limit", type=int, default=None, help="only the first N episodes of the split")
+    p.add_argument("--limit", type=positive_int, default=None, help="only the first N episodes of the split")
     p.add_argument("--object-model", default="shell", choices=sorted(OBJECT_MODELS), help="soft-object model")
     p.add_argument(
         "--probe",
-        type=int,
+        type=non_negative_int,
         default=0,
         help="re-grasp J of the split's objects (fresh pose and noise per object; default 0: the split)",
     )
@@ -623,11 +648,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("train", help="train the estimator on a split")
     p.add_argument("--split", default="standard", choices=[n for n, s in SPLITS.items() if s.role == "train"])
     p.add_argument("--loss", default="nll", help="nll (eq. 10, default), baseline (eq. 13) or beta-nll")
-    p.add_argument("--alpha", type=float, default=1e-3, help="weight of the baseline's squared error (eq. 13)")
-    p.add_argument("--beta", type=float, default=0.5, help="beta of the beta-nll loss (default: %(default)s)")
+    p.add_argument("--alpha", type=positive_float, default=1e-3, help="weight of the baseline's squared error (eq. 13)")
+    p.add_argument(
+        "--beta", type=closed_unit_interval, default=0.5, help="beta of the beta-nll loss (default: %(default)s)"
+    )
     p.add_argument(
         "--augment-max-sigma",
-        type=float,
+        type=positive_float,
         default=0.1,
         metavar="RAD",
         help="largest noise sigma of the augmentation, log-uniform from 1e-4 (Sec. 2.4; default: %(default)s)",
@@ -640,18 +667,22 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--ema",
-        type=float,
+        type=open_unit_interval,
         default=None,
         metavar="DECAY",
         help="keep an exponential moving average of the weights with this per-step decay (default: off)",
     )
-    p.add_argument("--epochs", type=int, default=None, help="epochs (default 1000, or what --time-budget allows)")
-    p.add_argument("--time-budget", type=float, default=None, metavar="MIN", help="fit the schedule into MIN minutes")
-    p.add_argument("--lr", type=float, default=1e-3, help="peak learning rate (default: %(default)s)")
-    p.add_argument("--hidden", type=int, default=256, help="LSTM units (default: %(default)s)")
+    p.add_argument(
+        "--epochs", type=positive_int, default=None, help="epochs (default 1000, or what --time-budget allows)"
+    )
+    p.add_argument(
+        "--time-budget", type=positive_float, default=None, metavar="MIN", help="fit the schedule into MIN minutes"
+    )
+    p.add_argument("--lr", type=positive_float, default=1e-3, help="peak learning rate (default: %(default)s)")
+    p.add_argument("--hidden", type=positive_int, default=256, help="LSTM units (default: %(default)s)")
     p.add_argument(
         "--pool",
-        type=int,
+        type=positive_int,
         default=1,
         help="average each chunk's samples in groups of this many before the LSTM (default 1: the paper's input)",
     )
@@ -663,13 +694,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--split-seed",
-        type=int,
+        type=non_negative_int,
         default=None,
         help="seed of the 70/30 split by episode alone (default: --seed); ensemble members share one",
     )
     p.add_argument(
         "--augment-offset",
-        type=float,
+        type=non_negative_float,
         default=0.0,
         metavar="STD",
         help="per-episode constant offset on q and q_dot, N(0, STD^2) per channel (default 0: none;"
@@ -677,14 +708,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--zero-rest",
-        type=int,
+        type=non_negative_int,
         default=0,
         metavar="SAMPLES",
         help="subtract the running mean of q and q_dot over the first SAMPLES samples, causally"
         " (Table 1 rests for 200; default 0: sensors as they are)",
     )
     p.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
-    p.add_argument("--limit", type=int, default=None, help="train on the first N episodes only (quick runs)")
+    p.add_argument("--limit", type=positive_int, default=None, help="train on the first N episodes only (quick runs)")
     p.add_argument("--device", default=None, choices=["cpu", "cuda"], help="default: cuda when present")
     _common(p, out="models/standard", seed_help="training seed: split, initialisation, batches, noise")
     p.set_defaults(func=_cmd_train)
@@ -692,13 +723,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("evaluate", help="metrics of a trained model on a split (JSON + table)")
     p.add_argument("--model", type=Path, default=DEFAULT_MODEL, help="checkpoint folder")
     p.add_argument("--split", default="iid", choices=list(SPLITS), metavar="NAME", help=f"one of {', '.join(SPLITS)}")
-    p.add_argument("--bootstrap", type=int, default=1000, help="bootstrap resamples (default: %(default)s)")
+    p.add_argument("--bootstrap", type=positive_int, default=1000, help="bootstrap resamples (default: %(default)s)")
     p.add_argument(
         "--no-reference",
         action="store_true",
         help="skip the non-neural reference estimators (fitted on noise-free and on noisy training features)",
     )
-    p.add_argument("--limit", type=int, default=None, help="evaluate the first N episodes only (quick runs)")
+    p.add_argument("--limit", type=positive_int, default=None, help="evaluate the first N episodes only (quick runs)")
     _common(p, out="results/evaluate")
     p.set_defaults(func=_cmd_evaluate)
 
@@ -715,7 +746,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-mean-shift", action="store_true", help="leave the predicted mean as the network gives it")
     p.add_argument(
         "--probes",
-        type=int,
+        type=positive_int,
         default=1,
         help="grasps per object of a validation split to fit on (its re-grasps; default: 1, the split itself)",
     )
@@ -740,9 +771,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("probe-bank", help="beliefs of repeated grasps of a split's objects, for replay")
     p.add_argument("--split", default="iid", choices=list(SPLITS), metavar="NAME", help=f"one of {', '.join(SPLITS)}")
-    p.add_argument("--probes", type=int, default=5, help="grasps per object (default: %(default)s)")
+    p.add_argument("--probes", type=positive_int, default=5, help="grasps per object (default: %(default)s)")
     p.add_argument("--model", type=Path, default=DEFAULT_MODEL, help="checkpoint folder")
-    p.add_argument("--rho", type=float, default=None, help="equicorrelation to store (default: estimated on val_log)")
+    p.add_argument(
+        "--rho", type=unit_interval, default=None, help="equicorrelation to store (default: estimated on val_log)"
+    )
     p.add_argument("--rho-from", type=Path, default=None, help="take rho from this (validation) bank")
     _common(p, out="results/banks/iid.npz")
     p.set_defaults(func=_cmd_probe_bank)
@@ -775,7 +808,9 @@ def build_parser() -> argparse.ArgumentParser:
         " quotes), e.g. examples.my_planner:MyPlanner.max_probes=3; repeatable",
     )
     p.add_argument("--window", default="2.25", help="success window W, or 'all' for 1.5, 2.25, 4")
-    p.add_argument("--live", type=int, default=None, metavar="N", help="grasp N objects live instead of a bank")
+    p.add_argument(
+        "--live", type=positive_int, default=None, metavar="N", help="grasp N objects live instead of a bank"
+    )
     p.add_argument(
         "--tune",
         default="failure",
@@ -788,10 +823,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="replay each bank object in this many cyclic orders of its grasps, or 'all' (one per grasp,"
         " default): rates over the episodes, intervals over objects; 1 runs each object once",
     )
-    p.add_argument("--bootstrap", type=int, default=1000, help="bootstrap resamples (default: %(default)s)")
+    p.add_argument("--bootstrap", type=positive_int, default=1000, help="bootstrap resamples (default: %(default)s)")
     p.add_argument(
         "--c-abstain",
-        type=float,
+        type=finite_float,
         default=None,
         help="cost of handing an object over, in (0, c_fail] (default: decide.C_ABSTAIN; the report also sweeps"
         " decide.ABSTAIN_COST_SWEEP)",
@@ -806,7 +841,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--val-mix", default=None, metavar="NAME=W,...", help="tune on a mixed world of validation banks")
     p.add_argument(
         "--mix-objects",
-        type=int,
+        type=positive_int,
         default=None,
         help="draws in a mixed world's stream (default: scenarios.closed_loop.MIX_OBJECTS)",
     )
@@ -825,7 +860,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--sweep-dir", type=Path, default=Path("results/baseline_sweep"), help="baseline runs (default: %(default)s)"
     )
     p.add_argument(
-        "--sweep-budget", type=float, default=10.0, metavar="MIN", help="minutes per sweep run (default: %(default)s)"
+        "--sweep-budget",
+        type=positive_float,
+        default=10.0,
+        metavar="MIN",
+        help="minutes per sweep run (default: %(default)s)",
     )
     _common(p, out="results/paper")
     p.set_defaults(func=_cmd_paper)
@@ -841,9 +880,15 @@ def build_parser() -> argparse.ArgumentParser:
         " shifted (e.g. val,shift_val,shift_val_offset)",
     )
     p.add_argument("--features", default="sensors", help="sensors (q and q_dot, default), q or q_dot")
-    p.add_argument("--neighbours", type=int, default=5, help="nearest reference episodes (default: %(default)s)")
-    p.add_argument("--std-floor", type=float, default=5e-3, help="floor on a feature's spread (default: %(default)s)")
-    p.add_argument("--limit", type=int, default=None, help="the first N episodes of each validation split (quick runs)")
+    p.add_argument(
+        "--neighbours", type=positive_int, default=5, help="nearest reference episodes (default: %(default)s)"
+    )
+    p.add_argument(
+        "--std-floor", type=positive_float, default=5e-3, help="floor on a feature's spread (default: %(default)s)"
+    )
+    p.add_argument(
+        "--limit", type=positive_int, default=None, help="the first N episodes of each validation split (quick runs)"
+    )
     p.add_argument(
         "--move-mean",
         action="store_true",
@@ -856,17 +901,23 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("shift", help="a model's honesty on a shifted split: metrics, shift-score AUROC, plots")
     p.add_argument("--model", type=Path, default=DEFAULT_MODEL, help="checkpoint folder")
     p.add_argument("--split", required=True, choices=list(SPLITS), metavar="NAME", help=f"one of {', '.join(SPLITS)}")
-    p.add_argument("--limit", type=int, default=None, help="the first N episodes of each split only (quick runs)")
-    p.add_argument("--bootstrap", type=int, default=1000, help="bootstrap resamples (default: %(default)s)")
+    p.add_argument(
+        "--limit", type=positive_int, default=None, help="the first N episodes of each split only (quick runs)"
+    )
+    p.add_argument("--bootstrap", type=positive_int, default=1000, help="bootstrap resamples (default: %(default)s)")
     _common(p, out="results/shift")
     p.set_defaults(func=_cmd_shift)
 
     p = sub.add_parser("demo", help="the main job on the shipped default: simulate grasps, estimate, snapshot")
-    p.add_argument("--limit", type=int, default=6, help="episodes of the iid split to simulate (default: %(default)s)")
+    p.add_argument(
+        "--limit", type=positive_int, default=6, help="episodes of the iid split to simulate (default: %(default)s)"
+    )
     p.add_argument("--model", type=Path, default=DEFAULT_MODEL, help="checkpoint folder")
     _common(p, out="results/demo")
     p.set_defaults(func=_cmd_demo)
-    return parser
+    for command in sub.choices.values():  # --debug after the command too; SUPPRESS keeps the global one's value
+        command.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
+    return add_ranges(parser)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -876,10 +927,27 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     args.argv = argv  # reports name the command that produced them
     try:
+        _check_out(args)
         return args.func(args)
-    except (ValueError, FileNotFoundError, UnstableEpisodeError) as err:
+    except (ValueError, OSError, UnstableEpisodeError) as err:
+        # Damaged files (DataFileError, CheckpointError, BankError are ValueErrors), missing
+        # ones and bad values: one line, exit 2, like argparse's own errors; --debug shows where.
+        if args.debug:
+            raise
         print(f"grasp-belief {args.command}: error: {err}", file=sys.stderr)
         return 2
+
+
+def _check_out(args: argparse.Namespace) -> None:
+    """Refuse an ``--out`` of the wrong kind before any work: a file where a folder is written, or the reverse."""
+    out = getattr(args, "out", None)
+    if not isinstance(out, Path) or not out.exists():
+        return
+    if args.command == "probe-bank":  # its --out is the bank file
+        if out.is_dir():
+            raise ValueError(f"--out {out} is a folder; expected the bank file to write (.npz or .json)")
+    elif not out.is_dir():
+        raise ValueError(f"--out {out} is an existing file; expected a folder (created if missing)")
 
 
 if __name__ == "__main__":

@@ -8,7 +8,6 @@ from sim.dataset import read_dataset
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
-        (["generate", "--split", "iid", "--limit", "-1"], "--limit -1 must be in 1..210"),
         (["generate", "--split", "iid", "--limit", "500"], "--limit 500 must be in 1..210"),
         (["generate", "--split", "standard", "--limit", "1501"], "1..1500"),
     ],

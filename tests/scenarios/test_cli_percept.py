@@ -77,8 +77,9 @@ def test_train_then_evaluate_on_a_few_episodes(tmp_path, capsys, monkeypatch):
     assert meta["calibration"]["rescale"]["previous_rescale"] == first
     assert main(["calibrate", "--model", str(model), "--probes", "3", "--data-dir", str(data)]) == 2
     assert "held-out episodes have no re-grasps" in capsys.readouterr().err
-    assert main(["calibrate", "--model", str(model), "--split", "val", "--probes", "0", "--data-dir", str(data)]) == 2
-    assert "--probes must be at least 1" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as info:  # refused as it is parsed, before the model is read
+        main(["calibrate", "--model", str(model), "--split", "val", "--probes", "0", "--data-dir", str(data)])
+    assert info.value.code == 2 and "argument --probes: expected an integer >= 1, got '0'" in capsys.readouterr().err
     # A validation split and its re-grasps: every grasp asked for is loaded and fitted on
     # (stand-ins of 3 episodes per grasp, so that no 240-episode split is simulated here).
     import sim.dataset
@@ -166,7 +167,7 @@ def test_an_ensemble_is_built_from_members_that_share_their_held_out_episodes(tm
     model, meta = load_checkpoint(ens)
     assert isinstance(model, Ensemble) and len(meta["members"]) == 2
     assert meta["calibration"]["log_var_scale"] == pytest.approx(float(model.log_var_scale)) and meta["prior"]
-    evaluate = ["evaluate", "--model", str(ens), "--split", "iid", "--limit", "3", "--bootstrap", "0", "--no-reference"]
+    evaluate = ["evaluate", "--model", str(ens), "--split", "iid", "--limit", "3", "--bootstrap", "1", "--no-reference"]
     assert main([*evaluate, "--data-dir", str(data), "--out", str(tmp_path / "eval")]) == 0
     assert "iid: 3 episodes" in capsys.readouterr().out
     # a member that held out other episodes is refused, and so is recalibrating the ensemble

@@ -59,7 +59,7 @@ def test_an_unknown_tuning_objective_is_refused(val, policies):
 
 
 def test_the_cli_reports_what_threshold_was_tuned_for(tmp_path, capsys):
-    argv = ["closed-loop", "--policies", "single-shot,threshold", "--bootstrap", "0", "--tune", "cost"]
+    argv = ["closed-loop", "--policies", "single-shot,threshold", "--bootstrap", "1", "--tune", "cost"]
     assert main([*argv, "--out", str(tmp_path)]) == 0
     assert f"(tuned on {TUNING_SPLIT} for cost)" in capsys.readouterr().out
 
@@ -114,7 +114,7 @@ def test_a_model_other_than_the_shipped_one_is_tuned_on_its_own_val_bank(tmp_pat
 
     monkeypatch.setattr(probes, "build_bank", fake_build)
     monkeypatch.setattr(probes, "model_fingerprint", lambda model: "another model")
-    argv = ["closed-loop", "--split", "iid", "--policies", "single-shot,threshold", "--bootstrap", "0"]
+    argv = ["closed-loop", "--split", "iid", "--policies", "single-shot,threshold", "--bootstrap", "1"]
     assert main([*argv, "--out", str(tmp_path)]) == 0
     # the tuning split first (its rho then goes to the test bank), both with the comparison's grasps
     assert [(s, n) for s, n, _ in built] == [(TUNING_SPLIT, 10), ("iid", 10)] and built[1][2] == 0.25
@@ -199,11 +199,11 @@ def test_equal_budget_reads_expected_costs_curve_where_it_reaches_the_budget():
 def test_a_bank_of_another_model_is_not_tuned_on_the_shipped_val_bank(tmp_path, capsys):
     bank = synthetic_bank(n=12, probes=3, seed=4)
     path = bank.with_metadata(model_fingerprint="another model").save(tmp_path / "other.npz")
-    assert main(["closed-loop", "--bank", str(path), "--bootstrap", "0", "--out", str(tmp_path)]) != 0
+    assert main(["closed-loop", "--bank", str(path), "--bootstrap", "1", "--out", str(tmp_path)]) != 0
     assert "give --val-bank FILE" in capsys.readouterr().err
     val = bank.with_metadata(model_fingerprint="another model").save(tmp_path / "val.npz")
     argv = ["closed-loop", "--bank", str(path), "--val-bank", str(val), "--policies", "single-shot,threshold"]
-    assert main([*argv, "--bootstrap", "0", "--out", str(tmp_path)]) == 0
+    assert main([*argv, "--bootstrap", "1", "--out", str(tmp_path)]) == 0
 
 
 # The comparison on the banks shipped before the hand-over and the epistemic term (kept in
@@ -440,5 +440,5 @@ def test_the_cli_runs_a_mixed_world_and_writes_the_hand_over_report(tmp_path, ca
     ],
 )
 def test_the_cli_refuses_bad_mixes_and_costs(tmp_path, capsys, extra, fragment):
-    assert main(["closed-loop", *extra, "--bootstrap", "0", "--out", str(tmp_path)]) == 2
+    assert main(["closed-loop", *extra, "--bootstrap", "1", "--out", str(tmp_path)]) == 2
     assert re.search(fragment, capsys.readouterr().err)

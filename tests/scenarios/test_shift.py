@@ -56,5 +56,6 @@ def test_shift_refuses_unknown_splits_and_models_without_sigma(tiny, tmp_path, c
     assert main([*argv, "--out", str(base), "--data-dir", str(data), "--device", "cpu"]) == 0
     assert main(["shift", "--model", str(base), "--split", "bigger", "--limit", "3", "--data-dir", str(data)]) == 2
     assert "no sigma" in capsys.readouterr().err
-    assert main(["shift", "--model", str(model), "--split", "bigger", "--bootstrap", "0"]) == 2
-    assert "--bootstrap 0 must be an integer >= 1" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as info:  # refused as it is parsed
+        main(["shift", "--model", str(model), "--split", "bigger", "--bootstrap", "0"])
+    assert info.value.code == 2 and "argument --bootstrap: expected an integer >= 1, got '0'" in capsys.readouterr().err
