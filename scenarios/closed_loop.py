@@ -836,7 +836,7 @@ def plot_tradeoff(result: dict, path: Path) -> Path:
         ax.errorbar(
             s["mean_probes"]["value"],
             f["value"],
-            yerr=[[f["value"] - f["lo"]], [f["hi"] - f["value"]]],
+            yerr=_yerr(f),
             fmt="s",
             ms=5,
             capsize=3,
@@ -854,7 +854,17 @@ def plot_tradeoff(result: dict, path: Path) -> Path:
 
 
 def _errorbar(ax, x: float, stat: dict, **style: object) -> None:
-    ax.errorbar(x, stat["value"], yerr=[[stat["value"] - stat["lo"]], [stat["hi"] - stat["value"]]], capsize=3, **style)
+    ax.errorbar(x, stat["value"], yerr=_yerr(stat), capsize=3, **style)
+
+
+def _yerr(stat: dict) -> list[list[float]]:
+    """Error-bar lengths below and above ``stat["value"]``, clipped at 0.
+
+    A percentile interval of a few resamples (``--bootstrap 1``) need not contain the
+    estimate, and matplotlib refuses negative lengths.
+    """
+    v = stat["value"]
+    return [[max(v - stat["lo"], 0.0)], [max(stat["hi"] - v, 0.0)]]
 
 
 def plot_abstain(result: dict, path: Path) -> Path:
