@@ -56,6 +56,7 @@ from decide import (  # noqa: E402
 from decide.bank import fused_coverage  # noqa: E402
 from decide.beliefs import TYPICAL_SHIFT  # noqa: E402
 from decide.closed_loop import FusedPrefixes  # noqa: E402
+from decide.files import temp_path  # noqa: E402
 from decide.outcome import ABSTAIN_COST_SWEEP  # noqa: E402
 from decide.planners import DEFAULT_MAX_PROBES  # noqa: E402
 from decide.sources import MIX_WEIGHT_TOL, ProbeOrders, ProbeSource  # noqa: E402
@@ -946,7 +947,7 @@ def _save_figure(fig, path: Path) -> Path:
     """Write a figure atomically (a temporary file in the same folder, then a rename)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}{path.suffix}")
+    tmp = temp_path(path, path.suffix)  # savefig reads the format off the suffix; stale temps removed
     try:
         fig.savefig(tmp, dpi=110)
         os.replace(tmp, path)
@@ -959,7 +960,7 @@ def _save_figure(fig, path: Path) -> Path:
 
 def _write_text(path: Path, text: str) -> Path:
     """Write a text file atomically."""
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    tmp = temp_path(path)  # also removes the temp files of killed writes in this folder
     try:
         tmp.write_text(text)
         os.replace(tmp, path)

@@ -1,6 +1,7 @@
 """The CLI on damaged files and bad option values: exit 2, one line naming the file or option, no traceback."""
 
 import json
+import os
 import shutil
 
 import numpy as np
@@ -247,3 +248,20 @@ def test_probe_bank_refuses_a_folder_as_its_out_file(tmp_path, capsys):
     argv = ["probe-bank", "--split", "val_log", "--out", str(tmp_path)]
     assert main(argv) == 2
     assert f"--out {tmp_path} is a folder" in capsys.readouterr().err
+
+
+def test_a_report_written_into_a_folder_removes_the_temps_killed_writes_left_there(valid_bank, tmp_path, capsys):
+    from tests.sim.test_dataset_errors import _age, _dead_pid
+
+    out = tmp_path / "out"
+    out.mkdir()
+    dead = _dead_pid()
+    left = [out / f".closed_loop_W2.25.json.tmp{dead}", out / f".closed_loop_W2.25.tmp{dead}.png"]
+    live = out / f".closed_loop_W4.json.tmp{os.getpid()}"  # a concurrent writer's: kept
+    for p in [*left, live]:
+        p.write_bytes(b"partial")
+        _age(p, 600)
+    argv = ["closed-loop", "--bank", str(valid_bank), "--val-bank", str(valid_bank), "--policies", "single-shot"]
+    assert main([*argv, "--orders", "1", "--bootstrap", "1", "--out", str(out)]) == 0
+    assert not any(p.exists() for p in left) and live.exists()
+    assert (out / "closed_loop_W2.25.json").exists()
