@@ -31,6 +31,7 @@ import hashlib
 import json
 import os
 import shutil
+import warnings
 import zipfile
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -42,7 +43,7 @@ from tqdm.auto import tqdm
 
 from sim.constants import CHANNELS, EPISODE_STEPS, OBS_DELAY_STEPS, OBS_DIM, SHAPES, SIZE_SCALE, SIZES, TIMESTEP
 from sim.episode import EpisodeSpec, UnstableEpisodeError, noisy_observation, run_episodes
-from sim.files import DataFileError, read_npz, temp_path
+from sim.files import DataFileError, archive_intact, read_npz, temp_path
 from sim.objects import DEFAULT_OBJECT_MODEL, size_label
 from sim.profiles import TABLE1, CommandProfile
 from sim.splits import DEFAULT_SEED, SplitDef, get_split, split_episodes
@@ -232,7 +233,10 @@ def generate(
         else data_dir / dataset_filename(split.name, None if n == split.n_episodes else n, probe)
     )
     meta = _metadata(split, n, base_seed, object_model, profile, probe)
-    if not force and _holds(out_path, meta):
+    if out_path.exists() and not archive_intact(out_path):
+        # A cut-short or damaged file (a killed copy, a full disk) is treated as absent.
+        warnings.warn(f"{out_path} is damaged (not an intact .npz); simulating it again", stacklevel=2)
+    elif not force and _holds(out_path, meta):
         if progress:
             print(f"{out_path} already holds this data set; kept (force regenerates it)")
         return out_path
@@ -496,6 +500,9 @@ def load_split(
     if limit is not None and not path.exists() and whole.exists():
         # The first episodes of a stored complete split are those a partial run would simulate.
         return first_episodes(load_split(name, data_dir, None, base_seed, probe=probe), limit)
+    if path.exists() and generate_missing and not archive_intact(path):
+        warnings.warn(f"{path} is damaged (not an intact .npz); simulating it again", stacklevel=2)
+        generate(name, data_dir=data_dir, limit=limit, base_seed=base_seed, workers=workers, probe=probe)
     if not path.exists():
         if not generate_missing:
             raise FileNotFoundError(

@@ -127,6 +127,24 @@ def read_npz(path: Path, error: type[ValueError] = DataFileError, what: str = "a
     return arrays
 
 
+def archive_intact(path: Path, crc: bool = False) -> bool:
+    """Whether ``path`` is a whole zip archive: its directory readable, every member inside the file.
+
+    That finds a file cut short (a killed copy, a full disk) without reading it; ``crc``
+    also checks every member's CRC, which reads the whole file.
+    """
+    try:
+        if not file_head(path, 4).startswith(ZIP_MAGIC):
+            return False
+        size = Path(path).stat().st_size
+        with zipfile.ZipFile(path) as zf:
+            if any(info.header_offset + info.compress_size > size for info in zf.infolist()):
+                return False
+            return zf.testzip() is None if crc else True
+    except _DAMAGED:
+        return False
+
+
 def temp_path(path: Path, suffix: str = "") -> Path:
     """The hidden temp file an atomic write of ``path`` goes through; stale ones are removed first."""
     path = Path(path)

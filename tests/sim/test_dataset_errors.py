@@ -239,3 +239,50 @@ def test_the_next_write_to_a_folder_removes_its_stale_temps(tmp_path):
 
 def test_a_flipped_byte_helper_changes_one_byte():
     assert flip(b"abc", 1) == b"a\x9dc"
+
+
+# --- a damaged output file is treated as absent ----------------------------------------------
+
+
+def test_archive_intact_finds_cut_short_files_cheaply_and_flipped_bytes_with_crc(valid, tmp_path):
+    from sim.files import archive_intact
+
+    path = tmp_path / "x.npz"
+    path.write_bytes(valid)
+    assert archive_intact(path) and archive_intact(path, crc=True)
+    for kind in ("empty", "truncated to half", "truncated by 10 bytes", "text", "pickle"):
+        path.write_bytes(npz_damage(valid)[kind])
+        assert not archive_intact(path), kind
+    path.write_bytes(flip(valid, len(valid) // 2))  # inside an array: only its CRC tells
+    assert archive_intact(path) and not archive_intact(path, crc=True)
+
+
+def test_load_split_regenerates_a_cut_short_file_with_a_warning(tmp_path, monkeypatch):
+    import sim.dataset
+
+    calls = []
+
+    def fake_generate(name, *, data_dir, limit, **kw):  # stands in for the simulation
+        calls.append((name, limit))
+        write_npz(data_dir / f"{name}.first{limit}.npz", tiny_arrays())
+
+    path = tmp_path / "iid.first2.npz"
+    write_npz(path, tiny_arrays())
+    path.write_bytes(path.read_bytes()[:-100])
+    with pytest.raises(DataFileError, match="iid.first2.npz"):  # not asked to generate: refused, named
+        sim.dataset.load_split("iid", tmp_path, 2)
+    monkeypatch.setattr(sim.dataset, "generate", fake_generate)
+    with pytest.warns(UserWarning, match="iid.first2.npz is damaged"):
+        ds = sim.dataset.load_split("iid", tmp_path, 2, generate_missing=True)
+    assert len(ds) == 2 and calls == [("iid", 2)]
+
+
+def test_generate_simulates_a_damaged_target_again(tmp_path):
+    from sim.dataset import generate
+
+    path = tmp_path / "iid.first1.npz"
+    path.write_bytes(b"PK\x03\x04 a copy that was killed")
+    with pytest.warns(UserWarning, match="is damaged"):
+        assert generate("iid", data_dir=tmp_path, limit=1, progress=False, workers=1) == path
+    assert len(read_dataset(path)) == 1
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".iid")] == []  # no temp file left
