@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 
 from decide import BankSource, CostConfig, GripConfig, MixedSource, Outcome, ProbeBank, grip_outcome, grip_rule
-from decide.env import DEFAULT_BANK
+from decide.env import DEFAULT_BANK, DEFAULT_MODEL_NAME
 from scenarios.cli import main
 from scenarios.closed_loop import (
     TUNING_OBJECTIVES,
@@ -403,8 +403,9 @@ def test_mix_names_resolve_to_the_shipped_banks_or_files(tmp_path):
     from decide.env import BANKS_DIR
 
     assert parse_mix("iid=0.8,bigger=0.1,smaller=0.1") == [("iid", 0.8), ("bigger", 0.1), ("smaller", 0.1)]
-    assert resolve_bank("iid", BANKS_DIR, "standard") == DEFAULT_BANK  # SPLIT for SPLIT_MODEL
-    assert resolve_bank("iid_standard", BANKS_DIR) == DEFAULT_BANK
+    assert resolve_bank("iid", BANKS_DIR, "standard") == BANKS_DIR / "iid_standard.npz"  # SPLIT for SPLIT_MODEL
+    assert resolve_bank("iid_standard", BANKS_DIR) == BANKS_DIR / "iid_standard.npz"
+    assert resolve_bank("iid", BANKS_DIR, DEFAULT_MODEL_NAME) == DEFAULT_BANK  # the default model's
     path = synthetic_bank(n=3, probes=2).save(tmp_path / "mine.json")
     assert resolve_bank(str(path), BANKS_DIR) == path
     known = r"unknown bank 'nowhere'; known banks \(in .*, model 'standard'\): (.*, )?iid, iid_standard, .*file's path"

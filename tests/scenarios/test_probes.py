@@ -3,11 +3,13 @@ import pytest
 
 import decide
 from decide import BankSource, ProbeBank
-from decide.env import DEFAULT_BANK, DEFAULT_VAL_BANK
+from decide.env import DEFAULT_BANK, DEFAULT_MODEL_NAME, DEFAULT_VAL_BANK
 from scenarios.cli import main
 from scenarios.probes import LiveSource, build_bank, model_fingerprint
 from sim.splits import TUNING_SPLIT
 from tests.percept.test_shipped_model import MODEL
+
+DEFAULT_MODEL = MODEL.parent / DEFAULT_MODEL_NAME  # the default estimator, whose banks ship
 
 
 @pytest.fixture(scope="module")
@@ -30,7 +32,7 @@ def test_a_bank_probe_replayed_live_gives_the_same_belief(tiny_bank):
 def test_shipped_banks_match_the_shipped_model():
     for path in (DEFAULT_BANK, DEFAULT_VAL_BANK):
         bank = ProbeBank.load(path)
-        assert bank.metadata["model_fingerprint"] == model_fingerprint(MODEL)
+        assert bank.metadata["model_fingerprint"] == model_fingerprint(DEFAULT_MODEL)
         assert 0.0 <= bank.rho < 1.0 and bank.probes >= 3
     assert ProbeBank.load(DEFAULT_BANK).metadata["split"] == "iid"
     for path in (DEFAULT_BANK, DEFAULT_VAL_BANK):  # built with the model's familiarity: every grasp has a score
