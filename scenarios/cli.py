@@ -21,9 +21,11 @@ from pathlib import Path  # noqa: E402
 
 from decide.env import DEFAULT_MODEL_NAME  # noqa: E402
 from scenarios.cli_args import (  # noqa: E402
+    ShippedName,
     add_ranges,
     closed_unit_interval,
     finite_float,
+    model_arg,
     non_negative_float,
     non_negative_int,
     open_unit_interval,
@@ -37,7 +39,8 @@ from sim.episode import UnstableEpisodeError  # noqa: E402
 from sim.objects import OBJECT_MODELS  # noqa: E402
 from sim.splits import DEFAULT_SEED, SPLITS, TUNING_SPLIT, get_split  # noqa: E402
 
-DEFAULT_MODEL = Path("models") / DEFAULT_MODEL_NAME  # the shipped default estimator (its banks: decide/banks)
+# The shipped default estimator (its banks: decide/banks), found as package data from any folder.
+DEFAULT_MODEL = ShippedName(DEFAULT_MODEL_NAME)
 PLANNER_NAMES = (
     "single-shot",
     "fixed-2",
@@ -721,7 +724,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_train)
 
     p = sub.add_parser("evaluate", help="metrics of a trained model on a split (JSON + table)")
-    p.add_argument("--model", type=Path, default=DEFAULT_MODEL, help="checkpoint folder")
+    p.add_argument("--model", type=model_arg, default=DEFAULT_MODEL, help="checkpoint folder")
     p.add_argument("--split", default="iid", choices=list(SPLITS), metavar="NAME", help=f"one of {', '.join(SPLITS)}")
     p.add_argument("--bootstrap", type=positive_int, default=1000, help="bootstrap resamples (default: %(default)s)")
     p.add_argument(
@@ -734,7 +737,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_evaluate)
 
     p = sub.add_parser("calibrate", help="recalibrate the variance on held-out episodes (per chunk and by mean)")
-    p.add_argument("--model", type=Path, default=DEFAULT_MODEL, help="checkpoint folder (updated)")
+    p.add_argument("--model", type=model_arg, default=DEFAULT_MODEL, help="checkpoint folder (updated)")
     p.add_argument(
         "--split",
         default="held-out",
@@ -759,12 +762,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_calibrate)
 
     p = sub.add_parser("ensemble", help="mix trained estimators into one, calibrated on their shared held-out episodes")
-    p.add_argument("--members", type=Path, nargs="+", required=True, help="checkpoint folders of the members")
+    p.add_argument("--members", type=model_arg, nargs="+", required=True, help="checkpoint folders of the members")
     _common(p, out="results/ensemble")
     p.set_defaults(func=_cmd_ensemble)
 
     p = sub.add_parser("estimate", help="run the estimator on your own (T, 33) log (npz or CSV)")
-    p.add_argument("--model", type=Path, default=DEFAULT_MODEL, help="checkpoint folder")
+    p.add_argument("--model", type=model_arg, default=DEFAULT_MODEL, help="checkpoint folder")
     p.add_argument("--input", type=Path, required=True, help=".npz with 'obs' (T, 33) or .csv with named columns")
     p.add_argument("--out", type=Path, default=Path("results/estimate"), help="output folder (default: %(default)s)")
     p.set_defaults(func=_cmd_estimate)
@@ -772,7 +775,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("probe-bank", help="beliefs of repeated grasps of a split's objects, for replay")
     p.add_argument("--split", default="iid", choices=list(SPLITS), metavar="NAME", help=f"one of {', '.join(SPLITS)}")
     p.add_argument("--probes", type=positive_int, default=5, help="grasps per object (default: %(default)s)")
-    p.add_argument("--model", type=Path, default=DEFAULT_MODEL, help="checkpoint folder")
+    p.add_argument("--model", type=model_arg, default=DEFAULT_MODEL, help="checkpoint folder")
     p.add_argument(
         "--rho", type=unit_interval, default=None, help="equicorrelation to store (default: estimated on val_log)"
     )
@@ -790,7 +793,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="validation split of the tuning bank built with --split/--live (default: %(default)s)",
     )
     p.add_argument("--split", default=None, choices=list(SPLITS), metavar="NAME", help="build a bank of this split")
-    p.add_argument("--model", type=Path, default=DEFAULT_MODEL, help="checkpoint (with --split/--live)")
+    p.add_argument("--model", type=model_arg, default=DEFAULT_MODEL, help="checkpoint (with --split/--live)")
     p.add_argument(
         "--policies",
         default="all",
@@ -851,7 +854,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("paper", help="the paper's evaluation on every test split, as a Markdown report with figures")
     p.add_argument("--report", type=Path, default=None, help="the Markdown file (default: OUT/report.md)")
     p.add_argument(
-        "--models", type=Path, nargs="+", default=None, help="checkpoint folders (default: models/standard models/full)"
+        "--models", type=model_arg, nargs="+", default=None, help="checkpoint folders (default: shipped standard, full)"
     )
     p.add_argument("--splits", default=None, help="comma list of test splits (default: all)")
     p.add_argument("--quick", action="store_true", help="a few episodes per split: the whole pipeline in minutes")
@@ -872,7 +875,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "familiarity", help="give a checkpoint its shift score and epistemic term (fitted on validation splits)"
     )
-    p.add_argument("--model", type=Path, required=True, help="checkpoint folder (familiarity.npz is written into it)")
+    p.add_argument(
+        "--model", type=model_arg, required=True, help="checkpoint folder (familiarity.npz is written into it)"
+    )
     p.add_argument(
         "--val",
         required=True,
@@ -899,7 +904,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_familiarity)
 
     p = sub.add_parser("shift", help="a model's honesty on a shifted split: metrics, shift-score AUROC, plots")
-    p.add_argument("--model", type=Path, default=DEFAULT_MODEL, help="checkpoint folder")
+    p.add_argument("--model", type=model_arg, default=DEFAULT_MODEL, help="checkpoint folder")
     p.add_argument("--split", required=True, choices=list(SPLITS), metavar="NAME", help=f"one of {', '.join(SPLITS)}")
     p.add_argument(
         "--limit", type=positive_int, default=None, help="the first N episodes of each split only (quick runs)"
@@ -912,7 +917,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--limit", type=positive_int, default=6, help="episodes of the iid split to simulate (default: %(default)s)"
     )
-    p.add_argument("--model", type=Path, default=DEFAULT_MODEL, help="checkpoint folder")
+    p.add_argument("--model", type=model_arg, default=DEFAULT_MODEL, help="checkpoint folder")
     _common(p, out="results/demo")
     p.set_defaults(func=_cmd_demo)
     for command in sub.choices.values():  # --debug after the command too; SUPPRESS keeps the global one's value

@@ -2,7 +2,8 @@
 
 A bad value ends at parse time in argparse's usual exit 2, naming the option and the range
 (``argument --rho: expected a number in [0, 1), got '2'``), before any work starts;
-:func:`add_ranges` appends each option's range to its ``--help`` line.
+:func:`add_ranges` appends each option's range to its ``--help`` line. :data:`model_arg`
+types the checkpoint options: a folder, or the name of a shipped model.
 """
 
 from __future__ import annotations
@@ -10,6 +11,9 @@ from __future__ import annotations
 import argparse
 import math
 from dataclasses import dataclass
+from pathlib import Path
+
+from percept.shipped import UnknownModelError, models_dir, resolve_model, shipped_model, shipped_names
 
 
 @dataclass(frozen=True)
@@ -74,12 +78,52 @@ closed_unit_interval = Number(float, low=0.0, high=1.0)
 """A number in [0, 1] (a weight)."""
 
 
+class ShippedName(str):
+    """A ``--model`` default: the shipped model of this name, even where the working folder has a folder so named."""
+
+
+class ModelArg:
+    """An argparse type: a checkpoint folder (kept as given), or a shipped model's name (``world``).
+
+    See :func:`percept.shipped.resolve_model`; a bare name that is neither an existing path
+    nor shipped ends in argparse's exit 2, naming the value and the shipped names.
+    """
+
+    __name__ = "model"  # argparse names a type by it in some messages
+
+    @property
+    def range_text(self) -> str:
+        """The allowed values in words, with the shipped names of this install."""
+        return f"a folder or the name of a shipped model ({', '.join(shipped_names()) or 'none shipped'})"
+
+    def __call__(self, text: str) -> Path:
+        """The checkpoint folder ``text`` names."""
+        try:
+            return shipped_model(text) if isinstance(text, ShippedName) else resolve_model(text)
+        except UnknownModelError as err:
+            if isinstance(text, ShippedName):
+                shipped = ", ".join(err.shipped) or "none"
+                raise argparse.ArgumentTypeError(
+                    f"the default model {text!r} is not shipped in {models_dir()} (shipped: {shipped}); give --model"
+                ) from None
+            raise argparse.ArgumentTypeError(str(err)) from None
+
+
+model_arg = ModelArg()
+"""A checkpoint folder, or the name of a shipped model (``--model world``)."""
+
+
 def add_ranges(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    """Append ``allowed: RANGE`` to the help of every option of ``parser`` (and its subcommands) typed by a Number."""
+    """Append ``allowed: RANGE`` to the help of every option of ``parser`` (and its subcommands) typed by a Number.
+
+    Also to the checkpoint options typed by :data:`model_arg`, with the shipped default's name.
+    """
     for action in parser._actions:  # argparse has no public walk over its actions
-        if isinstance(action.type, Number) and action.help not in (None, argparse.SUPPRESS):
+        if isinstance(action.type, Number | ModelArg) and action.help not in (None, argparse.SUPPRESS):
             if "allowed:" not in action.help:
                 action.help = f"{action.help}; allowed: {action.type.range_text}"
+                if isinstance(action.default, ShippedName):
+                    action.help += f"; default: the shipped {action.default}"
         if isinstance(action, argparse._SubParsersAction):
             for sub in action.choices.values():
                 add_ranges(sub)

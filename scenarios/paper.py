@@ -27,6 +27,7 @@ from percept.evaluation import predict, predict_with_familiarity, reference_metr
 from percept.familiarity import Familiarity, auroc
 from percept.metrics import BOOTSTRAP, LATE_S, Predictions, evaluate
 from percept.reference import ReferenceEstimator
+from percept.shipped import models_dir
 from scenarios import figures
 from scenarios.baseline_sweep import plot_sweep
 from scenarios.closed_loop import coverage_table
@@ -35,7 +36,7 @@ from sim.dataset import load_split
 from sim.splits import PAPER_TEST_SPLITS, TEST_SPLITS, TUNING_SPLIT, WORLD_TEST_SPLITS, get_split
 
 REPO = Path(__file__).resolve().parents[1]
-MODELS_DIR = REPO / "models"
+MODELS_DIR = models_dir()  # the shipped models, wherever the package is installed
 DEFAULT_OUT = Path("results/paper")
 
 # Table 3 of the paper: Pearson r between sigma and |k - mu| over chunks after 0.75 s.
