@@ -103,7 +103,7 @@ def test_the_wheel_holds_every_module_the_models_and_the_banks(source, wheel):
     shipped = [p for p in sorted((source / "models").iterdir()) if (p / "config.json").is_file()]
     assert {"standard", "full", "world", DEFAULT_MODEL_NAME} <= {p.name for p in shipped}
     for model in shipped:
-        for file in ("config.json", "weights.pt", "familiarity.npz", "familiarity_fit.json"):
+        for file in ("config.json", "weights.pt", "familiarity.npz", "familiarity_fit.json", "reference.npz"):
             if file in ("config.json", "weights.pt") or (model / file).exists():
                 assert f"grasp_belief_models/{model.name}/{file}" in names, (model.name, file)
     assert not [n for n in names if n.endswith("training_state.pt")]
