@@ -1,10 +1,10 @@
-"""Experiment (session 8): fuse with a rho that depends on the belief, binned in k.
+"""Experiment: fuse with a rho that depends on the belief, binned in k.
 
 rho is fitted on the shipped ``val_log`` bank per bin of each object's rho = 0 fused mean (the
 ICC of :func:`decide.estimate_rho` within the bin); in the closed loop every prefix of grasps
 is fused with the rho of its own rho = 0 fused mean's bin. Prints failure rates (every order
 of each object's grasps) with the bank's single rho and with rho(k), on ``val_log`` (and on
-``iid`` with ``--iid``). Measured in docs/experiments/README.md, session 8.
+``iid`` with ``--iid``). Measured in docs/experiments/README.md.
 
     python docs/experiments/rho_by_k.py 10 [--iid]     # bin edges in N/m, comma-separated
 """
