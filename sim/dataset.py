@@ -46,6 +46,7 @@ from sim.episode import EpisodeSpec, UnstableEpisodeError, noisy_observation, ru
 from sim.files import DataFileError, archive_intact, read_npz, temp_path
 from sim.objects import DEFAULT_OBJECT_MODEL, size_label
 from sim.profiles import TABLE1, CommandProfile
+from sim.progress import EPISODES_PER_S_PER_WORKER, announce, simulation_seconds
 from sim.splits import DEFAULT_SEED, SplitDef, get_split, split_episodes
 
 SCHEMA_VERSION = 2  # 2: a float ``scale`` label instead of the ``size`` index
@@ -251,6 +252,15 @@ def generate(
         if arrays is not None:
             shards[a] = arrays
     todo = [(a, b) for a, b in ranges if a not in shards]
+    unstable = []
+    clean = _clean_family(split, data_dir, n, base_seed, object_model, profile, probe) if todo else None
+    if clean is not None and not np.array_equal(clean.seed[:n], np.array([s.seed for s in specs], dtype=np.uint64)):
+        clean = None  # not the same episodes after all: simulate
+    inner = _contained_split(split, data_dir, base_seed, object_model, profile, probe) if todo else None
+    inner_row = {} if inner is None else {int(seed): row for row, seed in enumerate(inner.seed)}
+    if progress and clean is None:
+        n_sim = sum(specs[i].seed not in inner_row for a, b in todo for i in range(a, b))
+        _announce(split.name, probe, out_path, n_sim, n, workers)
     bar = tqdm(
         total=n,
         initial=n - sum(b - a for a, b in todo),
@@ -258,12 +268,6 @@ def generate(
         desc=f"generate {split.name}" + (f" probe {probe}" if probe else ""),
         disable=not progress,
     )
-    unstable = []
-    clean = _clean_family(split, data_dir, n, base_seed, object_model, profile, probe) if todo else None
-    if clean is not None and not np.array_equal(clean.seed[:n], np.array([s.seed for s in specs], dtype=np.uint64)):
-        clean = None  # not the same episodes after all: simulate
-    inner = _contained_split(split, data_dir, base_seed, object_model, profile, probe) if todo else None
-    inner_row = {} if inner is None else {int(seed): row for row, seed in enumerate(inner.seed)}
     for a, b in todo:
         if clean is not None:  # same physics as a stored noise-free split: add the noise only
             obs = [noisy_observation(clean.obs[i], specs[i]) for i in range(a, b)]
@@ -302,6 +306,21 @@ def generate(
     if meta["complete"]:
         shutil.rmtree(shard_dir, ignore_errors=True)
     return out_path
+
+
+def _announce(name: str, probe: int, out_path: Path, n_sim: int, n: int, workers: int | None) -> None:
+    """Say what is about to be simulated and for how long, if that is long: every command's one place."""
+    w = min(workers or os.cpu_count() or 1, os.cpu_count() or 1)
+    announce(
+        f"simulating {n_sim} episodes of split {name!r}"
+        + (f" (re-grasp {probe})" if probe else "")
+        + (f" ({n - n_sim} of its {n} already saved)" if n_sim < n else "")
+        + f" into {out_path}",
+        simulation_seconds(n_sim, workers),
+        f"{EPISODES_PER_S_PER_WORKER * w:.1f} episodes/s with {w} worker threads, the rate measured on 2 cores",
+        "Interrupting keeps the finished shards and the next run resumes from them; `grasp-belief generate"
+        f" --split {name}` makes it ahead of time, and --limit N, where a command has it, uses the first N only.",
+    )
 
 
 def _holds(path: Path, meta: dict) -> bool:

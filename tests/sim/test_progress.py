@@ -1,0 +1,35 @@
+"""Long work is announced before it starts, with an estimate at the measured rate; short work is not."""
+
+import pytest
+
+import sim.dataset
+import sim.progress
+from sim.progress import announce, simulation_seconds
+
+
+def test_only_long_work_is_announced_with_its_estimate(capsys):
+    assert simulation_seconds(4500, 2) == pytest.approx(4500 / 2.4)  # the full split on 2 cores
+    assert announce("simulating 4500 episodes", simulation_seconds(4500, 2), "measured", "skip it so") is True
+    assert capsys.readouterr().err == "simulating 4500 episodes: about 31 min (measured). skip it so\n"
+    assert announce("simulating 6 episodes", simulation_seconds(6, 2), "measured") is False
+    assert capsys.readouterr().err == ""
+
+
+class _Stop(Exception):
+    pass
+
+
+def test_generate_announces_what_it_will_simulate_before_simulating(tmp_path, monkeypatch, capsys):
+    def run_episodes(*args, **kwargs):
+        raise _Stop  # nothing is simulated here: the announcement has been made by then
+
+    monkeypatch.setattr(sim.dataset, "run_episodes", run_episodes)
+    monkeypatch.setattr(sim.progress, "LONG_WORK_S", 0.0)
+    with pytest.raises(_Stop):
+        sim.dataset.load_split("standard", tmp_path, 40, generate_missing=True, workers=2)
+    err = capsys.readouterr().err
+    assert f"simulating 40 episodes of split 'standard' into {tmp_path / 'standard.first40.npz'}: about 17 s" in err
+    assert "2.4 episodes/s with 2 worker threads" in err and "grasp-belief generate --split standard" in err
+    with pytest.raises(_Stop):  # quiet callers stay quiet
+        sim.dataset.generate("standard", data_dir=tmp_path, limit=40, workers=2, progress=False)
+    assert capsys.readouterr().err == ""
