@@ -51,6 +51,7 @@ from percept.checkpoint import _atomic_write_bytes, save_checkpoint
 from percept.chunking import chunk
 from percept.losses import LOSSES, baseline_loss, beta_nll_ce, nll_ce
 from percept.model import Estimator, EstimatorConfig, log_space_moments, zero_rest_chunks
+from sim.progress import TRAIN_S_PER_EPISODE_EPOCH, announce
 
 SENSED_CHANNELS = 22  # q and q_dot of 11 joints come first in each 33-value sample (sim.constants)
 AUG_LOG10_SIGMA = (-4.0, -1.0)  # Sec. 2.4
@@ -308,6 +309,25 @@ def _epochs_for_budget(
     return max(1, int(cfg.time_budget_min * 60 / epoch_s))
 
 
+def _announce(cfg: TrainConfig, st: dict, n_train: int, n_val: int, dev: torch.device) -> None:
+    """Say how many epochs are about to run and for about how long, if that is long."""
+    left = st["epochs"] - st["epoch"]
+    if cfg.epochs is None:  # the schedule was fitted into the budget
+        seconds, how = cfg.time_budget_min * 60 * left / st["epochs"], "the --time-budget"
+    else:
+        seconds = left * n_train * TRAIN_S_PER_EPISODE_EPOCH
+        how = f"{TRAIN_S_PER_EPISODE_EPOCH * 1e3:g} ms per training episode and epoch, measured on 2 CPU cores"
+        if dev.type != "cpu":
+            how += f"; on {dev.type} it is much faster"
+    announce(
+        f"training {left} epoch{'s' * (left != 1)} ({cfg.loss} loss) on {n_train} episodes,"
+        f" validating on {n_val}, on {dev.type}",
+        seconds,
+        how,
+        "Every epoch is saved: --resume continues an interrupted run; --epochs N or --time-budget MIN shortens it.",
+    )
+
+
 def train(
     data: TrainingData,
     cfg: TrainConfig,
@@ -379,6 +399,8 @@ def train(
     if st["epochs"] is None:
         st["epochs"] = _epochs_for_budget(model, cfg, data, train_idx, val_idx, dev)
         save_state()
+    if progress:
+        _announce(cfg, st, len(train_idx), len(val_idx), dev)
     bar = tqdm(total=st["epochs"], initial=st["epoch"], unit="epoch", desc=f"train {cfg.loss}", disable=not progress)
     while st["epochs"] is None or st["epoch"] < st["epochs"]:
         t0 = time.perf_counter()
