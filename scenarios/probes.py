@@ -13,17 +13,20 @@ import hashlib
 from pathlib import Path
 
 import numpy as np
+from tqdm.auto import tqdm
 
-from decide import SHAPES, Belief, ObjectTruth, ProbeBank, estimate_rho
+from decide import DEFAULT_MAX_PROBES, SHAPES, Belief, ObjectTruth, ProbeBank, estimate_rho
 from percept.checkpoint import WEIGHTS, load_checkpoint
 from percept.evaluation import predict_with_familiarity
 from percept.familiarity import FAMILIARITY_FILE, Familiarity
 from percept.streaming import StreamingEstimator
 from sim.dataset import load_split
 from sim.episode import run_episode
+from sim.progress import announce, minutes
 from sim.splits import DEFAULT_SEED, episode_labels, get_split, grasp_spec
 
 RHO_PROBES = 3  # grasps per validation object used to estimate rho
+LIVE_GRASP_S = 1.3  # s per live grasp, models/world on 2 busy cores: 1.2 s simulation (one thread), 0.2 s streaming
 
 
 def model_fingerprint(model_dir: Path) -> str:
@@ -60,6 +63,16 @@ class LiveSource:
         self._rho, self._seed = float(rho), base_seed
         self._stream = StreamingEstimator(self.model, familiarity=self.familiarity)
         self._cache: dict[tuple[int, int], Belief] = {}  # grasps are deterministic: simulate each once
+        n = self.n_objects
+        announce(
+            f"grasping {n} objects of {self.split.name!r} live with {model_dir}: every grasp a policy asks for is"
+            f" simulated and streamed through the estimator, {n} to {DEFAULT_MAX_PROBES * n} grasps",
+            LIVE_GRASP_S * n,
+            f"{LIVE_GRASP_S:g} s per grasp, measured on 2 cores; up to {minutes(LIVE_GRASP_S * DEFAULT_MAX_PROBES * n)}"
+            f" if the policies ask for {DEFAULT_MAX_PROBES} grasps of every object",
+            "A smaller --live N is quicker; a stored bank (--bank, or --split to build one) replays grasps instead.",
+        )
+        self._bar = tqdm(unit="grasp", desc=f"live {self.split.name}")
 
     @property
     def n_objects(self) -> int:
@@ -95,6 +108,7 @@ class LiveSource:
                 raise RuntimeError(f"grasp {probe} of object {obj} was unstable: {result.warnings}")
             b = self._stream.run(result.obs)[-1]
             self._cache[key] = Belief(b.stiffness_mean, b.stiffness_var, b.shape_probs, b.shift)
+            self._bar.update(1)
         return self._cache[key]
 
 
