@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -13,8 +15,10 @@ from percept.chunking import chunk, chunk_end_times
 from percept.familiarity import Familiarity
 from percept.metrics import BOOTSTRAP, Predictions, bootstrap, evaluate
 from percept.model import Estimator
-from percept.reference import ReferenceEstimator
+from percept.reference import REFERENCE_FILE, ReferenceEstimator, ReferenceState
 from percept.train import AUG_LOG10_SIGMA
+
+REFERENCE_CACHE = "references"  # the data cache's folder of fitted reference states
 
 
 @torch.no_grad()
@@ -94,7 +98,9 @@ def evaluate_on_split(
 ) -> dict:
     """Metrics of a checkpoint on a split (generated into the cache if missing).
 
-    With ``augmented_reference`` a second reference is fitted on noisy replicas of the
+    The reference estimators come from the checkpoint's fitted state (:func:`fitted_reference`:
+    its ``reference.npz`` or the data cache), fitted on its training split only when neither
+    holds one. With ``augmented_reference`` a second reference is fitted on noisy replicas of the
     training features, with the noise range the checkpoint's own training augmentation used
     (``result["reference_augmented"]``): the like-for-like reference for that model. A
     checkpoint with a ``familiarity.npz`` is evaluated with its epistemic term (unless
@@ -119,23 +125,124 @@ def evaluate_on_split(
     if shift is not None:
         result["shift_final"] = [float(s) for s in shift[:, -1]]
     if reference:
-        data_meta = meta.get("data", {})
-        train_split = data_meta.get("split", "standard")
-        train_limit = None if data_meta.get("complete", True) else data_meta["episodes"]
-        tr = load_split(train_split, data_dir, train_limit, generate_missing=True, workers=workers)
-        variants = {"reference": None}
-        if augmented_reference:
-            variants["reference_augmented"] = tuple(meta.get("train", {}).get("aug_log10_sigma", AUG_LOG10_SIGMA))
+        variants = reference_variants(meta, augmented_reference)
+        state, source = fitted_reference(model_dir, meta, variants, data_dir=data_dir, workers=workers)
         for key, noise in variants.items():
-            ref = ReferenceEstimator.tuned(tr.obs, tr.stiffness, tr.shape.astype(int), train_noise=noise)
+            ref = state.variant(key, noise)
             result[key] = {
-                "trained_on": train_split,
+                "trained_on": state.fitted_on.get("split"),
                 "train_noise_log10_sigma": None if noise is None else [float(v) for v in noise],
                 "length_scale": ref.length_scale,
                 "ridge": ref.ridge,
+                "state": source,
                 **reference_metrics(ref, ds.obs, ds.stiffness, ds.shape.astype(int), n_boot),
             }
     return result
+
+
+def reference_variants(meta: dict, augmented: bool = True) -> dict[str, tuple[float, float] | None]:
+    """The reference variants of a checkpoint: noise-free, and on replicas with its own augmentation noise."""
+    variants = {"reference": None}
+    if augmented:
+        variants["reference_augmented"] = tuple(meta.get("train", {}).get("aug_log10_sigma", AUG_LOG10_SIGMA))
+    return variants
+
+
+def write_reference(model_dir: Path, *, data_dir: Path | None = None, workers: int | None = None) -> Path:
+    """Fit (or take from the cache) a checkpoint's reference variants and store them next to it.
+
+    This is how the shipped models' ``reference.npz`` were made, from the cached training splits:
+    ``python -c "from percept.evaluation import write_reference; write_reference('models/standard')"``.
+    """
+    meta = load_checkpoint(model_dir, "cpu")[1]
+    state, _ = fitted_reference(model_dir, meta, reference_variants(meta), data_dir=data_dir, workers=workers)
+    return state.save(Path(model_dir) / REFERENCE_FILE)
+
+
+def reference_cache_path(data_dir: Path | None, split: str, episodes: int, data_fingerprint: str) -> Path:
+    """Where the data cache keeps the reference fitted on a training set (named by its fingerprint)."""
+    from sim.dataset import default_data_dir
+
+    folder = Path(data_dir) if data_dir is not None else default_data_dir()
+    return folder / REFERENCE_CACHE / f"{split}-{episodes}-{data_fingerprint[:16]}.npz"
+
+
+def fitted_reference(
+    model_dir: Path,
+    meta: dict,
+    variants: dict[str, tuple[float, float] | None],
+    *,
+    data_dir: Path | None = None,
+    workers: int | None = None,
+) -> tuple[ReferenceState, str]:
+    """The reference estimators of a checkpoint, fitted on its training split; and where they came from.
+
+    Looked for, in this order, as ``reference.npz`` next to the checkpoint (the shipped models
+    have one) and in the data cache (:func:`reference_cache_path`); a state fitted on other
+    data than the checkpoint's (split, episodes, fingerprint) is refused with
+    :class:`~percept.reference.ReferenceStateError`. A variant that is not stored is fitted on the stored
+    features. Without any state the training split is loaded (simulated first if missing,
+    which is announced), the reference fitted, and the state cached for the next run.
+    """
+    from percept.train import fingerprint_arrays
+    from sim.dataset import load_split
+
+    model_dir = Path(model_dir)
+    data_meta = meta.get("data", {})
+    fitted_on = {"split": data_meta.get("split", "standard"), "episodes": data_meta.get("episodes")}
+    fitted_on |= {
+        k: data_meta[k] for k in ("complete", "base_seed", "object_model", "mujoco_version") if k in data_meta
+    }
+    fingerprint = meta.get("data_fingerprint")
+    paths = [model_dir / REFERENCE_FILE]
+    cache = None
+    if fingerprint is not None and fitted_on["episodes"] is not None:
+        cache = reference_cache_path(data_dir, fitted_on["split"], fitted_on["episodes"], fingerprint)
+        paths.append(cache)
+    found = None
+    for path in paths:
+        if not path.exists():
+            continue
+        state = ReferenceState.load(path)
+        state.check(path, fitted_on, fingerprint, str(model_dir))
+        if all(state.variant(name, noise) is not None for name, noise in variants.items()):
+            return state, str(path)
+        found = found or (state, path)
+    if found is not None:
+        state, source = found[0], f"{found[1]} (with variants fitted on its features)"
+    else:
+        split, episodes = fitted_on["split"], fitted_on["episodes"]
+        limit = None if data_meta.get("complete", True) else episodes
+        print(
+            f"{model_dir}: no fitted reference estimator stored ({' or '.join(map(str, paths))});"
+            f" fitting it on the checkpoint's training split {split!r}"
+            + ("" if episodes is None else f" ({episodes} episodes)")
+            + (f", then caching it in {cache}" if cache is not None else "")
+            + " (evaluate --no-reference skips the reference).",
+            file=sys.stderr,
+            flush=True,
+        )
+        tr = load_split(split, data_dir, limit, generate_missing=True, workers=workers)
+        got = fingerprint_arrays(tr.obs, tr.stiffness, tr.shape)
+        if fingerprint is not None and got != fingerprint:
+            warnings.warn(
+                f"the cached training split {split!r} is not the data {model_dir} was trained on (fingerprint"
+                f" {got[:12]}, the checkpoint's {fingerprint[:12]}); the reference is fitted on it all the same"
+                " and not cached",
+                stacklevel=2,
+            )
+            cache = None
+        state = ReferenceState.from_episodes(tr.obs, tr.stiffness, tr.shape, fitted_on | {"episodes": len(tr)}, got)
+        source = f"fitted on the training split {split!r}"
+    for name, noise in variants.items():
+        if state.variant(name, noise) is None:
+            state.fit(name, noise)
+    if cache is not None:
+        try:
+            state.save(cache)
+        except OSError as err:
+            warnings.warn(f"could not cache the fitted reference in {cache} ({err})", stacklevel=2)
+    return state, source
 
 
 TABLE_ROWS = (
