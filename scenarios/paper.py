@@ -23,7 +23,7 @@ from tqdm.auto import tqdm
 
 from decide import estimate_rho
 from percept.checkpoint import load_checkpoint
-from percept.evaluation import predict, predict_with_familiarity, reference_metrics
+from percept.evaluation import fitted_reference, predict, predict_with_familiarity, reference_metrics
 from percept.familiarity import Familiarity, auroc
 from percept.metrics import BOOTSTRAP, LATE_S, Predictions, evaluate
 from percept.reference import ReferenceEstimator
@@ -166,10 +166,12 @@ def evaluate_model(name: str, model_dir: Path, cfg: PaperConfig, fig_dir: Path) 
     model, meta = load_checkpoint(model_dir, "cuda" if torch.cuda.is_available() else "cpu")
     data_meta = meta.get("data", {})
     train_split = data_meta.get("split", "standard")
-    own_limit = None if data_meta.get("complete", True) else data_meta["episodes"]
-    ref_limit = cfg.reference_limit if cfg.reference_limit is not None else own_limit
-    tr = load_split(train_split, cfg.data_dir, ref_limit, generate_missing=True, workers=cfg.workers)
-    ref = ReferenceEstimator.tuned(tr.obs, tr.stiffness, tr.shape.astype(int))
+    if cfg.reference_limit is None:  # the checkpoint's fitted state (reference.npz), else fitted once and cached
+        state, _ = fitted_reference(model_dir, meta, {"reference": None}, data_dir=cfg.data_dir, workers=cfg.workers)
+        ref, ref_episodes = state.variant("reference"), len(state)
+    else:
+        tr = load_split(train_split, cfg.data_dir, cfg.reference_limit, generate_missing=True, workers=cfg.workers)
+        ref, ref_episodes = ReferenceEstimator.tuned(tr.obs, tr.stiffness, tr.shape.astype(int)), len(tr)
     out: dict = {
         "model": name,
         "path": _shown(model_dir),
@@ -180,7 +182,7 @@ def evaluate_model(name: str, model_dir: Path, cfg: PaperConfig, fig_dir: Path) 
         "calibrated_on": _calibration_text(meta.get("calibration") or {}),
         "reference": {
             "trained_on": train_split,
-            "episodes": len(tr),
+            "episodes": ref_episodes,
             "length_scale": ref.length_scale,
             "ridge": ref.ridge,
         },
