@@ -314,7 +314,7 @@ def _announce(name: str, probe: int, out_path: Path, n_sim: int, n: int, workers
     announce(
         f"simulating {n_sim} episodes of split {name!r}"
         + (f" (re-grasp {probe})" if probe else "")
-        + (f" ({n - n_sim} of its {n} already saved)" if n_sim < n else "")
+        + (f" ({n - n_sim} of its {n} already on disk)" if n_sim < n else "")
         + f" into {out_path}",
         simulation_seconds(n_sim, workers),
         f"{EPISODES_PER_S_PER_WORKER * w:.1f} episodes/s with {w} worker threads, the rate measured on 2 cores",
