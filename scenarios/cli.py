@@ -285,6 +285,7 @@ def _cmd_closed_loop(args: argparse.Namespace) -> int:
         POLICIES,
         compare,
         coverage_table,
+        default_val_mix,
         equal_budget,
         format_report,
         mixed_source,
@@ -300,16 +301,21 @@ def _cmd_closed_loop(args: argparse.Namespace) -> int:
     draws = MIX_OBJECTS if args.mix_objects is None else args.mix_objects
     if args.val_mix is not None and args.val_bank is not None:
         raise ValueError("give --val-bank or --val-mix, not both")
-    if args.val_mix is not None:
-        val = mixed_source(args.val_mix, BANKS_DIR, model=model_name, n_objects=draws, seed=args.seed)
-    else:
-        val = BankSource(args.val_bank or DEFAULT_VAL_BANK)
+    shipped_val = BankSource(args.val_bank or DEFAULT_VAL_BANK)  # the shipped val bank: whose beliefs they are
+    val_mix = args.val_mix
+    if val_mix is None and args.val_bank is None and args.live is None and args.split is None:
+        val_mix = default_val_mix(BANKS_DIR, model_name)  # the validation world, where its banks ship
+    val = (
+        shipped_val
+        if val_mix is None
+        else mixed_source(val_mix, BANKS_DIR, model=model_name, n_objects=draws, seed=args.seed)
+    )
     val_given = args.val_bank is not None or args.val_mix is not None
     if args.mix is not None:
         if args.bank is not None or args.split is not None or args.live is not None:
             raise ValueError("--mix is the test world: give it without --bank, --split or --live")
         test = mixed_source(args.mix, BANKS_DIR, model=model_name, n_objects=draws, seed=args.seed)
-        shipped = val.bank.metadata.get("model_fingerprint") if not val_given else None
+        shipped = shipped_val.bank.metadata.get("model_fingerprint") if not val_given else None
         for label, src in zip(test.labels, test.sources, strict=True):
             made_by = src.bank.metadata.get("model_fingerprint")
             if not val_given and made_by != shipped:
@@ -322,7 +328,7 @@ def _cmd_closed_loop(args: argparse.Namespace) -> int:
         from scenarios.closed_loop import BANK_PROBES
         from scenarios.probes import LiveSource, build_bank, model_fingerprint
 
-        if not val_given and val.bank.metadata.get("model_fingerprint") != model_fingerprint(args.model):
+        if not val_given and shipped_val.bank.metadata.get("model_fingerprint") != model_fingerprint(args.model):
             # Tune and take rho on the beliefs of the estimator the test objects get.
             print(f"building a {args.val_split} bank of {BANK_PROBES} grasps per object with {args.model}")
             val = BankSource(
@@ -339,7 +345,7 @@ def _cmd_closed_loop(args: argparse.Namespace) -> int:
         test = BankSource(args.bank or DEFAULT_BANK)
         made_by = (
             test.bank.metadata.get("model_fingerprint"),
-            None if val_given else val.bank.metadata.get("model_fingerprint"),
+            None if val_given else shipped_val.bank.metadata.get("model_fingerprint"),
         )
         if not val_given and made_by[0] != made_by[1]:
             # Thresholds tuned on another estimator's beliefs would not mean the same thing.

@@ -124,6 +124,11 @@ ABSTAIN_FLOOR_SWEEP = (0.0, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95)
 MAX_SHIFT_SWEEP = (None, 1.25, 1.5, 2.0, 3.0, 5.0)
 # Objects in a mixed world's stream, unless the caller says otherwise.
 MIX_OBJECTS = 2000
+# The validation world the closed loop tunes on where the model's banks for it ship: familiar
+# validation objects and the constructed shifted splits (sizes 0.75-1.25, the same with 1.5x
+# the offset level), so the hand-over's bound on the shift score has unfamiliar objects to be
+# tuned on (docs/experiments/2026-12-15-hand-over.md).
+DEFAULT_VAL_MIX = "val_log=0.8,shift_val=0.1,shift_val_offset=0.1"
 
 
 def _limit(source: ProbeSource) -> int:
@@ -248,6 +253,30 @@ def _break_even(costs: CostConfig) -> float:
     return 1.0 - costs.c_abstain / costs.c_fail
 
 
+FLAG_PERCENTILE = 98.0
+"""The familiar validation grasps' shift-score percentile taken as the model's own flag
+threshold (rule 3 of docs/experiments/2026-12-15-shift-aware-beliefs.md)."""
+
+
+def familiar_flag(val: ProbeSource) -> float | None:
+    """The flag threshold of the estimator behind ``val``, from its familiar validation bank.
+
+    Shift scores of different estimators live on different scales (``standard``'s familiar
+    grasps score about 0.55, ``world``'s about 1.07), so besides the absolute bounds of
+    MAX_SHIFT_SWEEP the hand-over is also tried at this one: the FLAG_PERCENTILE-th
+    percentile of every grasp's score in the familiar bank (a mixed world's first
+    component). None where that bank has no scores.
+    """
+    while isinstance(val, ProbeOrders):
+        val = val.source
+    if isinstance(val, MixedSource):
+        return familiar_flag(val.sources[0])
+    bank = getattr(val, "bank", None)
+    if bank is None or bank.shift is None:
+        return None
+    return float(np.percentile(bank.shift, FLAG_PERCENTILE))
+
+
 def _has_shift(source: ProbeSource) -> bool:
     """Whether any first grasp of the source carries a shift score."""
     return any(source.probe(i, 0).shift is not None for i in range(source.n_objects))
@@ -295,6 +324,9 @@ def tune_abstain(
     bounds: list[float | None] = [None]
     if _has_shift(val):
         bounds = [None if m is None else m * TYPICAL_SHIFT for m in MAX_SHIFT_SWEEP]
+        flag = familiar_flag(val)
+        if flag is not None and flag not in bounds:
+            bounds.append(flag)
     thr_runs: dict[tuple, list] = {}
 
     def loosest(bound: float | None) -> tuple[int, float]:
@@ -1031,6 +1063,13 @@ def known_banks(banks_dir: Path, model: str | None = None) -> dict[str, Path]:
     return found
 
 
+def default_val_mix(banks_dir: Path, model: str) -> str | None:
+    """:data:`DEFAULT_VAL_MIX` where every bank it names ships for ``model``, else None."""
+    known = known_banks(banks_dir, model)
+    names = [name for name, _ in parse_mix(DEFAULT_VAL_MIX)]
+    return DEFAULT_VAL_MIX if all(f"{name}_{model}" in known for name in names) else None
+
+
 def resolve_bank(name: str, banks_dir: Path, model: str | None = None) -> Path:
     """The bank file ``name`` means: a path to a file, or a name of :func:`known_banks`.
 
@@ -1059,7 +1098,16 @@ def mixed_source(
     n_objects: int = MIX_OBJECTS,
     seed: int = 0,
 ) -> MixedSource:
-    """A mixed world of banks: ``spec`` as ``--mix`` takes it (names or files, weights summing to 1)."""
+    """A mixed world of banks: ``spec`` as ``--mix`` takes it (names or files, weights summing to 1).
+
+    Every component fuses with the first one's rho: a robot meets the objects of every source
+    with one estimator and one planner, which fuses at the rho of its familiar validation bank
+    (name that bank first). A validation bank of shifted objects stores the rho estimated on
+    its own objects; it is kept in the bank, not used here.
+    """
     pairs = parse_mix(spec) if isinstance(spec, str) else list(spec)
-    parts = [(name, BankSource(resolve_bank(name, banks_dir, model)), w) for name, w in pairs]
+    paths = [(name, resolve_bank(name, banks_dir, model), w) for name, w in pairs]
+    first = BankSource(paths[0][1])
+    parts = [(paths[0][0], first, paths[0][2])]
+    parts += [(name, BankSource(path, rho=first.rho), w) for name, path, w in paths[1:]]
     return MixedSource(parts, n_objects, seed)

@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 
 from decide import BankSource, CostConfig, GripConfig, MixedSource, Outcome, ProbeBank, grip_outcome, grip_rule
-from decide.env import DEFAULT_BANK, DEFAULT_MODEL_NAME
+from decide.env import DEFAULT_BANK, DEFAULT_MODEL_NAME, DEFAULT_VAL_BANK
 from scenarios.cli import main
 from scenarios.closed_loop import (
     TUNING_OBJECTIVES,
@@ -61,6 +61,10 @@ def test_an_unknown_tuning_objective_is_refused(val, policies):
 def test_the_cli_reports_what_threshold_was_tuned_for(tmp_path, capsys):
     argv = ["closed-loop", "--policies", "single-shot,threshold", "--bootstrap", "1", "--tune", "cost"]
     assert main([*argv, "--out", str(tmp_path)]) == 0
+    from scenarios.closed_loop import DEFAULT_VAL_MIX
+
+    assert f"(tuned on {DEFAULT_VAL_MIX} for cost)" in capsys.readouterr().out  # the shipped validation world
+    assert main([*argv, "--val-bank", str(DEFAULT_VAL_BANK), "--out", str(tmp_path)]) == 0
     assert f"(tuned on {TUNING_SPLIT} for cost)" in capsys.readouterr().out
 
 
@@ -443,3 +447,41 @@ def test_the_cli_runs_a_mixed_world_and_writes_the_hand_over_report(tmp_path, ca
 def test_the_cli_refuses_bad_mixes_and_costs(tmp_path, capsys, extra, fragment):
     assert main(["closed-loop", *extra, "--bootstrap", "1", "--out", str(tmp_path)]) == 2
     assert re.search(fragment, capsys.readouterr().err)
+
+
+def test_a_mixed_world_fuses_every_component_at_its_first_components_rho(tmp_path):
+    from decide.env import BANKS_DIR
+    from scenarios.closed_loop import mixed_source
+
+    a = synthetic_bank(n=20, probes=3, rho=0.2, seed=1).save(tmp_path / "a.npz")
+    b = synthetic_bank(n=20, probes=3, rho=0.6, seed=2).save(tmp_path / "b.npz")
+    world = mixed_source(f"{a}=0.5,{b}=0.5", BANKS_DIR, n_objects=30)
+    assert [s.rho for s in world.sources] == [pytest.approx(0.2)] * 2
+    assert ProbeBank.load(b).rho == pytest.approx(0.6)  # the bank keeps its own
+
+
+def test_the_hand_over_is_also_tried_at_the_models_own_flag_threshold():
+    import numpy as np
+
+    from decide.sources import ProbeOrders
+    from scenarios.closed_loop import FLAG_PERCENTILE, familiar_flag
+
+    familiar = with_shift(synthetic_bank(n=40, probes=4, seed=3), level=0.5)
+    flag = np.percentile(familiar.shift, FLAG_PERCENTILE)
+    assert familiar_flag(BankSource(familiar)) == pytest.approx(flag)
+    assert familiar_flag(ProbeOrders(BankSource(familiar), 4)) == pytest.approx(flag)
+    world = MixedSource([("f", BankSource(familiar), 0.8), ("s", BankSource(shifted_bank()), 0.2)], 50)
+    assert familiar_flag(world) == pytest.approx(flag)  # the first component's, not the pool's
+    assert familiar_flag(BankSource(synthetic_bank(n=5))) is None  # no scores: no bound from it
+    rows = tune_abstain(world, GripConfig(), [CostConfig()], min_success=0.9, max_probes=2)[0][1]
+    assert any(r.get("max_shift") == pytest.approx(flag) for r in rows)
+
+
+def test_the_default_validation_world_is_used_where_its_banks_ship(tmp_path):
+    from decide.env import BANKS_DIR
+    from scenarios.closed_loop import DEFAULT_VAL_MIX, default_val_mix
+
+    assert default_val_mix(BANKS_DIR, DEFAULT_MODEL_NAME) == DEFAULT_VAL_MIX
+    assert default_val_mix(BANKS_DIR, "standard") == DEFAULT_VAL_MIX
+    assert default_val_mix(BANKS_DIR, "full") is None  # no shift_val bank ships for it
+    assert default_val_mix(tmp_path, DEFAULT_MODEL_NAME) is None
