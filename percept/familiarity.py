@@ -407,26 +407,34 @@ class Familiarity:
         path = Path(folder) / FAMILIARITY_FILE
         if not path.exists():
             return None
+        from percept.checkpoint import CheckpointError  # the checkpoint folder's error family
+
         try:
             with np.load(path, allow_pickle=False) as z:
                 arrays = {k: z[k] for k in z.files}
             meta = json.loads(str(arrays["metadata"]))
-        except (OSError, ValueError, KeyError) as err:
-            raise ValueError(f"{path}: not a familiarity file ({err})") from None
-        if meta.get("version") != FAMILIARITY_VERSION:
-            raise ValueError(f"{path}: familiarity version {meta.get('version')!r}, expected {FAMILIARITY_VERSION}")
-        prior = meta["prior"]
-        return cls(
-            FamiliarityConfig(**meta["config"]),
-            meta["chunk"],
-            meta["zero_rest"],
-            arrays["reference"].astype(np.float64),
-            arrays["scale"],
-            arrays["typical"],
-            Prior(prior["k_mean"], prior["k_var"], tuple(prior["shape_probs"])),
-            EpistemicMap(**meta["epistemic"]),
-            meta.get("fitted"),
-        )
+        except Exception as err:  # BadZipFile, EOFError, a pickle or text file, no metadata: all "not one"
+            problem = f"not a familiarity file (npz with metadata): {type(err).__name__}: {err}"
+            raise CheckpointError(path, problem) from None
+        if not isinstance(meta, dict) or meta.get("version") != FAMILIARITY_VERSION:
+            found = meta.get("version") if isinstance(meta, dict) else type(meta).__name__
+            raise CheckpointError(path, f"familiarity version {found!r}, expected {FAMILIARITY_VERSION}")
+        try:
+            prior = meta["prior"]
+            return cls(
+                FamiliarityConfig(**meta["config"]),
+                meta["chunk"],
+                meta["zero_rest"],
+                arrays["reference"].astype(np.float64),
+                arrays["scale"],
+                arrays["typical"],
+                Prior(prior["k_mean"], prior["k_var"], tuple(prior["shape_probs"])),
+                EpistemicMap(**meta["epistemic"]),
+                meta.get("fitted"),
+            )
+        except (KeyError, TypeError, ValueError) as err:
+            problem = f"familiarity file with missing or bad entries: {type(err).__name__}: {err}"
+            raise CheckpointError(path, problem) from None
 
     def check_model(self, chunk: int, zero_rest: int, folder: Path | str = "") -> None:
         """Refuse a familiarity built for another model's chunking or rest zeroing."""
