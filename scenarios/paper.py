@@ -33,6 +33,7 @@ from scenarios.baseline_sweep import plot_sweep
 from scenarios.closed_loop import coverage_table
 from scenarios.probes import RHO_PROBES, build_bank, model_fingerprint
 from sim.dataset import load_split
+from sim.files import temp_path
 from sim.splits import PAPER_TEST_SPLITS, TEST_SPLITS, TUNING_SPLIT, WORLD_TEST_SPLITS, get_split
 
 REPO = Path(__file__).resolve().parents[1]
@@ -303,7 +304,7 @@ def _config_dict(cfg: PaperConfig) -> dict:
 
 
 def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
+    tmp = temp_path(path)  # also removes the temp files of killed writes in this folder
     tmp.write_text(text)
     tmp.replace(path)
 

@@ -25,6 +25,7 @@ from percept.evaluation import predict_with_familiarity  # noqa: E402
 from percept.familiarity import Familiarity, auroc  # noqa: E402
 from percept.metrics import BOOTSTRAP, Predictions, bootstrap, point_metrics  # noqa: E402
 from scenarios.figures import RELIABILITY_LEVELS, reliability  # noqa: E402
+from sim.files import temp_path  # noqa: E402
 
 REPORT_KEYS = ("mae", "coverage_90", "mean_z2", "r", "shape_accuracy", "rel_mae", "nll")
 IN_DISTRIBUTION = "iid"
@@ -109,7 +110,7 @@ def shift_report(
         str(plot_reliability_pair(preds, f"{name}: reliability", out / f"shift_{split}_reliability.png")),
     ]
     path = out / f"shift_{split}.json"
-    tmp = path.with_name(f".{path.name}.tmp")
+    tmp = temp_path(path)  # also removes the temp files of killed writes in this folder
     tmp.write_text(json.dumps(result, indent=2) + "\n")
     tmp.replace(path)
     return result
