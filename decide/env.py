@@ -54,7 +54,7 @@ ENV_ID_V1 = "grasp_belief/Regrasp-v1"
 BANKS_DIR = Path(__file__).resolve().parent / "banks"
 """The shipped probe banks, named ``SPLIT_MODEL.npz``."""
 DEFAULT_MODEL_NAME = "world"
-"""The shipped default estimator (``models/<name>``: the ensemble trained on ``world``), whose banks are the default ones."""
+"""The shipped default estimator (``models/<name>``: the ensemble trained on ``world``); its banks are the defaults."""
 DEFAULT_BANK = BANKS_DIR / f"iid_{DEFAULT_MODEL_NAME}.npz"
 DEFAULT_VAL_BANK = BANKS_DIR / f"val_log_{DEFAULT_MODEL_NAME}.npz"
 REPROBE, GRIP, ABSTAIN = 0, 1, 2
