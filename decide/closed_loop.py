@@ -171,22 +171,14 @@ def summarise(results: Sequence[ObjectResult], n_boot: int = BOOTSTRAP, seed: in
         dtype=float,
     )
     value = dict(zip(_STATISTICS, (float(v) for v in per_episode.mean(0)), strict=True))
-    keys, inverse = np.unique(np.array([r.group for r in results]), return_inverse=True)
+    groups = [r.group for r in results]
     if n_boot == 0:  # point values only
         out = {k: {"value": v, "lo": v, "hi": v} for k, v in value.items()}
     else:
-        rng = np.random.default_rng(seed)
-        if len(keys) == len(results):  # one episode per object: resample the results themselves
-            means = per_episode[rng.integers(0, len(results), (n_boot, len(results)))].mean(1)
-        else:  # resample objects, each with all its episodes: sums and counts per object
-            sums = np.zeros((len(keys), len(_STATISTICS)))
-            np.add.at(sums, inverse, per_episode)
-            counts = np.bincount(inverse).astype(float)
-            pick = rng.integers(0, len(keys), (n_boot, len(keys)))
-            means = sums[pick].sum(1) / counts[pick].sum(1)[:, None]
+        means = _resampled_means(per_episode, groups, n_boot, np.random.default_rng(seed))
         lo, hi = np.percentile(means, [2.5, 97.5], axis=0)
         out = {k: {"value": value[k], "lo": float(lo[i]), "hi": float(hi[i])} for i, k in enumerate(_STATISTICS)}
-    out["objects"] = len(keys)
+    out["objects"] = len(set(groups))
     out["episodes"] = len(results)
     return out
 
@@ -217,15 +209,25 @@ def _mean_interval(
     value = float(values.mean())
     if n_boot == 0:
         return {"value": value, "lo": value, "hi": value}
-    if groups is None or len(set(groups)) == len(values):
-        means = values[rng.integers(0, len(values), (n_boot, len(values)))].mean(1)
-    else:
-        keys, inverse = np.unique(np.asarray(groups), return_inverse=True)
-        sums = np.bincount(inverse, weights=values, minlength=len(keys))
-        counts = np.bincount(inverse, minlength=len(keys)).astype(float)
-        pick = rng.integers(0, len(keys), (n_boot, len(keys)))
-        means = sums[pick].sum(1) / counts[pick].sum(1)
+    means = _resampled_means(values, range(len(values)) if groups is None else groups, n_boot, rng)
     return {"value": value, "lo": float(np.percentile(means, 2.5)), "hi": float(np.percentile(means, 97.5))}
+
+
+def _resampled_means(values: np.ndarray, groups: Sequence, n_boot: int, rng: np.random.Generator) -> np.ndarray:
+    """Means of ``values`` (one row per episode) over ``n_boot`` resamples of objects.
+
+    ``groups`` (one per row) names each row's object; an object is resampled with all its
+    rows, and each mean weighs every resampled row equally. Returns ``(n_boot, *values.shape[1:])``.
+    """
+    keys, inverse = np.unique(np.asarray(groups), return_inverse=True)
+    if len(keys) == len(values):  # one episode per object: resample the rows themselves
+        return values[rng.integers(0, len(values), (n_boot, len(values)))].mean(1)
+    sums = np.zeros((len(keys), *values.shape[1:]))  # resample objects: sums and counts per object
+    np.add.at(sums, inverse, values)
+    counts = np.bincount(inverse, minlength=len(keys)).astype(float)
+    pick = rng.integers(0, len(keys), (n_boot, len(keys)))
+    totals = counts[pick].sum(1)
+    return sums[pick].sum(1) / totals.reshape(totals.shape + (1,) * (values.ndim - 1))
 
 
 def reprobe_value_check(

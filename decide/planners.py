@@ -494,13 +494,15 @@ PLANNERS: dict[str, Callable[..., Planner]] = {
     "fixed-2": functools.partial(FixedProbesPlanner, n_probes=2),
     "fixed-3": functools.partial(FixedProbesPlanner, n_probes=3),
     "fixed-5": functools.partial(FixedProbesPlanner, n_probes=5),
-    "threshold": ThresholdPlanner,
     "threshold-no-abstain": functools.partial(ThresholdPlanner, abstain_below=0.0),
-    "expected-cost": ExpectedCostPlanner,
+    "threshold": ThresholdPlanner,
     "expected-cost-no-abstain": functools.partial(ExpectedCostPlanner, abstain=False),
+    "expected-cost": ExpectedCostPlanner,
     "oracle": OraclePlanner,
 }
 """Built-in planners by name; each value is called with :func:`make_planner`'s keyword arguments."""
+PLANNER_NAMES: tuple[str, ...] = tuple(PLANNERS)
+"""The built-in planners' names in report order (each planner that may hand over after itself without it)."""
 
 
 def make_planner(name_or_spec: str, **kwargs: object) -> Planner:

@@ -44,9 +44,9 @@ import torch
 from torch import nn
 
 from percept.chunking import DEFAULT_CHUNK
+from sim.constants import OBS_DIM, SENSED_SLICE
 
-OBS_DIM = 33  # y = [q, q_dot, q_cmd] of 11 joints (sim.constants.OBS_DIM; percept reads sim's files)
-SENSED_DIM = 22  # q and q_dot lead each sample (sim.constants.SENSED_SLICE); q_cmd is known exactly
+SENSED_DIM = SENSED_SLICE.stop  # q and q_dot lead each sample (y = [q, q_dot, q_cmd]); q_cmd is known exactly
 REST_SAMPLES = 200  # Table 1: q_cmd = 0 for tau < 0.2 s, the hand at rest before the pre-touch
 N_SHAPES = 3
 MU_SCALE = 200.0  # eq. 11

@@ -32,11 +32,12 @@ import torch
 from scipy.spatial.distance import cdist
 from tqdm.auto import tqdm
 
+from sim.constants import OBS_DIM, SENSED_SLICE
 from sim.progress import announce
 
 WINDOW_S = 0.1
 CLOSING_S = (0.4, 1.8)  # Table 1: the slow closing phase
-SENSED = slice(0, 22)  # q and q_dot (sim.constants.SENSED_SLICE)
+SENSED = SENSED_SLICE  # q and q_dot
 LENGTH_SCALES = (0.5, 1.0, 2.0, 4.0)  # x sqrt(number of features)
 RIDGES = (1e-3, 1e-2, 1e-1, 1.0)
 FIT_S_PER_ROW_SQUARED = 3.2e-7
@@ -51,7 +52,7 @@ def features(obs: np.ndarray, dt: float = 1e-3) -> np.ndarray:
     a, b = (round(t / dt) for t in CLOSING_S)
     w = round(WINDOW_S / dt)
     if obs.ndim != 3 or obs.shape[1] < b:
-        raise ValueError(f"obs must have shape (N, T >= {b}, 33), got {obs.shape}")
+        raise ValueError(f"obs must have shape (N, T >= {b}, {OBS_DIM}), got {obs.shape}")
     x = obs[:, a:b, SENSED].astype(np.float64)  # slice first: the full split is gigabytes in float64
     return x.reshape(len(obs), (b - a) // w, w, x.shape[-1]).mean(2).reshape(len(obs), -1)
 

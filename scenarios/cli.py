@@ -19,7 +19,10 @@ import sys  # noqa: E402
 from collections.abc import Sequence  # noqa: E402
 from pathlib import Path  # noqa: E402
 
+from decide.closed_loop import BOOTSTRAP  # noqa: E402
 from decide.env import DEFAULT_MODEL_NAME  # noqa: E402
+from decide.outcome import DEFAULT_WINDOW, WINDOW_SWEEP  # noqa: E402
+from decide.planners import PLANNER_NAMES  # noqa: E402
 from scenarios.cli_args import (  # noqa: E402
     ShippedName,
     add_ranges,
@@ -33,7 +36,7 @@ from scenarios.cli_args import (  # noqa: E402
     positive_int,
     unit_interval,
 )
-from sim.constants import SHAPES  # noqa: E402
+from sim.constants import OBS_DIM, SHAPES  # noqa: E402
 from sim.dataset import default_data_dir, generate, read_dataset  # noqa: E402
 from sim.episode import UnstableEpisodeError  # noqa: E402
 from sim.objects import OBJECT_MODELS  # noqa: E402
@@ -41,17 +44,6 @@ from sim.splits import DEFAULT_SEED, SPLITS, TUNING_SPLIT, get_split  # noqa: E4
 
 # The shipped default estimator (its banks: decide/banks), found as package data from any folder.
 DEFAULT_MODEL = ShippedName(DEFAULT_MODEL_NAME)
-PLANNER_NAMES = (
-    "single-shot",
-    "fixed-2",
-    "fixed-3",
-    "fixed-5",
-    "threshold-no-abstain",
-    "threshold",
-    "expected-cost-no-abstain",
-    "expected-cost",
-    "oracle",
-)
 
 
 def _common(
@@ -279,7 +271,6 @@ def _cmd_probe_bank(args: argparse.Namespace) -> int:
 def _cmd_closed_loop(args: argparse.Namespace) -> int:
     from decide import C_ABSTAIN, BankSource, CostConfig
     from decide.env import BANKS_DIR, DEFAULT_BANK, DEFAULT_VAL_BANK
-    from decide.outcome import WINDOW_SWEEP
     from scenarios.closed_loop import (
         MIX_OBJECTS,
         POLICIES,
@@ -749,7 +740,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("evaluate", help="metrics of a trained model on a split (JSON + table)")
     p.add_argument("--model", type=model_arg, default=DEFAULT_MODEL, help="checkpoint folder")
     p.add_argument("--split", default="iid", choices=list(SPLITS), metavar="NAME", help=f"one of {', '.join(SPLITS)}")
-    p.add_argument("--bootstrap", type=positive_int, default=1000, help="bootstrap resamples (default: %(default)s)")
+    p.add_argument(
+        "--bootstrap", type=positive_int, default=BOOTSTRAP, help="bootstrap resamples (default: %(default)s)"
+    )
     p.add_argument(
         "--no-reference",
         action="store_true",
@@ -789,9 +782,11 @@ def build_parser() -> argparse.ArgumentParser:
     _common(p, out="results/ensemble")
     p.set_defaults(func=_cmd_ensemble)
 
-    p = sub.add_parser("estimate", help="run the estimator on your own (T, 33) log (npz or CSV)")
+    p = sub.add_parser("estimate", help=f"run the estimator on your own (T, {OBS_DIM}) log (npz or CSV)")
     p.add_argument("--model", type=model_arg, default=DEFAULT_MODEL, help="checkpoint folder")
-    p.add_argument("--input", type=Path, required=True, help=".npz with 'obs' (T, 33) or .csv with named columns")
+    p.add_argument(
+        "--input", type=Path, required=True, help=f".npz with 'obs' (T, {OBS_DIM}) or .csv with named columns"
+    )
     p.add_argument("--out", type=Path, default=Path("results/estimate"), help="output folder (default: %(default)s)")
     p.set_defaults(func=_cmd_estimate)
 
@@ -833,7 +828,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="a keyword argument of a module:Class planner's constructor, the value as JSON (strings in double"
         " quotes), e.g. examples.my_planner:MyPlanner.max_probes=3; repeatable",
     )
-    p.add_argument("--window", default="2.25", help="success window W, or 'all' for 1.5, 2.25, 4")
+    p.add_argument(
+        "--window",
+        default=str(DEFAULT_WINDOW),
+        help=f"success window W, or 'all' for {', '.join(f'{w:g}' for w in WINDOW_SWEEP)}",
+    )
     p.add_argument(
         "--live", type=positive_int, default=None, metavar="N", help="grasp N objects live instead of a bank"
     )
@@ -849,7 +848,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="replay each bank object in this many cyclic orders of its grasps, or 'all' (one per grasp,"
         " default): rates over the episodes, intervals over objects; 1 runs each object once",
     )
-    p.add_argument("--bootstrap", type=positive_int, default=1000, help="bootstrap resamples (default: %(default)s)")
+    p.add_argument(
+        "--bootstrap", type=positive_int, default=BOOTSTRAP, help="bootstrap resamples (default: %(default)s)"
+    )
     p.add_argument(
         "--c-abstain",
         type=finite_float,
@@ -932,7 +933,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--limit", type=positive_int, default=None, help="the first N episodes of each split only (quick runs)"
     )
-    p.add_argument("--bootstrap", type=positive_int, default=1000, help="bootstrap resamples (default: %(default)s)")
+    p.add_argument(
+        "--bootstrap", type=positive_int, default=BOOTSTRAP, help="bootstrap resamples (default: %(default)s)"
+    )
     _common(p, out="results/shift")
     p.set_defaults(func=_cmd_shift)
 

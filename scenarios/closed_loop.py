@@ -55,24 +55,14 @@ from decide import (  # noqa: E402
 )
 from decide.bank import fused_coverage  # noqa: E402
 from decide.beliefs import TYPICAL_SHIFT  # noqa: E402
-from decide.closed_loop import FusedPrefixes  # noqa: E402
+from decide.closed_loop import BOOTSTRAP, FusedPrefixes  # noqa: E402
 from decide.files import temp_path  # noqa: E402
-from decide.outcome import ABSTAIN_COST_SWEEP  # noqa: E402
-from decide.planners import DEFAULT_MAX_PROBES  # noqa: E402
+from decide.outcome import ABSTAIN_COST_SWEEP, DEFAULT_WINDOW  # noqa: E402
+from decide.planners import DEFAULT_MAX_PROBES, PLANNER_NAMES  # noqa: E402
 from decide.sources import MIX_WEIGHT_TOL, ProbeOrders, ProbeSource  # noqa: E402
 from scenarios.policies import is_plugin, plugin_planner  # noqa: E402
 
-POLICIES = (
-    "single-shot",
-    "fixed-2",
-    "fixed-3",
-    "fixed-5",
-    "threshold-no-abstain",
-    "threshold",
-    "expected-cost-no-abstain",
-    "expected-cost",
-    "oracle",
-)
+POLICIES = PLANNER_NAMES  # every built-in planner, in report order
 # Each planner that may hand over, and the same planner without the hand-over.
 ABSTAINING = {"threshold": "threshold-no-abstain", "expected-cost": "expected-cost-no-abstain"}
 THRESHOLDS = ("threshold", "threshold-no-abstain")
@@ -404,9 +394,9 @@ def compare(
     val: ProbeSource | None,
     *,
     policies: tuple[str, ...] = POLICIES,
-    window: float = 2.25,
+    window: float = DEFAULT_WINDOW,
     costs: CostConfig | None = None,
-    n_boot: int = 1000,
+    n_boot: int = BOOTSTRAP,
     tune: str = "failure",
     orders: int | str = 1,
     abstain_costs: tuple[float, ...] = ABSTAIN_COST_SWEEP,
