@@ -15,12 +15,13 @@ from dataclasses import dataclass
 from statistics import NormalDist
 
 SHAPES: tuple[str, ...] = ("cylinder", "box", "sphere")
-"""The one shape order of the project (issue 5; the same tuple as ``sim.constants.SHAPES``)."""
+"""The one shape order of the project: the paper's three object categories (Sec. 2.4), the same
+tuple as ``sim.constants.SHAPES``."""
 
 N_SHAPES = len(SHAPES)
 
 PROB_SUM_TOL = 1e-6
-"""How far the shape probabilities may sum from 1 (issue 5)."""
+"""How far the shape probabilities of a :class:`Belief` may sum from 1."""
 
 TYPICAL_SHIFT = 1.0
 """The shift score typical of the estimator's training data (``percept.familiarity`` scales its

@@ -66,7 +66,7 @@ from decide.beliefs import N_SHAPES, Belief
 
 SHAPE_PROB_FLOOR = 1e-6
 """Floor on every shape probability before the product, so that confident, conflicting
-grasps (one says p = 0, another p = 1) give a defined posterior (issue 5)."""
+grasps (one says p = 0, another p = 1) give a defined posterior (the fusion of docs/decisions.md)."""
 
 _UNIFORM_LOG = (-math.log(N_SHAPES),) * N_SHAPES
 

@@ -22,26 +22,26 @@ from dataclasses import dataclass
 from decide.beliefs import SHAPES, shape_index
 
 F_HOLD_N: tuple[float, ...] = (0.030, 0.040, 0.025)
-"""Holding force (N) of cylinder / box / sphere, in :data:`SHAPES` order (issue 5)."""
+"""Holding force (N) of cylinder / box / sphere, in :data:`SHAPES` order (the grip model of docs/decisions.md)."""
 
 DEFAULT_WINDOW = 2.25
-"""Crush force over holding force, W (issue 5)."""
+"""Crush force over holding force, W (the grip model of docs/decisions.md)."""
 
 WINDOW_SWEEP: tuple[float, ...] = (1.5, 2.25, 4.0)
-"""The windows every report sweeps (issue 5)."""
+"""The windows every report sweeps."""
 
 C_PROBE = 0.05
-"""Cost of one probe (grasp), in units of one successful grip (issue 5)."""
+"""Cost of one probe (grasp), in units of one successful grip (the costs of docs/decisions.md)."""
 
 C_FAIL = 1.0
-"""Cost of a failed grip, a crush or a drop (issue 5)."""
+"""Cost of a failed grip, a crush or a drop (the costs of docs/decisions.md)."""
 
 C_ABSTAIN = 0.3
-"""Cost of handing an object over instead of gripping it (issue 15): between a probe's and a
+"""Cost of handing an object over instead of gripping it (the costs of docs/decisions.md): between a probe's and a
 failure's, so abstaining beats gripping when the grip fails with probability above 0.3."""
 
 ABSTAIN_COST_SWEEP: tuple[float, ...] = (0.1, 0.3, 0.5)
-"""The abstention costs every report sweeps (issue 15)."""
+"""The abstention costs every report sweeps."""
 
 
 class Outcome(enum.StrEnum):

@@ -33,7 +33,7 @@ from decide.outcome import C_ABSTAIN, C_FAIL, CostConfig, GripConfig
 
 DEFAULT_MAX_PROBES = 5
 """Most probes per object when a planner or source sets no other limit: fixed-5's budget, the
-largest of the issue's fixed-N policies (the shipped banks hold 10, and the closed loop lets
+largest of the built-in fixed-N policies (the shipped banks hold 10, and the closed loop lets
 planners use every grasp a bank holds)."""
 
 QUADRATURE_NODES = 16

@@ -38,10 +38,11 @@ TEST_STIFFNESS = tuple(float(k) for k in range(3, 196, 32))  # 3, 35, ..., 195 (
 # curve flat where the test's k = 3 objects needed more probes).
 VAL_STIFFNESS = (2.0, *(float(k) for k in range(19, 198, 32)), 196.0)  # 2, 19, 51, ..., 179, 196 (8 values)
 # Validation objects for the decision layer, spaced evenly in log k (ratio about 1.9, 2 to 196
-# N/m, none on the training or test grid): the grip window is a factor of stiffness (issue 5,
-# W = 2.25), so how hard a grip is depends on log k. On VAL_STIFFNESS's linear grid only the
-# k = 2 objects fail, and no number of grasps saves them (read at 3 N/m on every grasp): a
-# threshold tuned there sees a flat failure curve. Here 4 and 7.5 N/m sit between.
+# N/m, none on the training or test grid): the grip window is a factor of stiffness (the grip
+# model of docs/decisions.md, W = 2.25), so how hard a grip is depends on log k. On
+# VAL_STIFFNESS's linear grid only the k = 2 objects fail, and no number of grasps saves them
+# (read at 3 N/m on every grasp): a threshold tuned there sees a flat failure curve. Here 4 and
+# 7.5 N/m sit between.
 VAL_LOG_STIFFNESS = (2.0, 4.0, 7.5, 14.5, 27.5, 52.5, 102.0, 196.0)
 POSES_PER_OBJECT = 10  # Sec. 2.4: 10 random positions/orientations
 
@@ -182,7 +183,7 @@ SPLITS: dict[str, SplitDef] = {
         # Beyond the paper: the authors' scripts drew one offset per episode; here one per
         # episode and DoF, with the large-noise variance.
         SplitDef("offset_noise", "iid", "test", ("normal",), TEST_STIFFNESS, noise=Noise("offset", OFFSET_VAR)),
-        # Beyond the paper: a world of objects between and beyond its sizes (issue 14). Every
+        # Beyond the paper: a world of objects between and beyond its sizes (docs/shift.md). Every
         # object is a random k in the paper's training range and a continuous scale.
         SplitDef("world", "world", "train", poses=5, objects=RandomObjects(300, scale=(WORLD_SCALE,))),
         SplitDef("world_val", "world_val", "val", poses=2, objects=RandomObjects(60, scale=(WORLD_SCALE,))),
@@ -212,7 +213,7 @@ SPLITS: dict[str, SplitDef] = {
 TEST_SPLITS = tuple(n for n, s in SPLITS.items() if s.role == "test")
 PAPER_TEST_SPLITS = tuple(n for n in TEST_SPLITS if SPLITS[n].objects is None)  # the paper's grids (+ offsets)
 WORLD_TEST_SPLITS = tuple(n for n in TEST_SPLITS if SPLITS[n].objects is not None)  # random objects
-# The split that the decision layer's rho and planner thresholds are tuned on (issue 5).
+# The split that the decision layer's rho and planner thresholds are tuned on (docs/decisions.md, tuning).
 TUNING_SPLIT = "val_log"
 
 
