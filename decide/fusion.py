@@ -102,7 +102,9 @@ def _fuse_shift(grasps: tuple[Belief, ...]) -> float | None:
     scores = [b.shift for b in grasps if b.shift is not None]
     if not scores:
         return None
-    return math.fsum(scores) / len(scores)
+    mean = math.fsum(scores) / len(scores)
+    # The division rounds: three grasps scored 0.8 give 0.8000000000000002, above every score.
+    return min(max(mean, min(scores)), max(scores))
 
 
 def _fuse_stiffness(grasps: tuple[Belief, ...], prior: Belief | None, rho: float) -> tuple[float, float]:

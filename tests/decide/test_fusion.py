@@ -281,3 +281,10 @@ def test_repeating_the_same_scored_grasp_keeps_its_score():
     g = Belief(40.0, 25.0, (0.7, 0.2, 0.1), 1.7)
     for n in (1, 2, 3, 7):
         assert fuse([g] * n, rho=0.4).shift == pytest.approx(1.7, rel=1e-15)
+
+
+def test_the_fused_score_never_leaves_the_range_of_the_grasps_scores():
+    # fsum(3 x 0.8) / 3 rounds to 0.8000000000000002, above every score (found by hypothesis).
+    g = Belief(0.0, 1.0, (0.0, 0.0, 1.0), 0.8)
+    for n in range(1, 12):
+        assert fuse([g] * n, rho=0.0).shift == 0.8
