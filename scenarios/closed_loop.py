@@ -267,6 +267,19 @@ def familiar_flag(val: ProbeSource) -> float | None:
     return float(np.percentile(bank.shift, FLAG_PERCENTILE))
 
 
+def _max_score(source: ProbeSource) -> float | None:
+    """The highest shift score of any grasp a bank-backed source holds (None: not bank-backed)."""
+    while isinstance(source, ProbeOrders):
+        source = source.source
+    if isinstance(source, MixedSource):
+        tops = [_max_score(s) for s in source.sources]
+        return None if any(t is None for t in tops) else max(tops)
+    bank = getattr(source, "bank", None)
+    if bank is None or bank.shift is None:
+        return None
+    return float(np.max(bank.shift))
+
+
 def _has_shift(source: ProbeSource) -> bool:
     """Whether any first grasp of the source carries a shift score."""
     return any(source.probe(i, 0).shift is not None for i in range(source.n_objects))
@@ -317,6 +330,9 @@ def tune_abstain(
         flag = familiar_flag(val)
         if flag is not None and flag not in bounds:
             bounds.append(flag)
+        top = _max_score(val)
+        if top is not None:  # a bound no validation score exceeds decides as no bound does (and ties keep None)
+            bounds = [b for b in bounds if b is None or b < top]
     thr_runs: dict[tuple, list] = {}
 
     def loosest(bound: float | None) -> tuple[int, float]:

@@ -485,3 +485,13 @@ def test_the_default_validation_world_is_used_where_its_banks_ship(tmp_path):
     assert default_val_mix(BANKS_DIR, "standard") == DEFAULT_VAL_MIX
     assert default_val_mix(BANKS_DIR, "full") is None  # no shift_val bank ships for it
     assert default_val_mix(tmp_path, DEFAULT_MODEL_NAME) is None
+
+
+def test_shift_bounds_no_validation_score_exceeds_are_not_tried():
+    import numpy as np
+
+    familiar = with_shift(synthetic_bank(n=40, probes=4, seed=3), level=1.0, spread=0.05)
+    top = float(np.max(familiar.shift))
+    rows = tune_abstain(BankSource(familiar), GripConfig(), [CostConfig()], min_success=0.9, max_probes=2)[0][1]
+    tried = {r["max_shift"] for r in rows if r["planner"] == "threshold"}
+    assert None in tried and all(b is None or b < top for b in tried)  # 2.0, 3.0, 5.0 would act as None
