@@ -57,3 +57,19 @@ def test_observation_sizes_come_from_sim():
 
     assert percept.model.OBS_DIM == OBS_DIM == len(CHANNELS) == 33
     assert percept.model.SENSED_DIM == SENSED_SLICE.stop == 22 and percept.reference.SENSED == SENSED_SLICE
+
+
+def test_decides_copy_of_the_file_helpers_agrees_with_sims():
+    # decide may not import sim, so it keeps a copy of sim/files.py's helpers: the same code.
+    import inspect
+
+    import decide.files
+    import sim.files
+
+    for name in ("describe_head", "file_head", "temp_path", "remove_stale_temps", "pid_alive"):
+        assert inspect.getsource(getattr(decide.files, name)) == inspect.getsource(getattr(sim.files, name)), name
+    for name in ("check_file", "read_npz"):  # the same bodies; only sim's defaults name its own error
+        body = [inspect.getsource(getattr(m, name)).split('"""', 1)[1] for m in (decide.files, sim.files)]
+        assert body[0] == body[1], name
+    for name in ("ZIP_MAGIC", "STALE_AGE_S", "DEAD_WRITER_GRACE_S", "_TEMP_NAME", "_DAMAGED"):
+        assert getattr(decide.files, name) == getattr(sim.files, name), name
