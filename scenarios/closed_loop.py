@@ -257,27 +257,28 @@ def familiar_flag(val: ProbeSource) -> float | None:
     percentile of every grasp's score in the familiar bank (a mixed world's first
     component). None where that bank has no scores.
     """
-    while isinstance(val, ProbeOrders):
-        val = val.source
-    if isinstance(val, MixedSource):
-        return familiar_flag(val.sources[0])
-    bank = getattr(val, "bank", None)
-    if bank is None or bank.shift is None:
+    scores = _bank_scores(val)
+    if not scores or scores[0] is None:
         return None
-    return float(np.percentile(bank.shift, FLAG_PERCENTILE))
+    return float(np.percentile(scores[0], FLAG_PERCENTILE))
 
 
 def _max_score(source: ProbeSource) -> float | None:
-    """The highest shift score of any grasp a bank-backed source holds (None: not bank-backed)."""
+    """The highest shift score of any grasp a bank-backed source holds (None: not known for every bank)."""
+    scores = _bank_scores(source)
+    if not scores or any(s is None for s in scores):
+        return None
+    return float(max(np.max(s) for s in scores))
+
+
+def _bank_scores(source: ProbeSource) -> list[np.ndarray | None]:
+    """The shift scores of every bank behind ``source``, a mixed world's in component order (empty: no bank)."""
     while isinstance(source, ProbeOrders):
         source = source.source
     if isinstance(source, MixedSource):
-        tops = [_max_score(s) for s in source.sources]
-        return None if any(t is None for t in tops) else max(tops)
+        return [s for part in source.sources for s in _bank_scores(part)]
     bank = getattr(source, "bank", None)
-    if bank is None or bank.shift is None:
-        return None
-    return float(np.max(bank.shift))
+    return [] if bank is None else [bank.shift]
 
 
 def _has_shift(source: ProbeSource) -> bool:
