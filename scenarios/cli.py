@@ -67,6 +67,18 @@ def _common(
     p.add_argument("--workers", type=positive_int, default=None, help="simulation threads (default: all cores)")
 
 
+def _backend_option(p: argparse.ArgumentParser) -> None:
+    from sim.backends import BACKENDS
+
+    p.add_argument(
+        "--backend",
+        default="local",
+        choices=BACKENDS,
+        help="where missing episodes are simulated: local threads (default), or Ray tasks on the cluster at"
+        " $RAY_ADDRESS, else a local Ray (needs the extra grasp-belief[ray]; docs/scale_out.md)",
+    )
+
+
 def _orders_arg(text: str) -> int | str:
     """``--orders``: 'all' or an integer >= 1."""
     if text == "all":
@@ -87,16 +99,20 @@ def _cmd_generate(args: argparse.Namespace) -> int:
     if args.limit is not None and not 0 < args.limit <= split.n_episodes:
         raise ValueError(f"--limit {args.limit} must be in 1..{split.n_episodes} for split {split.name!r}")
     folder = args.out or args.data_dir or default_data_dir()
-    path = generate(
-        split.name,
-        data_dir=folder,
-        limit=args.limit,
-        base_seed=args.seed,
-        workers=args.workers,
-        object_model=args.object_model,
-        probe=args.probe,
-        force=args.force,
-    )
+    from sim.backends import open_backend
+
+    with open_backend(args.backend, args.workers) as backend:  # a missing Ray or cluster fails here, before any file
+        path = generate(
+            split.name,
+            data_dir=folder,
+            limit=args.limit,
+            base_seed=args.seed,
+            workers=args.workers,
+            object_model=args.object_model,
+            probe=args.probe,
+            force=args.force,
+            backend=backend,
+        )
     print(read_dataset(path).summary())
     print(f"wrote {path}")
     return 0
@@ -250,19 +266,20 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
 
 def _cmd_probe_bank(args: argparse.Namespace) -> int:
     from scenarios.probes import RHO_PROBES, build_bank
+    from sim.backends import open_backend
 
-    rho = args.rho
-    if rho is None and get_split(args.split).role != "val":
-        if args.rho_from is not None:
-            from decide import ProbeBank
+    with open_backend(args.backend, args.workers) as backend:  # a missing Ray or cluster fails here, before any file
+        sim = {"data_dir": args.data_dir, "workers": args.workers, "backend": backend}
+        rho = args.rho
+        if rho is None and get_split(args.split).role != "val":
+            if args.rho_from is not None:
+                from decide import ProbeBank
 
-            rho = ProbeBank.load(args.rho_from).rho
-        else:
-            print(f"estimating rho from a {TUNING_SPLIT} bank of {RHO_PROBES} grasps per object")
-            rho = build_bank(TUNING_SPLIT, args.model, RHO_PROBES, data_dir=args.data_dir, workers=args.workers).rho
-    bank = build_bank(
-        args.split, args.model, args.probes, data_dir=args.data_dir, workers=args.workers, rho=rho, base_seed=args.seed
-    )
+                rho = ProbeBank.load(args.rho_from).rho
+            else:
+                print(f"estimating rho from a {TUNING_SPLIT} bank of {RHO_PROBES} grasps per object")
+                rho = build_bank(TUNING_SPLIT, args.model, RHO_PROBES, **sim).rho
+        bank = build_bank(args.split, args.model, args.probes, rho=rho, base_seed=args.seed, **sim)
     path = bank.save(args.out)
     print(f"{bank.n_objects} objects x {bank.probes} grasps of {args.split!r}, rho = {bank.rho:.3f}; wrote {path}")
     return 0
@@ -656,6 +673,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--force", action="store_true", help="simulate again even if the file already holds this split")
     _common(p, out="")
+    _backend_option(p)
     p.set_defaults(func=_cmd_generate)
 
     p = sub.add_parser("render", help="PNG snapshots of the three shapes and example trajectories")
@@ -799,6 +817,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--rho-from", type=Path, default=None, help="take rho from this (validation) bank")
     _common(p, out="results/banks/iid.npz")
+    _backend_option(p)
     p.set_defaults(func=_cmd_probe_bank)
 
     p = sub.add_parser("closed-loop", help="compare decision policies in closed loop")

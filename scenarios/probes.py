@@ -20,6 +20,7 @@ from percept.checkpoint import WEIGHTS, load_checkpoint
 from percept.evaluation import predict_with_familiarity
 from percept.familiarity import FAMILIARITY_FILE, Familiarity
 from percept.streaming import StreamingEstimator
+from sim.backends import ShardRunner
 from sim.dataset import load_split
 from sim.episode import run_episode
 from sim.progress import announce, minutes
@@ -122,10 +123,12 @@ def build_bank(
     rho: float | None = None,
     base_seed: int = DEFAULT_SEED,
     limit: int | None = None,
+    backend: ShardRunner | None = None,
 ) -> ProbeBank:
     """Beliefs of ``probes`` grasps of every object (or the first ``limit``) of ``split``.
 
-    Grasps are simulated into the data-set cache when missing.
+    Grasps are simulated into the data-set cache when missing (by ``backend``, see
+    :func:`sim.dataset.generate`).
 
     ``rho`` is stored with the bank; None estimates it from this bank's own grasps (use that
     on the ``val`` split only: thresholds and rho are tuned there, never on a test split).
@@ -137,7 +140,16 @@ def build_bank(
     means, vars_, probs, seeds, shifts = [], [], [], [], []
     truth = None
     for j in range(probes):
-        ds = load_split(split, data_dir, limit, base_seed=base_seed, generate_missing=True, workers=workers, probe=j)
+        ds = load_split(
+            split,
+            data_dir,
+            limit,
+            base_seed=base_seed,
+            generate_missing=True,
+            workers=workers,
+            probe=j,
+            backend=backend,
+        )
         if truth is None:
             truth = (ds.stiffness, ds.shape)
         elif not (np.array_equal(truth[0], ds.stiffness) and np.array_equal(truth[1], ds.shape)):

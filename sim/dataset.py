@@ -36,6 +36,7 @@ import zipfile
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
@@ -48,6 +49,9 @@ from sim.objects import DEFAULT_OBJECT_MODEL, size_label
 from sim.profiles import TABLE1, CommandProfile
 from sim.progress import EPISODES_PER_S_PER_WORKER, announce, simulation_seconds
 from sim.splits import DEFAULT_SEED, SplitDef, get_split, split_episodes
+
+if TYPE_CHECKING:  # sim.backends imports Ray only when a Ray backend is opened
+    from sim.backends import ShardRunner
 
 SCHEMA_VERSION = 2  # 2: a float ``scale`` label instead of the ``size`` index
 READABLE_SCHEMAS = (1, 2)
@@ -212,6 +216,7 @@ def generate(
     progress: bool = True,
     probe: int = 0,
     force: bool = False,
+    backend: ShardRunner | None = None,
 ) -> Path:
     """Simulate a split (or its first ``limit`` episodes) and write it atomically.
 
@@ -223,6 +228,10 @@ def generate(
     interrupted run resumes from the shards it finds. Unstable episodes raise
     :class:`UnstableEpisodeError` naming split, index and stiffness; they are never stored.
     Returns the path written (``out_path``, else ``data_dir / dataset_filename(...)``).
+
+    ``backend`` simulates the missing shards' episodes elsewhere (a
+    :class:`sim.backends.RayBackend`; this process still writes every file); None runs them
+    on ``workers`` threads here. Either gives the same bytes.
     """
     split = get_split(split_name)
     specs = split_episodes(split, limit, base_seed, probe)
@@ -260,7 +269,7 @@ def generate(
     inner_row = {} if inner is None else {int(seed): row for row, seed in enumerate(inner.seed)}
     if progress and clean is None:
         n_sim = sum(specs[i].seed not in inner_row for a, b in todo for i in range(a, b))
-        _announce(split.name, probe, out_path, n_sim, n, workers)
+        _announce(split.name, probe, out_path, n_sim, n, workers, backend)
     bar = tqdm(
         total=n,
         initial=n - sum(b - a for a, b in todo),
@@ -268,6 +277,7 @@ def generate(
         desc=f"generate {split.name}" + (f" probe {probe}" if probe else ""),
         disable=not progress,
     )
+    jobs = []  # (first, stop, episodes copied from disk, indices to simulate) of each shard to simulate
     for a, b in todo:
         if clean is not None:  # same physics as a stored noise-free split: add the noise only
             obs = [noisy_observation(clean.obs[i], specs[i]) for i in range(a, b)]
@@ -278,19 +288,30 @@ def generate(
             continue
         # Episodes of a contained split already on disk are copied, the rest simulated.
         done = {i: inner.obs[inner_row[specs[i].seed]] for i in range(a, b) if specs[i].seed in inner_row}
-        sim_idx = [i for i in range(a, b) if i not in done]
         bar.update(len(done))
-        results = list(
-            run_episodes([specs[i] for i in sim_idx], profile, object_model, workers, on_done=lambda _r: bar.update(1))
-        )
+        jobs.append((a, b, done, [i for i in range(a, b) if i not in done]))
+
+    def store(job: tuple, results: list) -> None:
+        """Write one shard from its copied and simulated episodes, or report its unstable ones."""
+        a, b, done, sim_idx = job
         bad = [(i, r) for i, r in zip(sim_idx, results, strict=True) if not r.stable]
         if bad:
             unstable.extend(bad)
-            continue
+            return
         done.update((i, r.obs) for i, r in zip(sim_idx, results, strict=True))
         arrays = _episode_arrays(specs[a:b], range(a, b), [done[i] for i in range(a, b)])
         write_npz(shard_dir / f"{a:05d}-{b:05d}.npz", arrays)
         shards[a] = arrays
+
+    if backend is None:
+        for job in jobs:
+            sim_specs = [specs[i] for i in job[3]]
+            store(job, list(run_episodes(sim_specs, profile, object_model, workers, on_done=lambda _r: bar.update(1))))
+    else:  # shards finish in any order; each is written as it arrives, so an interrupted run resumes
+        pieces = [[specs[i] for i in job[3]] for job in jobs]
+        for k, results in backend.simulate_shards(pieces, profile, object_model, bar.update):
+            store(jobs[k], results)
+    unstable.sort(key=lambda item: item[0])  # reported in index order, whichever shard finished first
     bar.close()
     if unstable:
         lines = [
@@ -308,16 +329,19 @@ def generate(
     return out_path
 
 
-def _announce(name: str, probe: int, out_path: Path, n_sim: int, n: int, workers: int | None) -> None:
+def _announce(
+    name: str, probe: int, out_path: Path, n_sim: int, n: int, workers: int | None, backend: ShardRunner | None = None
+) -> None:
     """Say what is about to be simulated and for how long, if that is long: every command's one place."""
-    w = min(workers or os.cpu_count() or 1, os.cpu_count() or 1)
+    w = min(workers or os.cpu_count() or 1, os.cpu_count() or 1) if backend is None else backend.cpus
+    where = f"{w} worker threads" if backend is None else backend.describe()
     announce(
         f"simulating {n_sim} episodes of split {name!r}"
         + (f" (re-grasp {probe})" if probe else "")
         + (f" ({n - n_sim} of its {n} already on disk)" if n_sim < n else "")
         + f" into {out_path}",
-        simulation_seconds(n_sim, workers),
-        f"{EPISODES_PER_S_PER_WORKER * w:.1f} episodes/s with {w} worker threads, the rate measured on 2 cores",
+        simulation_seconds(n_sim, workers) if backend is None else n_sim / (EPISODES_PER_S_PER_WORKER * w),
+        f"{EPISODES_PER_S_PER_WORKER * w:.1f} episodes/s with {where}, the rate measured on 2 cores",
         "Interrupting keeps the finished shards and the next run resumes from them; `grasp-belief generate"
         f" --split {name}` makes it ahead of time, and --limit N, where a command has it, uses the first N only.",
     )
@@ -502,11 +526,12 @@ def load_split(
     generate_missing: bool = False,
     workers: int | None = None,
     probe: int = 0,
+    backend: ShardRunner | None = None,
 ) -> Dataset:
     """Load a split (or its first ``limit`` episodes) from the cache, optionally generating it.
 
     A partial file is never returned for the whole split, and a file whose episode count,
-    split or seed disagrees with the request is refused.
+    split or seed disagrees with the request is refused. ``backend``: see :func:`generate`.
     """
     split = get_split(name)
     if limit is not None:
@@ -521,14 +546,18 @@ def load_split(
         return first_episodes(load_split(name, data_dir, None, base_seed, probe=probe), limit)
     if path.exists() and generate_missing and not archive_intact(path):
         warnings.warn(f"{path} is damaged (not an intact .npz); simulating it again", stacklevel=2)
-        generate(name, data_dir=data_dir, limit=limit, base_seed=base_seed, workers=workers, probe=probe)
+        generate(
+            name, data_dir=data_dir, limit=limit, base_seed=base_seed, workers=workers, probe=probe, backend=backend
+        )
     if not path.exists():
         if not generate_missing:
             raise FileNotFoundError(
                 f"{path} does not exist; run `grasp-belief generate --split {name}"
                 f"{'' if limit is None else f' --limit {limit}'}`"
             )
-        generate(name, data_dir=data_dir, limit=limit, base_seed=base_seed, workers=workers, probe=probe)
+        generate(
+            name, data_dir=data_dir, limit=limit, base_seed=base_seed, workers=workers, probe=probe, backend=backend
+        )
     ds = read_dataset(path)
     want = split.n_episodes if limit is None else limit
     m = ds.metadata
