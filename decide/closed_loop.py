@@ -16,6 +16,7 @@ independent.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -25,7 +26,7 @@ from decide.beliefs import Belief
 from decide.fusion import fuse
 from decide.grip import grip_rule
 from decide.outcome import CostConfig, GripConfig, Outcome, grip_outcome, realised_cost
-from decide.planners import DEFAULT_MAX_PROBES, Abstain, Grip, Planner, Reprobe
+from decide.planners import DEFAULT_MAX_PROBES, Abstain, Grip, Planner, Reprobe, ThresholdPlanner
 from decide.sources import ProbeSource
 
 BOOTSTRAP = 1000
@@ -120,6 +121,194 @@ def run_object(
             break
     outcome = Outcome.ABSTAIN if depth is None else grip_outcome(truth.stiffness, truth.shape, depth, grip)
     return ObjectResult(obj, n, depth, outcome, realised_cost(outcome, n, costs), _group(source, obj))
+
+
+class ThresholdReplay:
+    """The threshold planner's episodes on a memoised source: each setting one vectorised pass.
+
+    :meth:`ThresholdPlanner.decide` at (object, n) reads only the fused prefix belief's shift
+    score, standard deviation, shape entropy and the grip rule's answer. Those are worked out
+    once per (object, prefix), as the episodes reach them, and every setting's episodes then
+    follow from comparisons over all objects at once, instead of a Python loop of planner calls
+    per object and setting (a tuning grid replays the same objects some 200 times).
+
+    :meth:`run` returns what :func:`run_policy` returns for the same planner, to the last bit
+    (tests compare the two on random banks and settings): a re-probe asked for at the source's
+    limit grips at the grip rule's depth, as in :func:`run_object`.
+
+    Args:
+        fused: The memo of the source's fused beliefs (the source is ``fused.source``).
+        grip: Outcome parameters: of the episodes' grips, and of the planners it replays.
+        max_probes: The loop's limit (``run_object``'s ``max_probes``); the source's own
+            limit, if lower, holds.
+    """
+
+    def __init__(self, fused: FusedPrefixes, grip: GripConfig, max_probes: int = DEFAULT_MAX_PROBES) -> None:
+        source = fused.source
+        held = source.max_probes
+        self.limit = max_probes if held is None else min(max_probes, held)
+        if self.limit < 1:
+            raise ValueError(f"max_probes={max_probes} must be >= 1")
+        self.fused = fused
+        self.source = source
+        self.grip = grip
+        n, limit = source.n_objects, self.limit
+        self._groups = [_group(source, obj) for obj in range(n)]
+        # Per (object, prefix n - 1): what decide reads, NaN until an episode reaches it (a
+        # missing shift score is NaN too: NaN > bound is False, as decide never refuses it).
+        self._p = np.full((n, limit), np.nan)
+        self._shift = np.full((n, limit), np.nan)
+        self._std = np.full((n, limit), np.nan)
+        self._entropy = np.full((n, limit), np.nan)
+        self._known = np.zeros((n, limit), dtype=bool)
+        self._depth: dict[tuple[int, int], float] = {}
+        self._outcome: dict[tuple[int, int], Outcome] = {}
+        self._stops: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+        self._results: dict[CostConfig, dict[tuple[int, int, bool], ObjectResult]] = {}
+
+    def serves(self, planner: object, source: ProbeSource, grip: GripConfig, max_probes: int) -> bool:
+        """Whether :meth:`run` gives ``run_policy(planner, source, grip=grip, max_probes=max_probes)``'s episodes."""
+        held = source.max_probes
+        limit = max_probes if held is None else min(max_probes, held)
+        # Exactly the built-in class: a subclass may decide otherwise.
+        return (
+            type(planner) is ThresholdPlanner
+            and source is self.source
+            and limit == self.limit
+            and grip == self.grip
+            and planner.grip == self.grip
+        )
+
+    def run(self, planner: ThresholdPlanner, costs: CostConfig | None = None) -> list[ObjectResult]:
+        """Every object's episode under ``planner``, costed under ``costs`` (as :func:`run_policy`)."""
+        costs = costs or CostConfig()
+        probes, grips = self.stops(planner)
+        table = self._results.setdefault(costs, {})
+        out = []
+        for obj, (n, grips_it) in enumerate(zip(probes.tolist(), grips.tolist(), strict=True)):
+            key = (obj, n, grips_it)
+            hit = table.get(key)
+            if hit is None:
+                hit = table[key] = self._result(obj, n, grips_it, costs)
+            out.append(hit)
+        return out
+
+    def stops(self, planner: ThresholdPlanner) -> tuple[np.ndarray, np.ndarray]:
+        """Per object: the probes at which the episode ends, and whether it ends in a grip (else a hand-over)."""
+        if planner.grip != self.grip:
+            raise ValueError("the planner grips with other outcome parameters than the replay")
+        key = (
+            planner.max_std,
+            planner.max_entropy,
+            planner.min_success,
+            planner.max_probes,
+            planner.abstain_below,
+            planner.max_shift,
+        )
+        hit = self._stops.get(key)
+        if hit is None:
+            hit = self._stops[key] = self._replay(planner)
+        return hit
+
+    def _replay(self, planner: ThresholdPlanner) -> tuple[np.ndarray, np.ndarray]:
+        n_objects = self.source.n_objects
+        probes = np.zeros(n_objects, dtype=np.int64)
+        grips = np.zeros(n_objects, dtype=bool)
+        active = np.arange(n_objects)
+        for n in range(1, self.limit + 1):
+            col = n - 1
+            self._fill(active, n)
+            p = self._p[active, col]
+            # decide's order: the shift bound first (at any n), then the thresholds, then the floor.
+            if planner.max_shift is not None:
+                unfamiliar = self._shift[active, col] > planner.max_shift
+            else:
+                unfamiliar = np.zeros(len(active), dtype=bool)
+            if n >= planner.max_probes:
+                reprobe = np.zeros(len(active), dtype=bool)
+            else:
+                reprobe = p < planner.min_success
+                if planner.max_std < math.inf:
+                    reprobe |= self._std[active, col] > planner.max_std
+                if planner.max_entropy < 1.0:
+                    reprobe |= self._entropies(active, n) > planner.max_entropy
+                reprobe &= ~unfamiliar
+            grip = ~unfamiliar & ~reprobe & ~(p < planner.abstain_below)
+            if n >= self.limit:  # run_object grips at the grip rule's depth on a re-probe at the limit
+                grip |= reprobe
+                reprobe[:] = False
+            ended = ~reprobe
+            probes[active[ended]] = n
+            grips[active[grip]] = True
+            active = active[reprobe]
+            if not len(active):
+                break
+        return probes, grips
+
+    def _fill(self, objects: np.ndarray, n: int) -> None:
+        """Work out prefix ``n`` of each of ``objects`` not yet known."""
+        col = n - 1
+        for obj in objects[~self._known[objects, col]].tolist():
+            belief = self.fused(obj, n)
+            choice = grip_rule(belief, self.grip)
+            self._p[obj, col] = choice.p_success
+            self._depth[obj, n] = choice.depth_m
+            if belief.shift is not None:
+                self._shift[obj, col] = belief.shift
+            self._std[obj, col] = belief.std
+            self._known[obj, col] = True
+
+    def _entropies(self, objects: np.ndarray, n: int) -> np.ndarray:
+        """Shape entropy of prefix ``n`` of each of ``objects`` (only a planner with an entropy bound asks)."""
+        col = n - 1
+        values = self._entropy[objects, col]
+        for i in np.flatnonzero(np.isnan(values)).tolist():
+            obj = int(objects[i])
+            values[i] = self._entropy[obj, col] = self.fused(obj, n).entropy
+        return values
+
+    def _result(self, obj: int, n: int, grips: bool, costs: CostConfig) -> ObjectResult:
+        if grips:
+            depth: float | None = self._depth[obj, n]
+            outcome = self._outcome.get((obj, n))
+            if outcome is None:
+                truth = self.source.truth(obj)
+                outcome = self._outcome[obj, n] = grip_outcome(truth.stiffness, truth.shape, depth, self.grip)
+        else:
+            depth, outcome = None, Outcome.ABSTAIN
+        return ObjectResult(obj, n, depth, outcome, realised_cost(outcome, n, costs), self._groups[obj])
+
+
+def with_shift_bound(
+    results: Sequence[ObjectResult], bound: float | None, fused: FusedPrefixes, costs: CostConfig | None = None
+) -> list[ObjectResult]:
+    """The episodes of the same planner given a bound on the fused shift score, from those without one.
+
+    For a stateless planner whose bound only hands an object over first thing, at any n, when
+    the fused shift score is above it (:class:`ThresholdPlanner`, :class:`ExpectedCostPlanner`):
+    with the bound, an episode follows the one without it up to the first prefix scored above
+    the bound and hands over there (a prefix without a score is never refused). Exact: the
+    planner decides at every prefix before that one as it does without the bound.
+
+    Args:
+        results: The planner's episodes without the bound on ``fused.source`` (run with
+            ``fused``'s beliefs), costed under ``costs``.
+        bound: The bound (None: no bound, the episodes themselves).
+        fused: The memo of the source's fused beliefs the episodes saw.
+        costs: The costs of the episodes (default :class:`CostConfig()`), for the hand-overs' cost.
+    """
+    if bound is None:
+        return list(results)
+    costs = costs or CostConfig()
+    out = []
+    for r in results:
+        for n in range(1, r.probes + 1):
+            shift = fused(r.obj, n).shift
+            if shift is not None and shift > bound:
+                r = ObjectResult(r.obj, n, None, Outcome.ABSTAIN, realised_cost(Outcome.ABSTAIN, n, costs), r.group)
+                break
+        out.append(r)
+    return out
 
 
 def _group(source: ProbeSource, obj: int) -> int:

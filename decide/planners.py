@@ -28,7 +28,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from decide.beliefs import Belief
-from decide.grip import best_log_inverse_depth, best_success_at_means, grip_rule
+from decide.grip import best_success_at_means, grip_rule
 from decide.outcome import C_ABSTAIN, C_FAIL, CostConfig, GripConfig
 
 DEFAULT_MAX_PROBES = 5
@@ -299,18 +299,18 @@ class ExpectedCostPlanner:
         n = _check_count(probes_used, "probes_used")
         if _too_unfamiliar(belief, self.max_shift):
             return Abstain()
-        cfg = self.grip
         costs = self.costs
-        t, p_now = best_log_inverse_depth(
-            belief.stiffness_mean, belief.std, belief.shape_probs, cfg.f_hold_n, cfg.window
-        )
+        # The grip rule's remembered answer (the same numbers as best_log_inverse_depth's, depth
+        # exp(-t)): a sweep asks this belief once per setting, and the threshold planner asks it too.
+        choice = grip_rule(belief, self.grip)
+        p_now = choice.p_success
         grip_cost = costs.c_fail * (1.0 - p_now)
         if not self.abstain:
-            grip = Grip(math.exp(-t))
+            grip = Grip(choice.depth_m)
             if n >= self.max_probes or grip_cost <= costs.c_probe:
                 return grip
             return Reprobe() if self.expected_drop(belief, n, p_now) > costs.c_probe else grip
-        stop: Grip | Abstain = Abstain() if costs.c_abstain < grip_cost else Grip(math.exp(-t))
+        stop: Grip | Abstain = Abstain() if costs.c_abstain < grip_cost else Grip(choice.depth_m)
         if n >= self.max_probes or min(grip_cost, costs.c_abstain) <= costs.c_probe:
             return stop
         return Reprobe() if self.expected_saving(belief, n, p_now) > costs.c_probe else stop
@@ -331,9 +331,7 @@ class ExpectedCostPlanner:
             return self.expected_drop(belief, probes_used, p_now)
         cfg = self.grip
         if p_now is None:
-            p_now = best_log_inverse_depth(
-                belief.stiffness_mean, belief.std, belief.shape_probs, cfg.f_hold_n, cfg.window
-            )[1]
+            p_now = grip_rule(belief, cfg).p_success
         c_fail, c_abstain = self.costs.c_fail, self.costs.c_abstain
         stop = min(c_fail * (1.0 - p_now), c_abstain)
         sd_mean, var_post = self.preposterior(belief, probes_used)
@@ -358,9 +356,7 @@ class ExpectedCostPlanner:
         """
         cfg = self.grip
         if p_now is None:
-            p_now = best_log_inverse_depth(
-                belief.stiffness_mean, belief.std, belief.shape_probs, cfg.f_hold_n, cfg.window
-            )[1]
+            p_now = grip_rule(belief, cfg).p_success
         sd_mean, var_post = self.preposterior(belief, probes_used)
         if sd_mean == 0.0:
             return 0.0

@@ -55,7 +55,7 @@ from decide import (  # noqa: E402
 )
 from decide.bank import fused_coverage  # noqa: E402
 from decide.beliefs import TYPICAL_SHIFT  # noqa: E402
-from decide.closed_loop import BOOTSTRAP, FusedPrefixes  # noqa: E402
+from decide.closed_loop import BOOTSTRAP, FusedPrefixes, ThresholdReplay, with_shift_bound  # noqa: E402
 from decide.files import temp_path  # noqa: E402
 from decide.outcome import ABSTAIN_COST_SWEEP, DEFAULT_WINDOW  # noqa: E402
 from decide.planners import DEFAULT_MAX_PROBES, PLANNER_NAMES  # noqa: E402
@@ -140,7 +140,31 @@ def _memo(source: ProbeSource) -> FusedPrefixes | None:
     return _MEMOS[source]
 
 
+# The threshold planner's replays, one per bank-backed source and grip config: a tuning grid
+# replays the same objects under some 200 settings, each a vectorised pass over prefix tables.
+_REPLAYS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+FAST_REPLAYS = True
+"""Whether sweeps on a bank-backed source take the fast replays: the threshold planner's
+episodes from :class:`decide.closed_loop.ThresholdReplay`, a shift bound's episodes from those
+without it (:func:`decide.closed_loop.with_shift_bound`). The same episodes as the plain loop's,
+to the last bit; False runs the plain loop (tests compare the two)."""
+
+
+def _replay(source: ProbeSource, grip: GripConfig) -> ThresholdReplay | None:
+    """The threshold planner's replay on a bank-backed source; None for a live one (or with replays off)."""
+    memo = _memo(source) if FAST_REPLAYS else None
+    if memo is None:
+        return None
+    per_grip = _REPLAYS.setdefault(source, {})
+    if grip not in per_grip:
+        per_grip[grip] = ThresholdReplay(memo, grip, _limit(source))
+    return per_grip[grip]
+
+
 def _run(planner, source: ProbeSource, grip: GripConfig, costs: CostConfig) -> list:
+    replay = _replay(source, grip)
+    if replay is not None and replay.serves(planner, source, grip, _limit(source)):
+        return replay.run(planner, costs)
     return run_policy(planner, source, grip=grip, costs=costs, max_probes=_limit(source), fused=_memo(source))
 
 
@@ -334,7 +358,8 @@ def tune_abstain(
         top = _max_score(val)
         if top is not None:  # a bound no validation score exceeds decides as no bound does (and ties keep None)
             bounds = [b for b in bounds if b is None or b < top]
-    thr_runs: dict[tuple, list] = {}
+    thr_runs: dict[tuple, list] = {}  # the plain loop's episodes per (floor, bound), costed again per cost
+    replay = _replay(val, grip)
 
     def loosest(bound: float | None) -> tuple[int, float]:
         return (0, 0.0) if bound is None else (1, -bound)  # ties: no bound, then the loosest
@@ -355,9 +380,14 @@ def tune_abstain(
             for bound in bounds:
                 for floor in sorted(set(ABSTAIN_FLOOR_SWEEP) | {even}):
                     setting = {"abstain_below": floor, "max_shift": bound}
+                    tuned = {"min_success": min_success, "max_probes": max_probes, **setting}
+                    planner = _planner("threshold", val, grip, cost, tuned)
+                    if replay is not None and replay.serves(planner, val, grip, _limit(val)):
+                        # the replay keeps each setting's decisions: costing them again is cheap
+                        tried.append(row("threshold", setting, replay.run(planner, cost)))
+                        continue
                     if (floor, bound) not in thr_runs:
-                        tuned = {"min_success": min_success, "max_probes": max_probes, **setting}
-                        thr_runs[floor, bound] = _run(_planner("threshold", val, grip, cost, tuned), val, grip, cost)
+                        thr_runs[floor, bound] = _run(planner, val, grip, cost)
                     tried.append(row("threshold", setting, _recost(thr_runs[floor, bound], cost)))
             best = min(
                 tried,
@@ -372,9 +402,19 @@ def tune_abstain(
             rows += tried
         if "expected-cost" in planners and len(bounds) > 1:
             tried = []
+            # Each bound's episodes follow from those without a bound (the planner's only use of it
+            # is to hand over first), where the beliefs are a memo's.
+            memo = _memo(val) if FAST_REPLAYS else None
+            unbounded = None
+            if memo is not None:
+                unbounded = _run(_planner("expected-cost", val, grip, cost, {"ec_max_shift": None}), val, grip, cost)
             for bound in bounds:
-                planner = _planner("expected-cost", val, grip, cost, {"ec_max_shift": bound})
-                tried.append(row("expected-cost", {"ec_max_shift": bound}, _run(planner, val, grip, cost)))
+                if unbounded is not None:
+                    results = with_shift_bound(unbounded, bound, memo, cost)
+                else:
+                    planner = _planner("expected-cost", val, grip, cost, {"ec_max_shift": bound})
+                    results = _run(planner, val, grip, cost)
+                tried.append(row("expected-cost", {"ec_max_shift": bound}, results))
             choice["ec_max_shift"] = min(tried, key=lambda r: (r["expected_cost"], loosest(r["ec_max_shift"])))[
                 "ec_max_shift"
             ]

@@ -1,0 +1,45 @@
+"""The comparison's fast replays change no number of its report."""
+
+import json
+
+import pytest
+
+import scenarios.closed_loop as closed_loop
+from decide import BankSource, CostConfig, GripConfig, MixedSource
+from tests.decide.banks import shifted_bank, synthetic_bank, with_shift
+
+
+def _both(monkeypatch, fn):
+    """``fn()`` with the plain loop, then with the fast replays."""
+    out = []
+    for fast in (False, True):
+        monkeypatch.setattr(closed_loop, "FAST_REPLAYS", fast)
+        out.append(fn())
+    return out
+
+
+def _worlds():
+    familiar = BankSource(with_shift(synthetic_bank(n=40, probes=4, rho=0.3, seed=1), seed=2))
+    shifted = BankSource(shifted_bank(n=20, probes=4, rho=0.3, seed=3))
+    test = MixedSource([("familiar", familiar, 0.8), ("shifted", shifted, 0.2)], 120, seed=0)
+    val_f = BankSource(with_shift(synthetic_bank(n=40, probes=4, rho=0.3, seed=11), seed=12))
+    val_s = BankSource(shifted_bank(n=20, probes=4, rho=0.3, seed=13))
+    val = MixedSource([("familiar", val_f, 0.8), ("shifted", val_s, 0.2)], 120, seed=1)
+    return test, val
+
+
+@pytest.mark.parametrize("orders", [1, "all"])
+def test_the_comparison_is_the_same_with_and_without_the_fast_replays(monkeypatch, orders):
+    test, val = _worlds()
+    plain, fast = _both(monkeypatch, lambda: closed_loop.compare(test, val, n_boot=50, orders=orders))
+    assert fast == plain
+    assert json.dumps(fast) == json.dumps(plain)  # to the last digit the report writes
+
+
+def test_the_hand_overs_tuning_is_the_same_with_and_without_the_fast_replays(monkeypatch):
+    _, val = _worlds()
+    grip = GripConfig()
+    costs = [CostConfig(), CostConfig(c_abstain=0.1), CostConfig(c_abstain=0.5)]
+    plain, fast = _both(monkeypatch, lambda: closed_loop.tune_abstain(val, grip, costs, 0.95, 3))
+    assert fast == plain
+    assert any(row["max_shift"] is not None for _, rows in fast for row in rows)  # bounds were tried
