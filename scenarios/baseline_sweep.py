@@ -2,7 +2,9 @@
 
 Every run (the proposed loss and one baseline per alpha) uses the same recipe, training
 split and time budget, so the comparison is side by side. Runs live in their own folders
-and resume after an interruption; a finished run is not trained again.
+and resume after an interruption; a finished run is not trained again. With
+``backend="ray"`` the unfinished runs are trained side by side as Ray Tune trials of one
+CPU each (:mod:`scenarios.tune_runs`), into the same folders, before the evaluation.
 """
 
 from __future__ import annotations
@@ -46,12 +48,15 @@ class SweepConfig:
     data_dir: Path | None = None
     workers: int | None = None
     seed: int = 0
+    backend: str = "local"  # or "ray": runs as Tune trials, splits simulated as Ray tasks
 
     def __post_init__(self) -> None:
         if self.epochs is None and self.time_budget_min is None:
             raise ValueError("give a per-run time budget or a number of epochs")
         if any(not (a > 0 and np.isfinite(a)) for a in self.alphas):
             raise ValueError(f"alphas must be finite and > 0, got {self.alphas}")
+        if self.backend not in ("local", "ray"):
+            raise ValueError(f"backend {self.backend!r} unknown; expected 'local' or 'ray'")
 
 
 def _runs(cfg: SweepConfig) -> list[tuple[str, str, float | None]]:
@@ -65,22 +70,49 @@ def _point_metrics(q: Predictions) -> dict[str, float]:
     }
 
 
+def _train_config(cfg: SweepConfig, loss: str, alpha: float | None) -> TrainConfig:
+    return TrainConfig(
+        loss=loss,
+        alpha=alpha if alpha is not None else TrainConfig.alpha,
+        epochs=cfg.epochs,
+        time_budget_min=None if cfg.epochs is not None else cfg.time_budget_min,
+        seed=cfg.seed,
+        model=EstimatorConfig(variance_head=loss != "baseline"),
+    )
+
+
+def _finished(out: Path) -> bool:
+    return (out / "history.json").exists() and (out / "config.json").exists()
+
+
+def _train_on_ray(cfg: SweepConfig, runs_dir: Path) -> None:
+    """Simulate the sweep's splits as Ray tasks, then train its unfinished runs as Tune trials."""
+    from scenarios.tune_runs import TrainRun, train_on_ray
+    from sim.backends import open_backend
+
+    with open_backend("ray", cfg.workers) as backend:
+        for split, limit in ((cfg.split, cfg.limit), (cfg.eval_split, cfg.eval_limit)):  # on disk before the trials
+            load_split(split, cfg.data_dir, limit, generate_missing=True, backend=backend)
+        todo = [
+            TrainRun(cfg.split, runs_dir / folder, _train_config(cfg, loss, alpha), cfg.data_dir, cfg.limit)
+            for folder, loss, alpha in _runs(cfg)
+            if not _finished(runs_dir / folder)
+        ]
+        if todo:
+            train_on_ray(todo, runs_dir / ".tune", name="baseline_sweep")
+
+
 def run_sweep(cfg: SweepConfig, figure: Path | None = None, progress: bool = True) -> dict:
     """Train (or resume) every run, evaluate on ``cfg.eval_split``, write ``sweep.json`` and the plot."""
     runs_dir = Path(cfg.runs_dir)
+    if cfg.backend == "ray":
+        _train_on_ray(cfg, runs_dir)  # the loop below then finds every run finished
     test = load_split(cfg.eval_split, cfg.data_dir, cfg.eval_limit, generate_missing=True, workers=cfg.workers)
     rows, episodes = [], None
     for folder, loss, alpha in tqdm(_runs(cfg), desc="baseline sweep", unit="run", disable=not progress):
         out = runs_dir / folder
-        tc = TrainConfig(
-            loss=loss,
-            alpha=alpha if alpha is not None else TrainConfig.alpha,
-            epochs=cfg.epochs,
-            time_budget_min=None if cfg.epochs is not None else cfg.time_budget_min,
-            seed=cfg.seed,
-            model=EstimatorConfig(variance_head=loss != "baseline"),
-        )
-        if not ((out / "history.json").exists() and (out / "config.json").exists()):  # finished runs are kept
+        tc = _train_config(cfg, loss, alpha)
+        if not _finished(out):  # finished runs are kept
             train_on_split(
                 cfg.split,
                 out,

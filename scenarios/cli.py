@@ -67,15 +67,18 @@ def _common(
     p.add_argument("--workers", type=positive_int, default=None, help="simulation threads (default: all cores)")
 
 
-def _backend_option(p: argparse.ArgumentParser) -> None:
+def _backend_option(
+    p: argparse.ArgumentParser,
+    what: str = "where missing episodes are simulated: local threads (default), or Ray tasks",
+) -> None:
     from sim.backends import BACKENDS
 
     p.add_argument(
         "--backend",
         default="local",
         choices=BACKENDS,
-        help="where missing episodes are simulated: local threads (default), or Ray tasks on the cluster at"
-        " $RAY_ADDRESS, else a local Ray (needs the extra grasp-belief[ray]; docs/scale_out.md)",
+        help=f"{what} on the cluster at $RAY_ADDRESS, else on a local Ray (needs the extra grasp-belief[ray];"
+        " docs/scale_out.md)",
     )
 
 
@@ -335,20 +338,18 @@ def _cmd_closed_loop(args: argparse.Namespace) -> int:
     elif args.live is not None or args.split is not None:
         from scenarios.closed_loop import BANK_PROBES
         from scenarios.probes import LiveSource, build_bank, model_fingerprint
+        from sim.backends import open_backend
 
-        if not val_given and shipped_val.bank.metadata.get("model_fingerprint") != model_fingerprint(args.model):
-            # Tune and take rho on the beliefs of the estimator the test objects get.
-            print(f"building a {args.val_split} bank of {BANK_PROBES} grasps per object with {args.model}")
-            val = BankSource(
-                build_bank(args.val_split, args.model, BANK_PROBES, data_dir=args.data_dir, workers=args.workers)
-            )
-        if args.live is not None:
+        with open_backend(args.backend, args.workers) as backend:  # the banks' missing grasps; not the live ones
+            sim = {"data_dir": args.data_dir, "workers": args.workers, "backend": backend}
+            if not val_given and shipped_val.bank.metadata.get("model_fingerprint") != model_fingerprint(args.model):
+                # Tune and take rho on the beliefs of the estimator the test objects get.
+                print(f"building a {args.val_split} bank of {BANK_PROBES} grasps per object with {args.model}")
+                val = BankSource(build_bank(args.val_split, args.model, BANK_PROBES, **sim))
+            if args.live is None:
+                test = BankSource(build_bank(args.split, args.model, BANK_PROBES, rho=val.rho, **sim))
+        if args.live is not None:  # each grasp a policy asks for, simulated here as it asks
             test = LiveSource(args.split or "iid", args.model, rho=val.rho, n_objects=args.live)
-        else:
-            bank = build_bank(
-                args.split, args.model, BANK_PROBES, data_dir=args.data_dir, workers=args.workers, rho=val.rho
-            )
-            test = BankSource(bank)
     else:
         test = BankSource(args.bank or DEFAULT_BANK)
         made_by = (
@@ -617,7 +618,11 @@ def _cmd_paper(args: argparse.Namespace) -> int:
         kw["models"] = models
     if args.baseline_sweep:
         sweep = SweepConfig(
-            runs_dir=args.sweep_dir, time_budget_min=args.sweep_budget, data_dir=args.data_dir, workers=args.workers
+            runs_dir=args.sweep_dir,
+            time_budget_min=args.sweep_budget,
+            data_dir=args.data_dir,
+            workers=args.workers,
+            backend=args.backend,
         )
         run_sweep(quick(sweep) if args.quick else sweep)  # finished runs are kept, not trained again
         kw["sweep"] = args.sweep_dir  # only when asked: a quick report never picks up a full sweep
@@ -892,6 +897,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="draws in a mixed world's stream (default: scenarios.closed_loop.MIX_OBJECTS)",
     )
     _common(p, out="results/closed_loop", seed_help="base seed of every episode, and of a mixed world's draw")
+    _backend_option(
+        p,
+        "where the missing grasps of the banks built with --split/--live are simulated (live grasps run here):"
+        " local threads (default), or Ray tasks",
+    )
     p.set_defaults(func=_cmd_closed_loop)
 
     p = sub.add_parser("paper", help="the paper's evaluation on every test split, as a Markdown report with figures")
@@ -913,6 +923,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="minutes per sweep run (default: %(default)s)",
     )
     _common(p, out="results/paper")
+    _backend_option(
+        p,
+        "where the --baseline-sweep runs: here (default), or its splits as Ray tasks and its training runs as"
+        " Ray Tune trials of one CPU each,",
+    )
     p.set_defaults(func=_cmd_paper)
 
     p = sub.add_parser(

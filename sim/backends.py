@@ -173,7 +173,8 @@ def _check_reachable(address: str) -> None:
         ) from None
 
 
-def _import_ray():
+def import_ray():
+    """The ``ray`` module; BackendError naming the extra ``grasp-belief[ray]`` where it is not installed."""
     try:
         import ray
     except ImportError as err:
@@ -191,7 +192,7 @@ def connect_ray(num_cpus: int | None = None) -> bool:
     connected (and so whether the caller should shut it down). Raises BackendError naming
     the extra when Ray is not installed, or the address when it cannot be reached.
     """
-    ray = _import_ray()
+    ray = import_ray()
     if ray.is_initialized():
         return False
     address = os.environ.get("RAY_ADDRESS")
@@ -224,7 +225,7 @@ def open_backend(name: str, workers: int | None = None) -> Iterator[ShardRunner 
         yield RayBackend()
     finally:
         if started:
-            _import_ray().shutdown()
+            import_ray().shutdown()
 
 
 __all__ = [
@@ -234,6 +235,7 @@ __all__ = [
     "RayBackend",
     "ShardRunner",
     "connect_ray",
+    "import_ray",
     "open_backend",
     "piece_size",
     "simulate_piece",
