@@ -5,9 +5,13 @@ Episodes per second of
   2. raw ``mujoco.rollout`` over a list of per-episode models, on all cores;
   3. the project's generator end to end (``sim.dataset.generate``: pose and stiffness
      per episode, warning checks, observation assembly, writing the file),
-all on the same first N episodes of a split (every shape), and the ratios.
+  4. the same generator on the Ray backend (``--backend ray``): a local Ray of ``--workers``
+     CPUs started before the clock, timed once with fresh worker processes and once warm,
+all on the same first N episodes of a split (every shape), and the ratios. For the scaling
+estimate (docs/scale_out.md) it also prints the bytes per episode and the round trip of an
+empty Ray task.
 
-    python benchmarks/bench_sim.py [--split iid] [--episodes 12] [--workers 2]
+    python benchmarks/bench_sim.py [--split iid] [--episodes 12] [--workers 2] [--no-baselines] [--no-ray]
 """
 
 from __future__ import annotations
@@ -32,7 +36,7 @@ from sim.splits import get_split, split_episodes
 def _models(specs):
     out = []
     for s in specs:
-        scene = build_scene(s.shape, s.size)
+        scene = build_scene(s.shape, s.scale)
         m = episode_model(scene, s.stiffness, s.pose)
         m.opt.solver = SOLVER
         out.append((scene, m))
@@ -61,7 +65,7 @@ def raw_rollout(specs, workers: int) -> float:
     # Rollout needs one size signature per call: batch the episodes by scene.
     groups: dict[tuple, list] = {}
     for scene, model in _models(specs):
-        groups.setdefault((scene.shape, scene.size), []).append((scene, model))
+        groups.setdefault((scene.shape, scene.scale), []).append((scene, model))
     for items in groups.values():
         scene = items[0][0]
         models = [m for _, m in items]
@@ -71,11 +75,41 @@ def raw_rollout(specs, workers: int) -> float:
     return time.perf_counter() - t0
 
 
-def generator(split: str, n: int, workers: int) -> float:
+def generator(split: str, n: int, workers: int, backend=None) -> tuple[float, int]:
+    """Seconds to generate the first n episodes into a fresh folder, and the file's bytes."""
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        generate(split, data_dir=tmp, limit=n, workers=workers, progress=False)
-        return time.perf_counter() - t0
+        path = generate(split, data_dir=tmp, limit=n, workers=workers, progress=False, backend=backend)
+        return time.perf_counter() - t0, os.path.getsize(path)
+
+
+def local_and_ray(split: str, n: int, workers: int, repeats: int) -> dict:
+    """Local and Ray generator runs, alternated ``repeats`` times (a busy machine drifts), and Ray's overheads.
+
+    A local Ray of ``workers`` CPUs is started before the clock; its first run starts the
+    worker processes (``cold``), the later ones find them (``ray``).
+    """
+    import ray
+
+    from sim.backends import RayBackend
+
+    t0 = time.perf_counter()
+    ray.init(address="local", num_cpus=workers, include_dashboard=False, logging_level="WARNING")
+    out = {"init": time.perf_counter() - t0, "local": [], "ray": []}
+    try:
+        backend = RayBackend()
+        out["cold"], _ = generator(split, n, workers, backend)  # worker processes start and import sim
+        for _ in range(repeats):
+            out["local"].append(generator(split, n, workers)[0])
+            out["ray"].append(generator(split, n, workers, backend)[0])
+        noop = ray.remote(num_cpus=1)(lambda: None)
+        ray.get([noop.remote() for _ in range(20)])
+        t0 = time.perf_counter()
+        ray.get([noop.remote() for _ in range(200)])
+        out["task"] = (time.perf_counter() - t0) / 200 * workers  # per task and CPU: tasks overlap on the CPUs
+    finally:
+        ray.shutdown()
+    return out
 
 
 def main() -> None:
@@ -83,29 +117,51 @@ def main() -> None:
     p.add_argument("--split", default="iid")
     p.add_argument("--episodes", type=int, default=12)
     p.add_argument("--workers", type=int, default=os.cpu_count())
+    p.add_argument("--repeats", type=int, default=1, help="local/Ray pairs, alternated (medians reported)")
+    p.add_argument("--no-baselines", action="store_true", help="skip the Python loop and raw rollout")
+    p.add_argument("--no-ray", action="store_true", help="skip the Ray backend")
     args = p.parse_args()
     specs = split_episodes(get_split(args.split), args.episodes)
-    for s in {(s.shape, s.size) for s in specs}:
+    for s in {(s.shape, s.scale) for s in specs}:
         build_scene(*s)  # compile outside the timings
 
     n = len(specs)
-    t_loop = python_loop(specs)
-    t_raw = raw_rollout(specs, args.workers)
-    t_gen = generator(args.split, n, args.workers)
-    rates = {
-        "python loop, 1 thread": n / t_loop,
-        f"raw rollout, {args.workers} threads": n / t_raw,
-        f"generator end to end, {args.workers} workers": n / t_gen,
-    }
+    local = f"generator end to end, {args.workers} workers"
+    rates = {}
+    if not args.no_baselines:
+        t_loop = python_loop(specs)
+        t_raw = raw_rollout(specs, args.workers)
+        rates["python loop, 1 thread"] = n / t_loop
+        rates[f"raw rollout, {args.workers} threads"] = n / t_raw
+    t_gen, size = generator(args.split, n, args.workers)
+    if not args.no_ray:
+        r = local_and_ray(args.split, n, args.workers, args.repeats)
+        t_gen = float(np.median([t_gen, *r["local"]]))
+        rates[local] = n / t_gen  # listed before Ray's
+        rates[f"generator on Ray, {args.workers} CPUs, cold workers"] = n / r["cold"]
+        rates[f"generator on Ray, {args.workers} CPUs"] = n / float(np.median(r["ray"]))
+    else:
+        rates[local] = n / t_gen
     print(f"{n} episodes of {args.split!r} ({EPISODE_STEPS} steps each), MuJoCo {mujoco.__version__}")
-    for name, r in rates.items():
-        print(f"  {name:<38s} {r:6.3f} episodes/s")
-    print(f"  generator / raw rollout   {t_raw / t_gen:6.3f}  (goal >= 0.90)")
-    print(f"  raw rollout / python loop {t_loop / t_raw:6.3f}")
+    for name, rate in rates.items():
+        print(f"  {name:<50s} {rate:6.3f} episodes/s")
+    if not args.no_baselines:
+        print(f"  generator / raw rollout   {t_raw / t_gen:6.3f}  (goal >= 0.90)")
+        print(f"  raw rollout / python loop {t_loop / t_raw:6.3f}")
+    if not args.no_ray:
+        pairs = [a / b for a, b in zip(r["local"], r["ray"], strict=True)]
+        print(
+            f"  Ray / local               {float(np.median(pairs)):6.3f}  (goal >= 0.90; median of {len(pairs)}"
+            f" alternated pairs: {', '.join(f'{x:.3f}' for x in pairs)})"
+        )
+        print(f"  Ray / local, cold workers {t_gen / r['cold']:6.3f}")
+        print(f"  Ray start (local, {args.workers} CPUs) {r['init']:.1f} s, not in the rates")
+        print(f"  empty Ray task round trip {r['task'] * 1e3:.2f} ms per task and CPU")
+    print(f"  per episode: {args.workers / rates[local]:.3f} s per core (local), {size / n / 1e3:.0f} kB in the file")
     standard = get_split("standard").n_episodes
     print(
         f"  => standard split ({standard} episodes, mixed shapes) at the generator's rate: "
-        f"{standard / rates[f'generator end to end, {args.workers} workers'] / 60:.1f} min"
+        f"{standard / rates[local] / 60:.1f} min"
     )
 
 
