@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from decide.beliefs import Belief
-from decide.fusion import fuse
+from decide.fusion import PrefixFusion, fuse
 from decide.grip import grip_rule
 from decide.outcome import CostConfig, GripConfig, Outcome, grip_outcome, realised_cost
 from decide.planners import DEFAULT_MAX_PROBES, Abstain, Grip, Planner, Reprobe, ThresholdPlanner
@@ -55,12 +55,14 @@ class FusedPrefixes:
     """Memo of a deterministic source's fused beliefs: (object, n) -> fuse of its first n grasps.
 
     A sweep runs many planners over the same objects; each asks for the same prefixes, so the
-    memo fuses each once. Only for sources whose ``probe(i, j)`` never changes (banks).
+    memo fuses each once, and each grasp's terms once for all its object's prefixes
+    (:class:`decide.fusion.PrefixFusion`: the same beliefs as :func:`decide.fuse`, to the last
+    bit). Only for sources whose ``probe(i, j)`` never changes (banks).
     """
 
     def __init__(self, source: ProbeSource) -> None:
         self.source = source
-        self._grasps: dict[int, list] = {}
+        self._grasps: dict[int, PrefixFusion] = {}
         self._fused: dict[tuple[int, int], Belief] = {}
 
     def __call__(self, obj: int, n: int) -> Belief:
@@ -68,10 +70,12 @@ class FusedPrefixes:
         key = (obj, n)
         hit = self._fused.get(key)
         if hit is None:
-            grasps = self._grasps.setdefault(obj, [])
+            grasps = self._grasps.get(obj)
+            if grasps is None:
+                grasps = self._grasps[obj] = PrefixFusion(self.source.prior, self.source.rho)
             while len(grasps) < n:
-                grasps.append(self.source.probe(obj, len(grasps)))
-            hit = self._fused[key] = fuse(grasps[:n], self.source.prior, rho=self.source.rho)
+                grasps.add(self.source.probe(obj, len(grasps)))
+            hit = self._fused[key] = grasps.fused(n)
         return hit
 
 
@@ -343,22 +347,7 @@ def summarise(results: Sequence[ObjectResult], n_boot: int = BOOTSTRAP, seed: in
     """
     if not results:
         raise ValueError("no results to summarise")
-    # Every statistic is a mean over episodes: one row of per-episode values each.
-    per_episode = np.array(
-        [
-            (
-                r.outcome is Outcome.SUCCESS,
-                r.outcome is Outcome.CRUSH,
-                r.outcome is Outcome.DROP,
-                r.outcome is Outcome.CRUSH or r.outcome is Outcome.DROP,
-                r.outcome is Outcome.ABSTAIN,
-                r.probes,
-                r.cost,
-            )
-            for r in results
-        ],
-        dtype=float,
-    )
+    per_episode = _per_episode(results)
     value = dict(zip(_STATISTICS, (float(v) for v in per_episode.mean(0)), strict=True))
     groups = [r.group for r in results]
     if n_boot == 0:  # point values only
@@ -369,6 +358,31 @@ def summarise(results: Sequence[ObjectResult], n_boot: int = BOOTSTRAP, seed: in
         out = {k: {"value": value[k], "lo": float(lo[i]), "hi": float(hi[i])} for i, k in enumerate(_STATISTICS)}
     out["objects"] = len(set(groups))
     out["episodes"] = len(results)
+    return out
+
+
+# Rows of the outcome flags per episode (success, crush, drop, failure, abstain): one per
+# Outcome, and a last of zeros for anything that is not an Outcome member (no flag is its).
+_FLAG_ROWS = np.array(
+    [(o is Outcome.SUCCESS, o is Outcome.CRUSH, o is Outcome.DROP, o.failed, o is Outcome.ABSTAIN) for o in Outcome]
+    + [(False,) * 5],
+    dtype=float,
+)
+_FLAG_INDEX = {o: i for i, o in enumerate(Outcome)}
+
+
+def _per_episode(results: Sequence[ObjectResult]) -> np.ndarray:
+    """Every statistic of :func:`summarise` per episode, one row each (its means are the statistics).
+
+    Built by columns, not row by row (a tuning grid summarises some 200 runs of thousands of
+    episodes); the same float array as rows of the flags, probes and cost.
+    """
+    other = len(_FLAG_INDEX)
+    index = [_FLAG_INDEX[o] if type(o) is Outcome else other for o in [r.outcome for r in results]]
+    out = np.empty((len(results), len(_STATISTICS)))
+    out[:, :5] = _FLAG_ROWS[index]
+    out[:, 5] = [r.probes for r in results]
+    out[:, 6] = [r.cost for r in results]
     return out
 
 
@@ -428,6 +442,7 @@ def reprobe_value_check(
     costs: CostConfig | None = None,
     n_boot: int = BOOTSTRAP,
     seed: int = 0,
+    fused: FusedPrefixes | None = None,
 ) -> dict:
     """The value of one more probe as a planner predicts it, against what the source realises.
 
@@ -438,6 +453,8 @@ def reprobe_value_check(
     point (the decisions that cost it a probe); the realised means carry 95 % bootstrap
     intervals over objects. A preposterior that over-values probes shows ``predicted`` above
     the interval, one that under-values them below it.
+
+    ``fused``: a memo of ``source``'s fused beliefs to reuse (the same beliefs as fusing here).
 
     Returns:
         ``{"probes_used", "all": {...}, "reprobed": {...}}``, each part with ``objects``,
@@ -451,12 +468,17 @@ def reprobe_value_check(
         raise ValueError(f"probes_used={probes_used} must be >= 1")
     if source.max_probes is not None and source.max_probes < probes_used + 1:
         raise ValueError(f"the source holds {source.max_probes} grasps per object; the check needs {probes_used + 1}")
+    if fused is not None and fused.source is not source:
+        raise ValueError("the fused-belief memo belongs to another source")
     predicted, realised, reprobed = [], [], []
     for obj in range(source.n_objects):
         truth = source.truth(obj)
-        beliefs = [source.probe(obj, j) for j in range(probes_used + 1)]
-        now = fuse(beliefs[:probes_used], source.prior, rho=source.rho)
-        after = fuse(beliefs, source.prior, rho=source.rho)
+        if fused is None:
+            beliefs = [source.probe(obj, j) for j in range(probes_used + 1)]
+            now = fuse(beliefs[:probes_used], source.prior, rho=source.rho)
+            after = fuse(beliefs, source.prior, rho=source.rho)
+        else:
+            now, after = fused(obj, probes_used), fused(obj, probes_used + 1)
         fails = [
             grip_outcome(truth.stiffness, truth.shape, grip_rule(b, grip).depth_m, grip) != Outcome.SUCCESS
             for b in (now, after)

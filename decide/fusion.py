@@ -90,16 +90,68 @@ def fuse(beliefs: Iterable[Belief], prior: Belief | None = None, *, rho: float =
         ValueError: If ``beliefs`` is empty or ``rho`` is not a number in [0, 1).
     """
     grasps = _check_beliefs(beliefs)
-    if prior is not None and not isinstance(prior, Belief):
-        raise TypeError(f"prior must be a Belief or None, got {type(prior).__name__}")
+    _check_prior(prior)
     rho = _check_rho(rho)
-    mean, var = _fuse_stiffness(grasps, prior, rho)
-    probs = _fuse_shape(grasps, prior, rho)
-    return Belief(mean, var, probs, _fuse_shift(grasps))
+    lam0, eta0 = _prior_information(prior)
+    gains, infos = _stiffness_terms(grasps, lam0, eta0)
+    mean, var = _stiffness_posterior(gains, infos, prior, lam0, eta0, rho)
+    ref = _reference_logs(prior)
+    probs = _shape_posterior(_shape_ratios(grasps, ref), ref, rho)
+    return Belief(mean, var, probs, _shift_mean([b.shift for b in grasps if b.shift is not None]))
 
 
-def _fuse_shift(grasps: tuple[Belief, ...]) -> float | None:
-    scores = [b.shift for b in grasps if b.shift is not None]
+class PrefixFusion:
+    """:func:`fuse` of the first n grasps of one object, for every n, each grasp's terms worked out once.
+
+    A closed-loop sweep asks for every prefix of an object's grasps; :func:`fuse` of prefix n
+    works out the n grasps' gains and log-ratios again each time. This keeps each grasp's terms,
+    in the order added, and ``fused(n)`` sums the first n of them with the same exactly rounded
+    sums, so it is ``fuse(grasps[:n], prior, rho=rho)`` to the last bit (the fusion tests assert it).
+
+    Args:
+        prior: The prior, as given to :func:`fuse`.
+        rho: The equicorrelation, as given to :func:`fuse`.
+    """
+
+    def __init__(self, prior: Belief | None = None, rho: float = 0.0) -> None:
+        _check_prior(prior)
+        self.prior = prior
+        self.rho = _check_rho(rho)
+        self._lam0, self._eta0 = _prior_information(prior)
+        self._ref = _reference_logs(prior)
+        self._gains: list[float] = []
+        self._infos: list[float] = []
+        self._ratios: list[list[float]] = []
+        self._scores: list[float] = []
+        # per prefix length: how many of its grasps are in each list
+        self._counts: list[tuple[int, int, int]] = [(0, 0, 0)]
+
+    def __len__(self) -> int:
+        """Grasps added."""
+        return len(self._counts) - 1
+
+    def add(self, belief: Belief) -> None:
+        """Add the object's next grasp."""
+        grasp = _check_beliefs((belief,))
+        gains, infos = _stiffness_terms(grasp, self._lam0, self._eta0)
+        self._gains += gains
+        self._infos += infos
+        self._ratios += _shape_ratios(grasp, self._ref)
+        if belief.shift is not None:
+            self._scores.append(belief.shift)
+        self._counts.append((len(self._gains), len(self._ratios), len(self._scores)))
+
+    def fused(self, n: int) -> Belief:
+        """The fused belief of the first ``n`` grasps (1 <= n <= ``len(self)``)."""
+        if not 1 <= n < len(self._counts):
+            raise ValueError(f"n={n!r} must be a number of grasps added, 1..{len(self)}")
+        m, k, j = self._counts[n]
+        mean, var = _stiffness_posterior(self._gains[:m], self._infos[:m], self.prior, self._lam0, self._eta0, self.rho)
+        probs = _shape_posterior(self._ratios[:k], self._ref, self.rho)
+        return Belief(mean, var, probs, _shift_mean(self._scores[:j]))
+
+
+def _shift_mean(scores: list[float]) -> float | None:
     if not scores:
         return None
     mean = math.fsum(scores) / len(scores)
@@ -107,12 +159,16 @@ def _fuse_shift(grasps: tuple[Belief, ...]) -> float | None:
     return min(max(mean, min(scores)), max(scores))
 
 
-def _fuse_stiffness(grasps: tuple[Belief, ...], prior: Belief | None, rho: float) -> tuple[float, float]:
+def _prior_information(prior: Belief | None) -> tuple[float, float]:
+    """The prior's stiffness precision and information (0 without a prior)."""
     if prior is None:
-        lam0 = eta0 = 0.0
-    else:
-        lam0 = 1.0 / prior.stiffness_var
-        eta0 = prior.stiffness_mean * lam0
+        return 0.0, 0.0
+    lam0 = 1.0 / prior.stiffness_var
+    return lam0, prior.stiffness_mean * lam0
+
+
+def _stiffness_terms(grasps: tuple[Belief, ...], lam0: float, eta0: float) -> tuple[list[float], list[float]]:
+    """Precision gains and information of the grasps that carry stiffness information, in order."""
     gains: list[float] = []
     infos: list[float] = []
     for b in grasps:
@@ -121,6 +177,12 @@ def _fuse_stiffness(grasps: tuple[Belief, ...], prior: Belief | None, rho: float
         if g > 0.0:  # at or above the prior's variance: no information (clamped gain)
             gains.append(g)
             infos.append(b.stiffness_mean * lam - eta0)
+    return gains, infos
+
+
+def _stiffness_posterior(
+    gains: list[float], infos: list[float], prior: Belief | None, lam0: float, eta0: float, rho: float
+) -> tuple[float, float]:
     m = len(gains)
     if m == 0:  # only possible with a prior
         assert prior is not None
@@ -143,15 +205,27 @@ def _fuse_stiffness(grasps: tuple[Belief, ...], prior: Belief | None, rho: float
     return (eta0 + info_l) / precision, 1.0 / precision
 
 
-def _fuse_shape(grasps: tuple[Belief, ...], prior: Belief | None, rho: float) -> tuple[float, ...]:
+def _reference_logs(prior: Belief | None) -> tuple[float, ...]:
+    """The floored log shape probabilities the grasps' are compared with: the prior's, or uniform."""
+    if prior is None:
+        return _UNIFORM_LOG
+    floor = SHAPE_PROB_FLOOR
+    return tuple(math.log(p if p > floor else floor) for p in prior.shape_probs)
+
+
+def _shape_ratios(grasps: tuple[Belief, ...], ref: tuple[float, ...]) -> list[list[float]]:
+    """Floored log shape ratios to the reference of the informative grasps, in order."""
     floor = SHAPE_PROB_FLOOR
     log = math.log
-    ref = _UNIFORM_LOG if prior is None else tuple(log(p if p > floor else floor) for p in prior.shape_probs)
     ratios: list[list[float]] = []
     for b in grasps:
         lr = [log(p if p > floor else floor) - r for p, r in zip(b.shape_probs, ref, strict=True)]
         if max(lr) != min(lr):  # proportional to the reference: carries no information
             ratios.append(lr)
+    return ratios
+
+
+def _shape_posterior(ratios: list[list[float]], ref: tuple[float, ...], rho: float) -> tuple[float, ...]:
     m = len(ratios)
     tau = 1.0 / (1.0 + (m - 1) * rho) if m > 1 else 1.0
     logs = [r + tau * math.fsum([lr[s] for lr in ratios]) for s, r in enumerate(ref)]
@@ -159,6 +233,11 @@ def _fuse_shape(grasps: tuple[Belief, ...], prior: Belief | None, rho: float) ->
     weights = [math.exp(v - top) for v in logs]
     total = math.fsum(weights)
     return tuple([w / total for w in weights])
+
+
+def _check_prior(prior: Belief | None) -> None:
+    if prior is not None and not isinstance(prior, Belief):
+        raise TypeError(f"prior must be a Belief or None, got {type(prior).__name__}")
 
 
 def _check_beliefs(beliefs: Iterable[Belief]) -> tuple[Belief, ...]:

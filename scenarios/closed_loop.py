@@ -577,7 +577,9 @@ def compare(
         out["expected_cost_curve"] = expected_cost_curve(test, grip, costs)
         if test.max_probes is None or test.max_probes >= 2:
             ec = _planner("expected-cost-no-abstain", test, grip, costs)
-            out["expected_cost_value_check"] = reprobe_value_check(ec, test, grip=grip, costs=costs, n_boot=n_boot)
+            out["expected_cost_value_check"] = reprobe_value_check(
+                ec, test, grip=grip, costs=costs, n_boot=n_boot, fused=_memo(test)
+            )
     if val_grid is not None:
         out["threshold_grid_val"] = val_grid
     if abstain_rows:

@@ -2,6 +2,8 @@ import dataclasses
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from decide import (
     Abstain,
@@ -20,6 +22,7 @@ from decide import (
     success_reliability,
     summarise,
 )
+from decide.closed_loop import ObjectResult, _per_episode
 from tests.decide.banks import bayesian_bank, synthetic_bank
 
 
@@ -222,3 +225,46 @@ def test_with_honest_beliefs_the_hand_over_lowers_the_expected_cost():
 
 def test_the_oracle_never_abstains(source):
     assert summarise(run_policy(make_planner("oracle"), source), n_boot=0)["abstain"]["value"] == 0.0
+
+
+def _rows(results):
+    """summarise's per-episode table as it was first written, row by row (the reference)."""
+    return np.array(
+        [
+            (
+                r.outcome is Outcome.SUCCESS,
+                r.outcome is Outcome.CRUSH,
+                r.outcome is Outcome.DROP,
+                r.outcome is Outcome.CRUSH or r.outcome is Outcome.DROP,
+                r.outcome is Outcome.ABSTAIN,
+                r.probes,
+                r.cost,
+            )
+            for r in results
+        ],
+        dtype=float,
+    )
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    st.lists(
+        st.tuples(
+            st.sampled_from([*Outcome, "crush", "success"]),  # a plain string is no Outcome member: no flag
+            st.integers(0, 12),
+            st.floats(-1e6, 1e6, allow_nan=False),
+            st.integers(0, 5),
+        ),
+        min_size=1,
+        max_size=60,
+    ),
+    st.sampled_from([0, 7]),
+)
+def test_summaries_are_built_from_the_same_table_as_row_by_row(rows, n_boot):
+    results = [ObjectResult(i, n, None, o, c, g) for i, (o, n, c, g) in enumerate(rows)]
+    table = _per_episode(results)
+    reference = _rows(results)
+    assert table.flags.c_contiguous and table.dtype == reference.dtype
+    assert np.array_equal(table, reference)
+    assert table.mean(0).tolist() == reference.mean(0).tolist()
+    summarise(results, n_boot=n_boot)  # runs on any of them

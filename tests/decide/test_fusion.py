@@ -8,6 +8,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from decide import SHAPE_PROB_FLOOR, Belief, fuse
+from decide.fusion import PrefixFusion
 
 from .strategies import belief_lists, beliefs, probabilities, scored_beliefs
 
@@ -288,3 +289,31 @@ def test_the_fused_score_never_leaves_the_range_of_the_grasps_scores():
     g = Belief(0.0, 1.0, (0.0, 0.0, 1.0), 0.8)
     for n in range(1, 12):
         assert fuse([g] * n, rho=0.0).shift == 0.8
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    st.lists(scored_beliefs(var=(1e-2, 1e5)), min_size=1, max_size=8),
+    rhos,
+    st.sampled_from([None, PRIOR, Belief(50.0, 30.0**2, (0.5, 0.3, 0.2))]),
+)
+def test_prefix_fusion_is_fuse_of_every_prefix_to_the_last_bit(grasps, rho, prior):
+    prefixes = PrefixFusion(prior, rho)
+    for b in grasps:
+        prefixes.add(b)
+    assert len(prefixes) == len(grasps)
+    # asked for in any order, each prefix is fuse's belief exactly (Belief equality compares every float)
+    for n in reversed(range(1, len(grasps) + 1)):
+        assert prefixes.fused(n) == fuse(grasps[:n], prior, rho=rho)
+
+
+def test_prefix_fusion_refuses_what_fuse_refuses():
+    with pytest.raises(ValueError, match="rho"):
+        PrefixFusion(PRIOR, 1.0)
+    with pytest.raises(TypeError, match="prior"):
+        PrefixFusion("prior")
+    prefixes = PrefixFusion(PRIOR)
+    with pytest.raises(TypeError, match="Belief"):
+        prefixes.add((1.0, 2.0))
+    with pytest.raises(ValueError, match="grasps added"):
+        prefixes.fused(1)
