@@ -46,11 +46,17 @@ up to ~20,000 rows): measured on 2 busy cores, about 50 s per fit on 12,600 rows
 tuning fits on noisy replicas) and 7 s on 4,200 (standard's)."""
 
 
-def features(obs: np.ndarray, dt: float = 1e-3) -> np.ndarray:
-    """(N, T, 33) observations -> (N, 14 x 22) window means of q and q_dot."""
+def features(obs: np.ndarray, dt: float = 1e-3, window: tuple[float, float] = CLOSING_S) -> np.ndarray:
+    """(N, T, 33) observations -> (N, W x 22) window means of q and q_dot.
+
+    ``window`` is the pressing interval (s) of the probe profile (``CommandProfile.sense_window``;
+    Table 1's closing by default, 14 windows of 100 ms).
+    """
     obs = np.asarray(obs)
-    a, b = (round(t / dt) for t in CLOSING_S)
+    a, b = (round(t / dt) for t in window)
     w = round(WINDOW_S / dt)
+    if (b - a) % w or a < 0 or b <= a:
+        raise ValueError(f"window {window} s must be a positive whole number of {WINDOW_S} s windows from t >= 0")
     if obs.ndim != 3 or obs.shape[1] < b:
         raise ValueError(f"obs must have shape (N, T >= {b}, {OBS_DIM}), got {obs.shape}")
     x = obs[:, a:b, SENSED].astype(np.float64)  # slice first: the full split is gigabytes in float64

@@ -40,6 +40,7 @@ from sim.constants import OBS_DIM, SHAPES  # noqa: E402
 from sim.dataset import default_data_dir, generate, read_dataset  # noqa: E402
 from sim.episode import UnstableEpisodeError  # noqa: E402
 from sim.objects import OBJECT_MODELS  # noqa: E402
+from sim.profiles import PROFILES, TABLE1, get_profile  # noqa: E402
 from sim.splits import DEFAULT_SEED, SPLITS, TUNING_SPLIT, get_split  # noqa: E402
 
 # The shipped default estimator (its banks: decide/banks), found as package data from any folder.
@@ -115,6 +116,7 @@ def _cmd_generate(args: argparse.Namespace) -> int:
             probe=args.probe,
             force=args.force,
             backend=backend,
+            profile=get_profile(args.profile),
         )
     print(read_dataset(path).summary())
     print(f"wrote {path}")
@@ -593,6 +595,20 @@ def _cmd_shift(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_profiles(args: argparse.Namespace) -> int:
+    from scenarios.profile_signal import check_profiles, format_report, measure_profile, write_report
+
+    names = check_profiles(args.profiles.split(","))
+    results = [
+        measure_profile(name, train_limit=args.train_limit, data_dir=args.data_dir, workers=args.workers)
+        for name in names
+    ]
+    print(format_report(results))
+    for path in write_report(results, args.out):
+        print(f"wrote {path}")
+    return 0
+
+
 def _positive(value: int, flag: str) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < 1:
         raise ValueError(f"{flag} {value!r} must be an integer >= 1")
@@ -675,6 +691,13 @@ def build_parser() -> argparse.ArgumentParser:
         type=non_negative_int,
         default=0,
         help="re-grasp J of the split's objects (fresh pose and noise per object; default 0: the split)",
+    )
+    p.add_argument(
+        "--profile",
+        default=TABLE1.name,
+        choices=sorted(PROFILES),
+        metavar="NAME",
+        help=f"probe command profile: one of {', '.join(sorted(PROFILES))} (default {TABLE1.name}, the paper's)",
     )
     p.add_argument("--force", action="store_true", help="simulate again even if the file already holds this split")
     _common(p, out="")
@@ -972,6 +995,21 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _common(p, out="results/shift")
     p.set_defaults(func=_cmd_shift)
+
+    p = sub.add_parser("profiles", help="what each probe profile's signal carries: the reference's error per band of k")
+    p.add_argument(
+        "--profiles",
+        default=",".join(PROFILES),
+        help=f"comma-separated profiles (default: all, {','.join(PROFILES)}); Table 1's is always the baseline",
+    )
+    p.add_argument(
+        "--train-limit",
+        type=positive_int,
+        default=None,
+        help="fit on the first N episodes of the training grid only (pose-major: N = 450 is 3 poses per object)",
+    )
+    _common(p, out="results/profiles")
+    p.set_defaults(func=_cmd_profiles)
 
     p = sub.add_parser("demo", help="the main job on the shipped default: simulate grasps, estimate, snapshot")
     p.add_argument(

@@ -54,7 +54,7 @@ ENTRY_POINTS: dict[str, dict[str, tuple[str, ...]]] = {
         "sim.episode": ("run_episode", "run_episodes", "EpisodeSpec", "EpisodeResult", "Noise"),
         "sim.dataset": ("load_split", "read_dataset", "generate", "Dataset", "default_data_dir"),
         "sim.constants": ("CHANNELS", "SHAPES", "OBS_DIM", "EPISODE_STEPS", "TIMESTEP", "SCALE_RANGE"),
-        "sim.profiles": ("TABLE1", "get_profile", "CommandProfile"),
+        "sim.profiles": ("TABLE1", "STAIR", "SQUEEZE", "PROFILES", "get_profile", "CommandProfile"),
         "sim.scene": ("build_scene",),
         "sim.render": ("write_snapshots",),
     },

@@ -142,13 +142,15 @@ def _metadata(
     }
 
 
-def dataset_filename(split: str, limit: int | None = None, probe: int = 0) -> str:
+def dataset_filename(split: str, limit: int | None = None, probe: int = 0, profile: str = TABLE1.name) -> str:
     """File name of a split's data set.
 
     ``{split}.npz`` for a whole split, ``{split}.first{N}.npz`` for its first N episodes;
-    re-grasp ``j`` of the split's objects adds ``.probe{j}`` (``iid.probe2.npz``).
+    re-grasp ``j`` of the split's objects adds ``.probe{j}`` (``iid.probe2.npz``); a probe
+    profile other than Table 1's adds ``@{profile}`` (``iid@squeeze.probe2.npz``).
     """
-    stem = split if probe == 0 else f"{split}.probe{probe}"
+    stem = split if profile == TABLE1.name else f"{split}@{profile}"
+    stem = stem if probe == 0 else f"{stem}.probe{probe}"
     return f"{stem}.npz" if limit is None else f"{stem}.first{limit}.npz"
 
 
@@ -240,7 +242,7 @@ def generate(
     out_path = (
         Path(out_path)
         if out_path is not None
-        else data_dir / dataset_filename(split.name, None if n == split.n_episodes else n, probe)
+        else data_dir / dataset_filename(split.name, None if n == split.n_episodes else n, probe, profile.name)
     )
     meta = _metadata(split, n, base_seed, object_model, profile, probe)
     if out_path.exists() and not archive_intact(out_path):
@@ -269,7 +271,7 @@ def generate(
     inner_row = {} if inner is None else {int(seed): row for row, seed in enumerate(inner.seed)}
     if progress and clean is None:
         n_sim = sum(specs[i].seed not in inner_row for a, b in todo for i in range(a, b))
-        _announce(split.name, probe, out_path, n_sim, n, workers, backend)
+        _announce(split.name, probe, out_path, n_sim, n, workers, backend, profile.name)
     bar = tqdm(
         total=n,
         initial=n - sum(b - a for a, b in todo),
@@ -330,7 +332,14 @@ def generate(
 
 
 def _announce(
-    name: str, probe: int, out_path: Path, n_sim: int, n: int, workers: int | None, backend: ShardRunner | None = None
+    name: str,
+    probe: int,
+    out_path: Path,
+    n_sim: int,
+    n: int,
+    workers: int | None,
+    backend: ShardRunner | None = None,
+    profile: str = TABLE1.name,
 ) -> None:
     """Say what is about to be simulated and for how long, if that is long: every command's one place."""
     w = min(workers or os.cpu_count() or 1, os.cpu_count() or 1) if backend is None else backend.cpus
@@ -338,12 +347,14 @@ def _announce(
     announce(
         f"simulating {n_sim} episodes of split {name!r}"
         + (f" (re-grasp {probe})" if probe else "")
+        + ("" if profile == TABLE1.name else f" with probe profile {profile!r}")
         + (f" ({n - n_sim} of its {n} already on disk)" if n_sim < n else "")
         + f" into {out_path}",
         simulation_seconds(n_sim, workers) if backend is None else n_sim / (EPISODES_PER_S_PER_WORKER * w),
         f"{EPISODES_PER_S_PER_WORKER * w:.1f} episodes/s with {where}, the rate measured on 2 cores",
         "Interrupting keeps the finished shards and the next run resumes from them; `grasp-belief generate"
-        f" --split {name}` makes it ahead of time, and --limit N, where a command has it, uses the first N only.",
+        f" --split {name}{'' if profile == TABLE1.name else f' --profile {profile}'}` makes it ahead of time,"
+        " and --limit N, where a command has it, uses the first N only.",
     )
 
 
@@ -372,7 +383,9 @@ def _clean_family(
     if family.noise.kind != "none" or family.n_episodes != split.n_episodes:
         return None
     for limit in (None, n):
-        path = data_dir / dataset_filename(family.name, None if limit == family.n_episodes else limit, probe)
+        path = data_dir / dataset_filename(
+            family.name, None if limit == family.n_episodes else limit, probe, profile.name
+        )
         if not path.exists():
             continue
         try:
@@ -410,8 +423,10 @@ def _contained_split(
     if split.contains is None:
         return None
     inner = get_split(split.contains)
-    complete = data_dir / dataset_filename(inner.name, None, probe)
-    partial = sorted(data_dir.glob(dataset_filename(inner.name, 1, probe).replace(".first1.", ".first*.")))
+    complete = data_dir / dataset_filename(inner.name, None, probe, profile.name)
+    partial = sorted(
+        data_dir.glob(dataset_filename(inner.name, 1, probe, profile.name).replace(".first1.", ".first*."))
+    )
     best = None
     for path in [complete, *partial]:  # episodes are matched by seed, so a partial file helps too
         if not path.exists():
@@ -527,11 +542,13 @@ def load_split(
     workers: int | None = None,
     probe: int = 0,
     backend: ShardRunner | None = None,
+    profile: CommandProfile = TABLE1,
 ) -> Dataset:
     """Load a split (or its first ``limit`` episodes) from the cache, optionally generating it.
 
     A partial file is never returned for the whole split, and a file whose episode count,
-    split or seed disagrees with the request is refused. ``backend``: see :func:`generate`.
+    split, seed or probe profile disagrees with the request is refused. ``backend``: see
+    :func:`generate`.
     """
     split = get_split(name)
     if limit is not None:
@@ -539,24 +556,39 @@ def load_split(
         if limit == split.n_episodes:
             limit = None
     data_dir = Path(data_dir) if data_dir is not None else default_data_dir()
-    path = data_dir / dataset_filename(name, limit, probe)
-    whole = data_dir / dataset_filename(name, None, probe)
+    path = data_dir / dataset_filename(name, limit, probe, profile.name)
+    whole = data_dir / dataset_filename(name, None, probe, profile.name)
     if limit is not None and not path.exists() and whole.exists():
         # The first episodes of a stored complete split are those a partial run would simulate.
-        return first_episodes(load_split(name, data_dir, None, base_seed, probe=probe), limit)
+        return first_episodes(load_split(name, data_dir, None, base_seed, probe=probe, profile=profile), limit)
     if path.exists() and generate_missing and not archive_intact(path):
         warnings.warn(f"{path} is damaged (not an intact .npz); simulating it again", stacklevel=2)
         generate(
-            name, data_dir=data_dir, limit=limit, base_seed=base_seed, workers=workers, probe=probe, backend=backend
+            name,
+            data_dir=data_dir,
+            limit=limit,
+            base_seed=base_seed,
+            workers=workers,
+            probe=probe,
+            backend=backend,
+            profile=profile,
         )
     if not path.exists():
         if not generate_missing:
             raise FileNotFoundError(
                 f"{path} does not exist; run `grasp-belief generate --split {name}"
-                f"{'' if limit is None else f' --limit {limit}'}`"
+                f"{'' if limit is None else f' --limit {limit}'}"
+                f"{'' if profile.name == TABLE1.name else f' --profile {profile.name}'}`"
             )
         generate(
-            name, data_dir=data_dir, limit=limit, base_seed=base_seed, workers=workers, probe=probe, backend=backend
+            name,
+            data_dir=data_dir,
+            limit=limit,
+            base_seed=base_seed,
+            workers=workers,
+            probe=probe,
+            backend=backend,
+            profile=profile,
         )
     ds = read_dataset(path)
     want = split.n_episodes if limit is None else limit
@@ -571,6 +603,8 @@ def load_split(
         raise DataFileError(path, f"its split definition differs from this version's {name!r}; regenerate it")
     if m.get("probe", 0) != probe:
         raise DataFileError(path, f"holds re-grasp {m.get('probe', 0)}, expected {probe}")
+    if m["profile"] != profile.name:
+        raise DataFileError(path, f"holds grasps with probe profile {m['profile']!r}, expected {profile.name!r}")
     if m["base_seed"] != base_seed:
         raise DataFileError(path, f"generated with seed {m['base_seed']}, expected {base_seed}")
     return ds

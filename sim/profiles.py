@@ -11,6 +11,7 @@ so a new probe is declared the same way as the paper's Table 1, without code.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -52,12 +53,44 @@ class Phase:
 
 @dataclass(frozen=True)
 class CommandProfile:
-    """A sequence of phases covering one episode of ``steps`` control steps."""
+    """A sequence of phases covering one episode of ``steps`` control steps.
+
+    ``sense`` is the interval (s) in which the fingers press the object: what a
+    non-neural reference reads (``percept.reference.features``); None means the whole
+    episode. ``summary`` says in one line what the probe is for.
+    """
 
     name: str
     phases: tuple[Phase, ...]
     steps: int = EPISODE_STEPS
     dt: float = TIMESTEP
+    sense: tuple[float, float] | None = None
+    summary: str = ""
+
+    def __post_init__(self) -> None:
+        if not self.name or not self.name.replace("_", "").isalnum():
+            raise ValueError(f"profile name {self.name!r} must be a non-empty word (letters, digits, _)")
+        if self.steps < 1 or not self.dt > 0:
+            raise ValueError(f"profile {self.name!r}: steps={self.steps} and dt={self.dt} must be positive")
+        if not self.phases:
+            raise ValueError(f"profile {self.name!r} has no phases")
+        if self.sense is not None:
+            a, b = self.sense
+            if not 0.0 <= a < b <= self.duration + 1e-9:
+                raise ValueError(
+                    f"profile {self.name!r}: sense window {self.sense} s must satisfy"
+                    f" 0 <= start < end <= {self.duration} s"
+                )
+
+    @property
+    def duration(self) -> float:
+        """Length of one probe (s): what a probe with this profile costs the robot in time."""
+        return self.steps * self.dt
+
+    @property
+    def sense_window(self) -> tuple[float, float]:
+        """The pressing interval (s), the whole episode when ``sense`` is None."""
+        return self.sense if self.sense is not None else (0.0, self.duration)
 
     def commands(self) -> np.ndarray:
         """Return the (steps, 11) flexion commands, clipped to the authors' [0, 2] rad."""
@@ -101,9 +134,53 @@ TABLE1 = CommandProfile(
         # Release: the scripts command a tiny opening, clipped to 0 here.
         Phase(1.8, 2.2, "hold", {}),
     ),
+    sense=(0.4, 1.8),
+    summary="the paper's probe (Table 1): pre-touch, slow sinusoidal closing, release",
 )
 
-PROFILES: dict[str, CommandProfile] = {TABLE1.name: TABLE1}
+
+def _scaled(levels: dict[str, float], factor: float) -> dict[str, float]:
+    return {j: factor * v for j, v in levels.items()}
+
+
+# Two-level press (docs/profiles.md). Where a finger meets the object depends on the pose
+# jitter, which scatters the joint angles more than the whole k range moves them (port notes).
+# At a steady press the PD torque Kp (q_cmd - q) balances the object's spring, so the change of
+# q between two held levels, against the change commanded, is set by k and not by where the
+# contact began: stepping the command and holding each level reads that difference.
+STAIR_LOW, STAIR_HIGH = 0.7, 1.2  # x Table 1's closing amplitude A_j
+STAIR = CommandProfile(
+    name="stair",
+    phases=(
+        Phase(0.0, 0.2, "hold", {}),
+        Phase(0.2, 0.4, "hold", _PRETOUCH),
+        Phase(0.4, 1.3, "hold", _scaled(_CLOSING, STAIR_LOW)),
+        Phase(1.3, 2.2, "hold", _scaled(_CLOSING, STAIR_HIGH)),
+    ),
+    sense=(0.4, 2.2),
+    summary="two held presses (0.7 A, then 1.2 A of Table 1's amplitude): their difference reads k, not the contact",
+)
+
+# Deep press and hold (docs/profiles.md). Against a stiff object the finger stops near the
+# surface and the PD torque Kp (q_cmd - q) is what presses it in, so the penetration that
+# carries k grows with how far past the surface the command goes; holding removes the object
+# damping's share of the force. The command rises as fast as the hand follows (a quarter sine
+# from the pre-touch level to SQUEEZE_LEVEL x A_j by SQUEEZE_TOP), then holds.
+SQUEEZE_LEVEL, SQUEEZE_OMEGA, SQUEEZE_TOP = 1.4, 2.5, 0.95  # x A_j, rad/s, s
+_SQUEEZE_SHIFT = 0.4 - math.asin(math.sin(0.2) / SQUEEZE_LEVEL) / SQUEEZE_OMEGA  # starts where Table 1 closes from
+SQUEEZE = CommandProfile(
+    name="squeeze",
+    phases=(
+        Phase(0.0, 0.2, "hold", {}),
+        Phase(0.2, 0.4, "hold", _PRETOUCH),
+        Phase(0.4, SQUEEZE_TOP, "sin", _scaled(_CLOSING, SQUEEZE_LEVEL), omega=SQUEEZE_OMEGA, shift=_SQUEEZE_SHIFT),
+        Phase(SQUEEZE_TOP, 2.2, "hold", _scaled(_CLOSING, SQUEEZE_LEVEL)),
+    ),
+    sense=(0.4, 2.2),
+    summary="a deep press (1.4 A of Table 1's amplitude) reached by 0.95 s and held: more penetration at the stiff end",
+)
+
+PROFILES: dict[str, CommandProfile] = {p.name: p for p in (TABLE1, STAIR, SQUEEZE)}
 
 
 def get_profile(name: str) -> CommandProfile:
@@ -114,4 +191,4 @@ def get_profile(name: str) -> CommandProfile:
         raise ValueError(f"unknown profile {name!r}; expected one of {sorted(PROFILES)}") from None
 
 
-__all__ = ["CommandProfile", "Phase", "TABLE1", "PROFILES", "get_profile"]
+__all__ = ["CommandProfile", "Phase", "PROFILES", "SQUEEZE", "STAIR", "TABLE1", "get_profile"]

@@ -215,3 +215,23 @@ def test_a_schema_1_file_is_still_read_with_its_size_index_as_a_scale(iid3, tmp_
     write_npz(tmp_path / "future.npz", arrays)
     with pytest.raises(ValueError, match="schema version 9"):
         read_dataset(tmp_path / "future.npz")
+
+
+def test_a_profile_other_than_table1_has_its_own_file_and_is_refused_as_another(tmp_path):
+    from sim.constants import QCMD_SLICE
+    from sim.files import DataFileError
+    from sim.profiles import STAIR
+
+    assert dataset_filename("iid") == "iid.npz"
+    assert dataset_filename("iid", 3, 2, "stair") == "iid@stair.probe2.first3.npz"
+    path = generate("iid", data_dir=tmp_path, limit=2, progress=False, profile=STAIR)
+    assert path.name == "iid@stair.first2.npz"
+    ds = load_split("iid", tmp_path, limit=2, profile=STAIR)
+    assert ds.metadata["profile"] == "stair"
+    np.testing.assert_allclose(ds.obs[0, 1000, QCMD_SLICE], STAIR.commands()[1000], atol=1e-6)
+    with pytest.raises(FileNotFoundError, match="--profile stair"):
+        load_split("iid", tmp_path / "empty", limit=1, profile=STAIR)
+    # A table1 request never reads the stair file, and a stair file renamed to table1's is refused.
+    path.rename(tmp_path / "iid.first2.npz")
+    with pytest.raises(DataFileError, match="probe profile 'stair', expected 'table1'"):
+        load_split("iid", tmp_path, limit=2)

@@ -32,3 +32,46 @@ def test_bad_profiles_are_refused():
         Phase(1.0, 1.0)
     with pytest.raises(ValueError, match="unknown profile"):
         get_profile("nope")
+
+
+def test_the_registry_holds_table1_and_the_stair_probe():
+    from sim.profiles import PROFILES, SQUEEZE, SQUEEZE_LEVEL, SQUEEZE_TOP, STAIR, STAIR_HIGH, STAIR_LOW
+
+    assert list(PROFILES) == ["table1", "stair", "squeeze"] and PROFILES["stair"] is STAIR
+    assert all(get_profile(name).name == name for name in PROFILES)
+    cmd = STAIR.commands()
+    j1 = FLEXION_JOINTS.index("ffj1")
+    # Pre-touch as Table 1, then two held levels of its closing amplitude (0.84 rad on ffj1).
+    np.testing.assert_array_equal(cmd[:400], TABLE1.commands()[:400])
+    np.testing.assert_allclose(cmd[400:1300, j1], STAIR_LOW * 0.84)
+    np.testing.assert_allclose(cmd[1300:, j1], STAIR_HIGH * 0.84)
+    assert STAIR.duration == pytest.approx(2.2) and STAIR.sense_window == (0.4, 2.2)
+    assert TABLE1.sense_window == (0.4, 1.8)
+    # The squeeze starts where Table 1's closing starts, rises monotonically and holds 1.4 A.
+    sq = SQUEEZE.commands()[:, j1]
+    assert sq[400] == pytest.approx(TABLE1.commands()[400, j1], abs=1e-9)
+    top = round(SQUEEZE_TOP * 1000)
+    assert np.all(np.diff(sq[400:top]) > 0)
+    np.testing.assert_allclose(sq[top:], SQUEEZE_LEVEL * 0.84)
+
+
+def test_a_profile_without_a_sense_window_reads_the_whole_episode():
+    p = CommandProfile("probe", (Phase(0.0, 0.1, "hold", {}),), steps=300)
+    assert p.duration == pytest.approx(0.3) and p.sense_window == (0.0, p.duration)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"name": "a.b"}, "non-empty word"),
+        ({"name": ""}, "non-empty word"),
+        ({"phases": ()}, "no phases"),
+        ({"steps": 0}, "must be positive"),
+        ({"sense": (0.5, 0.4)}, "sense window"),
+        ({"sense": (0.0, 3.0)}, "sense window"),
+    ],
+)
+def test_bad_profile_definitions_are_refused(kwargs, match):
+    base = {"name": "probe", "phases": (Phase(0.0, 0.1, "hold", {}),), "steps": 2200}
+    with pytest.raises(ValueError, match=match):
+        CommandProfile(**(base | kwargs))
