@@ -8,9 +8,11 @@ a probe bank (the grip rule's and the preposterior's memos cleared before every 
 decision computes); and seconds for the whole closed-loop comparison (every policy, threshold
 tuning on val_log, sweeps, the hand-over's tuning and its c_abstain sweep, bootstrap) on that
 bank, once per object and over every order of its grasps (the CLI's default), beside the same
-comparison without the hand-over (the policies and report of before).
+comparison without the hand-over (the policies and report of before). ``--plain`` also times
+the whole comparison with the plain loop instead of the fast replays
+(``scenarios.closed_loop.FAST_REPLAYS``; the same report), alternated with it.
 
-    python benchmarks/bench_decide.py [--bank decide/banks/iid_standard.npz] [--val-bank ...]
+    python benchmarks/bench_decide.py [--bank decide/banks/iid_standard.npz] [--val-bank ...] [--plain]
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import time
 
 import numpy as np
 
+import scenarios.closed_loop
 from decide import BankSource, Belief, CostConfig, fuse, make_planner
 from decide.env import DEFAULT_BANK, DEFAULT_VAL_BANK
 from decide.grip import clear_grip_cache, grip_rule
@@ -40,18 +43,25 @@ def per_call_us(fn, items, repeats: int = 5) -> float:
     return best * 1e6
 
 
-def _whole(src, val, orders, **kwargs) -> float:
+def _whole(src, val, orders, fast: bool = True, **kwargs) -> float:
+    """Seconds of one whole comparison from cold caches (``fast``: with the fast replays)."""
     clear_grip_cache()
     clear_preposterior_cache()
-    t0 = time.perf_counter()
-    compare(src, val, orders=orders, **kwargs)
-    return time.perf_counter() - t0
+    held = scenarios.closed_loop.FAST_REPLAYS
+    scenarios.closed_loop.FAST_REPLAYS = fast
+    try:
+        t0 = time.perf_counter()
+        compare(src, val, orders=orders, **kwargs)
+        return time.perf_counter() - t0
+    finally:
+        scenarios.closed_loop.FAST_REPLAYS = held
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--bank", default=DEFAULT_BANK)
     p.add_argument("--val-bank", default=DEFAULT_VAL_BANK)
+    p.add_argument("--plain", action="store_true", help="also time the whole comparison with the plain loop")
     args = p.parse_args()
     src, val = BankSource(args.bank), BankSource(args.val_bank)
     prior, rho = src.prior, src.rho
@@ -97,6 +107,13 @@ def main() -> None:
             f" ({len(POLICIES)} policies, its tuning, c_abstain sweep); {old:6.2f} s without ({len(before)} policies)"
             "   (goal <= 10 s)"
         )
+        if args.plain:  # the plain loop after the fast replays, so both start from cold caches
+            plain = _whole(src, val, orders, fast=False)
+            plain_old = _whole(src, val, orders, fast=False, policies=before, abstain_costs=())
+            print(
+                f"    with the plain loop instead of the fast replays: {plain:6.2f} s with the hand-over"
+                f" ({plain / now:.1f} x), {plain_old:6.2f} s without ({plain_old / old:.1f} x)"
+            )
 
 
 if __name__ == "__main__":
