@@ -90,12 +90,12 @@ def fuse(beliefs: Iterable[Belief], prior: Belief | None = None, *, rho: float =
         ValueError: If ``beliefs`` is empty or ``rho`` is not a number in [0, 1).
     """
     grasps = _check_beliefs(beliefs)
-    _check_prior(prior)
+    if prior is not None and not isinstance(prior, Belief):
+        raise TypeError(f"prior must be a Belief or None, got {type(prior).__name__}")
     rho = _check_rho(rho)
-    lam0, eta0 = _prior_information(prior)
+    lam0, eta0, ref = _prior_terms(prior)
     gains, infos = _stiffness_terms(grasps, lam0, eta0)
     mean, var = _stiffness_posterior(gains, infos, prior, lam0, eta0, rho)
-    ref = _reference_logs(prior)
     probs = _shape_posterior(_shape_ratios(grasps, ref), ref, rho)
     return Belief(mean, var, probs, _shift_mean([b.shift for b in grasps if b.shift is not None]))
 
@@ -114,11 +114,11 @@ class PrefixFusion:
     """
 
     def __init__(self, prior: Belief | None = None, rho: float = 0.0) -> None:
-        _check_prior(prior)
+        if prior is not None and not isinstance(prior, Belief):
+            raise TypeError(f"prior must be a Belief or None, got {type(prior).__name__}")
         self.prior = prior
         self.rho = _check_rho(rho)
-        self._lam0, self._eta0 = _prior_information(prior)
-        self._ref = _reference_logs(prior)
+        self._lam0, self._eta0, self._ref = _prior_terms(prior)
         self._gains: list[float] = []
         self._infos: list[float] = []
         self._ratios: list[list[float]] = []
@@ -159,12 +159,17 @@ def _shift_mean(scores: list[float]) -> float | None:
     return min(max(mean, min(scores)), max(scores))
 
 
-def _prior_information(prior: Belief | None) -> tuple[float, float]:
-    """The prior's stiffness precision and information (0 without a prior)."""
+def _prior_terms(prior: Belief | None) -> tuple[float, float, tuple[float, ...]]:
+    """The prior's stiffness precision and information, and the floored log shape probabilities to compare with.
+
+    Without a prior: no precision or information, and the uniform shape distribution.
+    """
     if prior is None:
-        return 0.0, 0.0
+        return 0.0, 0.0, _UNIFORM_LOG
     lam0 = 1.0 / prior.stiffness_var
-    return lam0, prior.stiffness_mean * lam0
+    floor = SHAPE_PROB_FLOOR
+    ref = tuple(math.log(p if p > floor else floor) for p in prior.shape_probs)
+    return lam0, prior.stiffness_mean * lam0, ref
 
 
 def _stiffness_terms(grasps: tuple[Belief, ...], lam0: float, eta0: float) -> tuple[list[float], list[float]]:
@@ -205,14 +210,6 @@ def _stiffness_posterior(
     return (eta0 + info_l) / precision, 1.0 / precision
 
 
-def _reference_logs(prior: Belief | None) -> tuple[float, ...]:
-    """The floored log shape probabilities the grasps' are compared with: the prior's, or uniform."""
-    if prior is None:
-        return _UNIFORM_LOG
-    floor = SHAPE_PROB_FLOOR
-    return tuple(math.log(p if p > floor else floor) for p in prior.shape_probs)
-
-
 def _shape_ratios(grasps: tuple[Belief, ...], ref: tuple[float, ...]) -> list[list[float]]:
     """Floored log shape ratios to the reference of the informative grasps, in order."""
     floor = SHAPE_PROB_FLOOR
@@ -233,11 +230,6 @@ def _shape_posterior(ratios: list[list[float]], ref: tuple[float, ...], rho: flo
     weights = [math.exp(v - top) for v in logs]
     total = math.fsum(weights)
     return tuple([w / total for w in weights])
-
-
-def _check_prior(prior: Belief | None) -> None:
-    if prior is not None and not isinstance(prior, Belief):
-        raise TypeError(f"prior must be a Belief or None, got {type(prior).__name__}")
 
 
 def _check_beliefs(beliefs: Iterable[Belief]) -> tuple[Belief, ...]:
