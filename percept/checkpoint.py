@@ -131,6 +131,24 @@ def read_config(folder: Path) -> dict:
     return doc
 
 
+def checkpoint_profile(meta: dict) -> str:
+    """The probe profile a checkpoint was trained on (``data.profile``; Table 1's when not recorded)."""
+    from sim.profiles import TABLE1
+
+    return str((meta.get("data") or {}).get("profile", TABLE1.name))
+
+
+def check_profile(meta: dict, data_profile: str, where: Path | str) -> None:
+    """Refuse to feed a checkpoint grasps made with another probe profile than its own."""
+    own = checkpoint_profile(meta)
+    if data_profile != own:
+        raise CheckpointError(
+            where,
+            f"was trained on grasps with probe profile {own!r}; the data were made with {data_profile!r}"
+            f" (simulate them with `--profile {own}`)",
+        )
+
+
 def _sha256(path: Path) -> str:
     h = hashlib.sha256()
     with Path(path).open("rb") as fh:

@@ -10,12 +10,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from percept.checkpoint import load_checkpoint
+from percept.checkpoint import check_profile, checkpoint_profile, load_checkpoint
 from percept.chunking import chunk, chunk_end_times
 from percept.familiarity import Familiarity
 from percept.metrics import BOOTSTRAP, Predictions, bootstrap, evaluate
 from percept.model import Estimator
-from percept.reference import REFERENCE_FILE, ReferenceEstimator, ReferenceState
+from percept.reference import REFERENCE_FILE, ReferenceEstimator, ReferenceState, ReferenceStateError
 from percept.train import AUG_LOG10_SIGMA
 
 REFERENCE_CACHE = "references"  # the data cache's folder of fitted reference states
@@ -107,15 +107,19 @@ def evaluate_on_split(
     ``familiarity`` is False), and the result holds every episode's final shift score.
     """
     from sim.dataset import load_split
+    from sim.profiles import get_profile
 
     model, meta = load_checkpoint(model_dir, device or ("cuda" if torch.cuda.is_available() else "cpu"))
-    ds = load_split(split, data_dir, limit, generate_missing=True, workers=workers)
+    profile = get_profile(checkpoint_profile(meta))
+    ds = load_split(split, data_dir, limit, generate_missing=True, workers=workers, profile=profile)
+    check_profile(meta, ds.metadata["profile"], model_dir)
     if not model.config.variance_head:
         raise ValueError(f"{model_dir}: a model without a variance head (the eq. 13 baseline) has no sigma to evaluate")
     fam = Familiarity.load(model_dir) if familiarity else None
     mu, var, probs, times, shift = predict_with_familiarity(model, ds.obs, fam)
     result = {
         "split": split,
+        "profile": profile.name,
         "complete": ds.metadata["complete"],
         "model": str(model_dir),
         "model_fingerprint": meta.get("data_fingerprint"),
@@ -186,9 +190,11 @@ def fitted_reference(
     """
     from percept.train import fingerprint_arrays
     from sim.dataset import load_split
+    from sim.profiles import get_profile
 
     model_dir = Path(model_dir)
     data_meta = meta.get("data", {})
+    profile = get_profile(checkpoint_profile(meta))
     fitted_on = {"split": data_meta.get("split", "standard"), "episodes": data_meta.get("episodes")}
     fitted_on |= {
         k: data_meta[k] for k in ("complete", "base_seed", "object_model", "mujoco_version") if k in data_meta
@@ -205,6 +211,12 @@ def fitted_reference(
             continue
         state = ReferenceState.load(path)
         state.check(path, fitted_on, fingerprint, str(model_dir))
+        if state.window != profile.sense_window:
+            raise ReferenceStateError(
+                path,
+                f"read over {list(state.window)} s, but {model_dir}'s probe profile {profile.name!r} presses over"
+                f" {list(profile.sense_window)} s; remove the file to fit the reference again",
+            )
         if all(state.variant(name, noise) is not None for name, noise in variants.items()):
             return state, str(path)
         found = found or (state, path)
@@ -222,7 +234,7 @@ def fitted_reference(
             file=sys.stderr,
             flush=True,
         )
-        tr = load_split(split, data_dir, limit, generate_missing=True, workers=workers)
+        tr = load_split(split, data_dir, limit, generate_missing=True, workers=workers, profile=profile)
         got = fingerprint_arrays(tr.obs, tr.stiffness, tr.shape)
         if fingerprint is not None and got != fingerprint:
             warnings.warn(
@@ -232,7 +244,9 @@ def fitted_reference(
                 stacklevel=2,
             )
             cache = None
-        state = ReferenceState.from_episodes(tr.obs, tr.stiffness, tr.shape, fitted_on | {"episodes": len(tr)}, got)
+        state = ReferenceState.from_episodes(
+            tr.obs, tr.stiffness, tr.shape, fitted_on | {"episodes": len(tr)}, got, window=profile.sense_window
+        )
         source = f"fitted on the training split {split!r}"
     for name, noise in variants.items():
         if state.variant(name, noise) is None:

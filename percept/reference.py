@@ -88,10 +88,11 @@ class ReferenceEstimator:
     train_noise: tuple[float, float] | None = None  # log10 sigma range of the noisy replicas; None: clean
     copies: int = 4
     seed: int = 0
+    window: tuple[float, float] = CLOSING_S  # the probe profile's pressing interval (s)
 
     def fit(self, obs: np.ndarray, k: np.ndarray, shape: np.ndarray) -> ReferenceEstimator:
         """Fit on training episodes (features from ``obs``; noisy replicas with ``train_noise``)."""
-        return self.fit_features(features(obs), k, shape)
+        return self.fit_features(features(obs, window=self.window), k, shape)
 
     def fit_features(self, x: np.ndarray, k: np.ndarray, shape: np.ndarray) -> ReferenceEstimator:
         """Fit on the :func:`features` ``x`` (N, F) of training episodes."""
@@ -140,7 +141,7 @@ class ReferenceEstimator:
 
     def predict(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Stiffness (N/m) and shape index of each episode."""
-        return self.predict_features(features(obs))
+        return self.predict_features(features(obs, window=self.window))
 
     def predict_features(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Stiffness (N/m) and shape index of episodes with :func:`features` ``x``."""
@@ -157,12 +158,13 @@ class ReferenceEstimator:
         shape: np.ndarray,
         seed: int = 0,
         train_noise: tuple[float, float] | None = None,
+        window: tuple[float, float] = CLOSING_S,
     ) -> ReferenceEstimator:
         """Choose length scale and ridge on a held-out 30 % of episodes, then refit on all.
 
         The held-out episodes are noise-free either way (as the estimator's validation is).
         """
-        return cls.tuned_features(features(obs), k, shape, seed, train_noise)
+        return cls.tuned_features(features(obs, window=window), k, shape, seed, train_noise, window=window)
 
     @classmethod
     def tuned_features(
@@ -173,8 +175,9 @@ class ReferenceEstimator:
         seed: int = 0,
         train_noise: tuple[float, float] | None = None,
         progress: bool = False,
+        window: tuple[float, float] = CLOSING_S,
     ) -> ReferenceEstimator:
-        """:meth:`tuned` on the :func:`features` ``x`` (N, F) of the training episodes."""
+        """:meth:`tuned` on the :func:`features` ``x`` (N, F) of the training episodes (read over ``window``)."""
         k, shape = np.asarray(k), np.asarray(shape)
         perm = np.random.default_rng([seed, 11]).permutation(len(k))
         n_val = max(1, round(0.3 * len(k)))
@@ -183,12 +186,12 @@ class ReferenceEstimator:
         grid = [(ell, lam) for ell in LENGTH_SCALES for lam in RIDGES]
         bar = tqdm(total=len(grid) + 1, unit="fit", desc="reference estimator", disable=not progress)
         for ell, lam in grid:
-            est = cls(ell, lam, train_noise, seed=seed).fit_features(x[tr], k[tr], shape[tr])
+            est = cls(ell, lam, train_noise, seed=seed, window=window).fit_features(x[tr], k[tr], shape[tr])
             mae = np.abs(est.predict_features(x[va])[0] - k[va]).mean()
             if best is None or mae < best[0]:
                 best = (mae, ell, lam)
             bar.update(1)
-        est = cls(best[1], best[2], train_noise, seed=seed).fit_features(x, k, shape)
+        est = cls(best[1], best[2], train_noise, seed=seed, window=window).fit_features(x, k, shape)
         bar.update(1)
         bar.close()
         return est
@@ -205,6 +208,12 @@ REFERENCE_FILE = "reference.npz"
 STATE_KIND = "grasp-belief reference estimator"
 STATE_VERSION = 1
 FEATURES = {"window_s": WINDOW_S, "closing_s": list(CLOSING_S), "channels": [SENSED.start, SENSED.stop]}
+"""How a state's features were read (Table 1's; another profile's state names its own ``closing_s``)."""
+
+
+def features_meta(window: tuple[float, float]) -> dict:
+    """The ``features`` metadata of a state read over the pressing interval ``window`` (s)."""
+    return FEATURES | {"closing_s": [float(window[0]), float(window[1])]}
 
 
 class ReferenceStateError(ValueError):
@@ -260,15 +269,22 @@ class ReferenceState:
     fitted_on: dict
     data_fingerprint: str | None
     estimators: dict[str, ReferenceEstimator] = field(default_factory=dict)
+    window: tuple[float, float] = CLOSING_S  # the training profile's pressing interval (s)
 
     @classmethod
     def from_episodes(
-        cls, obs: np.ndarray, k: np.ndarray, shape: np.ndarray, fitted_on: dict, data_fingerprint: str | None
+        cls,
+        obs: np.ndarray,
+        k: np.ndarray,
+        shape: np.ndarray,
+        fitted_on: dict,
+        data_fingerprint: str | None,
+        window: tuple[float, float] = CLOSING_S,
     ) -> ReferenceState:
-        """The features of training episodes, no variant fitted yet."""
-        return cls(
-            features(obs), np.asarray(k, dtype=np.float64), np.asarray(shape).astype(int), fitted_on, data_fingerprint
-        )
+        """The features of training episodes (read over ``window``), no variant fitted yet."""
+        x = features(obs, window=window)
+        k, shape = np.asarray(k, dtype=np.float64), np.asarray(shape).astype(int)
+        return cls(x, k, shape, fitted_on, data_fingerprint, window=tuple(float(t) for t in window))
 
     def __len__(self) -> int:
         return len(self.stiffness)
@@ -289,7 +305,9 @@ class ReferenceState:
             "kernel ridge, 17 fits, at the rate measured on 2 busy cores",
             "It is stored afterwards; evaluate --no-reference skips it.",
         )
-        est = ReferenceEstimator.tuned_features(self.features, self.stiffness, self.shape, seed, train_noise, long)
+        est = ReferenceEstimator.tuned_features(
+            self.features, self.stiffness, self.shape, seed, train_noise, long, window=self.window
+        )
         self.estimators[name] = est
         return est
 
@@ -332,7 +350,7 @@ class ReferenceState:
             "version": STATE_VERSION,
             "fitted_on": self.fitted_on,
             "data_fingerprint": self.data_fingerprint,
-            "features": FEATURES,
+            "features": features_meta(self.window),
             "variants": variants,
         }
         arrays["metadata"] = np.array(json.dumps(meta, sort_keys=True))
@@ -353,17 +371,20 @@ class ReferenceState:
             raise ReferenceStateError(path, "not a reference-estimator state (its metadata names no such kind)")
         if meta.get("version") != STATE_VERSION:
             raise ReferenceStateError(path, f"state version {meta.get('version')!r}, expected {STATE_VERSION}")
-        if meta.get("features") != json.loads(json.dumps(FEATURES)):
-            raise ReferenceStateError(path, f"fitted on features {meta.get('features')}, this version's are {FEATURES}")
+        window = _stored_window(meta.get("features"))
+        if window is None:
+            raise ReferenceStateError(
+                path, f"fitted on features {meta.get('features')}, this version's are {FEATURES} (any closing_s)"
+            )
         x, k, shape = (arrays.get(n) for n in ("features", "stiffness", "shape"))
         if x is None or k is None or shape is None:
             raise ReferenceStateError(path, "expected the arrays 'features', 'stiffness' and 'shape'")
-        n_feat = int(round((CLOSING_S[1] - CLOSING_S[0]) / WINDOW_S)) * (SENSED.stop - SENSED.start)
+        n_feat = int(round((window[1] - window[0]) / WINDOW_S)) * (SENSED.stop - SENSED.start)
         if x.dtype != np.float64 or x.ndim != 2 or x.shape[1] != n_feat or k.shape != (len(x),):
             raise ReferenceStateError(path, f"expected features (N, {n_feat}) f8 and stiffness (N,), got {x.shape}")
         if shape.shape != (len(x),) or not np.isfinite(x).all() or not (k > 0).all():
             raise ReferenceStateError(path, "shape labels, features or stiffness do not fit one set of episodes")
-        state = cls(x, k, shape.astype(int), meta.get("fitted_on") or {}, meta.get("data_fingerprint"))
+        state = cls(x, k, shape.astype(int), meta.get("fitted_on") or {}, meta.get("data_fingerprint"), window=window)
         for name, v in (meta.get("variants") or {}).items():
             alpha = arrays.get(f"alpha_{name}")
             if alpha is None:
@@ -376,6 +397,7 @@ class ReferenceState:
                     None if noise is None else (float(noise[0]), float(noise[1])),
                     int(v["copies"]),
                     int(v["seed"]),
+                    window,
                 )
                 state.estimators[name] = est.restore(x, k, state.shape, alpha)
             except (KeyError, TypeError, IndexError, ValueError) as err:
@@ -383,3 +405,20 @@ class ReferenceState:
                     path, f"variant {name!r} cannot be restored ({type(err).__name__}: {err})"
                 ) from None
         return state
+
+
+def _stored_window(meta: object) -> tuple[float, float] | None:
+    """A state's pressing interval from its ``features`` metadata; None if it was read otherwise."""
+    if not isinstance(meta, dict) or set(meta) != set(FEATURES):
+        return None
+    if meta["window_s"] != WINDOW_S or meta["channels"] != FEATURES["channels"]:
+        return None
+    window = meta["closing_s"]
+    ok = isinstance(window, list) and len(window) == 2 and all(isinstance(t, int | float) for t in window)
+    if (
+        not ok
+        or not 0 <= window[0] < window[1]
+        or abs(round((window[1] - window[0]) / WINDOW_S) * WINDOW_S - (window[1] - window[0])) > 1e-9
+    ):
+        return None
+    return float(window[0]), float(window[1])

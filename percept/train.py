@@ -51,6 +51,7 @@ from percept.checkpoint import _atomic_write_bytes, save_checkpoint
 from percept.chunking import chunk
 from percept.losses import LOSSES, baseline_loss, beta_nll_ce, nll_ce
 from percept.model import Estimator, EstimatorConfig, log_space_moments, zero_rest_chunks
+from sim.profiles import TABLE1, get_profile
 from sim.progress import TRAIN_S_PER_EPISODE_EPOCH, announce
 
 SENSED_CHANNELS = 22  # q and q_dot of 11 joints come first in each 33-value sample (sim.constants)
@@ -469,11 +470,16 @@ def train_on_split(
     device: str | None = None,
     workers: int | None = None,
     progress: bool = True,
+    profile: str = TABLE1.name,
 ) -> dict:
-    """Train on a simulated split from the data-set cache (generated first if missing)."""
+    """Train on a simulated split from the data-set cache (generated first if missing).
+
+    ``profile`` names the probe command profile of the grasps (``sim.profiles``); the
+    checkpoint records it and is refused data of another.
+    """
     from sim.dataset import load_split
 
-    ds = load_split(split, data_dir, limit, generate_missing=True, workers=workers)
+    ds = load_split(split, data_dir, limit, generate_missing=True, workers=workers, profile=get_profile(profile))
     data = prepare(ds.obs, ds.stiffness, ds.shape, cfg.model.chunk)
     meta = {
         "data": {
@@ -484,6 +490,7 @@ def train_on_split(
             "mujoco_version": ds.metadata["mujoco_version"],
             "object_model": ds.metadata["object_model"],
             "base_seed": ds.metadata["base_seed"],
+            "profile": ds.metadata["profile"],
         }
     }
     return train(data, cfg, out_dir, resume=resume, device=device, progress=progress, meta=meta)

@@ -206,6 +206,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         resume=args.resume,
         device=args.device,
         workers=args.workers,
+        profile=args.profile,
     )
     t = summary["train"]
     print(
@@ -710,6 +711,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("train", help="train the estimator on a split")
     p.add_argument("--split", default="standard", choices=[n for n, s in SPLITS.items() if s.role == "train"])
+    p.add_argument(
+        "--profile",
+        default=TABLE1.name,
+        choices=sorted(PROFILES),
+        metavar="NAME",
+        help=f"probe profile of the training grasps: one of {', '.join(sorted(PROFILES))} (default {TABLE1.name})",
+    )
     p.add_argument("--loss", default="nll", help="nll (eq. 10, default), baseline (eq. 13) or beta-nll")
     p.add_argument("--alpha", type=positive_float, default=1e-3, help="weight of the baseline's squared error (eq. 13)")
     p.add_argument(

@@ -30,7 +30,7 @@ def _dataset(obs, k, shape, name):
         pose_rotvec=np.zeros((n, 3)),
         seed=np.arange(n, dtype=np.uint64),
         index=np.arange(n, dtype=np.int32),
-        metadata={"complete": True, "split": {"name": name}, "episodes": n},
+        metadata={"complete": True, "split": {"name": name}, "episodes": n, "profile": "table1"},
     )
 
 
@@ -56,7 +56,9 @@ def _loader(sets, allowed):
     """A load_split that serves the stand-in sets, and fails for a split not in ``allowed``."""
     asked = []
 
-    def load_split(name, data_dir=None, limit=None, base_seed=0, *, generate_missing=False, workers=None, probe=0):
+    def load_split(
+        name, data_dir=None, limit=None, base_seed=0, *, generate_missing=False, workers=None, probe=0, profile=None
+    ):
         asked.append(name)
         if name not in allowed:
             raise AssertionError(f"the {name!r} split was loaded")
@@ -181,3 +183,48 @@ def test_the_shipped_models_ship_the_state_of_their_own_training_split(name):
     assert len(state) == meta["data"]["episodes"] and state.fitted_on["split"] == meta["data"]["split"]
     for variant, noise in reference_variants(meta).items():
         assert state.variant(variant, noise) is not None, variant
+
+
+def test_a_state_read_over_another_profiles_window_keeps_it_and_is_refused_for_table1(tmp_path, sets, monkeypatch):
+    from sim.profiles import STAIR
+
+    train = sets["standard"]
+    state = ReferenceState.from_episodes(
+        train.obs, train.stiffness, train.shape, {"split": "standard", "episodes": 60}, None, window=STAIR.sense_window
+    )
+    assert state.features.shape == (60, 18 * 22) and state.window == STAIR.sense_window
+    state.fit("reference")
+    loaded = ReferenceState.load(state.save(tmp_path / "stair.npz"))
+    assert loaded.window == STAIR.sense_window and loaded.estimators["reference"].window == STAIR.sense_window
+    a, b = (
+        state.estimators["reference"].predict(sets["iid"].obs),
+        loaded.estimators["reference"].predict(sets["iid"].obs),
+    )
+    assert np.array_equal(a[0], b[0])
+    # a table1 checkpoint next to a stair-window state: refused, naming both windows
+    folder = _checkpoint(tmp_path / "model", train)
+    fitted = _state(train)
+    fitted.window = STAIR.sense_window
+    fitted.features = state.features
+    fitted.save(folder / REFERENCE_FILE)
+    load_split, _ = _loader(sets, allowed={"iid"})
+    monkeypatch.setattr(sim.dataset, "load_split", load_split)
+    with pytest.raises(
+        ReferenceStateError, match=r"read over \[0.4, 2.2\] s, but .* 'table1' presses over \[0.4, 1.8\]"
+    ):
+        evaluate_on_split(folder, "iid", n_boot=10)
+
+
+def test_a_checkpoint_refuses_grasps_of_another_profile(tmp_path, sets, monkeypatch):
+    from percept.checkpoint import CheckpointError, check_profile, checkpoint_profile
+
+    assert checkpoint_profile({"data": {"split": "standard"}}) == "table1"  # checkpoints before profiles
+    assert checkpoint_profile({"data": {"profile": "stair"}}) == "stair"
+    with pytest.raises(CheckpointError, match="probe profile 'stair'; the data were made with 'table1'"):
+        check_profile({"data": {"profile": "stair"}}, "table1", tmp_path)
+    folder = _checkpoint(tmp_path / "model", sets["standard"])
+    other = dict(vars(sets["iid"]))
+    other["metadata"] = other["metadata"] | {"profile": "squeeze"}
+    monkeypatch.setattr(sim.dataset, "load_split", lambda *a, **k: sim.dataset.Dataset(**other))
+    with pytest.raises(CheckpointError, match="'table1'; the data were made with 'squeeze'"):
+        evaluate_on_split(folder, "iid", reference=False, n_boot=10)
