@@ -12,6 +12,10 @@ estimate (docs/scale_out.md) it also prints the bytes per episode and the round 
 empty Ray task.
 
     python benchmarks/bench_sim.py [--split iid] [--episodes 12] [--workers 2] [--no-baselines] [--no-ray]
+
+Ray starts its worker processes at niceness 15 (its default); on a machine busy with other
+work that alone slows them against local threads at niceness 0: ``RAY_worker_niceness=0``
+in the environment starts them level, for a fair comparison.
 """
 
 from __future__ import annotations

@@ -32,9 +32,14 @@ BACKENDS = ("local", "ray")
 RAY_EXTRA = "grasp-belief[ray]"
 MAX_RETRIES = 3
 """Times a task is run again when its worker process dies (Ray's ``max_retries``)."""
-TASKS_PER_CPU = 4
-"""Shards are cut into pieces when there would be fewer than this many tasks per CPU: a few
-large shards on many CPUs would leave most of them idle at the end."""
+TASKS_PER_CPU = 16
+"""Shards are cut into pieces when there would be fewer than this many tasks per CPU: the CPUs
+that finish first idle for about half a task at the end, 1 / (2 x 16) = 3 % of the run, where
+4 tasks per CPU lost 12 % on one node (docs/experiments/2026-12-17-ray-backend.md). A task's
+overhead (about 2 ms) is small beside the seconds of one episode, so pieces may be short."""
+WAIT_S = 0.5
+"""The driver collects every finished task at most this often (one ``ray.wait`` over thousands
+of tasks per finished task would cost more than the tasks)."""
 CONNECT_TIMEOUT_S = 5.0
 """How long the reachability check of a ``host:port`` ``RAY_ADDRESS`` waits."""
 
@@ -142,7 +147,7 @@ class RayBackend:
                 if not specs:
                     yield k, []
             while pending:
-                ready, _ = ray.wait(list(pending), num_returns=1)
+                ready, _ = ray.wait(list(pending), num_returns=len(pending), timeout=WAIT_S)
                 for ref in ready:
                     k, a, n = pending.pop(ref)
                     parts[k][a] = ray.get(ref)  # a task's own error is raised here, with its traceback

@@ -157,7 +157,8 @@ def test_open_backend_refuses_an_unknown_name():
 
 
 def test_pieces_keep_every_cpu_busy_and_never_exceed_a_shard():
-    assert piece_size(4500, 16, 30) == 30
-    assert piece_size(4500, 256, 30) == 5
-    assert piece_size(40, 2, 30) == 5
+    assert piece_size(4500, 4, 30) == 30
+    assert piece_size(4500, 16, 30) == 18
+    assert piece_size(4500, 256, 30) == 2
+    assert piece_size(40, 2, 30) == 2
     assert piece_size(3, 2, 2) == 1
