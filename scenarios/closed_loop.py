@@ -26,7 +26,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import weakref
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
@@ -127,22 +126,12 @@ def _limit(source: ProbeSource) -> int:
 
 
 # Sweeps run every planner setting over the same bank objects: one memo of fused beliefs per
-# bank-backed source, dropped with the source.
-_MEMOS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-
-
-def _memo(source: ProbeSource) -> FusedPrefixes | None:
-    """The fused-belief memo of a bank-backed source; None for a live one (not replayed)."""
-    if not isinstance(source, (BankSource, ProbeOrders, MixedSource)):
-        return None
-    if source not in _MEMOS:
-        _MEMOS[source] = FusedPrefixes(source)
-    return _MEMOS[source]
-
-
-# The threshold planner's replays, one per bank-backed source and grip config: a tuning grid
-# replays the same objects under some 200 settings, each a vectorised pass over prefix tables.
-_REPLAYS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+# bank-backed source, and the threshold planner's replays on it (a tuning grid replays the same
+# objects under some 200 settings, each a vectorised pass over prefix tables). Both are kept on
+# the source itself, so they go with it: a registry keyed by the source would keep it alive for
+# good, as they refer to it (and one comparison makes new replayed sources).
+_MEMO_ATTR = "_closed_loop_memo"
+_REPLAYS_ATTR = "_closed_loop_replays"
 FAST_REPLAYS = True
 """Whether sweeps on a bank-backed source take the fast replays: the threshold planner's
 episodes from :class:`decide.closed_loop.ThresholdReplay`, a shift bound's episodes from those
@@ -150,12 +139,23 @@ without it (:func:`decide.closed_loop.with_shift_bound`). The same episodes as t
 to the last bit; False runs the plain loop (tests compare the two)."""
 
 
+def _memo(source: ProbeSource) -> FusedPrefixes | None:
+    """The fused-belief memo of a bank-backed source; None for a live one (not replayed)."""
+    if not isinstance(source, (BankSource, ProbeOrders, MixedSource)):
+        return None
+    memo = vars(source).get(_MEMO_ATTR)
+    if memo is None:
+        memo = FusedPrefixes(source)
+        setattr(source, _MEMO_ATTR, memo)
+    return memo
+
+
 def _replay(source: ProbeSource, grip: GripConfig) -> ThresholdReplay | None:
     """The threshold planner's replay on a bank-backed source; None for a live one (or with replays off)."""
     memo = _memo(source) if FAST_REPLAYS else None
     if memo is None:
         return None
-    per_grip = _REPLAYS.setdefault(source, {})
+    per_grip = vars(source).setdefault(_REPLAYS_ATTR, {})
     if grip not in per_grip:
         per_grip[grip] = ThresholdReplay(memo, grip, _limit(source))
     return per_grip[grip]

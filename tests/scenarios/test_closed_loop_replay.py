@@ -1,6 +1,8 @@
 """The comparison's fast replays change no number of its report."""
 
+import gc
 import json
+import weakref
 
 import pytest
 
@@ -43,3 +45,22 @@ def test_the_hand_overs_tuning_is_the_same_with_and_without_the_fast_replays(mon
     plain, fast = _both(monkeypatch, lambda: closed_loop.tune_abstain(val, grip, costs, 0.95, 3))
     assert fast == plain
     assert any(row["max_shift"] is not None for _, rows in fast for row in rows)  # bounds were tried
+
+
+def test_a_comparisons_memos_and_replays_go_with_its_sources(monkeypatch):
+    # compare replays every bank in orders of its grasps: new sources each time, whose memos and
+    # replays must not outlive them.
+    test, val = _worlds()
+    made = []
+    replayed = closed_loop._replayed
+
+    def spy(source, orders):
+        out = replayed(source, orders)
+        made.extend(weakref.ref(s) for s in (out, *getattr(out, "sources", ())) if s is not None)
+        return out
+
+    monkeypatch.setattr(closed_loop, "_replayed", spy)
+    closed_loop.compare(test, val, n_boot=10, orders="all")
+    gc.collect()
+    assert made and all(ref() is None for ref in made)
+    assert vars(test.sources[0]).get("_closed_loop_memo") is None  # the caller's sources are untouched here
