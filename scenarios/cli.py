@@ -597,11 +597,20 @@ def _cmd_shift(args: argparse.Namespace) -> int:
 
 
 def _cmd_profiles(args: argparse.Namespace) -> int:
+    from percept.shipped import resolve_model
     from scenarios.profile_signal import check_profiles, format_report, measure_profile, write_report
 
     names = check_profiles(args.profiles.split(","))
+    models = {}
+    for item in filter(None, (args.models or "").split(",")):
+        name, sep, folder = item.partition("=")
+        if not sep or name not in names or not folder:
+            raise ValueError(f"--models {item!r}: expected PROFILE=CHECKPOINT_DIR with PROFILE one of {names}")
+        models[name] = resolve_model(folder)
     results = [
-        measure_profile(name, train_limit=args.train_limit, data_dir=args.data_dir, workers=args.workers)
+        measure_profile(
+            name, train_limit=args.train_limit, data_dir=args.data_dir, workers=args.workers, model=models.get(name)
+        )
         for name in names
     ]
     print(format_report(results))
@@ -1015,6 +1024,13 @@ def build_parser() -> argparse.ArgumentParser:
         type=positive_int,
         default=None,
         help="fit on the first N episodes of the training grid only (pose-major: N = 450 is 3 poses per object)",
+    )
+    p.add_argument(
+        "--models",
+        default=None,
+        metavar="PROFILE=DIR,...",
+        help="trained estimators to read beside the reference, each on its own profile's grasps"
+        " (e.g. table1=standard,stair=runs/stair)",
     )
     _common(p, out="results/profiles")
     p.set_defaults(func=_cmd_profiles)

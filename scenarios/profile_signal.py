@@ -25,6 +25,7 @@ import numpy as np
 
 from percept.reference import ReferenceEstimator, features, noisy_features
 from percept.train import AUG_LOG10_SIGMA
+from sim.constants import SENSED_SLICE
 from sim.dataset import load_split
 from sim.files import temp_path
 from sim.profiles import PROFILES, TABLE1, get_profile
@@ -50,6 +51,7 @@ class ProfileSignal:
     per_k: dict[str, dict[str, float]]  # reading -> {k: mean relative error}
     bands: dict[str, list[dict]]  # reading -> per band: low, high, mean, lo, hi, objects
     mae: dict[str, float]  # reading -> MAE (N/m)
+    model: str | None = None  # the trained estimator read beside the reference, if any
 
 
 def _band_stats(rel: np.ndarray, k: np.ndarray, objects: np.ndarray, seed: int) -> list[dict]:
@@ -81,8 +83,14 @@ def measure_profile(
     generate_missing: bool = True,
     workers: int | None = None,
     seed: int = 0,
+    model: Path | None = None,
 ) -> ProfileSignal:
-    """Fit the reference on ``name``'s training grasps and read it on its validation grasps."""
+    """Fit the reference on ``name``'s training grasps and read it on its validation grasps.
+
+    With ``model`` (a checkpoint trained on this profile's grasps) its final-chunk mean is read
+    on the same grasps too: noise-free, and with white noise of the large-noise level added to
+    q and q_dot of every sample (what the ``large_noise`` split does to ``iid``).
+    """
     profile = get_profile(name)
     train = load_split(
         TRAIN_SPLIT, data_dir, train_limit, generate_missing=generate_missing, workers=workers, profile=profile
@@ -99,15 +107,40 @@ def measure_profile(
             noisy_features(x_rd, (NOISY_LOG10_SIGMA,) * 2, 1, np.random.default_rng([seed, 3])),
         ),
     }
-    per_k, bands, mae = {}, {}, {}
+    estimates = {}
     for reading, (train_noise, x) in readings.items():
         est = ReferenceEstimator.tuned_features(x_tr, k_tr, train.shape, seed=seed, train_noise=train_noise)
-        k_hat = est.predict_features(x)[0]
+        estimates[reading] = est.predict_features(x)[0]
+    if model is not None:
+        for reading, k_hat in _estimator_readings(model, name, read.obs, seed).items():
+            estimates[reading] = k_hat
+    per_k, bands, mae = {}, {}, {}
+    for reading, k_hat in estimates.items():
         rel = np.abs(k_hat - k_rd) / k_rd
         per_k[reading] = {f"{k:g}": float(rel[k_rd == k].mean()) for k in np.unique(k_rd)}
         bands[reading] = _band_stats(rel, k_rd, objects, seed)
         mae[reading] = float(np.abs(k_hat - k_rd).mean())
-    return ProfileSignal(name, profile.duration, len(train), len(read), per_k, bands, mae)
+    return ProfileSignal(
+        name, profile.duration, len(train), len(read), per_k, bands, mae, None if model is None else str(model)
+    )
+
+
+def _estimator_readings(model_dir: Path, profile: str, obs: np.ndarray, seed: int) -> dict[str, np.ndarray]:
+    """The checkpoint's final-chunk stiffness mean on ``obs``, noise-free and at the large noise."""
+    from percept.checkpoint import check_profile, load_checkpoint
+    from percept.evaluation import predict
+
+    net, meta = load_checkpoint(model_dir)
+    check_profile(meta, profile, model_dir)
+    noisy = obs.astype(np.float64)
+    sensed = noisy[:, :, SENSED_SLICE]
+    noisy[:, :, SENSED_SLICE] = sensed + math.sqrt(LARGE_NOISE_VAR) * np.random.default_rng([seed, 5]).standard_normal(
+        sensed.shape
+    )
+    return {
+        "estimator, noise-free": predict(net, obs)[0][:, -1],
+        "estimator, large noise": predict(net, noisy.astype(np.float32))[0][:, -1],
+    }
 
 
 def _fmt_band(row: dict) -> str:
@@ -124,6 +157,8 @@ def adds_information(result: ProfileSignal, baseline: ProfileSignal) -> list[str
     """The bands (and readings) where ``result``'s interval lies wholly below the baseline's mean."""
     out = []
     for reading, rows in result.bands.items():
+        if reading not in baseline.bands:
+            continue
         for row, base in zip(rows, baseline.bands[reading], strict=True):
             if row["hi"] is not None and base["mean"] is not None and row["hi"] < base["mean"]:
                 out.append(f"{_band_name(row)} ({reading})")
@@ -141,13 +176,13 @@ def format_report(results: list[ProfileSignal]) -> str:
         " error |k_hat - k| / k per band of k, 95 % bootstrap interval over objects (shape x k).",
         "",
     ]
-    for reading in results[0].bands:
+    for reading in _readings(results):
         lines += [f"## {reading}", ""]
         header = "| profile | duration (s) | train / read episodes | MAE (N/m) | " + " | ".join(
-            _band_name(row) for row in results[0].bands[reading]
+            _band_name(row) for row in results[0].bands["noise-free"]
         )
         lines += [header + " |", "|" + " --- |" * (4 + len(BANDS))]
-        for r in results:
+        for r in (r for r in results if reading in r.bands):
             cells = " | ".join(_fmt_band(row) for row in r.bands[reading])
             lines.append(
                 f"| {r.profile} | {r.duration_s:.1f} | {r.train_episodes} / {r.read_episodes} | {r.mae[reading]:.1f}"
@@ -170,15 +205,15 @@ def plot(results: list[ProfileSignal], path: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    readings = list(results[0].per_k)
+    readings = _readings(results)
     fig, axes = plt.subplots(1, len(readings), figsize=(5.5 * len(readings), 4), sharey=True, squeeze=False)
     for ax, reading in zip(axes[0], readings, strict=True):
-        for r in results:
+        for r in (r for r in results if reading in r.per_k):
             ks = [float(k) for k in r.per_k[reading]]
             ax.plot(ks, list(r.per_k[reading].values()), "o-", label=f"{r.profile} ({r.duration_s:.1f} s)")
         ax.set_xscale("log")
         ax.set_xlabel("true stiffness k (N/m)")
-        ax.set_title(f"reference, {reading}")
+        ax.set_title(reading if reading.startswith("estimator") else f"reference, {reading}")
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("mean |k_hat - k| / k")
     axes[0][0].legend()
@@ -206,6 +241,11 @@ def write_report(results: list[ProfileSignal], out_dir: Path) -> list[Path]:
         paths.append(path)
     paths.append(plot(results, out_dir / "profile_signal.png"))
     return paths
+
+
+def _readings(results: list[ProfileSignal]) -> list[str]:
+    """Every reading any profile has, in first-seen order (the reference's two come first)."""
+    return list(dict.fromkeys(reading for r in results for reading in r.bands))
 
 
 def check_profiles(names: list[str]) -> list[str]:

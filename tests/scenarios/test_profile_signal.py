@@ -66,3 +66,23 @@ def test_the_report_files_are_written(fake_data, tmp_path):
 def test_unknown_profiles_are_refused():
     with pytest.raises(ValueError, match="unknown profile 'gentle'"):
         ps.check_profiles(["stair", "gentle"])
+
+
+def test_a_trained_estimator_is_read_beside_the_reference_on_its_own_profile_only(fake_data, tmp_path):
+    import torch
+
+    from percept.checkpoint import CheckpointError, save_checkpoint
+    from percept.model import Estimator, EstimatorConfig
+
+    torch.manual_seed(0)
+    folder = tmp_path / "m"
+    save_checkpoint(folder, Estimator(EstimatorConfig(hidden=8)), {"data": {"profile": "stair"}})
+    stair = ps.measure_profile("stair", model=folder)
+    assert list(stair.bands) == ["noise-free", "large noise", "estimator, noise-free", "estimator, large noise"]
+    assert stair.model == str(folder) and all(v >= 0 for v in stair.per_k["estimator, large noise"].values())
+    base = ps.measure_profile("table1")
+    report = ps.format_report([base, stair])
+    assert "## estimator, noise-free" in report and report.count("| table1 |") == 2  # the reference's tables only
+    ps.plot([base, stair], tmp_path / "p.png")
+    with pytest.raises(CheckpointError, match="probe profile 'stair'; the data were made with 'table1'"):
+        ps.measure_profile("table1", model=folder)
