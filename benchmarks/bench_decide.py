@@ -27,7 +27,7 @@ from decide import BankSource, Belief, CostConfig, fuse, make_planner
 from decide.env import DEFAULT_BANK, DEFAULT_VAL_BANK
 from decide.grip import clear_grip_cache, grip_rule
 from decide.planners import clear_preposterior_cache
-from scenarios.closed_loop import ABSTAINING, POLICIES, compare
+from scenarios.closed_loop import ABSTAINING, POLICIES, clear_memos, compare
 
 
 def per_call_us(fn, items, repeats: int = 5) -> float:
@@ -47,6 +47,7 @@ def _whole(src, val, orders, fast: bool = True, **kwargs) -> float:
     """Seconds of one whole comparison from cold caches (``fast``: with the fast replays)."""
     clear_grip_cache()
     clear_preposterior_cache()
+    clear_memos(src, val)  # with orders = 1 the comparison memoises on these very sources
     held = scenarios.closed_loop.FAST_REPLAYS
     scenarios.closed_loop.FAST_REPLAYS = fast
     try:

@@ -161,6 +161,14 @@ def _replay(source: ProbeSource, grip: GripConfig) -> ThresholdReplay | None:
     return per_grip[grip]
 
 
+def clear_memos(*sources: ProbeSource) -> None:
+    """Forget the fused-belief memos and threshold replays kept on ``sources`` (benchmarks time a comparison cold)."""
+    for source in sources:
+        held = getattr(source, "__dict__", {})  # a live source may have none: nothing kept on it
+        held.pop(_MEMO_ATTR, None)
+        held.pop(_REPLAYS_ATTR, None)
+
+
 def _run(planner, source: ProbeSource, grip: GripConfig, costs: CostConfig) -> list:
     replay = _replay(source, grip)
     if replay is not None and replay.serves(planner, source, grip, _limit(source)):

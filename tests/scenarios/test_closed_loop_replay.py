@@ -64,3 +64,12 @@ def test_a_comparisons_memos_and_replays_go_with_its_sources(monkeypatch):
     gc.collect()
     assert made and all(ref() is None for ref in made)
     assert vars(test.sources[0]).get("_closed_loop_memo") is None  # the caller's sources are untouched here
+
+
+def test_the_memos_kept_on_a_source_can_be_forgotten():
+    source = BankSource(synthetic_bank(n=10, probes=3, seed=5))
+    grip = GripConfig()
+    memo, replay = closed_loop._memo(source), closed_loop._replay(source, grip)
+    assert closed_loop._memo(source) is memo and closed_loop._replay(source, grip) is replay
+    closed_loop.clear_memos(source, object())  # anything else: nothing to forget
+    assert closed_loop._memo(source) is not memo and closed_loop._replay(source, grip) is not replay
