@@ -50,6 +50,7 @@ from decide.planners import (
     ThresholdPlanner,
     make_planner,
 )
+from decide.profile_fusion import ProfileCorrelation, estimate_profile_correlation, fuse_profiles
 from decide.sources import BankSource, MixedSource, ObjectTruth, ProbeOrders, ProbeSource
 
 register()  # grasp_belief/Regrasp-v0 and -v1 are available as soon as decide is imported
@@ -72,7 +73,9 @@ __all__ = [
     "ProbeBank",
     "ProbeOrders",
     "ProbeSource",
+    "ProfileCorrelation",
     "RegraspEnv",
+    "estimate_profile_correlation",
     "estimate_rho",
     "run_object",
     "run_policy",
@@ -105,6 +108,7 @@ __all__ = [
     "ThresholdPlanner",
     "contact_force",
     "fuse",
+    "fuse_profiles",
     "grip_outcome",
     "grip_rule",
     "make_planner",
