@@ -1042,9 +1042,30 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", type=model_arg, default=DEFAULT_MODEL, help="checkpoint folder")
     _common(p, out="results/demo")
     p.set_defaults(func=_cmd_demo)
-    for command in sub.choices.values():  # --debug after the command too; SUPPRESS keeps the global one's value
+    for name, command in sub.choices.items():  # --debug after the command too; SUPPRESS keeps the global one's value
         command.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
+        command.formatter_class = argparse.RawDescriptionHelpFormatter  # the example stays on its own line
+        command.epilog = f"example:\n  {EXAMPLES[name]}"
     return add_ranges(parser)
+
+
+EXAMPLES = {
+    "generate": "grasp-belief generate --split iid --limit 30 --profile stair",
+    "render": "grasp-belief render --out results/render",
+    "train": "grasp-belief train --split standard --out runs/mine --time-budget 30",
+    "evaluate": "grasp-belief evaluate --model world --split world_test",
+    "calibrate": "grasp-belief calibrate --model runs/mine",
+    "ensemble": "grasp-belief ensemble --members runs/m0 runs/m1 runs/m2 --out runs/ensemble",
+    "estimate": "grasp-belief estimate --model world --input my_log.csv --out results/mine",
+    "probe-bank": "grasp-belief probe-bank --split iid --probes 10 --model world --out banks/iid_world.npz",
+    "closed-loop": "grasp-belief closed-loop --mix iid=0.8,bigger=0.1,smaller=0.1 --policies single-shot,expected-cost",
+    "paper": "grasp-belief paper --out results/paper --report results/paper.md",
+    "familiarity": "grasp-belief familiarity --model runs/mine --val val,shift_val,shift_val_offset",
+    "shift": "grasp-belief shift --model world --split world_beyond",
+    "profiles": "grasp-belief profiles --train-limit 450 --out results/profiles",
+    "demo": "grasp-belief demo --limit 6",
+}
+"""One example command line per subcommand, shown at the end of its ``--help`` (tests parse each)."""
 
 
 def main(argv: Sequence[str] | None = None) -> int:
