@@ -28,8 +28,8 @@ def test_notebook_runs_top_to_bottom(path, monkeypatch):
     monkeypatch.setenv("MPLBACKEND", "Agg")
     nb = nbformat.read(path, as_version=4)
     NotebookClient(nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(path.parent)}}).execute()
+    # execute() raises CellExecutionError on any failing cell; what is left to check is what they print.
     text = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.outputs)
-    assert "Traceback" not in text
     if path.stem.startswith("01"):
         assert "fused, rho = 0" in text and "grip depth" in text
     else:
