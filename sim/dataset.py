@@ -139,7 +139,18 @@ def _metadata(
         "probe": probe,
         "object_model": object_model,
         "profile": profile.name,
-    }
+    } | _profile_key(profile)
+
+
+def _profile_key(profile: CommandProfile) -> dict:
+    """What names a profile's definition in the metadata: nothing for Table 1's (it never changes)."""
+    return {} if profile.name == TABLE1.name else {"profile_sha256": profile.fingerprint()}
+
+
+def _same_definition(meta: dict, profile: CommandProfile) -> bool:
+    """Whether stored metadata was made with this definition of the profile (unknown counts as the same)."""
+    stored = meta.get("profile_sha256")
+    return stored is None or stored == _profile_key(profile).get("profile_sha256")
 
 
 def dataset_filename(split: str, limit: int | None = None, probe: int = 0, profile: str = TABLE1.name) -> str:
@@ -188,6 +199,8 @@ def _shard_dir(data_dir: Path, meta: dict) -> Path:
     # Shards are only reused by a run with the same split definition, seed, object model,
     # profile, schema and MuJoCo version.
     key = {k: meta[k] for k in ("schema_version", "mujoco_version", "split", "base_seed", "object_model", "profile")}
+    if "profile_sha256" in meta:
+        key["profile_sha256"] = meta["profile_sha256"]
     if meta.get("probe"):
         key["probe"] = meta["probe"]
     digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:12]
@@ -398,6 +411,7 @@ def _clean_family(
             and m["base_seed"] == base_seed
             and m["object_model"] == object_model
             and m["profile"] == profile.name
+            and _same_definition(m, profile)
             and m.get("probe", 0) == probe
             and m["mujoco_version"] == mujoco.__version__
         ):
@@ -411,6 +425,7 @@ def _matches(ds: Dataset, base_seed: int, object_model: str, profile: CommandPro
         m["base_seed"] == base_seed
         and m["object_model"] == object_model
         and m["profile"] == profile.name
+        and _same_definition(m, profile)
         and m.get("probe", 0) == probe
         and m["mujoco_version"] == mujoco.__version__
     )
@@ -605,6 +620,11 @@ def load_split(
         raise DataFileError(path, f"holds re-grasp {m.get('probe', 0)}, expected {probe}")
     if m["profile"] != profile.name:
         raise DataFileError(path, f"holds grasps with probe profile {m['profile']!r}, expected {profile.name!r}")
+    if not _same_definition(m, profile):
+        raise DataFileError(
+            path,
+            f"was made with another definition of probe profile {profile.name!r}; regenerate it (generate --force)",
+        )
     if m["base_seed"] != base_seed:
         raise DataFileError(path, f"generated with seed {m['base_seed']}, expected {base_seed}")
     return ds

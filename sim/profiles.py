@@ -11,6 +11,8 @@ so a new probe is declared the same way as the paper's Table 1, without code.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 from dataclasses import dataclass, field
 
@@ -81,6 +83,16 @@ class CommandProfile:
                     f"profile {self.name!r}: sense window {self.sense} s must satisfy"
                     f" 0 <= start < end <= {self.duration} s"
                 )
+
+    def fingerprint(self) -> str:
+        """SHA-256 of what the hand is commanded (the commands, dt) and what is read (``sense``).
+
+        Data sets of a profile other than Table 1's store it, so that a profile whose
+        definition changed under the same name is not mistaken for the old one.
+        """
+        h = hashlib.sha256(np.ascontiguousarray(self.commands(), dtype="<f8").tobytes())
+        h.update(json.dumps({"dt": self.dt, "steps": self.steps, "sense": self.sense_window}).encode())
+        return h.hexdigest()
 
     @property
     def duration(self) -> float:

@@ -235,3 +235,16 @@ def test_a_profile_other_than_table1_has_its_own_file_and_is_refused_as_another(
     path.rename(tmp_path / "iid.first2.npz")
     with pytest.raises(DataFileError, match="probe profile 'stair', expected 'table1'"):
         load_split("iid", tmp_path, limit=2)
+
+
+def test_a_profile_redefined_under_its_name_is_not_mistaken_for_the_old_one(tmp_path):
+    from sim.files import DataFileError
+    from sim.profiles import STAIR, TABLE1, CommandProfile, Phase
+
+    assert TABLE1.fingerprint() == TABLE1.fingerprint() and STAIR.fingerprint() != TABLE1.fingerprint()
+    path = generate("iid", data_dir=tmp_path, limit=1, progress=False, profile=STAIR)
+    assert read_dataset(path).metadata["profile_sha256"] == STAIR.fingerprint()
+    assert "profile_sha256" not in read_dataset(generate("iid", data_dir=tmp_path, limit=1, progress=False)).metadata
+    edited = CommandProfile("stair", (Phase(0.0, 2.2, "hold", {"ffj1": 0.5}),), sense=STAIR.sense)
+    with pytest.raises(DataFileError, match="another definition of probe profile 'stair'"):
+        load_split("iid", tmp_path, limit=1, profile=edited)
