@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import enum
 import math
+import numbers
 from dataclasses import dataclass
 
 from decide.beliefs import SHAPES, shape_index
@@ -105,6 +106,11 @@ class GripConfig:
         return math.sqrt(self.window) * self.f_hold(shape) / k
 
 
+PROBE_DURATION_S = 2.2
+"""Length of one Table 1 probe (s; the paper's 2.2 s episode, ``sim.profiles.TABLE1.duration``): the
+probe whose cost ``CostConfig.c_probe`` is."""
+
+
 @dataclass(frozen=True)
 class CostConfig:
     """Costs shared by the environment's reward, the metrics and the expected-cost planner.
@@ -135,6 +141,18 @@ class CostConfig:
             object.__setattr__(self, name, value)
         if not 0.0 < self.c_abstain <= self.c_fail:
             raise ValueError(f"c_abstain must be a cost in (0, c_fail] = (0, {self.c_fail:g}], got {self.c_abstain!r}")
+
+    def probe_cost(self, duration_s: float) -> float:
+        """Cost of one probe lasting ``duration_s`` seconds: ``c_probe`` per Table 1 probe's length.
+
+        A probe's cost is the robot's time, so a probe profile (``sim.profiles``) costs in
+        proportion to its duration; Table 1's 2.2 s probe costs ``c_probe``.
+        """
+        if isinstance(duration_s, bool) or not isinstance(duration_s, numbers.Real) or not math.isfinite(duration_s):
+            raise ValueError(f"a probe's duration must be a finite number of seconds, got {duration_s!r}")
+        if duration_s <= 0.0:
+            raise ValueError(f"a probe's duration must be > 0 s, got {duration_s!r}")
+        return self.c_probe * float(duration_s) / PROBE_DURATION_S
 
 
 def contact_force(stiffness: float, depth_m: float) -> float:

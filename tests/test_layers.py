@@ -39,8 +39,11 @@ def test_decides_own_copies_agree_with_the_layers_below():
     """decide may not import percept or sim, so it keeps its own copy of these values."""
     import percept.metrics
     from decide.closed_loop import BOOTSTRAP
+    from decide.outcome import PROBE_DURATION_S
+    from sim.profiles import TABLE1
 
     assert BOOTSTRAP == percept.metrics.BOOTSTRAP
+    assert PROBE_DURATION_S == TABLE1.duration
 
 
 def test_one_home_for_the_policy_names():

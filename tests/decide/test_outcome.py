@@ -160,3 +160,14 @@ def test_bad_costs_are_refused(kwargs, fragment):
 def test_abstaining_at_most_a_failures_cost_is_allowed():
     assert CostConfig(c_abstain=1.0).c_abstain == 1.0
     assert CostConfig(c_fail=2.0, c_abstain=2.0).c_abstain == 2.0
+
+
+def test_a_probe_costs_in_proportion_to_its_duration():
+    from decide.outcome import PROBE_DURATION_S
+
+    costs = CostConfig(c_probe=0.05)
+    assert costs.probe_cost(PROBE_DURATION_S) == pytest.approx(0.05)
+    assert costs.probe_cost(1.1) == pytest.approx(0.025) and costs.probe_cost(4.4) == pytest.approx(0.1)
+    for bad in (0.0, -1.0, math.nan, math.inf, True, "2.2"):
+        with pytest.raises(ValueError, match="duration"):
+            costs.probe_cost(bad)
