@@ -366,3 +366,22 @@ def fused_coverage(bank: ProbeBank, n_grasps: int, rho: float, level: float = 0.
         lo, hi = fused.interval(level)
         hits += int(lo <= bank.stiffness[i] <= hi)
     return hits / bank.n_objects
+
+
+COVERAGE_GRASPS = (1, 2, 3, 5)
+"""Grasps after which :func:`coverage_table` reads the fused interval's coverage."""
+
+
+def coverage_table(bank: ProbeBank, level: float = 0.9) -> list[dict]:
+    """Fused interval coverage after each of :data:`COVERAGE_GRASPS` grasps the bank holds, for rho = 0 and its rho."""
+    rows = []
+    for n in COVERAGE_GRASPS:
+        if n <= bank.probes:
+            rows.append(
+                {
+                    "grasps": n,
+                    "rho_0": fused_coverage(bank, n, 0.0, level),
+                    "rho_est": fused_coverage(bank, n, bank.rho, level),
+                }
+            )
+    return rows

@@ -293,18 +293,10 @@ def _cmd_probe_bank(args: argparse.Namespace) -> int:
 
 def _cmd_closed_loop(args: argparse.Namespace) -> int:
     from decide import C_ABSTAIN, BankSource, CostConfig
+    from decide.bank import coverage_table
     from decide.env import BANKS_DIR, DEFAULT_BANK, DEFAULT_VAL_BANK
-    from scenarios.closed_loop import (
-        MIX_OBJECTS,
-        POLICIES,
-        compare,
-        coverage_table,
-        default_val_mix,
-        equal_budget,
-        format_report,
-        mixed_source,
-        write_report,
-    )
+    from scenarios.closed_loop import MIX_OBJECTS, POLICIES, compare, default_val_mix, equal_budget, mixed_source
+    from scenarios.closed_loop_report import format_report, write_report
     from scenarios.policies import check_policies, parse_policies, parse_policy_args
 
     policies = parse_policies(args.policies, POLICIES)

@@ -4,7 +4,9 @@ Thresholds are tuned on a validation source only (``val`` bank) and then evaluat
 test source. Reports, per policy: success, crush, drop, failure and abstain rates, mean
 probes and expected cost with 95 % bootstrap intervals over objects; the threshold planner's
 curve of failure rate against mean probes as its threshold is swept (and fixed-N as points);
-and the fused 90 % interval's coverage after 1, 2, 3, 5 grasps for rho = 0 and the bank's rho.
+and the fused 90 % interval's coverage after 1, 2, 3, 5 grasps for rho = 0 and the bank's rho
+(:func:`decide.bank.coverage_table`). The text report is :mod:`scenarios.closed_loop_report`,
+the figures :mod:`scenarios.closed_loop_plots`.
 
 The hand-over: ``threshold`` and ``expected-cost`` may abstain; ``threshold-no-abstain`` and
 ``expected-cost-no-abstain`` are the same planners without it, run beside them. Every part of
@@ -25,25 +27,19 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from decide import (  # noqa: E402
+from decide import (
     PLANNERS,
     BankSource,
     CostConfig,
     FixedProbesPlanner,
     GripConfig,
     MixedSource,
-    ProbeBank,
     make_planner,
     paired_cost_difference,
     realised_cost,
@@ -52,14 +48,12 @@ from decide import (  # noqa: E402
     success_reliability,
     summarise,
 )
-from decide.bank import fused_coverage  # noqa: E402
-from decide.beliefs import TYPICAL_SHIFT  # noqa: E402
-from decide.closed_loop import BOOTSTRAP, FusedPrefixes, ThresholdReplay, with_shift_bound  # noqa: E402
-from decide.files import temp_path  # noqa: E402
-from decide.outcome import ABSTAIN_COST_SWEEP, DEFAULT_WINDOW  # noqa: E402
-from decide.planners import DEFAULT_MAX_PROBES, PLANNER_NAMES  # noqa: E402
-from decide.sources import MIX_WEIGHT_TOL, ProbeOrders, ProbeSource  # noqa: E402
-from scenarios.policies import is_plugin, plugin_planner  # noqa: E402
+from decide.beliefs import TYPICAL_SHIFT
+from decide.closed_loop import BOOTSTRAP, FusedPrefixes, ThresholdReplay, with_shift_bound
+from decide.outcome import ABSTAIN_COST_SWEEP, DEFAULT_WINDOW
+from decide.planners import DEFAULT_MAX_PROBES, PLANNER_NAMES
+from decide.sources import MIX_WEIGHT_TOL, ProbeOrders, ProbeSource
+from scenarios.policies import is_plugin, plugin_planner
 
 POLICIES = PLANNER_NAMES  # every built-in planner, in report order
 # Each planner that may hand over, and the same planner without the hand-over.
@@ -95,7 +89,6 @@ THRESHOLD_MAX_PROBES = (2, 3, 5)
 # predicted saving exceeds it), swept to trace its curve; outcomes are still costed with the
 # comparison's CostConfig. 0.05 is the shared c_probe, so the curve passes through the policy.
 EXPECTED_COST_PROBE_PRICES = (0.0002, 0.0005, 0.001, 0.005, 0.01, 0.02, 0.05, 0.1)
-COVERAGE_GRASPS = (1, 2, 3, 5)
 # Grasps per object in the shipped banks (and those the CLI builds): headroom above fixed-5, so
 # that threshold held to fixed-5's mean budget can still give some objects more probes.
 BANK_PROBES = 10
@@ -760,314 +753,6 @@ def equal_budget(result: dict) -> list[dict]:
                 row["expected_cost_failure"] = _read_at(result["expected_cost_curve"], n)
             rows.append(row)
     return rows
-
-
-def coverage_table(bank: ProbeBank, level: float = 0.9) -> list[dict]:
-    """Fused interval coverage after n grasps for rho = 0 and the bank's rho."""
-    rows = []
-    for n in COVERAGE_GRASPS:
-        if n <= bank.probes:
-            rows.append(
-                {
-                    "grasps": n,
-                    "rho_0": fused_coverage(bank, n, 0.0, level),
-                    "rho_est": fused_coverage(bank, n, bank.rho, level),
-                }
-            )
-    return rows
-
-
-def _fmt(value: float | None) -> str:
-    return "-" if value is None else f"{value:g}"
-
-
-def _policy_table(policies: dict, indent: str = "  ") -> list[str]:
-    """One line per policy: outcome rates (failure = crush + drop), abstentions, probes, cost."""
-    width = max([24, *(len(n) for n in policies)])
-    lines = [
-        f"{indent}{'policy':<{width}s} {'success':>7s} {'crush':>6s} {'drop':>6s} {'failure':>20s}"
-        f" {'abstain':>20s} {'probes':>6s} {'exp. cost':>20s}"
-    ]
-    for name, s in policies.items():
-        f, a, c = s["failure"], s["abstain"], s["expected_cost"]
-        lines.append(
-            f"{indent}{name:<{width}s} {s['success']['value']:7.3f} {s['crush']['value']:6.3f}"
-            f" {s['drop']['value']:6.3f} {f['value']:6.3f} [{f['lo']:.3f},{f['hi']:.3f}]"
-            f" {a['value']:6.3f} [{a['lo']:.3f},{a['hi']:.3f}]"
-            f" {s['mean_probes']['value']:6.2f} {c['value']:6.3f} [{c['lo']:.3f},{c['hi']:.3f}]"
-        )
-    return lines
-
-
-def format_report(result: dict) -> str:
-    """Plain-text table of the comparison."""
-    orders = result.get("orders", 1)
-    replayed = f" x {orders} orders of their grasps" if orders > 1 else ""
-    unit = "episodes" if orders > 1 else "objects"
-    costs = result["costs"]
-    if "mix" in result:
-        mix = result["mix"]
-        weights = ", ".join(f"{lab} {w:g}" for lab, w in mix["weights"].items())
-        replayed = f" (draws of {weights}; each draw one object in one of up to {orders} orders of its grasps)"
-        head = f"{mix['draws']} draws of {result['objects']} objects{replayed}"
-        unit = "draws"
-    else:
-        head = f"{result['objects']} objects{replayed}"
-    lines = [
-        f"{head}, W = {result['window']:g}, rho = {result['rho']:.3f},"
-        f" c_probe = {costs['c_probe']:g}, c_fail = {costs['c_fail']:g}, c_abstain = {costs.get('c_abstain', 0):g}"
-        + (
-            f", threshold min_success = {result['threshold_min_success']:g}"
-            f" up to {result['threshold_max_probes']} probes"
-            f" (tuned on {result.get('threshold_tuned_on', 'val')} for {result.get('threshold_tuned_for', 'cost')})"
-            if result["threshold_min_success"] is not None
-            else ""
-        )
-    ]
-    if result.get("threshold_abstain_below") is not None or result.get("expected_cost_max_shift") is not None:
-        floor, bound = result.get("threshold_abstain_below"), result.get("threshold_max_shift")
-        lines.append(
-            f"  hand-over tuned on {result.get('abstain_tuned_on') or 'val'} for cost: threshold abstains below"
-            f" {_fmt(floor)} success, above shift {_fmt(bound)};"
-            f" expected-cost above shift {_fmt(result.get('expected_cost_max_shift'))}"
-        )
-    for name, kwargs in result.get("policy_args", {}).items():
-        built = ", ".join(f"{k}={json.dumps(v)}" for k, v in kwargs.items()) or "no arguments"
-        lines.append(f"  plug-in {name}: built with {built} (not tuned)")
-    lines.extend(_policy_table(result["policies"]))
-    if "all_probes" in result:
-        f = result["all_probes"]["failure"]
-        lines.append(
-            f"  all-probes bound (fuse all {result['max_probes']}, then grip): failure"
-            f" {f['value']:.3f} [{f['lo']:.3f},{f['hi']:.3f}]"
-        )
-    if "success_reliability" in result:
-        bins = [b for b in result["success_reliability"]["bins"] if b["objects"]]
-        lines.append(
-            f"  after one grasp the grip rule claims success (realised, {unit}): "
-            + ", ".join(f"{b['predicted']:.3f} ({b['realised']:.3f}, {b['objects']})" for b in bins)
-        )
-    if "expected_cost_vs_best_threshold" in result:
-        val_split = result.get("val_split") or "val"
-        for key, against in (
-            ("expected_cost_vs_best_threshold", "the cheapest threshold on these objects"),
-            ("expected_cost_vs_val_tuned_threshold", f"the threshold tuned for cost on {val_split}"),
-        ):
-            if key in result:
-                e, d = result[key], result[key]["difference"]
-                lines.append(
-                    f"  expected-cost minus {against} (min_success {e['min_success']:g}, up to {e['max_probes']}):"
-                    f" {d['value']:+.3f} [{d['lo']:+.3f},{d['hi']:+.3f}] per object (paired)"
-                )
-        for e in result.get("expected_cost_vs_best_threshold_per_max", []):
-            d = e["difference"]
-            lines.append(
-                f"    against the cheapest min_success up to {e['max_probes']} probes ({e['min_success']:g}):"
-                f" {d['value']:+.3f} [{d['lo']:+.3f},{d['hi']:+.3f}]"
-            )
-    if "expected_cost_value_check" in result:
-        v = result["expected_cost_value_check"]
-        for label, key in (("every object", "all"), ("the ones it re-probes", "reprobed")):
-            part = v[key]
-            if part["objects"]:
-                r = part["realised"]
-                count = f"{part['objects']} objects" + (f", {part['episodes']} episodes" if orders > 1 else "")
-                lines.append(
-                    f"  expected-cost's value of a 2nd grasp, {label} ({count}):"
-                    f" predicted {part['predicted']:.3f}, realised {r['value']:+.3f} [{r['lo']:+.3f},{r['hi']:+.3f}]"
-                )
-    for label, policies in result.get("sources", {}).items():
-        n = next(iter(policies.values()))
-        lines.append(f"  from {label} ({n['objects']} objects, {n['episodes']} draws):")
-        lines.extend(_policy_table(policies, indent="    "))
-    for row in result.get("abstain_sweep", []):
-        lines.append(
-            f"  c_abstain = {row['c_abstain']:g} (threshold abstains below {_fmt(row['threshold_abstain_below'])},"
-            f" shift bounds {_fmt(row['threshold_max_shift'])} / {_fmt(row['expected_cost_max_shift'])}):"
-        )
-        for name, s in row["policies"].items():
-            f, a, c = s["failure"], s["abstain"], s["expected_cost"]
-            vs = row["versus"][name]
-            paired = ", ".join(f"{o} {d['value']:+.3f} [{d['lo']:+.3f},{d['hi']:+.3f}]" for o, d in vs.items())
-            lines.append(
-                f"    {name}: failure {f['value']:.3f} [{f['lo']:.3f},{f['hi']:.3f}], abstain {a['value']:.3f},"
-                f" cost {c['value']:.3f} [{c['lo']:.3f},{c['hi']:.3f}]; minus (paired) {paired}"
-            )
-            for label, part in row.get("sources", {}).get(name, {}).items():
-                f, a, c = part["failure"], part["abstain"], part["expected_cost"]
-                lines.append(
-                    f"      from {label}: failure {f['value']:.3f} [{f['lo']:.3f},{f['hi']:.3f}],"
-                    f" abstain {a['value']:.3f} [{a['lo']:.3f},{a['hi']:.3f}],"
-                    f" probes {part['mean_probes']['value']:.2f}, cost {c['value']:.3f} [{c['lo']:.3f},{c['hi']:.3f}]"
-                )
-    return "\n".join(lines)
-
-
-def _plot_curve(ax, rows: list[dict], fmt: str, label: str, **style: object) -> None:
-    """One swept curve of failure rate against mean probes."""
-    curve = sorted(rows, key=lambda r: r["mean_probes"])
-    ax.plot([r["mean_probes"] for r in curve], [r["failure"] for r in curve], fmt, lw=1, label=label, **style)
-
-
-def plot_tradeoff(result: dict, path: Path) -> Path:
-    """Failure rate against mean probes: the swept planners as curves, the others as points."""
-    fig, ax = plt.subplots(figsize=(5.5, 4))
-    rows = result.get("threshold_grid", result["threshold_curve"])
-    for m in sorted({r.get("max_probes") for r in rows}, key=lambda m: m or 0):
-        label = f"threshold up to {m} (min_success swept)" if m else "threshold (min_success swept)"
-        _plot_curve(ax, [r for r in rows if r.get("max_probes") == m], "-o", label, ms=2.5)
-    if "expected_cost_curve" in result:
-        _plot_curve(ax, result["expected_cost_curve"], "--^", "expected-cost (probe price swept)", ms=3, color="0.3")
-    star = "threshold-no-abstain" if "threshold-no-abstain" in result["policies"] else "threshold"
-    for name, s in result["policies"].items():
-        if name == star:
-            continue
-        f = s["failure"]
-        ax.errorbar(
-            s["mean_probes"]["value"],
-            f["value"],
-            yerr=_yerr(f),
-            fmt="s",
-            ms=5,
-            capsize=3,
-            label=name,
-        )
-    if star in result["policies"]:  # the tuned point of the swept curves
-        s = result["policies"][star]
-        ax.plot(s["mean_probes"]["value"], s["failure"]["value"], "*", ms=12, color="k", label=f"{star} (tuned)")
-    ax.set_xlabel("mean probes per object")
-    ax.set_ylabel("failure rate (crush or drop)")
-    ax.set_title(_title(result))
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    return _save_figure(fig, path)
-
-
-def _errorbar(ax, x: float, stat: dict, **style: object) -> None:
-    ax.errorbar(x, stat["value"], yerr=_yerr(stat), capsize=3, **style)
-
-
-def _yerr(stat: dict) -> list[list[float]]:
-    """Error-bar lengths below and above ``stat["value"]``, clipped at 0.
-
-    A percentile interval of a few resamples (``--bootstrap 1``) need not contain the
-    estimate, and matplotlib refuses negative lengths.
-    """
-    v = stat["value"]
-    return [[max(v - stat["lo"], 0.0)], [max(stat["hi"] - v, 0.0)]]
-
-
-def plot_abstain(result: dict, path: Path) -> Path:
-    """The hand-over: expected cost against c_abstain, failure against abstain rate, and per source.
-
-    Left: each abstaining policy's expected cost at every swept cost of abstaining, the
-    policies that never abstain as horizontal lines (their cost does not depend on it).
-    Middle: failure rate against abstain rate, one point per swept cost. Right (a mixed world
-    only): failure and abstain rates of every policy per source, at the comparison's c_abstain.
-    """
-    sweep = result["abstain_sweep"]
-    panels = 3 if "sources" in result else 2
-    fig, axes = plt.subplots(1, panels, figsize=(5.0 * panels, 4))
-    ax, ax2 = axes[0], axes[1]
-    cs = [row["c_abstain"] for row in sweep]
-    colour = {name: f"C{i % 10}" for i, name in enumerate(result["policies"])}  # one colour per policy
-    never = [n for n in result["policies"] if n not in ABSTAINING and n != "oracle"]
-    for name in never:
-        c = result["policies"][name]["expected_cost"]["value"]
-        # a plug-in may abstain: its line is its cost at the comparison's c_abstain only
-        held = "never abstains" if not is_plugin(name) else f"at c_abstain {result['costs']['c_abstain']:g}"
-        ax.axhline(c, ls=":", lw=1, color=colour[name], label=f"{name} ({held})")
-        f = result["policies"][name]["failure"]
-        abstains = result["policies"][name]["abstain"]["value"]  # 0 but for a plug-in that hands over
-        _errorbar(ax2, abstains, f, fmt="s", ms=4, color=colour[name], label=name)
-    for name in (n for n in ABSTAINING if n in sweep[0]["policies"]):
-        color = colour[name]
-        stats = [row["policies"][name] for row in sweep]
-        ax.plot(cs, [s["expected_cost"]["value"] for s in stats], "-", lw=1, color=color)
-        ax2.plot([s["abstain"]["value"] for s in stats], [s["failure"]["value"] for s in stats], "-", lw=1, color=color)
-        for k, (c, s) in enumerate(zip(cs, stats, strict=True)):
-            label = name if k == 0 else None
-            _errorbar(ax, c, s["expected_cost"], fmt="o", ms=5, color=color, label=label)
-            _errorbar(ax2, s["abstain"]["value"], s["failure"], fmt="o", ms=5, color=color, label=label)
-            ax2.annotate(
-                f"{c:g}",
-                (s["abstain"]["value"], s["failure"]["value"]),
-                fontsize=6,
-                xytext=(3, 3),
-                textcoords="offset points",
-            )
-    ax.set_xlabel("cost of abstaining, c_abstain")
-    ax.set_ylabel("expected cost per object")
-    ax.legend(fontsize=6)
-    ax2.set_xlabel("abstain rate (points: c_abstain)")
-    ax2.set_ylabel("failure rate (crush or drop)")
-    ax2.legend(fontsize=6)
-    if panels == 3:
-        ax3 = axes[2]
-        labels = list(result["sources"])
-        names = list(result["policies"])
-        width = 0.8 / len(names)
-        for i, name in enumerate(names):
-            xs = [k + (i - (len(names) - 1) / 2) * width for k in range(len(labels))]
-            fail = [result["sources"][lab][name]["failure"]["value"] for lab in labels]
-            abst = [result["sources"][lab][name]["abstain"]["value"] for lab in labels]
-            ax3.bar(xs, fail, width, color=colour[name], label=name)
-            ax3.bar(xs, abst, width, bottom=fail, color=colour[name], alpha=0.35)
-        ax3.set_xticks(range(len(labels)), labels)
-        ax3.set_ylabel("failure (solid) and abstain (light) rate")
-        ax3.set_title(f"per source, c_abstain = {result['costs']['c_abstain']:g}", fontsize=9)
-        ax3.legend(fontsize=6)
-    fig.suptitle(_title(result), fontsize=10)
-    fig.tight_layout()
-    return _save_figure(fig, path)
-
-
-def _title(result: dict) -> str:
-    orders = result.get("orders", 1)
-    replayed = f" x {orders} orders of their grasps" if orders > 1 else ""
-    if "mix" in result:
-        mix = result["mix"]
-        weights = ", ".join(f"{lab} {w:g}" for lab, w in mix["weights"].items())
-        return f"W = {result['window']:g}, {mix['draws']} draws of {result['objects']} objects\n({weights})"
-    return f"W = {result['window']:g}, {result['objects']} objects{replayed}"
-
-
-def _save_figure(fig, path: Path) -> Path:
-    """Write a figure atomically (a temporary file in the same folder, then a rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = temp_path(path, path.suffix)  # savefig reads the format off the suffix; stale temps removed
-    try:
-        fig.savefig(tmp, dpi=110)
-        os.replace(tmp, path)
-    finally:
-        plt.close(fig)
-        if tmp.exists():
-            tmp.unlink()
-    return path
-
-
-def _write_text(path: Path, text: str) -> Path:
-    """Write a text file atomically."""
-    tmp = temp_path(path)  # also removes the temp files of killed writes in this folder
-    try:
-        tmp.write_text(text)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
-
-
-def write_report(result: dict, out_dir: Path, name: str = "closed_loop") -> list[Path]:
-    """JSON and PNG of one comparison (and a PNG of the hand-over where it swept c_abstain)."""
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    paths = [_write_text(out_dir / f"{name}.json", json.dumps(result, indent=2) + "\n")]
-    paths.append(plot_tradeoff(result, out_dir / f"{name}.png"))
-    if result.get("abstain_sweep"):
-        paths.append(plot_abstain(result, out_dir / f"{name}_abstain.png"))
-    return paths
 
 
 def parse_mix(text: str) -> list[tuple[str, float]]:

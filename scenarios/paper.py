@@ -22,6 +22,7 @@ import torch
 from tqdm.auto import tqdm
 
 from decide import estimate_rho
+from decide.bank import coverage_table
 from percept.checkpoint import load_checkpoint
 from percept.evaluation import fitted_reference, predict, predict_with_familiarity, reference_metrics
 from percept.familiarity import Familiarity, auroc
@@ -30,7 +31,6 @@ from percept.reference import ReferenceEstimator
 from percept.shipped import models_dir
 from scenarios import figures
 from scenarios.baseline_sweep import plot_sweep
-from scenarios.closed_loop import coverage_table
 from scenarios.probes import RHO_PROBES, build_bank, model_fingerprint
 from sim.dataset import load_split
 from sim.files import temp_path
