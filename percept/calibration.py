@@ -40,15 +40,20 @@ for tuning the decision layer.
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import torch
 from scipy.optimize import minimize
 
-from percept.ensemble import fit_variance_factor
+from percept.checkpoint import load_checkpoint, save_checkpoint
+from percept.ensemble import Ensemble, fit_variance_factor
 from percept.evaluation import predict
 from percept.model import Estimator
+from percept.train import episode_split_seed, split_episodes
 
 # Knots of h (N/m): dense at the soft end, where the relative error matters most.
 DEFAULT_VARIANCE_KNOTS = (0.0, 5.0, 10.0, 20.0, 40.0, 70.0, 100.0, 140.0, 200.0)
@@ -221,3 +226,158 @@ def rescaled(model: Estimator, fit: dict) -> Estimator:
     with torch.no_grad():
         out.log_var_offset.copy_(torch.from_numpy(offset).float())
     return out.to(next(model.parameters()).device).eval()
+
+
+def held_out_split(meta: dict) -> tuple[str, int | None, float, int]:
+    """(split, episodes or None for all, val_fraction, split seed) of a training run's hold-out."""
+    data, train = meta["data"], meta["train"]
+    return (
+        data["split"],
+        None if data["complete"] else data["episodes"],
+        train["val_fraction"],
+        episode_split_seed(train),
+    )
+
+
+def held_out_episodes(meta: dict, data_dir: Path | None) -> tuple[np.ndarray, np.ndarray, str]:
+    """Observations, stiffness and a description of the episodes training held out of its split."""
+    from sim.dataset import load_split
+
+    split, limit, fraction, seed = held_out_split(meta)
+    ds = load_split(split, data_dir, limit, generate_missing=True)
+    _, held_out = split_episodes(len(ds), fraction, seed)
+    return ds.obs[held_out], ds.stiffness[held_out], f"held-out episodes of {split}"
+
+
+def calibration_episodes(
+    meta: dict, split: str, probes: int = 1, *, data_dir: Path | None = None, workers: int | None = None
+) -> tuple[np.ndarray, np.ndarray, str]:
+    """Observations, stiffness and a description of the episodes to calibrate a model on.
+
+    ``split`` "held-out": the episodes training held out of its own split (they only chose
+    the best epoch); else a validation split, with ``probes`` re-grasps of its objects.
+
+    Raises:
+        ValueError: For ``probes`` < 1, re-grasps of held-out episodes, or a test split.
+    """
+    from sim.dataset import load_split
+    from sim.splits import get_split
+
+    if probes < 1:
+        raise ValueError(f"--probes must be at least 1 (grasps per object), got {probes}")
+    if split == "held-out":
+        if probes != 1:
+            raise ValueError(f"held-out episodes have no re-grasps: --probes must be 1 with them, got {probes}")
+        return held_out_episodes(meta, data_dir)
+    if get_split(split).role == "test":
+        raise ValueError(f"calibrate on held-out or validation episodes, not the test split {split!r}")
+    # Re-grasps of the same objects (fresh pose jitter) add episodes off the training grid.
+    sets = [load_split(split, data_dir, generate_missing=True, workers=workers, probe=j) for j in range(probes)]
+    obs = np.concatenate([ds.obs for ds in sets])
+    k = np.concatenate([ds.stiffness for ds in sets])
+    return obs, k, split if probes == 1 else f"{split}, {probes} grasps per object"
+
+
+def _kept_metadata(meta: dict, *drop: str) -> dict:
+    """A checkpoint's metadata to write again: without what saving fills in, and without ``drop``."""
+    return {key: v for key, v in meta.items() if key not in ("format_version", "model", *drop)}
+
+
+def calibrate_checkpoint(
+    model_dir: Path,
+    split: str = "held-out",
+    *,
+    probes: int = 1,
+    rescale: bool = False,
+    mean_correction: bool = True,
+    mean_shift: bool = True,
+    data_dir: Path | None = None,
+    workers: int | None = None,
+) -> tuple[dict, str]:
+    """Recalibrate the checkpoint in ``model_dir`` in place; returns the fit and what it was fitted on.
+
+    ``rescale``: keep its calibration and multiply every variance by one factor
+    (:func:`fit_rescale`; the record keeps the previous one's); else fit the mean's shift
+    (unless not ``mean_shift``) and the variance per chunk and by mean (by mean unless not
+    ``mean_correction``). The episodes are :func:`calibration_episodes`'.
+
+    Raises:
+        ValueError: For an ensemble (calibrate its members), or episodes
+            :func:`calibration_episodes` refuses.
+    """
+    model, meta = load_checkpoint(model_dir)
+    if isinstance(model, Ensemble):
+        raise ValueError(
+            f"{model_dir} is an ensemble: calibrate each member, then rebuild it with grasp-belief ensemble"
+        )
+    obs, k, source = calibration_episodes(meta, split, probes, data_dir=data_dir, workers=workers)
+    if rescale:
+        fit = fit_rescale(model, obs, k)
+        previous = meta.get("calibration") or {}
+        record = previous | {
+            "log_var_offset": fit["log_var_offset"],
+            "rescale": {key: v for key, v in fit.items() if key != "log_var_offset"}
+            | {"split": split, "source": source}
+            | ({"previous_rescale": previous["rescale"]} if "rescale" in previous else {}),
+        }
+        save_checkpoint(model_dir, rescaled(model, fit), _kept_metadata(meta) | {"calibration": record})
+        return fit, source
+    fit = fit_variance_calibration(
+        model,
+        obs,
+        k,
+        knots=DEFAULT_VARIANCE_KNOTS if mean_correction else (),
+        mean_knots=DEFAULT_MEAN_KNOTS if mean_shift else (),
+    )
+    save_checkpoint(
+        model_dir,
+        calibrated(model, fit),
+        _kept_metadata(meta) | {"calibration": {"split": split, "source": source, **fit}},
+    )
+    return fit, source
+
+
+def calibrate_ensemble(members: Sequence[Path], out: Path, data_dir: Path | None = None) -> dict:
+    """Mix the checkpoints ``members`` into one :class:`~percept.ensemble.Ensemble` written to ``out``.
+
+    Its variance factor is fitted on the episodes every member's training held out (final-chunk
+    mean z^2 = 1), so the members must share the held-out episodes and the training prior.
+    Returns the calibration record written into the ensemble's metadata.
+
+    Raises:
+        ValueError: For a member that is itself an ensemble, or members that differ in their
+            held-out episodes or prior.
+    """
+    loaded = [load_checkpoint(m) for m in members]
+    if any(isinstance(m, Ensemble) for m, _ in loaded):
+        raise ValueError("ensemble members must be single estimators, not ensembles")
+    metas = [meta for _, meta in loaded]
+    for name, key in (("held-out episodes", held_out_split), ("training prior", lambda m: m["prior"])):
+        values = [key(m) for m in metas]
+        if any(v != values[0] for v in values[1:]):
+            raise ValueError(
+                f"members differ in their {name} ({values}): train them on the same split with the same"
+                " --split-seed, so that the ensemble is calibrated on episodes none of them trained on"
+            )
+    ens = Ensemble.of([m for m, _ in loaded])
+    obs, k, source = held_out_episodes(metas[0], data_dir)
+    mu, var, _, _ = predict(ens, obs)
+    log_scale = fit_variance_factor(mu[:, -1], var[:, -1], k)
+    ens.log_var_scale.fill_(log_scale)
+    meta = _kept_metadata(metas[0], "calibration")
+    meta |= {
+        "members": [
+            {"path": str(p), "train": m["train"], "calibration": m.get("calibration")}
+            for p, m in zip(members, metas, strict=True)
+        ],
+        "calibration": {
+            "split": "held-out",
+            "source": source,
+            "episodes": int(len(k)),
+            "log_var_scale": log_scale,
+            "mean_z2_final_before": math.exp(log_scale),
+            "mae_final": float(abs(k - mu[:, -1]).mean()),
+        },
+    }
+    save_checkpoint(out, ens, meta)
+    return meta["calibration"]

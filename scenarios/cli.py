@@ -36,10 +36,12 @@ from scenarios.cli_args import (  # noqa: E402
     positive_int,
     unit_interval,
 )
+from scenarios.closed_loop import ORDERS_ALL  # noqa: E402
+from scenarios.policies import ALL as ALL_POLICIES  # noqa: E402
 from sim.constants import OBS_DIM, SHAPES  # noqa: E402
 from sim.dataset import default_data_dir, generate, read_dataset  # noqa: E402
 from sim.episode import UnstableEpisodeError  # noqa: E402
-from sim.objects import OBJECT_MODELS  # noqa: E402
+from sim.objects import DEFAULT_OBJECT_MODEL, OBJECT_MODELS  # noqa: E402
 from sim.profiles import PROFILES, TABLE1, get_profile  # noqa: E402
 from sim.splits import DEFAULT_SEED, SPLITS, TUNING_SPLIT, get_split  # noqa: E402
 
@@ -85,7 +87,7 @@ def _backend_option(
 
 def _orders_arg(text: str) -> int | str:
     """``--orders``: 'all' or an integer >= 1."""
-    if text == "all":
+    if text == ORDERS_ALL:
         return text
     try:
         value = int(text)
@@ -175,7 +177,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
     if args.loss not in LOSSES:
         raise ValueError(f"unknown loss {args.loss!r}; expected one of {LOSSES}")
-    epochs = None if args.time_budget is not None and args.epochs is None else (args.epochs or 1000)
+    epochs = None if args.time_budget is not None and args.epochs is None else (args.epochs or TrainConfig.epochs)
     cfg = TrainConfig(
         loss=args.loss,
         alpha=args.alpha,
@@ -271,96 +273,54 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
 
 
 def _cmd_probe_bank(args: argparse.Namespace) -> int:
-    from scenarios.probes import RHO_PROBES, build_bank
+    from scenarios.probes import build_split_bank
     from sim.backends import open_backend
 
     with open_backend(args.backend, args.workers) as backend:  # a missing Ray or cluster fails here, before any file
-        sim = {"data_dir": args.data_dir, "workers": args.workers, "backend": backend}
-        rho = args.rho
-        if rho is None and get_split(args.split).role != "val":
-            if args.rho_from is not None:
-                from decide import ProbeBank
-
-                rho = ProbeBank.load(args.rho_from).rho
-            else:
-                print(f"estimating rho from a {TUNING_SPLIT} bank of {RHO_PROBES} grasps per object")
-                rho = build_bank(TUNING_SPLIT, args.model, RHO_PROBES, **sim).rho
-        bank = build_bank(args.split, args.model, args.probes, rho=rho, base_seed=args.seed, **sim)
+        bank = build_split_bank(
+            args.split,
+            args.model,
+            args.probes,
+            rho=args.rho,
+            rho_from=args.rho_from,
+            base_seed=args.seed,
+            data_dir=args.data_dir,
+            workers=args.workers,
+            backend=backend,
+        )
     path = bank.save(args.out)
     print(f"{bank.n_objects} objects x {bank.probes} grasps of {args.split!r}, rho = {bank.rho:.3f}; wrote {path}")
     return 0
 
 
 def _cmd_closed_loop(args: argparse.Namespace) -> int:
-    from decide import C_ABSTAIN, BankSource, CostConfig
-    from decide.bank import coverage_table
-    from decide.env import BANKS_DIR, DEFAULT_BANK, DEFAULT_VAL_BANK
-    from scenarios.closed_loop import MIX_OBJECTS, POLICIES, compare, default_val_mix, equal_budget, mixed_source
-    from scenarios.closed_loop_report import format_report, write_report
+    from decide import C_ABSTAIN, CostConfig
+    from scenarios.closed_loop import POLICIES, compare_with_readings, comparison_sources
+    from scenarios.closed_loop_report import format_comparison, write_report
     from scenarios.policies import check_policies, parse_policies, parse_policy_args
 
     policies = parse_policies(args.policies, POLICIES)
     policy_args = parse_policy_args(args.policy_arg, policies)
     check_policies(policies, policy_args)  # a bad plug-in fails here, before any bank is read or built
     costs = CostConfig(c_abstain=C_ABSTAIN if args.c_abstain is None else args.c_abstain)
-    model_name = Path(args.model).name
-    draws = MIX_OBJECTS if args.mix_objects is None else args.mix_objects
-    if args.val_mix is not None and args.val_bank is not None:
-        raise ValueError("give --val-bank or --val-mix, not both")
-    shipped_val = BankSource(args.val_bank or DEFAULT_VAL_BANK)  # the shipped val bank: whose beliefs they are
-    val_mix = args.val_mix
-    if val_mix is None and args.val_bank is None and args.live is None and args.split is None:
-        val_mix = default_val_mix(BANKS_DIR, model_name)  # the validation world, where its banks ship
-    val = (
-        shipped_val
-        if val_mix is None
-        else mixed_source(val_mix, BANKS_DIR, model=model_name, n_objects=draws, seed=args.seed)
+    test, val = comparison_sources(
+        args.model,
+        bank=args.bank,
+        val_bank=args.val_bank,
+        val_mix=args.val_mix,
+        mix=args.mix,
+        split=args.split,
+        live=args.live,
+        val_split=args.val_split,
+        mix_objects=args.mix_objects,
+        seed=args.seed,
+        data_dir=args.data_dir,
+        workers=args.workers,
+        backend=args.backend,
     )
-    val_given = args.val_bank is not None or args.val_mix is not None
-    if args.mix is not None:
-        if args.bank is not None or args.split is not None or args.live is not None:
-            raise ValueError("--mix is the test world: give it without --bank, --split or --live")
-        test = mixed_source(args.mix, BANKS_DIR, model=model_name, n_objects=draws, seed=args.seed)
-        shipped = shipped_val.bank.metadata.get("model_fingerprint") if not val_given else None
-        for label, src in zip(test.labels, test.sources, strict=True):
-            made_by = src.bank.metadata.get("model_fingerprint")
-            if not val_given and made_by != shipped:
-                raise ValueError(
-                    f"the --mix bank {label!r} was made by another model than the shipped validation bank"
-                    f" (fingerprint {str(made_by)[:12]} vs {str(shipped)[:12]}); give --val-bank FILE or --val-mix,"
-                    " validation banks of the same model (grasp-belief probe-bank --split val_log --model M)"
-                )
-    elif args.live is not None or args.split is not None:
-        from scenarios.closed_loop import BANK_PROBES
-        from scenarios.probes import LiveSource, build_bank, model_fingerprint
-        from sim.backends import open_backend
-
-        with open_backend(args.backend, args.workers) as backend:  # the banks' missing grasps; not the live ones
-            sim = {"data_dir": args.data_dir, "workers": args.workers, "backend": backend}
-            if not val_given and shipped_val.bank.metadata.get("model_fingerprint") != model_fingerprint(args.model):
-                # Tune and take rho on the beliefs of the estimator the test objects get.
-                print(f"building a {args.val_split} bank of {BANK_PROBES} grasps per object with {args.model}")
-                val = BankSource(build_bank(args.val_split, args.model, BANK_PROBES, **sim))
-            if args.live is None:
-                test = BankSource(build_bank(args.split, args.model, BANK_PROBES, rho=val.rho, **sim))
-        if args.live is not None:  # each grasp a policy asks for, simulated here as it asks
-            test = LiveSource(args.split or "iid", args.model, rho=val.rho, n_objects=args.live)
-    else:
-        test = BankSource(args.bank or DEFAULT_BANK)
-        made_by = (
-            test.bank.metadata.get("model_fingerprint"),
-            None if val_given else shipped_val.bank.metadata.get("model_fingerprint"),
-        )
-        if not val_given and made_by[0] != made_by[1]:
-            # Thresholds tuned on another estimator's beliefs would not mean the same thing.
-            raise ValueError(
-                f"the test bank {args.bank} was made by another model than the shipped validation bank"
-                f" (fingerprint {str(made_by[0])[:12]} vs {str(made_by[1])[:12]}); give --val-bank FILE,"
-                " a validation bank of the same model (grasp-belief probe-bank --split val_log --model M)"
-            )
     windows = WINDOW_SWEEP if args.window == "all" else (float(args.window),)
     for w in windows:
-        result = compare(
+        result = compare_with_readings(
             test,
             val,
             policies=policies,
@@ -371,121 +331,31 @@ def _cmd_closed_loop(args: argparse.Namespace) -> int:
             tune=args.tune,
             orders=args.orders,
         )
-        if isinstance(test, BankSource):
-            result["coverage_90"] = coverage_table(test.bank)
-        result["equal_budget"] = equal_budget(result)
-        print(format_report(result))
-        for row in result["equal_budget"]:
-            ec = row.get("expected_cost_failure")
-            print(
-                f"  at {row['mean_probes']} probes: {row['policy']} fails {row['fixed_failure']:.3f},"
-                f" threshold {row['threshold_failure']:.3f} (up to {row['threshold_max_probes']} probes)"
-                + (f", expected-cost {ec:.3f} (its probe price swept)" if ec is not None else "")
-            )
-        for row in result.get("coverage_90", []):
-            print(
-                f"  fused 90 % interval coverage after {row['grasps']} grasps: rho=0 {row['rho_0']:.3f},"
-                f" rho={test.rho:.3f} {row['rho_est']:.3f}"
-            )
+        print(format_comparison(result, test.rho))
         for p in write_report(result, args.out, f"closed_loop_W{w:g}"):
             print(f"wrote {p}")
     return 0
 
 
-def _held_out_split(meta: dict) -> tuple[str, int | None, float, int]:
-    """(split, episodes or None for all, val_fraction, split seed) of a training run's hold-out."""
-    from percept.train import episode_split_seed
-
-    data, train = meta["data"], meta["train"]
-    return (
-        data["split"],
-        None if data["complete"] else data["episodes"],
-        train["val_fraction"],
-        episode_split_seed(train),
-    )
-
-
-def _held_out(meta: dict, data_dir: Path | None):
-    """Observations, stiffness and a description of the episodes training held out of its split."""
-    from percept.train import split_episodes
-    from sim.dataset import load_split
-
-    split, limit, fraction, seed = _held_out_split(meta)
-    ds = load_split(split, data_dir, limit, generate_missing=True)
-    _, held_out = split_episodes(len(ds), fraction, seed)
-    return ds.obs[held_out], ds.stiffness[held_out], f"held-out episodes of {split}"
-
-
 def _cmd_calibrate(args: argparse.Namespace) -> int:
-    import numpy as np
+    from percept.calibration import calibrate_checkpoint
 
-    from percept.calibration import (
-        DEFAULT_MEAN_KNOTS,
-        DEFAULT_VARIANCE_KNOTS,
-        calibrated,
-        fit_rescale,
-        fit_variance_calibration,
-        rescaled,
+    fit, source = calibrate_checkpoint(
+        args.model,
+        args.split,
+        probes=args.probes,
+        rescale=args.rescale,
+        mean_correction=not args.no_mean_correction,
+        mean_shift=not args.no_mean_shift,
+        data_dir=args.data_dir,
+        workers=args.workers,
     )
-    from percept.checkpoint import load_checkpoint, save_checkpoint
-    from percept.ensemble import Ensemble
-    from sim.dataset import load_split
-
-    model, meta = load_checkpoint(args.model)
-    if isinstance(model, Ensemble):
-        raise ValueError(
-            f"{args.model} is an ensemble: calibrate each member, then rebuild it with grasp-belief ensemble"
-        )
-    if args.probes < 1:
-        raise ValueError(f"--probes must be at least 1 (grasps per object), got {args.probes}")
-    if args.split == "held-out":
-        if args.probes != 1:
-            raise ValueError(f"held-out episodes have no re-grasps: --probes must be 1 with them, got {args.probes}")
-        # The episodes training held out of its own split (they only chose the best epoch).
-        obs, k, source = _held_out(meta, args.data_dir)
-    else:
-        if get_split(args.split).role == "test":
-            raise ValueError(f"calibrate on held-out or validation episodes, not the test split {args.split!r}")
-        # Re-grasps of the same objects (fresh pose jitter) add episodes off the training grid.
-        sets = [
-            load_split(args.split, args.data_dir, generate_missing=True, workers=args.workers, probe=j)
-            for j in range(args.probes)
-        ]
-        obs = np.concatenate([ds.obs for ds in sets])
-        k = np.concatenate([ds.stiffness for ds in sets])
-        source = args.split if args.probes == 1 else f"{args.split}, {args.probes} grasps per object"
     if args.rescale:
-        fit = fit_rescale(model, obs, k)
-        previous = meta.get("calibration") or {}
-        record = previous | {
-            "log_var_offset": fit["log_var_offset"],
-            "rescale": {key: v for key, v in fit.items() if key != "log_var_offset"}
-            | {"split": args.split, "source": source}
-            | ({"previous_rescale": previous["rescale"]} if "rescale" in previous else {}),
-        }
-        save_checkpoint(
-            args.model,
-            rescaled(model, fit),
-            {key: v for key, v in meta.items() if key not in ("format_version", "model")} | {"calibration": record},
-        )
         print(
             f"variance factor {fit['variance_factor']:.3f} fitted on {fit['episodes']} {source}"
             f" (their final-chunk mean z^2; MAE {fit['mae_final']:.2f} N/m); wrote {args.model}"
         )
         return 0
-    fit = fit_variance_calibration(
-        model,
-        obs,
-        k,
-        knots=() if args.no_mean_correction else DEFAULT_VARIANCE_KNOTS,
-        mean_knots=() if args.no_mean_shift else DEFAULT_MEAN_KNOTS,
-    )
-    save_checkpoint(
-        args.model,
-        calibrated(model, fit),
-        {key: v for key, v in meta.items() if key not in ("format_version", "model")}
-        | {"calibration": {"split": args.split, "source": source, **fit}},
-    )
     print(
         f"calibration fitted on {fit['episodes']} {source}: final-chunk MAE {fit['mae_final_before']:.2f} ->"
         f" {fit['mae_final_after']:.2f} N/m (mean shift), NLL {fit['nll_before']:.3f} ->"
@@ -496,45 +366,13 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
 
 
 def _cmd_ensemble(args: argparse.Namespace) -> int:
-    from percept.checkpoint import load_checkpoint, save_checkpoint
-    from percept.ensemble import Ensemble, fit_variance_factor
-    from percept.evaluation import predict
+    from percept.calibration import calibrate_ensemble
 
-    loaded = [load_checkpoint(m) for m in args.members]
-    if any(isinstance(m, Ensemble) for m, _ in loaded):
-        raise ValueError("ensemble members must be single estimators, not ensembles")
-    metas = [meta for _, meta in loaded]
-    for name, key in (("held-out episodes", _held_out_split), ("training prior", lambda m: m["prior"])):
-        values = [key(m) for m in metas]
-        if any(v != values[0] for v in values[1:]):
-            raise ValueError(
-                f"members differ in their {name} ({values}): train them on the same split with the same"
-                " --split-seed, so that the ensemble is calibrated on episodes none of them trained on"
-            )
-    ens = Ensemble.of([m for m, _ in loaded])
-    obs, k, source = _held_out(metas[0], args.data_dir)
-    mu, var, _, _ = predict(ens, obs)
-    log_scale = fit_variance_factor(mu[:, -1], var[:, -1], k)
-    ens.log_var_scale.fill_(log_scale)
-    meta = {key: v for key, v in metas[0].items() if key not in ("format_version", "model", "calibration")}
-    meta |= {
-        "members": [
-            {"path": str(p), "train": m["train"], "calibration": m.get("calibration")}
-            for p, m in zip(args.members, metas, strict=True)
-        ],
-        "calibration": {
-            "split": "held-out",
-            "source": source,
-            "episodes": int(len(k)),
-            "log_var_scale": log_scale,
-            "mean_z2_final_before": math.exp(log_scale),
-            "mae_final": float(abs(k - mu[:, -1]).mean()),
-        },
-    }
-    save_checkpoint(args.out, ens, meta)
+    cal = calibrate_ensemble(args.members, args.out, args.data_dir)
+    factor = cal["mean_z2_final_before"]
     print(
-        f"ensemble of {len(loaded)} on {len(k)} {source}: final-chunk MAE {meta['calibration']['mae_final']:.2f} N/m,"
-        f" mean z^2 {math.exp(log_scale):.3f} -> 1 (variance x {math.exp(log_scale):.3f}); wrote {args.out}"
+        f"ensemble of {len(args.members)} on {cal['episodes']} {cal['source']}: final-chunk MAE {cal['mae_final']:.2f}"
+        f" N/m, mean z^2 {factor:.3f} -> 1 (variance x {factor:.3f}); wrote {args.out}"
     )
     return 0
 
@@ -677,17 +515,14 @@ def package_version() -> str:
             return tomllib.load(f)["project"]["version"]
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser of every subcommand."""
-    parser = argparse.ArgumentParser(prog="grasp-belief", description=__doc__.splitlines()[0])
-    parser.add_argument("--version", action="version", version=f"%(prog)s {package_version()}")
-    parser.add_argument("--debug", action="store_true", help="show the traceback of an error instead of one line")
-    sub = parser.add_subparsers(dest="command", required=True)
-
+def _add_generate_parser(sub: argparse._SubParsersAction) -> None:
+    """The ``generate`` subcommand."""
     p = sub.add_parser("generate", help="simulate a split into a data-set file")
     p.add_argument("--split", required=True, choices=list(SPLITS), metavar="NAME", help=f"one of {', '.join(SPLITS)}")
     p.add_argument("--limit", type=positive_int, default=None, help="only the first N episodes of the split")
-    p.add_argument("--object-model", default="shell", choices=sorted(OBJECT_MODELS), help="soft-object model")
+    p.add_argument(
+        "--object-model", default=DEFAULT_OBJECT_MODEL, choices=sorted(OBJECT_MODELS), help="soft-object model"
+    )
     p.add_argument(
         "--probe",
         type=non_negative_int,
@@ -706,10 +541,16 @@ def build_parser() -> argparse.ArgumentParser:
     _backend_option(p)
     p.set_defaults(func=_cmd_generate)
 
+
+def _add_render_parser(sub: argparse._SubParsersAction) -> None:
+    """The ``render`` subcommand."""
     p = sub.add_parser("render", help="PNG snapshots of the three shapes and example trajectories")
     _common(p, out="results/render", data_dir=False)
     p.set_defaults(func=_cmd_render)
 
+
+def _add_train_parser(sub: argparse._SubParsersAction) -> None:
+    """The ``train`` subcommand."""
     p = sub.add_parser("train", help="train the estimator on a split")
     p.add_argument("--split", default="standard", choices=[n for n, s in SPLITS.items() if s.role == "train"])
     p.add_argument(
@@ -792,6 +633,9 @@ def build_parser() -> argparse.ArgumentParser:
     _common(p, out="models/standard", seed_help="training seed: split, initialisation, batches, noise")
     p.set_defaults(func=_cmd_train)
 
+
+def _add_evaluate_parser(sub: argparse._SubParsersAction) -> None:
+    """The ``evaluate`` subcommand."""
     p = sub.add_parser("evaluate", help="metrics of a trained model on a split (JSON + table)")
     p.add_argument("--model", type=model_arg, default=DEFAULT_MODEL, help="checkpoint folder")
     p.add_argument("--split", default="iid", choices=list(SPLITS), metavar="NAME", help=f"one of {', '.join(SPLITS)}")
@@ -807,6 +651,9 @@ def build_parser() -> argparse.ArgumentParser:
     _common(p, out="results/evaluate")
     p.set_defaults(func=_cmd_evaluate)
 
+
+def _add_calibrate_parser(sub: argparse._SubParsersAction) -> None:
+    """The ``calibrate`` subcommand."""
     p = sub.add_parser("calibrate", help="recalibrate the variance on held-out episodes (per chunk and by mean)")
     p.add_argument("--model", type=model_arg, default=DEFAULT_MODEL, help="checkpoint folder (updated)")
     p.add_argument(
@@ -832,11 +679,17 @@ def build_parser() -> argparse.ArgumentParser:
     _common(p, out=None)
     p.set_defaults(func=_cmd_calibrate)
 
+
+def _add_ensemble_parser(sub: argparse._SubParsersAction) -> None:
+    """The ``ensemble`` subcommand."""
     p = sub.add_parser("ensemble", help="mix trained estimators into one, calibrated on their shared held-out episodes")
     p.add_argument("--members", type=model_arg, nargs="+", required=True, help="checkpoint folders of the members")
     _common(p, out="results/ensemble")
     p.set_defaults(func=_cmd_ensemble)
 
+
+def _add_estimate_parser(sub: argparse._SubParsersAction) -> None:
+    """The ``estimate`` subcommand."""
     p = sub.add_parser("estimate", help=f"run the estimator on your own (T, {OBS_DIM}) log (npz or CSV)")
     p.add_argument("--model", type=model_arg, default=DEFAULT_MODEL, help="checkpoint folder")
     p.add_argument(
@@ -845,6 +698,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=Path("results/estimate"), help="output folder (default: %(default)s)")
     p.set_defaults(func=_cmd_estimate)
 
+
+def _add_probe_bank_parser(sub: argparse._SubParsersAction) -> None:
+    """The ``probe-bank`` subcommand."""
     p = sub.add_parser("probe-bank", help="beliefs of repeated grasps of a split's objects, for replay")
     p.add_argument("--split", default="iid", choices=list(SPLITS), metavar="NAME", help=f"one of {', '.join(SPLITS)}")
     p.add_argument("--probes", type=positive_int, default=5, help="grasps per object (default: %(default)s)")
@@ -857,6 +713,9 @@ def build_parser() -> argparse.ArgumentParser:
     _backend_option(p)
     p.set_defaults(func=_cmd_probe_bank)
 
+
+def _add_closed_loop_parser(sub: argparse._SubParsersAction) -> None:
+    """The ``closed-loop`` subcommand."""
     p = sub.add_parser("closed-loop", help="compare decision policies in closed loop")
     p.add_argument("--bank", type=Path, default=None, help="test bank (default: the shipped iid bank)")
     p.add_argument("--val-bank", type=Path, default=None, help="validation bank for tuning (default: shipped)")
@@ -870,7 +729,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", type=model_arg, default=DEFAULT_MODEL, help="checkpoint (with --split/--live)")
     p.add_argument(
         "--policies",
-        default="all",
+        default=ALL_POLICIES,
         help=f"comma list of built-in policies ({', '.join(PLANNER_NAMES)}; 'all', the default: every one)"
         " and your own planners as module:Class, imported from the current folder or the installed packages"
         " (e.g. examples.my_planner:MyPlanner from the repository root); a plug-in is not tuned and gets only"
@@ -900,7 +759,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--orders",
         type=_orders_arg,
-        default="all",
+        default=ORDERS_ALL,
         help="replay each bank object in this many cyclic orders of its grasps, or 'all' (one per grasp,"
         " default): rates over the episodes, intervals over objects; 1 runs each object once",
     )
@@ -936,6 +795,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=_cmd_closed_loop)
 
+
+def _add_paper_parser(sub: argparse._SubParsersAction) -> None:
+    """The ``paper`` subcommand."""
     p = sub.add_parser("paper", help="the paper's evaluation on every test split, as a Markdown report with figures")
     p.add_argument("--report", type=Path, default=None, help="the Markdown file (default: OUT/report.md)")
     p.add_argument(
@@ -962,6 +824,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=_cmd_paper)
 
+
+def _add_familiarity_parser(sub: argparse._SubParsersAction) -> None:
+    """The ``familiarity`` subcommand."""
     p = sub.add_parser(
         "familiarity", help="give a checkpoint its shift score and epistemic term (fitted on validation splits)"
     )
@@ -993,6 +858,9 @@ def build_parser() -> argparse.ArgumentParser:
     _common(p, out=None)
     p.set_defaults(func=_cmd_familiarity)
 
+
+def _add_shift_parser(sub: argparse._SubParsersAction) -> None:
+    """The ``shift`` subcommand."""
     p = sub.add_parser("shift", help="a model's honesty on a shifted split: metrics, shift-score AUROC, plots")
     p.add_argument("--model", type=model_arg, default=DEFAULT_MODEL, help="checkpoint folder")
     p.add_argument("--split", required=True, choices=list(SPLITS), metavar="NAME", help=f"one of {', '.join(SPLITS)}")
@@ -1005,6 +873,9 @@ def build_parser() -> argparse.ArgumentParser:
     _common(p, out="results/shift")
     p.set_defaults(func=_cmd_shift)
 
+
+def _add_profiles_parser(sub: argparse._SubParsersAction) -> None:
+    """The ``profiles`` subcommand."""
     p = sub.add_parser("profiles", help="what each probe profile's signal carries: the reference's error per band of k")
     p.add_argument(
         "--profiles",
@@ -1027,6 +898,9 @@ def build_parser() -> argparse.ArgumentParser:
     _common(p, out="results/profiles")
     p.set_defaults(func=_cmd_profiles)
 
+
+def _add_demo_parser(sub: argparse._SubParsersAction) -> None:
+    """The ``demo`` subcommand."""
     p = sub.add_parser("demo", help="the main job on the shipped default: simulate grasps, estimate, snapshot")
     p.add_argument(
         "--limit", type=positive_int, default=6, help="episodes of the iid split to simulate (default: %(default)s)"
@@ -1034,6 +908,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", type=model_arg, default=DEFAULT_MODEL, help="checkpoint folder")
     _common(p, out="results/demo")
     p.set_defaults(func=_cmd_demo)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of every subcommand."""
+    parser = argparse.ArgumentParser(prog="grasp-belief", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"%(prog)s {package_version()}")
+    parser.add_argument("--debug", action="store_true", help="show the traceback of an error instead of one line")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    _add_generate_parser(sub)
+    _add_render_parser(sub)
+    _add_train_parser(sub)
+    _add_evaluate_parser(sub)
+    _add_calibrate_parser(sub)
+    _add_ensemble_parser(sub)
+    _add_estimate_parser(sub)
+    _add_probe_bank_parser(sub)
+    _add_closed_loop_parser(sub)
+    _add_paper_parser(sub)
+    _add_familiarity_parser(sub)
+    _add_shift_parser(sub)
+    _add_profiles_parser(sub)
+    _add_demo_parser(sub)
     for name, command in sub.choices.items():  # --debug after the command too; SUPPRESS keeps the global one's value
         command.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
         command.formatter_class = argparse.RawDescriptionHelpFormatter  # the example stays on its own line

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
 
@@ -54,6 +54,7 @@ from decide.outcome import ABSTAIN_COST_SWEEP, DEFAULT_WINDOW
 from decide.planners import DEFAULT_MAX_PROBES, PLANNER_NAMES
 from decide.sources import MIX_WEIGHT_TOL, ProbeOrders, ProbeSource
 from scenarios.policies import is_plugin, plugin_planner
+from sim.splits import TUNING_SPLIT
 
 POLICIES = PLANNER_NAMES  # every built-in planner, in report order
 # Each planner that may hand over, and the same planner without the hand-over.
@@ -853,3 +854,111 @@ def mixed_source(
     parts = [(paths[0][0], first, paths[0][2])]
     parts += [(name, BankSource(path, rho=first.rho), w) for name, path, w in paths[1:]]
     return MixedSource(parts, n_objects, seed)
+
+
+def _fingerprint(source: BankSource) -> str | None:
+    """The fingerprint of the model whose beliefs a bank holds (None where it does not say)."""
+    return source.bank.metadata.get("model_fingerprint")
+
+
+def comparison_sources(
+    model: Path,
+    *,
+    bank: Path | None = None,
+    val_bank: Path | None = None,
+    val_mix: str | None = None,
+    mix: str | None = None,
+    split: str | None = None,
+    live: int | None = None,
+    val_split: str = TUNING_SPLIT,
+    mix_objects: int | None = None,
+    seed: int = 0,
+    data_dir: Path | None = None,
+    workers: int | None = None,
+    backend: str = "local",
+    say: Callable[[str], None] = print,
+) -> tuple[ProbeSource, ProbeSource]:
+    """The (test, validation) sources of a comparison, as the ``closed-loop`` command's options name them.
+
+    Validation: the bank ``val_bank`` (default the shipped one), or the mixed world
+    ``val_mix``; with neither, and no ``split`` or ``live``, :func:`default_val_mix` where
+    its banks ship for ``model``. Test: the mixed world ``mix``; or a bank of ``split``
+    built with ``model`` (``live``: that many objects grasped as the policies ask); or the
+    bank ``bank`` (default the shipped one). Without a validation source given, the test
+    beliefs must be the shipped validation bank's model's (thresholds tuned on another
+    estimator's beliefs would not mean the same thing), except with ``split``/``live``,
+    where a model other than the shipped one gets a ``val_split`` bank of its own
+    (:data:`BANK_PROBES` grasps per object, built first, saying so through ``say``). Banks
+    built here simulate their missing grasps on ``backend``.
+
+    Raises:
+        ValueError: For options that exclude each other, or test banks of another model
+            than the validation bank's.
+    """
+    from decide.env import BANKS_DIR, DEFAULT_BANK, DEFAULT_VAL_BANK
+
+    model_name = Path(model).name
+    draws = MIX_OBJECTS if mix_objects is None else mix_objects
+    if val_mix is not None and val_bank is not None:
+        raise ValueError("give --val-bank or --val-mix, not both")
+    val_given = val_bank is not None or val_mix is not None
+    shipped_val = BankSource(val_bank or DEFAULT_VAL_BANK)  # the shipped val bank: whose beliefs they are
+    if val_mix is None and val_bank is None and live is None and split is None:
+        val_mix = default_val_mix(BANKS_DIR, model_name)  # the validation world, where its banks ship
+    val = (
+        shipped_val
+        if val_mix is None
+        else mixed_source(val_mix, BANKS_DIR, model=model_name, n_objects=draws, seed=seed)
+    )
+    if mix is not None:
+        if bank is not None or split is not None or live is not None:
+            raise ValueError("--mix is the test world: give it without --bank, --split or --live")
+        test = mixed_source(mix, BANKS_DIR, model=model_name, n_objects=draws, seed=seed)
+        shipped = _fingerprint(shipped_val) if not val_given else None
+        for label, src in zip(test.labels, test.sources, strict=True):
+            made_by = _fingerprint(src)
+            if not val_given and made_by != shipped:
+                raise ValueError(
+                    f"the --mix bank {label!r} was made by another model than the shipped validation bank"
+                    f" (fingerprint {str(made_by)[:12]} vs {str(shipped)[:12]}); give --val-bank FILE or --val-mix,"
+                    " validation banks of the same model (grasp-belief probe-bank --split val_log --model M)"
+                )
+    elif live is not None or split is not None:
+        from scenarios.probes import LiveSource, build_bank, model_fingerprint
+        from sim.backends import open_backend
+
+        with open_backend(backend, workers) as runner:  # the banks' missing grasps; not the live ones
+            sim = {"data_dir": data_dir, "workers": workers, "backend": runner}
+            if not val_given and _fingerprint(shipped_val) != model_fingerprint(model):
+                # Tune and take rho on the beliefs of the estimator the test objects get.
+                say(f"building a {val_split} bank of {BANK_PROBES} grasps per object with {model}")
+                val = BankSource(build_bank(val_split, model, BANK_PROBES, **sim))
+            if live is None:
+                test = BankSource(build_bank(split, model, BANK_PROBES, rho=val.rho, **sim))
+        if live is not None:  # each grasp a policy asks for, simulated here as it asks
+            test = LiveSource(split or "iid", model, rho=val.rho, n_objects=live)
+    else:
+        test = BankSource(bank or DEFAULT_BANK)
+        made_by = (_fingerprint(test), None if val_given else _fingerprint(shipped_val))
+        if not val_given and made_by[0] != made_by[1]:
+            # Thresholds tuned on another estimator's beliefs would not mean the same thing.
+            raise ValueError(
+                f"the test bank {bank} was made by another model than the shipped validation bank"
+                f" (fingerprint {str(made_by[0])[:12]} vs {str(made_by[1])[:12]}); give --val-bank FILE,"
+                " a validation bank of the same model (grasp-belief probe-bank --split val_log --model M)"
+            )
+    return test, val
+
+
+def compare_with_readings(test: ProbeSource, val: ProbeSource, **kwargs: object) -> dict:
+    """:func:`compare`, with a bank's fused coverage (``coverage_90``) and the ``equal_budget`` reading.
+
+    ``kwargs`` go to :func:`compare`; the coverage is read where ``test`` is a bank.
+    """
+    from decide.bank import coverage_table
+
+    result = compare(test, val, **kwargs)
+    if isinstance(test, BankSource):
+        result["coverage_90"] = coverage_table(test.bank)
+    result["equal_budget"] = equal_budget(result)
+    return result

@@ -141,6 +141,28 @@ def format_report(result: dict) -> str:
     return "\n".join(lines)
 
 
+def format_comparison(result: dict, rho: float) -> str:
+    """:func:`format_report`, then the equal-budget reading and the fused coverage of a test bank of ``rho``.
+
+    The result of :func:`scenarios.closed_loop.compare_with_readings`; the ``closed-loop``
+    command prints it.
+    """
+    lines = [format_report(result)]
+    for row in result["equal_budget"]:
+        ec = row.get("expected_cost_failure")
+        lines.append(
+            f"  at {row['mean_probes']} probes: {row['policy']} fails {row['fixed_failure']:.3f},"
+            f" threshold {row['threshold_failure']:.3f} (up to {row['threshold_max_probes']} probes)"
+            + (f", expected-cost {ec:.3f} (its probe price swept)" if ec is not None else "")
+        )
+    for row in result.get("coverage_90", []):
+        lines.append(
+            f"  fused 90 % interval coverage after {row['grasps']} grasps: rho=0 {row['rho_0']:.3f},"
+            f" rho={rho:.3f} {row['rho_est']:.3f}"
+        )
+    return "\n".join(lines)
+
+
 def _write_text(path: Path, text: str) -> Path:
     """Write a text file atomically."""
     tmp = temp_path(path)  # also removes the temp files of killed writes in this folder

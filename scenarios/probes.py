@@ -10,6 +10,7 @@ estimator's output at the final chunk; a checkpoint with a familiarity
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +25,7 @@ from sim.backends import ShardRunner
 from sim.dataset import load_split
 from sim.episode import run_episode
 from sim.progress import announce, minutes
-from sim.splits import DEFAULT_SEED, episode_labels, get_split, grasp_spec
+from sim.splits import DEFAULT_SEED, TUNING_SPLIT, episode_labels, get_split, grasp_spec
 
 RHO_PROBES = 3  # grasps per validation object used to estimate rho
 LIVE_GRASP_S = 1.3  # s per live grasp, models/world on 2 busy cores: 1.2 s simulation (one thread), 0.2 s streaming
@@ -185,3 +186,33 @@ def build_bank(
     return bank.with_metadata(
         rho=est if rho is None else float(rho), rho_source="estimated from this bank" if rho is None else "given"
     )
+
+
+def build_split_bank(
+    split: str,
+    model_dir: Path,
+    probes: int,
+    *,
+    rho: float | None = None,
+    rho_from: Path | None = None,
+    base_seed: int = DEFAULT_SEED,
+    data_dir: Path | None = None,
+    workers: int | None = None,
+    backend: ShardRunner | None = None,
+    say: Callable[[str], None] = print,
+) -> ProbeBank:
+    """:func:`build_bank` of ``split`` with the rho its beliefs are fused with (``probe-bank``).
+
+    ``rho`` given: stored as it is. Else a validation split's bank estimates its own; any
+    other split's takes the rho of the (validation) bank ``rho_from``, or, without one, the
+    rho estimated on a :data:`~sim.splits.TUNING_SPLIT` bank of :data:`RHO_PROBES` grasps per
+    object (built first, saying so through ``say``): rho is never tuned on a test split.
+    """
+    sim = {"data_dir": data_dir, "workers": workers, "backend": backend}
+    if rho is None and get_split(split).role != "val":
+        if rho_from is not None:
+            rho = ProbeBank.load(rho_from).rho
+        else:
+            say(f"estimating rho from a {TUNING_SPLIT} bank of {RHO_PROBES} grasps per object")
+            rho = build_bank(TUNING_SPLIT, model_dir, RHO_PROBES, **sim).rho
+    return build_bank(split, model_dir, probes, rho=rho, base_seed=base_seed, **sim)
