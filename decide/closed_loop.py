@@ -3,7 +3,7 @@
 Per object: reset the planner (and tell an oracle the truth), take grasp 0, then repeat
 ``fuse -> planner.decide(fused, probes_used)`` until it grips or abstains, or ``max_probes``
 grasps are made; a re-probe asked for at the maximum grips at the grip rule's depth instead
-(the same convention as the Gymnasium environment). The grip's outcome follows
+(:func:`episode_step`, the step the Gymnasium environment takes too). The grip's outcome follows
 :func:`decide.outcome.grip_outcome`; the cost is ``c_probe`` per grasp plus ``c_fail`` for a
 crush or a drop, or ``c_abstain`` for an abstention (:func:`decide.outcome.realised_cost`).
 An abstention is counted apart: it is neither a success nor a failure.
@@ -27,7 +27,7 @@ from decide.fusion import PrefixFusion, fuse
 from decide.grip import grip_rule
 from decide.outcome import CostConfig, GripConfig, Outcome, grip_outcome, realised_cost
 from decide.planners import DEFAULT_MAX_PROBES, Abstain, Grip, Planner, Reprobe, ThresholdPlanner
-from decide.sources import ProbeSource
+from decide.sources import ObjectTruth, ProbeSource
 
 BOOTSTRAP = 1000
 
@@ -79,6 +79,38 @@ class FusedPrefixes:
         return hit
 
 
+def episode_step(
+    action: object,
+    posterior: Belief,
+    n: int,
+    limit: int,
+    truth: ObjectTruth,
+    grip: GripConfig,
+    planner: object = None,
+) -> tuple[float | None, Outcome] | None:
+    """One decision of an episode: None to grasp again, else the end's grip depth (None: abstain) and outcome.
+
+    ``action`` is what ``planner`` decided after ``n`` grasps fused into ``posterior``: a
+    :class:`Reprobe` below ``limit`` grasps goes on; at the limit it grips at the grip rule's
+    depth instead. :func:`run_object` and :class:`decide.env.RegraspEnv` both take this step.
+
+    Raises:
+        TypeError: For an action that is none of Reprobe, Grip or Abstain.
+    """
+    if isinstance(action, Grip):
+        depth: float | None = action.depth_m
+    elif isinstance(action, Abstain):
+        depth = None
+    elif not isinstance(action, Reprobe):
+        raise TypeError(f"planner {planner!r} returned {action!r}; expected Reprobe(), Grip(depth_m) or Abstain()")
+    elif n < limit:
+        return None
+    else:
+        depth = grip_rule(posterior, grip).depth_m
+    outcome = Outcome.ABSTAIN if depth is None else grip_outcome(truth.stiffness, truth.shape, depth, grip)
+    return depth, outcome
+
+
 def run_object(
     planner: Planner,
     source: ProbeSource,
@@ -103,27 +135,16 @@ def run_object(
     if hasattr(planner, "observe_truth"):
         planner.observe_truth(truth.stiffness, truth.shape)
     beliefs: list[Belief] = []
-    n = 0
-    while True:
+    n, end = 0, None
+    while end is None:
         n += 1
         if fused is None:
             beliefs.append(source.probe(obj, n - 1))
             posterior = fuse(beliefs, source.prior, rho=source.rho)
         else:
             posterior = fused(obj, n)
-        action = planner.decide(posterior, n)
-        if isinstance(action, Grip):
-            depth: float | None = action.depth_m
-            break
-        if isinstance(action, Abstain):
-            depth = None
-            break
-        if not isinstance(action, Reprobe):
-            raise TypeError(f"planner {planner!r} returned {action!r}; expected Reprobe(), Grip(depth_m) or Abstain()")
-        if n >= limit:
-            depth = grip_rule(posterior, grip).depth_m
-            break
-    outcome = Outcome.ABSTAIN if depth is None else grip_outcome(truth.stiffness, truth.shape, depth, grip)
+        end = episode_step(planner.decide(posterior, n), posterior, n, limit, truth, grip, planner)
+    depth, outcome = end
     return ObjectResult(obj, n, depth, outcome, realised_cost(outcome, n, costs), _group(source, obj))
 
 

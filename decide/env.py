@@ -43,10 +43,10 @@ import numpy as np
 from gymnasium import spaces
 
 from decide.beliefs import Belief
+from decide.closed_loop import episode_step
 from decide.fusion import fuse
-from decide.grip import grip_rule
-from decide.outcome import CostConfig, GripConfig, Outcome, grip_outcome, realised_cost
-from decide.planners import DEFAULT_MAX_PROBES
+from decide.outcome import CostConfig, GripConfig, Outcome, realised_cost
+from decide.planners import DEFAULT_MAX_PROBES, Abstain, Reprobe
 from decide.sources import BankSource, ProbeSource
 
 ENV_ID = "grasp_belief/Regrasp-v0"
@@ -139,18 +139,26 @@ class RegraspEnv(gym.Env):
         if not self.action_space.contains(action):
             raise ValueError(f"action {action!r} must be {meaning}")
 
-    def _grip(self) -> tuple[Outcome, float]:
-        truth = self.source.truth(self._obj)
-        depth = grip_rule(self._fused, self.grip).depth_m
-        return grip_outcome(truth.stiffness, truth.shape, depth, self.grip), depth
+    def _step(self, action: int) -> tuple[float | None, Outcome] | None:
+        """:func:`decide.closed_loop.episode_step` of an action: None after a re-probe, else the end.
+
+        The grip action is a re-probe taken as at the limit: it grips at the grip rule's depth.
+        """
+        n = len(self._beliefs)
+        decided = Abstain() if int(action) == ABSTAIN else Reprobe()
+        limit = self.max_probes if int(action) == REPROBE else n
+        end = episode_step(decided, self._fused, n, limit, self.source.truth(self._obj), self.grip, self)
+        if end is None:
+            self._probe()
+        return end
 
     def step(self, action: int):
         """Re-probe (0) or grip (1); see the module docstring for rewards."""
         self._check_step(action, "0 (re-probe) or 1 (grip)")
-        if int(action) == REPROBE and len(self._beliefs) < self.max_probes:
-            self._probe()
+        end = self._step(action)
+        if end is None:
             return self._observe(), -self.costs.c_probe, False, False, self._info()
-        outcome, depth = self._grip()
+        depth, outcome = end
         reward = (1.0 if outcome is Outcome.SUCCESS else -self.costs.c_fail) - self.costs.c_probe
         self._done = True
         obs = self._observe()
@@ -189,16 +197,13 @@ class RegraspAbstainEnv(RegraspEnv):
     def step(self, action: int):
         """Re-probe (0), grip (1) or abstain (2); the reward is minus the cost (module docstring)."""
         self._check_step(action, "0 (re-probe), 1 (grip) or 2 (abstain)")
-        if int(action) == REPROBE and len(self._beliefs) < self.max_probes:
-            self._probe()
+        end = self._step(action)
+        if end is None:
             return self._observe(), -self.costs.c_probe, False, False, self._info()
         self._done = True
         # The re-probes were paid as they were made; the first grasp (made at reset) is paid
         # now, with the end's cost: realised_cost of one probe.
-        if int(action) == ABSTAIN:
-            reward = -realised_cost(Outcome.ABSTAIN, 1, self.costs)
-            return self._observe(), reward, True, False, self._info(outcome=Outcome.ABSTAIN.value, depth_m=None)
-        outcome, depth = self._grip()
+        depth, outcome = end
         reward = -realised_cost(outcome, 1, self.costs)
         return self._observe(), reward, True, False, self._info(outcome=outcome.value, depth_m=depth)
 
