@@ -49,7 +49,7 @@ import numpy as np
 import torch
 from scipy.optimize import minimize
 
-from percept.checkpoint import load_checkpoint, save_checkpoint
+from percept.checkpoint import load_checkpoint, save_checkpoint, training_profile
 from percept.ensemble import Ensemble, fit_variance_factor
 from percept.evaluation import predict
 from percept.model import Estimator
@@ -244,7 +244,7 @@ def held_out_episodes(meta: dict, data_dir: Path | None) -> tuple[np.ndarray, np
     from sim.dataset import load_split
 
     split, limit, fraction, seed = held_out_split(meta)
-    ds = load_split(split, data_dir, limit, generate_missing=True)
+    ds = load_split(split, data_dir, limit, generate_missing=True, profile=training_profile(meta))
     _, held_out = split_episodes(len(ds), fraction, seed)
     return ds.obs[held_out], ds.stiffness[held_out], f"held-out episodes of {split}"
 
@@ -272,7 +272,11 @@ def calibration_episodes(
     if get_split(split).role == "test":
         raise ValueError(f"calibrate on held-out or validation episodes, not the test split {split!r}")
     # Re-grasps of the same objects (fresh pose jitter) add episodes off the training grid.
-    sets = [load_split(split, data_dir, generate_missing=True, workers=workers, probe=j) for j in range(probes)]
+    profile = training_profile(meta)  # the model reads grasps made with its own probe profile
+    sets = [
+        load_split(split, data_dir, generate_missing=True, workers=workers, probe=j, profile=profile)
+        for j in range(probes)
+    ]
     obs = np.concatenate([ds.obs for ds in sets])
     k = np.concatenate([ds.stiffness for ds in sets])
     return obs, k, split if probes == 1 else f"{split}, {probes} grasps per object"

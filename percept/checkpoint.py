@@ -138,6 +138,13 @@ def checkpoint_profile(meta: dict) -> str:
     return str((meta.get("data") or {}).get("profile", TABLE1.name))
 
 
+def training_profile(meta: dict):
+    """The :class:`sim.profiles.CommandProfile` a checkpoint's grasps were made with (to load data of)."""
+    from sim.profiles import get_profile
+
+    return get_profile(checkpoint_profile(meta))
+
+
 def check_profile(meta: dict, data_profile: str, where: Path | str) -> None:
     """Refuse to feed a checkpoint grasps made with another probe profile than its own."""
     own = checkpoint_profile(meta)

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from percept.checkpoint import load_checkpoint
+from percept.checkpoint import load_checkpoint, training_profile
 from percept.evaluation import predict
 from percept.familiarity import Familiarity, FamiliarityConfig, Prior, auroc
 from percept.metrics import LATE_S
@@ -89,7 +89,8 @@ def fit_familiarity(
             " distance needs episodes no member trained on"
         )
     train_limit = None if data.get("complete", True) else data["episodes"]
-    tr = load_split(data["split"], data_dir, train_limit, generate_missing=True, workers=workers)
+    profile = training_profile(meta)  # every split below is read as the model's probe profile makes it
+    tr = load_split(data["split"], data_dir, train_limit, generate_missing=True, workers=workers, profile=profile)
     train_idx, held_idx = split_episodes(len(tr), train["val_fraction"], episode_split_seed(train))
     fam = Familiarity.fit(
         tr.obs[train_idx], tr.obs[held_idx], chunk=cfg.chunk, zero_rest=cfg.zero_rest, prior=Prior.from_meta(meta),
@@ -99,7 +100,7 @@ def fit_familiarity(
 
     parts = []  # (name, obs, k, shape)
     for i, name in enumerate(val_splits):
-        ds = load_split(name, data_dir, limit, generate_missing=True, workers=workers)
+        ds = load_split(name, data_dir, limit, generate_missing=True, workers=workers, profile=profile)
         parts.append((name, ds.obs, ds.stiffness, ds.shape.astype(int)))
         if i == 0:
             parts.append((f"{name}+noise", augmentation_noise(ds.obs, aug), ds.stiffness, ds.shape.astype(int)))

@@ -17,13 +17,14 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from decide import DEFAULT_MAX_PROBES, SHAPES, Belief, ObjectTruth, ProbeBank, estimate_rho
-from percept.checkpoint import WEIGHTS, load_checkpoint
+from percept.checkpoint import WEIGHTS, checkpoint_profile, load_checkpoint, training_profile
 from percept.evaluation import predict_with_familiarity
 from percept.familiarity import FAMILIARITY_FILE, Familiarity
 from percept.streaming import StreamingEstimator
 from sim.backends import ShardRunner
 from sim.dataset import load_split
 from sim.episode import run_episode
+from sim.profiles import TABLE1
 from sim.progress import announce, minutes
 from sim.splits import DEFAULT_SEED, TUNING_SPLIT, episode_labels, get_split, grasp_spec
 
@@ -60,6 +61,7 @@ class LiveSource:
         self.split = get_split(split)
         self.model, meta = load_checkpoint(model_dir)
         self._prior = _prior(meta)
+        self._profile = training_profile(meta)  # grasp with the profile the model was trained on
         self.familiarity = Familiarity.load(model_dir)
         self._labels = episode_labels(self.split)[: n_objects or self.split.n_episodes]
         self._rho, self._seed = float(rho), base_seed
@@ -105,7 +107,7 @@ class LiveSource:
         """Simulate grasp ``probe`` of object ``obj`` and return the final-chunk belief."""
         key = (obj, probe)
         if key not in self._cache:
-            result = run_episode(grasp_spec(self.split, self._labels[obj], probe, self._seed))
+            result = run_episode(grasp_spec(self.split, self._labels[obj], probe, self._seed), self._profile)
             if not result.stable:
                 raise RuntimeError(f"grasp {probe} of object {obj} was unstable: {result.warnings}")
             b = self._stream.run(result.obs)[-1]
@@ -150,6 +152,7 @@ def build_bank(
             workers=workers,
             probe=j,
             backend=backend,
+            profile=training_profile(meta),
         )
         if truth is None:
             truth = (ds.stiffness, ds.shape)
@@ -180,7 +183,8 @@ def build_bank(
             "shapes": list(SHAPES),
             "objects": "all" if limit is None else f"first {limit}",
             "epistemic": fam is not None,
-        },
+        }
+        | ({} if checkpoint_profile(meta) == TABLE1.name else {"profile": checkpoint_profile(meta)}),
     )
     est = estimate_rho(bank) if rho is None and probes >= 2 else None
     return bank.with_metadata(

@@ -1,4 +1,5 @@
 import json
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -144,3 +145,32 @@ def test_bad_rescales_are_refused():
         rescaled(model, {"log_var_offset": [0.0] * 4 + [float("inf")]})
     with pytest.raises(ValueError, match="N >= 2 stiffnesses"):
         fit_rescale(model, obs, k[:3])
+
+
+class _Set(SimpleNamespace):
+    def __len__(self) -> int:
+        return len(self.stiffness)
+
+
+def test_calibration_episodes_are_read_with_the_checkpoints_probe_profile(monkeypatch):
+    import numpy as np
+
+    import sim.dataset
+    from percept.calibration import calibration_episodes
+
+    asked = []
+
+    def load_split(name, data_dir=None, limit=None, base_seed=0, *, generate_missing=False, workers=None, probe=0,
+                   profile=None):  # fmt: skip
+        asked.append((name, profile.name))
+        return _Set(obs=np.zeros((10, 4, 33)), stiffness=np.arange(1.0, 11.0), metadata={})
+
+    monkeypatch.setattr(sim.dataset, "load_split", load_split)
+    meta = {
+        "data": {"split": "standard", "complete": True, "profile": "stair"},
+        "train": {"val_fraction": 0.3, "seed": 0},
+    }
+    calibration_episodes(meta, "held-out")
+    calibration_episodes(meta, "val_log", probes=2)
+    calibration_episodes({**meta, "data": {"split": "standard", "complete": True}}, "val_log")
+    assert asked == [("standard", "stair"), ("val_log", "stair"), ("val_log", "stair"), ("val_log", "table1")]

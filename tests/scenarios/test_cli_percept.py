@@ -86,7 +86,9 @@ def test_train_then_evaluate_on_a_few_episodes(tmp_path, capsys, monkeypatch):
 
     standard, asked = sim.dataset.load_split("standard", data, 6), []
 
-    def fake_load_split(name, data_dir=None, limit=None, base_seed=0, *, generate_missing=False, workers=None, probe=0):
+    def fake_load_split(
+        name, data_dir=None, limit=None, base_seed=0, *, generate_missing=False, workers=None, probe=0, profile=None
+    ):
         asked.append((name, probe))
         return sim.dataset.first_episodes(standard, 3)
 
