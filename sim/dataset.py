@@ -576,8 +576,8 @@ def load_split(
     if limit is not None and not path.exists() and whole.exists():
         # The first episodes of a stored complete split are those a partial run would simulate.
         return first_episodes(load_split(name, data_dir, None, base_seed, probe=probe, profile=profile), limit)
-    if path.exists() and generate_missing and not archive_intact(path):
-        warnings.warn(f"{path} is damaged (not an intact .npz); simulating it again", stacklevel=2)
+
+    def simulate() -> None:
         generate(
             name,
             data_dir=data_dir,
@@ -588,6 +588,10 @@ def load_split(
             backend=backend,
             profile=profile,
         )
+
+    if path.exists() and generate_missing and not archive_intact(path):
+        warnings.warn(f"{path} is damaged (not an intact .npz); simulating it again", stacklevel=2)
+        simulate()
     if not path.exists():
         if not generate_missing:
             raise FileNotFoundError(
@@ -595,16 +599,7 @@ def load_split(
                 f"{'' if limit is None else f' --limit {limit}'}"
                 f"{'' if profile.name == TABLE1.name else f' --profile {profile.name}'}`"
             )
-        generate(
-            name,
-            data_dir=data_dir,
-            limit=limit,
-            base_seed=base_seed,
-            workers=workers,
-            probe=probe,
-            backend=backend,
-            profile=profile,
-        )
+        simulate()
     ds = read_dataset(path)
     want = split.n_episodes if limit is None else limit
     m = ds.metadata

@@ -10,7 +10,7 @@ from percept.shipped import REPO_MODELS, UnknownModelError, models_dir, resolve_
 from scenarios.cli import build_parser
 from scenarios.cli_args import ShippedName, model_arg
 
-SHIPPED = ("full", "standard", "world")
+SHIPPED = ("full", "stair", "standard", "world")
 
 
 def test_the_shipped_models_are_found():
@@ -43,7 +43,7 @@ def test_an_unknown_bare_name_names_the_value_and_the_shipped_ones(tmp_path, mon
     monkeypatch.chdir(tmp_path)
     with pytest.raises(UnknownModelError) as err:
         resolve_model("wrold")
-    assert "'wrold'" in str(err.value) and "full, standard, world" in str(err.value)
+    assert "'wrold'" in str(err.value) and ", ".join(SHIPPED) in str(err.value)
 
 
 def test_the_cli_default_is_the_shipped_model_from_any_folder(tmp_path, monkeypatch):
@@ -67,7 +67,7 @@ def test_the_cli_refuses_an_unknown_model_name_at_parse_time(tmp_path, monkeypat
     assert exit_.value.code == 2
     err = capsys.readouterr().err
     assert "argument --model: 'wrold' is neither a checkpoint folder nor a shipped model" in err
-    assert "full, standard, world" in err
+    assert ", ".join(SHIPPED) in err
 
 
 def test_a_default_that_is_not_shipped_says_so():
@@ -79,5 +79,5 @@ def test_help_lists_the_shipped_models_and_the_default(capsys):
     with pytest.raises(SystemExit):
         build_parser().parse_args(["estimate", "--help"])
     out = " ".join(capsys.readouterr().out.split())
-    assert "a shipped model (full, standard, world)" in out
+    assert f"a shipped model ({', '.join(SHIPPED)})" in out
     assert f"default: the shipped {DEFAULT_MODEL_NAME}" in out
