@@ -225,7 +225,11 @@ def _shape_ratios(grasps: tuple[Belief, ...], ref: tuple[float, ...]) -> list[li
 def _shape_posterior(ratios: list[list[float]], ref: tuple[float, ...], rho: float) -> tuple[float, ...]:
     m = len(ratios)
     tau = 1.0 / (1.0 + (m - 1) * rho) if m > 1 else 1.0
-    logs = [r + tau * math.fsum([lr[s] for lr in ratios]) for s, r in enumerate(ref)]
+    return _normalised([r + tau * math.fsum([lr[s] for lr in ratios]) for s, r in enumerate(ref)])
+
+
+def _normalised(logs: list[float]) -> tuple[float, ...]:
+    """Probabilities from unnormalised log probabilities (shifted by their maximum first)."""
     top = max(logs)
     weights = [math.exp(v - top) for v in logs]
     total = math.fsum(weights)

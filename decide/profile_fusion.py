@@ -42,6 +42,7 @@ from decide.bank import ProbeBank, estimate_rho
 from decide.beliefs import Belief
 from decide.fusion import (
     _check_beliefs,
+    _normalised,
     _prior_terms,
     _shape_ratios,
     _shift_mean,
@@ -187,10 +188,7 @@ def fuse_profiles(
         logs = [r + math.fsum(wi * lr[s] for wi, lr in zip(w, ratios, strict=True)) for s, r in enumerate(ref)]
     else:
         logs = list(ref)
-    top = max(logs)
-    weights = [math.exp(v - top) for v in logs]
-    total = math.fsum(weights)
-    probs = tuple(v / total for v in weights)
+    probs = _normalised(logs)
     return Belief(mean, var, probs, _shift_mean([b.shift for b in beliefs if b.shift is not None]))
 
 

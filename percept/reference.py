@@ -46,6 +46,15 @@ up to ~20,000 rows): measured on 2 busy cores, about 50 s per fit on 12,600 rows
 tuning fits on noisy replicas) and 7 s on 4,200 (standard's)."""
 
 
+def n_windows(window: tuple[float, float], dt: float = 1e-3) -> int:
+    """How many 100 ms feature windows the pressing interval ``window`` (s) holds (ValueError unless whole)."""
+    a, b = (round(t / dt) for t in window)
+    w = round(WINDOW_S / dt)
+    if (b - a) % w or a < 0 or b <= a:
+        raise ValueError(f"window {window} s must be a positive whole number of {WINDOW_S} s windows from t >= 0")
+    return (b - a) // w
+
+
 def features(obs: np.ndarray, dt: float = 1e-3, window: tuple[float, float] = CLOSING_S) -> np.ndarray:
     """(N, T, 33) observations -> (N, W x 22) window means of q and q_dot.
 
@@ -53,14 +62,12 @@ def features(obs: np.ndarray, dt: float = 1e-3, window: tuple[float, float] = CL
     Table 1's closing by default, 14 windows of 100 ms).
     """
     obs = np.asarray(obs)
+    count = n_windows(window, dt)
     a, b = (round(t / dt) for t in window)
-    w = round(WINDOW_S / dt)
-    if (b - a) % w or a < 0 or b <= a:
-        raise ValueError(f"window {window} s must be a positive whole number of {WINDOW_S} s windows from t >= 0")
     if obs.ndim != 3 or obs.shape[1] < b:
         raise ValueError(f"obs must have shape (N, T >= {b}, {OBS_DIM}), got {obs.shape}")
     x = obs[:, a:b, SENSED].astype(np.float64)  # slice first: the full split is gigabytes in float64
-    return x.reshape(len(obs), (b - a) // w, w, x.shape[-1]).mean(2).reshape(len(obs), -1)
+    return x.reshape(len(obs), count, (b - a) // count, x.shape[-1]).mean(2).reshape(len(obs), -1)
 
 
 def noisy_features(
@@ -379,7 +386,7 @@ class ReferenceState:
         x, k, shape = (arrays.get(n) for n in ("features", "stiffness", "shape"))
         if x is None or k is None or shape is None:
             raise ReferenceStateError(path, "expected the arrays 'features', 'stiffness' and 'shape'")
-        n_feat = int(round((window[1] - window[0]) / WINDOW_S)) * (SENSED.stop - SENSED.start)
+        n_feat = n_windows(window) * (SENSED.stop - SENSED.start)
         if x.dtype != np.float64 or x.ndim != 2 or x.shape[1] != n_feat or k.shape != (len(x),):
             raise ReferenceStateError(path, f"expected features (N, {n_feat}) f8 and stiffness (N,), got {x.shape}")
         if shape.shape != (len(x),) or not np.isfinite(x).all() or not (k > 0).all():
@@ -414,11 +421,10 @@ def _stored_window(meta: object) -> tuple[float, float] | None:
     if meta["window_s"] != WINDOW_S or meta["channels"] != FEATURES["channels"]:
         return None
     window = meta["closing_s"]
-    ok = isinstance(window, list) and len(window) == 2 and all(isinstance(t, int | float) for t in window)
-    if (
-        not ok
-        or not 0 <= window[0] < window[1]
-        or abs(round((window[1] - window[0]) / WINDOW_S) * WINDOW_S - (window[1] - window[0])) > 1e-9
-    ):
+    if not (isinstance(window, list) and len(window) == 2 and all(type(t) in (int, float) for t in window)):
+        return None
+    try:
+        n_windows(window)
+    except ValueError:
         return None
     return float(window[0]), float(window[1])

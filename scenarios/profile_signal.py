@@ -25,8 +25,8 @@ import numpy as np
 
 from percept.reference import ReferenceEstimator, features, noisy_features
 from percept.train import AUG_LOG10_SIGMA
-from sim.constants import SENSED_SLICE
 from sim.dataset import load_split
+from sim.episode import Noise, add_noise
 from sim.files import temp_path
 from sim.profiles import PROFILES, TABLE1, get_profile
 from sim.splits import LARGE_NOISE_VAR
@@ -132,11 +132,8 @@ def _estimator_readings(model_dir: Path, profile: str, obs: np.ndarray, seed: in
 
     net, meta = load_checkpoint(model_dir)
     check_profile(meta, profile, model_dir)
-    noisy = obs.astype(np.float64)
-    sensed = noisy[:, :, SENSED_SLICE]
-    noisy[:, :, SENSED_SLICE] = sensed + math.sqrt(LARGE_NOISE_VAR) * np.random.default_rng([seed, 5]).standard_normal(
-        sensed.shape
-    )
+    rng = np.random.default_rng([seed, 5])
+    noisy = np.stack([add_noise(o.astype(np.float64), Noise("iid", LARGE_NOISE_VAR), rng) for o in obs])
     return {
         "estimator, noise-free": predict(net, obs)[0][:, -1],
         "estimator, large noise": predict(net, noisy.astype(np.float32))[0][:, -1],

@@ -61,3 +61,12 @@ def test_a_reference_fitted_on_noisy_replicas_holds_up_under_noise():
     assert robust.train_noise == (-2.0, -1.0) and len(robust._x) == 4 * 150
     err = [np.abs(est.predict(noisy_obs)[0] - test_k).mean() for est in (clean, robust)]
     assert err[1] < 0.3 * err[0]  # measured: 49 N/m clean-fitted, 1.3 N/m fitted on replicas
+
+
+def test_a_pressing_window_holds_a_whole_number_of_feature_windows():
+    from percept.reference import n_windows
+
+    assert n_windows((0.4, 1.8)) == 14 and n_windows((0.4, 2.2)) == 18
+    for bad in ((0.4, 0.45), (0.5, 0.4), (-0.1, 0.4)):
+        with pytest.raises(ValueError, match="whole number"):
+            n_windows(bad)
