@@ -4,6 +4,15 @@ Works on :class:`Belief` values only (numpy and scipy): importing it loads neith
 MuJoCo, nor the ``sim``, ``percept`` or ``scenarios`` packages.
 """
 
+from decide.active import (
+    ActivePlanner,
+    ActiveResult,
+    Probe,
+    ProfileErrorModel,
+    SingleProfile,
+    run_active_object,
+    run_active_policy,
+)
 from decide.bank import BANK_SCHEMA, ProbeBank, estimate_rho
 from decide.beliefs import PROB_SUM_TOL, SHAPES, TYPICAL_SHIFT, Belief, shape_index
 from decide.closed_loop import (
@@ -16,7 +25,7 @@ from decide.closed_loop import (
     success_reliability,
     summarise,
 )
-from decide.env import ENV_ID, ENV_ID_V1, RegraspAbstainEnv, RegraspEnv, register
+from decide.env import ENV_ID, ENV_ID_ACTIVE, ENV_ID_V1, ActiveRegraspEnv, RegraspAbstainEnv, RegraspEnv, register
 from decide.fusion import SHAPE_PROB_FLOOR, fuse
 from decide.grip import GripChoice, grip_rule, optimal_window_low, success_probability
 from decide.outcome import (
@@ -51,11 +60,23 @@ from decide.planners import (
     make_planner,
 )
 from decide.profile_fusion import ProfileCorrelation, estimate_profile_correlation, fuse_profiles
+from decide.profile_sources import DEFAULT_PROFILE, ProfileBanks
 from decide.sources import BankSource, MixedSource, ObjectTruth, ProbeOrders, ProbeSource
 
-register()  # grasp_belief/Regrasp-v0 and -v1 are available as soon as decide is imported
+register()  # grasp_belief/Regrasp-v0, -v1 and ActiveRegrasp-v0 are available as soon as decide is imported
 
 __all__ = [
+    "DEFAULT_PROFILE",
+    "ENV_ID_ACTIVE",
+    "ActivePlanner",
+    "ActiveRegraspEnv",
+    "ActiveResult",
+    "Probe",
+    "ProfileBanks",
+    "ProfileErrorModel",
+    "SingleProfile",
+    "run_active_object",
+    "run_active_policy",
     "ABSTAIN_COST_SWEEP",
     "BANK_SCHEMA",
     "C_ABSTAIN",

@@ -1,4 +1,4 @@
-"""Gymnasium environments ``grasp_belief/Regrasp-v0`` and ``-v1``: one object per episode.
+"""Gymnasium environments ``grasp_belief/Regrasp-v0``, ``-v1`` and ``ActiveRegrasp-v0``: one object per episode.
 
 ``Regrasp-v0`` (:class:`RegraspEnv`):
 
@@ -27,7 +27,19 @@ success; an episode's return is ``-realised_cost`` (:func:`decide.outcome.realis
 Without v0's +1 for a success, a hand-over forgoes no reward, so the return ranks the three
 ends exactly as the costs do. It terminates on the grip or the abstention.
 
-In both, once an episode has terminated, ``step`` raises until ``reset`` starts the next.
+``ActiveRegrasp-v0`` (:class:`ActiveRegraspEnv`) chooses how to touch: its source holds a
+bank per probe profile (:class:`decide.ProfileBanks`), and ``reset`` grasps nothing.
+Observation (Box(7 + P), float32, P profiles): the fused belief's stiffness mean, standard
+deviation, three shape probabilities, grasps so far and shift score as in v1 (the sources'
+prior before the first grasp), then the number of grasps made with each profile (in
+``source.profiles`` order). Actions (Discrete(2 + P)): 0 grip at the grip rule's depth, 1
+abstain, 2 + i probe with profile i (:func:`decide.fuse_profiles` fuses the grasps). A probe
+asked for at ``max_probes`` grips instead. Rewards are minus the realised cost as
+:func:`decide.run_active_object` counts it: each probe's cost (by its profile's duration) when
+it is made, and the end's ``c_fail`` or ``c_abstain``; an episode's return is minus that
+loop's cost. A grip or hand-over before any grasp is allowed (a blind end).
+
+In all three, once an episode has terminated, ``step`` raises until ``reset`` starts the next.
 
 The default source is the shipped probe bank :data:`DEFAULT_BANK` (real probes of the iid
 split by the shipped standard model).
@@ -45,12 +57,16 @@ from gymnasium import spaces
 from decide.beliefs import Belief
 from decide.closed_loop import episode_step
 from decide.fusion import fuse
-from decide.outcome import CostConfig, GripConfig, Outcome, realised_cost
+from decide.grip import grip_rule
+from decide.outcome import CostConfig, GripConfig, Outcome, grip_outcome, realised_cost
 from decide.planners import DEFAULT_MAX_PROBES, Abstain, Reprobe
+from decide.profile_fusion import fuse_profiles
+from decide.profile_sources import ProfileBanks
 from decide.sources import BankSource, ProbeSource
 
 ENV_ID = "grasp_belief/Regrasp-v0"
 ENV_ID_V1 = "grasp_belief/Regrasp-v1"
+ENV_ID_ACTIVE = "grasp_belief/ActiveRegrasp-v0"
 BANKS_DIR = Path(__file__).resolve().parent / "banks"
 """The shipped probe banks, named ``SPLIT_MODEL.npz``."""
 DEFAULT_MODEL_NAME = "world"
@@ -58,6 +74,7 @@ DEFAULT_MODEL_NAME = "world"
 DEFAULT_BANK = BANKS_DIR / f"iid_{DEFAULT_MODEL_NAME}.npz"
 DEFAULT_VAL_BANK = BANKS_DIR / f"val_log_{DEFAULT_MODEL_NAME}.npz"
 REPROBE, GRIP, ABSTAIN = 0, 1, 2
+ACTIVE_GRIP, ACTIVE_ABSTAIN, ACTIVE_FIRST_PROBE = 0, 1, 2  # ActiveRegrasp-v0: 2 + i probes with profile i
 OBS_STIFFNESS_BOUND = 1000.0  # N/m: observed mean and std are clipped to +-this (training k spans 1-197)
 OBS_SHIFT_BOUND = 100.0  # observed shift score clipped to this (about 1 on the training data)
 
@@ -208,9 +225,121 @@ class RegraspAbstainEnv(RegraspEnv):
         return self._observe(), reward, True, False, self._info(outcome=outcome.value, depth_m=depth)
 
 
+class ActiveRegraspEnv(gym.Env):
+    """Choose, before each grasp, which probe profile to grasp with, or grip, or hand the object over.
+
+    ``grasp_belief/ActiveRegrasp-v0``: the module docstring gives the observation, the actions
+    and the rewards.
+
+    Args:
+        source: One bank per profile of the same objects, with their error correlation.
+        grip: Outcome parameters (default :class:`GripConfig()`).
+        costs: Probe, failure and hand-over costs (default :class:`CostConfig()`).
+        max_probes: Most grasps per object (the fewest a bank holds, if lower).
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(
+        self,
+        source: ProfileBanks,
+        *,
+        grip: GripConfig | None = None,
+        costs: CostConfig | None = None,
+        max_probes: int = DEFAULT_MAX_PROBES,
+    ) -> None:
+        if not isinstance(source, ProfileBanks):
+            raise TypeError(f"source must be a ProfileBanks (a bank per probe profile), got {type(source).__name__}")
+        if source.prior is None:
+            raise ValueError("the source's banks record no training prior: it is the belief before any grasp")
+        self.source = source
+        self.grip = grip or GripConfig()
+        self.costs = costs or CostConfig()
+        limit = min(max_probes, source.max_probes)
+        if limit < 1:
+            raise ValueError(f"max_probes={max_probes} must be >= 1")
+        self.max_probes = limit
+        self.profiles = source.profiles
+        self._probe_cost = {}
+        for p in self.profiles:
+            duration = source.duration(p)
+            self._probe_cost[p] = self.costs.c_probe if duration is None else self.costs.probe_cost(duration)
+        n_p, bound = len(self.profiles), OBS_STIFFNESS_BOUND
+        self.observation_space = spaces.Box(
+            low=np.array([-bound, 0, 0, 0, 0, 0, 0] + [0] * n_p, dtype=np.float32),
+            high=np.array([bound, bound, 1, 1, 1, limit, OBS_SHIFT_BOUND] + [limit] * n_p, dtype=np.float32),
+            dtype=np.float32,
+        )
+        self.action_space = spaces.Discrete(ACTIVE_FIRST_PROBE + n_p)
+        self._obj = 0
+        self._grasps: list[tuple[str, Belief]] = []
+        self._fused: Belief | None = None
+        self._done = False
+
+    def _observe(self) -> np.ndarray:
+        b = self._fused
+        shift = 0.0 if b.shift is None else b.shift
+        counts = [sum(1 for q, _ in self._grasps if q == p) for p in self.profiles]
+        obs = np.array([b.stiffness_mean, b.std, *b.shape_probs, len(self._grasps), shift, *counts], dtype=np.float32)
+        return np.clip(obs, self.observation_space.low, self.observation_space.high)
+
+    def _info(self, **extra: Any) -> dict[str, Any]:
+        truth = self.source.truth(self._obj)
+        return {
+            "object": self._obj,
+            "stiffness": truth.stiffness,
+            "shape": truth.shape,
+            "probes_used": len(self._grasps),
+            "profiles": tuple(p for p, _ in self._grasps),
+            **extra,
+        }
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        """Start a new object (``options={"object": i}`` to choose it); no grasp is made yet."""
+        super().reset(seed=seed)
+        obj = (options or {}).get("object")
+        if obj is None:
+            obj = int(self.np_random.integers(self.source.n_objects))
+        if not 0 <= int(obj) < self.source.n_objects:
+            raise ValueError(f"object {obj} out of range 0..{self.source.n_objects - 1}")
+        self._obj = int(obj)
+        self._grasps = []
+        self._fused = self.source.prior
+        self._done = False
+        return self._observe(), self._info()
+
+    def step(self, action: int):
+        """Grip (0), abstain (1) or probe with profile ``action - 2``; the reward is minus the cost."""
+        if self._fused is None:
+            raise RuntimeError("call reset() before step()")
+        if self._done:
+            raise RuntimeError("the episode has terminated (the object was gripped or handed over): call reset()")
+        if not self.action_space.contains(action):
+            names = ", ".join(f"{ACTIVE_FIRST_PROBE + i} ({p})" for i, p in enumerate(self.profiles))
+            raise ValueError(f"action {action!r} must be 0 (grip), 1 (abstain) or a probe: {names}")
+        a = int(action)
+        if a >= ACTIVE_FIRST_PROBE and len(self._grasps) < self.max_probes:
+            profile = self.profiles[a - ACTIVE_FIRST_PROBE]
+            self._grasps.append((profile, self.source.probe(self._obj, profile, len(self._grasps))))
+            self._fused = fuse_profiles(self._grasps, self.source.prior, correlation=self.source.correlation)
+            return self._observe(), -self._probe_cost[profile], False, False, self._info()
+        truth = self.source.truth(self._obj)
+        if a == ACTIVE_ABSTAIN:
+            depth: float | None = None
+            outcome, reward = Outcome.ABSTAIN, -self.costs.c_abstain
+        else:  # a grip, or a probe at the limit: grip at the grip rule's depth
+            depth = grip_rule(self._fused, self.grip).depth_m
+            outcome = grip_outcome(truth.stiffness, truth.shape, depth, self.grip)
+            reward = 0.0 if outcome is Outcome.SUCCESS else -self.costs.c_fail
+        self._done = True
+        return self._observe(), reward, True, False, self._info(outcome=outcome.value, depth_m=depth)
+
+
 def register() -> None:
-    """Register ``grasp_belief/Regrasp-v0`` and ``-v1`` with Gymnasium (idempotent)."""
+    """Register ``grasp_belief/Regrasp-v0``, ``-v1`` and ``ActiveRegrasp-v0`` with Gymnasium (idempotent)."""
     if ENV_ID not in gym.registry:
         gym.register(id=ENV_ID, entry_point="decide.env:RegraspEnv")
     if ENV_ID_V1 not in gym.registry:
         gym.register(id=ENV_ID_V1, entry_point="decide.env:RegraspAbstainEnv")
+    if ENV_ID_ACTIVE not in gym.registry:
+        gym.register(id=ENV_ID_ACTIVE, entry_point="decide.env:ActiveRegraspEnv")

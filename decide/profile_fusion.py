@@ -123,6 +123,11 @@ class ProfileCorrelation:
         except ValueError:
             raise ValueError(f"unknown profile {profile!r}; this correlation holds {list(self.profiles)}") from None
 
+    def subset(self, profiles: Sequence[str]) -> ProfileCorrelation:
+        """The block of ``profiles`` (in that order): the correlations among them are unchanged."""
+        rows = [self.index(p) for p in profiles]
+        return ProfileCorrelation(tuple(profiles), tuple(tuple(self.matrix[i][j] for j in rows) for i in rows))
+
     def to_dict(self) -> dict:
         """Plain data (JSON)."""
         return {"profiles": list(self.profiles), "matrix": [list(row) for row in self.matrix]}

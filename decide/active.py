@@ -1,0 +1,476 @@
+r"""Active probing: before each grasp, choose how to touch - which probe profile, or none.
+
+The loop (:func:`run_active_object`) asks the planner before every grasp, the first included,
+with the fused belief so far (the sources' prior before any grasp) and the grasps so far as
+``(profile, belief)`` pairs; the planner answers :class:`Probe` (grasp again with that
+profile), :class:`decide.Grip` or :class:`decide.Abstain`. Beliefs of mixed profiles fuse by
+:func:`decide.fuse_profiles` with the source's correlation matrix; a grasp costs
+:meth:`decide.CostConfig.probe_cost` of its profile's duration.
+
+:class:`ActivePlanner` (``active``) is :class:`decide.ExpectedCostPlanner`'s one-step
+preposterior with one candidate per profile. For profile q, the next grasp's likelihood
+precision ``g_q = 1 / v_q - 1 / v_0`` comes from the variance ``v_q`` a q grasp reports: the
+mean precision of the q grasps already made on this object, if any (what a profile reported
+on this very object predicts its next grasp best; with one profile and equally precise
+grasps, the expected-cost planner's inferred gain), else the precision of
+:class:`ProfileErrorModel` (fitted on validation banks) averaged over the current belief's
+stiffness. Its error correlates with the grasps made so far by the correlation matrix C, so
+under generalised least squares (R the correlation of the kept grasps, ``r_i = C[p_i, q]``,
+``a_i = sqrt(g_i)``) the fused precision gains (Schur complement of R extended by the new
+grasp)::
+
+    dLambda_q = (sqrt(g_q) - r^T R^-1 a)^2 / (1 - r^T R^-1 r)
+
+which is the expected-cost planner's ``g (1 - rho) / ((1 + n rho) (1 + (n - 1) rho))`` for n
+equally precise grasps of one profile. The next posterior mean is then distributed
+``N(mu, s^2 - s'^2)`` with ``s'^2 = 1 / (1 / s^2 + dLambda_q)``, and
+
+    saving_q = stop - E_m[min(c_fail (1 - P*(m, s'^2)), c_abstain)]
+
+with ``stop = min(c_fail (1 - P*(mu, s^2)), c_abstain)`` the cost of ending now (without the
+hand-over, ``c_abstain`` drops out). The planner probes with the profile of the largest
+``saving_q - cost_q`` if that is > 0, else ends by the cheaper of grip and hand-over. So a
+profile is chosen for what it is expected to add to the grasps already made: a second grasp
+of a profile that shares the first one's bias (a large ``C[p, p]``) is worth less than a
+grasp of a profile whose error is nearly independent, even if that one is noisier.
+
+:class:`SingleProfile` runs any single-profile planner (``threshold``, ``expected-cost``, ...)
+in the same loop with one profile, so every policy is compared on the same objects, grasps
+and fusion.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from decide.bank import ProbeBank
+from decide.beliefs import Belief
+from decide.closed_loop import ObjectResult
+from decide.grip import grip_rule
+from decide.outcome import CostConfig, GripConfig, Outcome, grip_outcome
+from decide.planners import (
+    DEFAULT_MAX_PROBES,
+    QUADRATURE_NODES,
+    Abstain,
+    Grip,
+    Planner,
+    Reprobe,
+    _check_belief,
+    _check_count,
+    _check_max_shift,
+    _node_success,
+    _too_unfamiliar,
+)
+from decide.profile_fusion import ProfileCorrelation, fuse_profiles
+from decide.profile_sources import ProfileBanks
+
+MAX_KNOTS = 16
+"""Most stiffness knots of a :class:`ProfileErrorModel`: a split with more distinct k values
+(sizes and stiffnesses on a continuum) is binned into this many quantile bins of log k."""
+
+
+@dataclass(frozen=True, slots=True)
+class Probe:
+    """Grasp the object (again) with probe profile ``profile``."""
+
+    profile: str
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.profile, str) or not self.profile:
+            raise ValueError(f"a probe names its profile, got {self.profile!r}")
+
+
+ActiveAction = Probe | Grip | Abstain
+Grasps = Sequence[tuple[str, Belief]]
+
+
+@dataclass(frozen=True)
+class ProfileErrorModel:
+    """The variance a grasp of each profile reports, against true stiffness (fitted on validation banks).
+
+    Attributes:
+        profiles: Profile names, in the order of ``log_var``'s rows.
+        log_k: Stiffness knots, natural log of N/m, strictly increasing.
+        log_var: Per profile, per knot: the mean log variance ((N/m)^2) of its grasps' beliefs
+            on the validation objects of that stiffness. Between knots the log variance is
+            interpolated linearly in log k; beyond them it is held at the end knots.
+    """
+
+    profiles: tuple[str, ...]
+    log_k: tuple[float, ...]
+    log_var: tuple[tuple[float, ...], ...]
+
+    def __post_init__(self) -> None:
+        names = tuple(self.profiles)
+        if not names or len(set(names)) != len(names) or not all(isinstance(n, str) and n for n in names):
+            raise ValueError(f"profiles must be distinct non-empty names, got {self.profiles!r}")
+        knots = np.asarray(self.log_k, dtype=float)
+        if knots.ndim != 1 or len(knots) < 1 or not np.isfinite(knots).all() or np.any(np.diff(knots) <= 0):
+            raise ValueError(f"log_k must be finite and strictly increasing, got {self.log_k!r}")
+        rows = np.asarray(self.log_var, dtype=float)
+        if rows.shape != (len(names), len(knots)) or not np.isfinite(rows).all():
+            raise ValueError(
+                f"log_var must be finite, one row of {len(knots)} per profile ({len(names)} rows),"
+                f" got shape {rows.shape}"
+            )
+        object.__setattr__(self, "profiles", names)
+        object.__setattr__(self, "log_k", tuple(float(v) for v in knots))
+        object.__setattr__(self, "log_var", tuple(tuple(float(v) for v in row) for row in rows))
+        object.__setattr__(self, "_knots", knots)
+        object.__setattr__(self, "_rows", {n: rows[i] for i, n in enumerate(names)})
+
+    @classmethod
+    def fit(cls, banks: ProfileBanks | Mapping[str, ProbeBank], max_knots: int = MAX_KNOTS) -> ProfileErrorModel:
+        """Fit on validation banks (never a test split's): per stiffness, the mean log variance of every grasp.
+
+        Knots are the objects' distinct stiffnesses, or with more than ``max_knots`` of them the
+        mean log k of ``max_knots`` quantile bins of log k.
+        """
+        if isinstance(banks, ProfileBanks):
+            named = {p: banks.bank(p) for p in banks.profiles}
+        else:
+            named = dict(banks)
+        if not named:
+            raise ValueError("fitting a profile error model needs at least one bank")
+        names = tuple(named)
+        stiffness = named[names[0]].stiffness
+        for p in names[1:]:
+            if not np.array_equal(named[p].stiffness, stiffness):
+                raise ValueError(f"the banks of {names[0]!r} and {p!r} hold different objects")
+        log_k = np.log(stiffness)
+        distinct = np.unique(log_k)
+        if len(distinct) <= max_knots:
+            groups = [log_k == v for v in distinct]
+            knots = distinct
+        else:
+            edges = np.quantile(log_k, np.linspace(0.0, 1.0, max_knots + 1))
+            index = np.clip(np.searchsorted(edges, log_k, side="right") - 1, 0, max_knots - 1)
+            groups = [index == b for b in range(max_knots) if np.any(index == b)]
+            knots = np.array([log_k[g].mean() for g in groups])
+        rows = [[float(np.log(named[p].var[g]).mean()) for g in groups] for p in names]
+        return cls(names, tuple(float(v) for v in knots), tuple(tuple(r) for r in rows))
+
+    def variance(self, profile: str, stiffness: float | np.ndarray) -> float | np.ndarray:
+        """The variance ((N/m)^2) a ``profile`` grasp reports at true ``stiffness`` (N/m, > 0)."""
+        row = self._row(profile)
+        k = np.maximum(np.asarray(stiffness, dtype=float), np.exp(self.log_k[0]))
+        out = np.exp(np.interp(np.log(k), self._knots, row))
+        return float(out) if np.ndim(out) == 0 else out
+
+    def _row(self, profile: str) -> np.ndarray:
+        try:
+            return self._rows[profile]
+        except KeyError:
+            raise ValueError(
+                f"the error model has no profile {profile!r}; it was fitted on {list(self.profiles)}"
+            ) from None
+
+    def to_dict(self) -> dict:
+        """Plain data (JSON)."""
+        return {"profiles": list(self.profiles), "log_k": list(self.log_k), "log_var": [list(r) for r in self.log_var]}
+
+    @classmethod
+    def from_dict(cls, data: Mapping) -> ProfileErrorModel:
+        """The inverse of :meth:`to_dict` (every value checked)."""
+        if not isinstance(data, Mapping) or set(data) != {"profiles", "log_k", "log_var"}:
+            raise ValueError(f"expected a mapping with 'profiles', 'log_k' and 'log_var', got {data!r}")
+        return cls(tuple(data["profiles"]), tuple(data["log_k"]), tuple(tuple(r) for r in data["log_var"]))
+
+
+class ActivePlanner:
+    """Probe with the profile whose next grasp is expected to save the most, or end (module docstring).
+
+    Args:
+        errors: The variance each profile's grasp reports (:meth:`ProfileErrorModel.fit` on
+            validation banks).
+        correlation: Error correlations between and within the profiles (the loop's fusion's).
+        prior: The estimators' prior, as the loop fuses with it (None: none).
+        costs: Probe, failure and hand-over costs (default :class:`CostConfig()`).
+        grip: Outcome parameters of the grip rule (default :class:`GripConfig()`).
+        profiles: The profiles it may probe with (default every profile of ``errors``); each
+            must be in ``errors`` and ``correlation``.
+        durations: Seconds per probe of each profile; None: every probe costs ``c_probe``.
+        max_probes: End at this many grasps whatever the belief, >= 1.
+        nodes: Gauss-Hermite nodes of the preposterior (and of the belief's stiffness when
+            averaging the next grasp's variance).
+        abstain: Whether handing over (``costs.c_abstain``) is one of the ends.
+        max_shift: Hand over at once when the fused shift score exceeds this; None ignores it.
+    """
+
+    name = "active"
+
+    def __init__(
+        self,
+        errors: ProfileErrorModel,
+        correlation: ProfileCorrelation,
+        prior: Belief | None,
+        costs: CostConfig | None = None,
+        grip: GripConfig | None = None,
+        *,
+        profiles: Sequence[str] | None = None,
+        durations: Mapping[str, float] | None = None,
+        max_probes: int = DEFAULT_MAX_PROBES,
+        nodes: int = QUADRATURE_NODES,
+        abstain: bool = True,
+        max_shift: float | None = None,
+    ) -> None:
+        if not isinstance(errors, ProfileErrorModel):
+            raise TypeError(f"errors must be a ProfileErrorModel, got {type(errors).__name__}")
+        if not isinstance(correlation, ProfileCorrelation):
+            raise TypeError(f"correlation must be a ProfileCorrelation, got {type(correlation).__name__}")
+        if prior is not None and not isinstance(prior, Belief):
+            raise TypeError(f"prior must be a Belief or None, got {type(prior).__name__}")
+        if not isinstance(abstain, bool):
+            raise ValueError(f"abstain must be True or False, got {abstain!r}")
+        self.errors, self.correlation, self.prior = errors, correlation, prior
+        self.profiles = tuple(errors.profiles if profiles is None else profiles)
+        if not self.profiles:
+            raise ValueError("an active planner needs at least one profile to probe with")
+        for p in self.profiles:
+            errors._row(p)
+            correlation.index(p)
+        self.costs = costs if costs is not None else CostConfig()
+        self.grip = grip if grip is not None else GripConfig()
+        self.abstain = abstain
+        self.max_shift = _check_max_shift(max_shift)
+        self.max_probes = _check_count(max_probes, "max_probes")
+        if durations is None:
+            self.probe_costs = {p: self.costs.c_probe for p in self.profiles}
+        else:
+            missing = [p for p in self.profiles if p not in durations]
+            if missing:
+                raise ValueError(f"durations lack profiles {missing} (given: {sorted(durations)})")
+            self.probe_costs = {p: self.costs.probe_cost(durations[p]) for p in self.profiles}
+        x, w = np.polynomial.hermite_e.hermegauss(_check_count(nodes, "nodes"))
+        self._x = x
+        self._nodes = tuple(float(v) for v in x)
+        self._weights = tuple(float(v) for v in w / w.sum())
+        self._w = w / w.sum()
+        self._c = np.array(correlation.matrix)
+        self._lam0 = 0.0 if prior is None else 1.0 / prior.stiffness_var
+
+    def reset(self) -> None:
+        """Stateless: nothing to forget."""
+
+    def decide(self, belief: Belief, grasps: Grasps = ()) -> ActiveAction:
+        """Probe with the profile of the largest net saving if it is > 0, else grip or abstain (the cheaper)."""
+        _check_belief(belief)
+        grasps = _checked_grasps(grasps, self.correlation)
+        n = len(grasps)
+        if n and _too_unfamiliar(belief, self.max_shift):
+            return Abstain()
+        choice = grip_rule(belief, self.grip)
+        grip_cost = self.costs.c_fail * (1.0 - choice.p_success)
+        stop_cost = min(grip_cost, self.costs.c_abstain) if self.abstain else grip_cost
+        stop: Grip | Abstain = Abstain() if self.abstain and self.costs.c_abstain < grip_cost else Grip(choice.depth_m)
+        if n >= self.max_probes or stop_cost <= min(self.probe_costs.values()):
+            return stop
+        best, value = None, 0.0
+        for p, net in self.net_savings(belief, grasps, choice.p_success).items():
+            if net > value:
+                best, value = p, net
+        return stop if best is None else Probe(best)
+
+    def net_savings(self, belief: Belief, grasps: Grasps = (), p_now: float | None = None) -> dict[str, float]:
+        """Per profile: the expected drop in the cost of ending from one more grasp of it, minus its cost."""
+        if p_now is None:
+            p_now = grip_rule(belief, self.grip).p_success
+        c_fail = self.costs.c_fail
+        c_abstain = self.costs.c_abstain if self.abstain else math.inf
+        stop = min(c_fail * (1.0 - p_now), c_abstain)
+        out = {}
+        for p in self.profiles:
+            sd, var_post = self.preposterior(belief, grasps, p)
+            saving = 0.0
+            if sd > 0.0:
+                after = _node_success(belief, sd, var_post, self.grip, self._nodes)
+                expected = math.fsum(
+                    w * min(c_fail * (1.0 - s), c_abstain) for s, w in zip(after, self._weights, strict=True)
+                )
+                saving = stop - expected
+            out[p] = saving - self.probe_costs[p]
+        return out
+
+    def preposterior(self, belief: Belief, grasps: Grasps, profile: str) -> tuple[float, float]:
+        """The model of a next ``profile`` grasp: spread of the next fused mean, and the next variance.
+
+        Returns:
+            ``(sd, var)`` as :meth:`decide.ExpectedCostPlanner.preposterior`: ``(0, current
+            variance)`` for a grasp expected to add nothing.
+        """
+        var = belief.stiffness_var
+        lam0 = self._lam0
+        own = [b.stiffness_var for p, b in grasps if p == profile]
+        if own:  # what this profile reported on this very object predicts its next grasp best
+            gain = math.fsum(1.0 / v for v in own) / len(own) - lam0
+        else:
+            gain = self.expected_precision(profile, belief) - lam0
+        if gain <= 0.0:
+            return 0.0, var
+        kept = [(p, 1.0 / b.stiffness_var - lam0) for p, b in grasps]
+        kept = [(p, g) for p, g in kept if g > 0.0]
+        if not kept:
+            d_lambda = gain
+        else:
+            rows = [self.correlation.index(p) for p, _ in kept]
+            r_mat = self._c[np.ix_(rows, rows)]
+            np.fill_diagonal(r_mat, 1.0)
+            r = self._c[rows, self.correlation.index(profile)]
+            a = np.sqrt([g for _, g in kept])
+            solved = np.linalg.solve(r_mat, np.column_stack([a, r]))
+            num = math.sqrt(gain) - float(r @ solved[:, 0])
+            den = 1.0 - float(r @ solved[:, 1])
+            if den <= 0.0:  # the new grasp's error is (numerically) one the grasps made already carry
+                return 0.0, var
+            d_lambda = num * num / den
+        var_post = 1.0 / (1.0 / var + d_lambda)
+        return math.sqrt(var * d_lambda * var_post), var_post
+
+    def expected_precision(self, profile: str, belief: Belief) -> float:
+        """The precision (1 / variance) a first ``profile`` grasp is expected to report.
+
+        The error model's precision, averaged over the belief's stiffness (Gauss-Hermite nodes).
+        """
+        k = belief.stiffness_mean + belief.std * self._x
+        return float(self._w @ (1.0 / self.errors.variance(profile, k)))
+
+    def __repr__(self) -> str:
+        return (
+            f"ActivePlanner(profiles={list(self.profiles)}, costs={self.costs}, max_probes={self.max_probes}, "
+            f"abstain={self.abstain}, max_shift={self.max_shift})"
+        )
+
+
+class SingleProfile:
+    """A single-profile planner (:class:`decide.Planner`) in the active loop: it probes with one profile.
+
+    Before the first grasp it probes with ``profile``; after ``n`` grasps it answers the
+    wrapped planner's ``decide(belief, n)``, a :class:`decide.Reprobe` becoming ``Probe(profile)``.
+    """
+
+    def __init__(self, planner: Planner, profile: str) -> None:
+        if not callable(getattr(planner, "decide", None)) or not callable(getattr(planner, "reset", None)):
+            raise TypeError(f"planner must have decide() and reset(), got {type(planner).__name__}")
+        self.planner = planner
+        self.profile = Probe(profile).profile
+        self.name = f"{getattr(planner, 'name', type(planner).__name__)}@{profile}"
+
+    def reset(self) -> None:
+        """Reset the wrapped planner."""
+        self.planner.reset()
+
+    def decide(self, belief: Belief, grasps: Grasps = ()) -> ActiveAction:
+        """``Probe(profile)`` before any grasp, else the wrapped planner's answer."""
+        if not grasps:
+            return Probe(self.profile)
+        action = self.planner.decide(belief, len(grasps))
+        return Probe(self.profile) if isinstance(action, Reprobe) else action
+
+    def __repr__(self) -> str:
+        return f"SingleProfile({self.planner!r}, {self.profile!r})"
+
+
+@dataclass(frozen=True)
+class ActiveResult(ObjectResult):
+    """:class:`decide.ObjectResult` with the profile of each grasp made, in order."""
+
+    profiles: tuple[str, ...] = ()
+
+
+def run_active_object(
+    planner: object,
+    source: ProfileBanks,
+    obj: int,
+    *,
+    grip: GripConfig | None = None,
+    costs: CostConfig | None = None,
+    max_probes: int = DEFAULT_MAX_PROBES,
+) -> ActiveResult:
+    """One object: ask before every grasp, grasp with the profile asked for, fuse, until a grip or hand-over.
+
+    A probe asked for at the limit (``max_probes``, or the fewest grasps a bank holds) grips
+    at the grip rule's depth instead, as :func:`decide.run_object` does. The cost is each
+    grasp's :meth:`CostConfig.probe_cost` plus ``c_fail`` for a crush or a drop, ``c_abstain``
+    for a hand-over.
+
+    Raises:
+        ValueError: For a probe of a profile the source holds no bank of.
+        TypeError: For an answer that is none of Probe, Grip or Abstain.
+    """
+    grip = grip or GripConfig()
+    costs = costs or CostConfig()
+    limit = min(_check_count(max_probes, "max_probes"), source.max_probes)
+    truth = source.truth(obj)
+    planner.reset()
+    grasps: list[tuple[str, Belief]] = []
+    belief = source.prior
+    if belief is None:
+        raise ValueError("the active loop needs the sources' training prior: it is the belief before any grasp")
+    while True:
+        action = planner.decide(belief, tuple(grasps))
+        if isinstance(action, Probe):
+            if len(grasps) < limit:
+                grasps.append((action.profile, source.probe(obj, action.profile, len(grasps))))
+                belief = fuse_profiles(grasps, source.prior, correlation=source.correlation)
+                continue
+            depth: float | None = grip_rule(belief, grip).depth_m
+        elif isinstance(action, Grip):
+            depth = action.depth_m
+        elif isinstance(action, Abstain):
+            depth = None
+        else:
+            raise TypeError(
+                f"planner {planner!r} returned {action!r}; expected Probe(profile), Grip(depth_m) or Abstain()"
+            )
+        break
+    outcome = Outcome.ABSTAIN if depth is None else grip_outcome(truth.stiffness, truth.shape, depth, grip)
+    profiles = tuple(p for p, _ in grasps)
+    return ActiveResult(obj, len(grasps), depth, outcome, active_cost(outcome, profiles, source, costs), obj, profiles)
+
+
+def run_active_policy(
+    planner: object, source: ProfileBanks, objects: Sequence[int] | None = None, **kwargs: object
+) -> list[ActiveResult]:
+    """:func:`run_active_object` on every object (or on ``objects``)."""
+    objects = range(source.n_objects) if objects is None else objects
+    return [run_active_object(planner, source, i, **kwargs) for i in objects]
+
+
+def active_cost(outcome: Outcome, profiles: Sequence[str], source: ProfileBanks, costs: CostConfig) -> float:
+    """Each grasp's probe cost (by its profile's duration) plus the end's cost."""
+    probes = 0.0
+    for p in profiles:
+        duration = source.duration(p)
+        probes += costs.c_probe if duration is None else costs.probe_cost(duration)
+    if outcome is Outcome.SUCCESS:
+        end = 0.0
+    elif outcome is Outcome.ABSTAIN:
+        end = costs.c_abstain
+    else:
+        end = costs.c_fail
+    return probes + end
+
+
+def _checked_grasps(grasps: Grasps, correlation: ProfileCorrelation) -> tuple[tuple[str, Belief], ...]:
+    out = tuple(grasps)
+    for i, pair in enumerate(out):
+        if not (isinstance(pair, tuple) and len(pair) == 2 and isinstance(pair[1], Belief)):
+            raise TypeError(f"grasps[{i}] must be a (profile name, Belief) pair, got {pair!r}")
+        correlation.index(pair[0])
+    return out
+
+
+__all__ = [
+    "ActivePlanner",
+    "ActiveResult",
+    "Probe",
+    "ProfileErrorModel",
+    "SingleProfile",
+    "active_cost",
+    "run_active_object",
+    "run_active_policy",
+]
