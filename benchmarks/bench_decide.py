@@ -8,11 +8,14 @@ a probe bank (the grip rule's and the preposterior's memos cleared before every 
 decision computes); and seconds for the whole closed-loop comparison (every policy, threshold
 tuning on val_log, sweeps, the hand-over's tuning and its c_abstain sweep, bootstrap) on that
 bank, once per object and over every order of its grasps (the CLI's default), beside the same
-comparison without the hand-over (the policies and report of before). ``--plain`` also times
+comparison without the hand-over (the policies and report of before); and microseconds per
+``active`` decision (before the first grasp, after one and after two grasps of mixed
+profiles) on the shipped banks of every probe profile. ``--plain`` also times
 the whole comparison with the plain loop instead of the fast replays
 (``scenarios.closed_loop.FAST_REPLAYS``; the same report), alternated with it.
 
     python benchmarks/bench_decide.py [--bank decide/banks/iid_standard.npz] [--val-bank ...] [--plain]
+        [--active-test iid_standard,iid_stair] [--active-val val_log_standard,val_log_stair]
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ import time
 import numpy as np
 
 import scenarios.closed_loop
-from decide import BankSource, Belief, CostConfig, fuse, make_planner
+from decide import BankSource, Belief, CostConfig, GripConfig, ProfileErrorModel, fuse, fuse_profiles, make_planner
 from decide.env import DEFAULT_BANK, DEFAULT_VAL_BANK
 from decide.grip import clear_grip_cache, grip_rule
 from decide.planners import clear_preposterior_cache
@@ -58,12 +61,44 @@ def _whole(src, val, orders, fast: bool = True, **kwargs) -> float:
         scenarios.closed_loop.FAST_REPLAYS = held
 
 
+def bench_active(test_names: str, val_names: str) -> None:
+    """Microseconds per ``active`` decision on real beliefs of every profile (memos cleared every pass)."""
+    from decide.env import BANKS_DIR
+    from scenarios.active import active_planner, profile_banks
+    from scenarios.closed_loop import resolve_bank
+
+    val = profile_banks([resolve_bank(n, BANKS_DIR) for n in val_names.split(",")])
+    test = profile_banks([resolve_bank(n, BANKS_DIR) for n in test_names.split(",")], val)
+    errors = ProfileErrorModel.fit(val)
+    costs, profiles = CostConfig(), test.profiles
+    print(f"active: {test.n_objects} objects, profiles {list(profiles)}")
+    for abstain in (False, True):
+        planner = active_planner(test, errors, costs.c_probe, costs, GripConfig(), abstain)
+        cases = {0: [(test.prior, ())]}
+        for n in (1, 2):
+            cases[n] = []
+            for i in range(test.n_objects):
+                grasps = tuple(
+                    (profiles[j % len(profiles)], test.probe(i, profiles[j % len(profiles)], j)) for j in range(n)
+                )
+                cases[n].append((fuse_profiles(grasps, test.prior, correlation=test.correlation), grasps))
+        times = {n: per_call_us(lambda c, pl=planner: pl.decide(*c), items) for n, items in cases.items()}
+        label = "with the hand-over" if abstain else "no hand-over"
+        print(
+            f"  active decision ({label}): before any grasp {times[0]:8.1f} us, after 1 grasp {times[1]:8.1f} us,"
+            f" after 2 (mixed profiles) {times[2]:8.1f} us   (goal <= 1000 us)"
+        )
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--bank", default=DEFAULT_BANK)
     p.add_argument("--val-bank", default=DEFAULT_VAL_BANK)
     p.add_argument("--plain", action="store_true", help="also time the whole comparison with the plain loop")
+    p.add_argument("--active-test", default="iid_standard,iid_stair", help="a shipped bank per profile (active)")
+    p.add_argument("--active-val", default="val_log_standard,val_log_stair", help="their validation banks")
     args = p.parse_args()
+    bench_active(args.active_test, args.active_val)
     src, val = BankSource(args.bank), BankSource(args.val_bank)
     prior, rho = src.prior, src.rho
     objs = range(src.n_objects)

@@ -9,11 +9,10 @@ profile), :class:`decide.Grip` or :class:`decide.Abstain`. Beliefs of mixed prof
 
 :class:`ActivePlanner` (``active``) is :class:`decide.ExpectedCostPlanner`'s one-step
 preposterior with one candidate per profile. For profile q, the next grasp's likelihood
-precision ``g_q = 1 / v_q - 1 / v_0`` comes from the variance ``v_q`` a q grasp reports: the
-mean precision of the q grasps already made on this object, if any (what a profile reported
-on this very object predicts its next grasp best; with one profile and equally precise
-grasps, the expected-cost planner's inferred gain), else the precision of
-:class:`ProfileErrorModel` (fitted on validation banks) averaged over the current belief's
+precision ``g_q = 1 / v_q - 1 / v_0`` comes from ``v_q``, the mean squared error of one q
+grasp's stiffness mean on validation objects of that stiffness (:class:`ProfileErrorModel`:
+the error, not the variance the estimator reports, so a profile that reads some objects
+confidently wrong is worth what it is), its precision averaged over the current belief's
 stiffness. Its error correlates with the grasps made so far by the correlation matrix C, so
 under generalised least squares (R the correlation of the kept grasps, ``r_i = C[p_i, q]``,
 ``a_i = sqrt(g_i)``) the fused precision gains (Schur complement of R extended by the new
@@ -73,6 +72,10 @@ MAX_KNOTS = 16
 (sizes and stiffnesses on a continuum) is binned into this many quantile bins of log k."""
 
 
+MSE_FLOOR = 1e-8
+"""Floor of a fitted mean squared error, relative to k^2 (a bank of exact readings still has a finite log)."""
+
+
 @dataclass(frozen=True, slots=True)
 class Probe:
     """Grasp the object (again) with probe profile ``profile``."""
@@ -90,14 +93,20 @@ Grasps = Sequence[tuple[str, Belief]]
 
 @dataclass(frozen=True)
 class ProfileErrorModel:
-    """The variance a grasp of each profile reports, against true stiffness (fitted on validation banks).
+    """How far a grasp of each profile reads from the truth, against true stiffness (fitted on validation banks).
+
+    The model of a grasp's error is its mean squared error, bias included: what the estimator
+    reports (its variance) is what fusion weighs a grasp by, but what a probe will reveal is
+    bounded by how wrong it reads, and a profile that reads soft objects confidently too stiff
+    is worth less than its variance says. The share of the error a profile repeats on every
+    grasp of one object is the correlation matrix's (:class:`decide.ProfileCorrelation`).
 
     Attributes:
         profiles: Profile names, in the order of ``log_var``'s rows.
         log_k: Stiffness knots, natural log of N/m, strictly increasing.
-        log_var: Per profile, per knot: the mean log variance ((N/m)^2) of its grasps' beliefs
-            on the validation objects of that stiffness. Between knots the log variance is
-            interpolated linearly in log k; beyond them it is held at the end knots.
+        log_var: Per profile, per knot: the log of the mean squared error ((N/m)^2) of its
+            grasps' stiffness means on the validation objects of that stiffness. Between
+            knots it is interpolated linearly in log k; beyond them it is held at the end knots.
     """
 
     profiles: tuple[str, ...]
@@ -105,6 +114,8 @@ class ProfileErrorModel:
     log_var: tuple[tuple[float, ...], ...]
 
     def __post_init__(self) -> None:
+        if isinstance(self.profiles, str):
+            raise ValueError(f"profiles must be a sequence of names, got the string {self.profiles!r}")
         names = tuple(self.profiles)
         if not names or len(set(names)) != len(names) or not all(isinstance(n, str) and n for n in names):
             raise ValueError(f"profiles must be distinct non-empty names, got {self.profiles!r}")
@@ -125,7 +136,7 @@ class ProfileErrorModel:
 
     @classmethod
     def fit(cls, banks: ProfileBanks | Mapping[str, ProbeBank], max_knots: int = MAX_KNOTS) -> ProfileErrorModel:
-        """Fit on validation banks (never a test split's): per stiffness, the mean log variance of every grasp.
+        """Fit on validation banks (never a test split's): per stiffness, the mean squared error of every grasp.
 
         Knots are the objects' distinct stiffnesses, or with more than ``max_knots`` of them the
         mean log k of ``max_knots`` quantile bins of log k.
@@ -151,11 +162,16 @@ class ProfileErrorModel:
             index = np.clip(np.searchsorted(edges, log_k, side="right") - 1, 0, max_knots - 1)
             groups = [index == b for b in range(max_knots) if np.any(index == b)]
             knots = np.array([log_k[g].mean() for g in groups])
-        rows = [[float(np.log(named[p].var[g]).mean()) for g in groups] for p in names]
+        rows = []
+        for p in names:
+            sq = (named[p].mean - named[p].stiffness[:, None]) ** 2
+            rows.append(
+                [float(np.log(max(sq[g].mean(), MSE_FLOOR * float(np.exp(2 * log_k[g].mean()))))) for g in groups]
+            )
         return cls(names, tuple(float(v) for v in knots), tuple(tuple(r) for r in rows))
 
     def variance(self, profile: str, stiffness: float | np.ndarray) -> float | np.ndarray:
-        """The variance ((N/m)^2) a ``profile`` grasp reports at true ``stiffness`` (N/m, > 0)."""
+        """The mean squared error ((N/m)^2) of a ``profile`` grasp at true ``stiffness`` (N/m, > 0)."""
         row = self._row(profile)
         k = np.maximum(np.asarray(stiffness, dtype=float), np.exp(self.log_k[0]))
         out = np.exp(np.interp(np.log(k), self._knots, row))
@@ -185,8 +201,8 @@ class ActivePlanner:
     """Probe with the profile whose next grasp is expected to save the most, or end (module docstring).
 
     Args:
-        errors: The variance each profile's grasp reports (:meth:`ProfileErrorModel.fit` on
-            validation banks).
+        errors: How far each profile's grasp reads from the truth (:meth:`ProfileErrorModel.fit`
+            on validation banks).
         correlation: Error correlations between and within the profiles (the loop's fusion's).
         prior: The estimators' prior, as the loop fuses with it (None: none).
         costs: Probe, failure and hand-over costs (default :class:`CostConfig()`).
@@ -304,11 +320,7 @@ class ActivePlanner:
         """
         var = belief.stiffness_var
         lam0 = self._lam0
-        own = [b.stiffness_var for p, b in grasps if p == profile]
-        if own:  # what this profile reported on this very object predicts its next grasp best
-            gain = math.fsum(1.0 / v for v in own) / len(own) - lam0
-        else:
-            gain = self.expected_precision(profile, belief) - lam0
+        gain = self.expected_precision(profile, belief) - lam0
         if gain <= 0.0:
             return 0.0, var
         kept = [(p, 1.0 / b.stiffness_var - lam0) for p, b in grasps]
@@ -331,9 +343,9 @@ class ActivePlanner:
         return math.sqrt(var * d_lambda * var_post), var_post
 
     def expected_precision(self, profile: str, belief: Belief) -> float:
-        """The precision (1 / variance) a first ``profile`` grasp is expected to report.
+        """The precision (1 / mean squared error) of a next ``profile`` grasp, averaged over the belief's k.
 
-        The error model's precision, averaged over the belief's stiffness (Gauss-Hermite nodes).
+        Gauss-Hermite nodes of the belief's stiffness; the error model holds its end knots beyond them.
         """
         k = belief.stiffness_mean + belief.std * self._x
         return float(self._w @ (1.0 / self.errors.variance(profile, k)))
@@ -413,6 +425,7 @@ def run_active_object(
     while True:
         action = planner.decide(belief, tuple(grasps))
         if isinstance(action, Probe):
+            source.bank(action.profile)  # a clear error for a profile without a bank, at the limit too
             if len(grasps) < limit:
                 grasps.append((action.profile, source.probe(obj, action.profile, len(grasps))))
                 belief = fuse_profiles(grasps, source.prior, correlation=source.correlation)

@@ -75,6 +75,8 @@ class ProfileCorrelation:
     matrix: tuple[tuple[float, ...], ...]
 
     def __post_init__(self) -> None:
+        if isinstance(self.profiles, str):
+            raise ValueError(f"profiles must be a sequence of names, got the string {self.profiles!r}")
         names = tuple(self.profiles)
         if not names or len(set(names)) != len(names) or not all(isinstance(n, str) and n for n in names):
             raise ValueError(f"profiles must be distinct non-empty names, got {self.profiles!r}")

@@ -13,6 +13,7 @@ grasps records none, and is :data:`DEFAULT_PROFILE`'s.
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -172,7 +173,7 @@ def _checked_durations(durations: Mapping[str, float] | None, profiles: tuple[st
         if name not in durations:
             raise ValueError(f"durations lack profile {name!r} (given: {sorted(durations)})")
         value = durations[name]
-        if isinstance(value, bool) or not isinstance(value, int | float) or not 0.0 < float(value) < math.inf:
+        if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Real) or not 0.0 < float(value) < math.inf:
             raise ValueError(f"duration of profile {name!r} must be a finite number of seconds > 0, got {value!r}")
         out[name] = float(value)
     return out

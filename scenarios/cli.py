@@ -449,6 +449,24 @@ def _cmd_profiles(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_active(args: argparse.Namespace) -> int:
+    from decide.env import BANKS_DIR
+    from scenarios.active import compare_active, format_report, profile_banks, write_report
+    from scenarios.closed_loop import resolve_bank
+
+    _positive(args.bootstrap, "--bootstrap")
+    val_paths = [resolve_bank(n, BANKS_DIR) for n in args.val.split(",")]
+    test_paths = [resolve_bank(n, BANKS_DIR) for n in args.test.split(",")]
+    val = profile_banks(val_paths)
+    test = profile_banks(test_paths, val)
+    result = compare_active(test, val, n_boot=args.bootstrap)
+    test_name, val_name = (",".join(p.stem for p in paths) for paths in (test_paths, val_paths))
+    print(format_report(result, test_name, val_name))
+    for path in write_report(result, args.out, test_name, val_name):
+        print(f"wrote {path}")
+    return 0
+
+
 def _positive(value: int, flag: str) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < 1:
         raise ValueError(f"{flag} {value!r} must be an integer >= 1")
@@ -899,6 +917,38 @@ def _add_profiles_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_cmd_profiles)
 
 
+def _add_active_parser(sub: argparse._SubParsersAction) -> None:
+    """The ``active`` subcommand."""
+    from scenarios.active import BOOTSTRAP as ACTIVE_BOOTSTRAP
+    from scenarios.active import DEFAULT_TEST_BANKS, DEFAULT_VAL_BANKS
+
+    p = sub.add_parser(
+        "active", help="active probing in closed loop: the profile-choosing planner against single-profile policies"
+    )
+    p.add_argument(
+        "--test",
+        default=",".join(DEFAULT_TEST_BANKS),
+        metavar="BANK,...",
+        help="one bank per probe profile of the objects compared on: shipped bank names or files"
+        " (default: %(default)s)",
+    )
+    p.add_argument(
+        "--val",
+        default=",".join(DEFAULT_VAL_BANKS),
+        metavar="BANK,...",
+        help="validation banks of the same profiles: error model, correlation matrix, threshold tuning"
+        " (default: %(default)s)",
+    )
+    p.add_argument(
+        "--bootstrap",
+        type=positive_int,
+        default=ACTIVE_BOOTSTRAP,
+        help="bootstrap resamples (default: %(default)s)",
+    )
+    p.add_argument("--out", type=Path, default=Path("results/active"), help="output folder (default: results/active)")
+    p.set_defaults(func=_cmd_active)
+
+
 def _add_demo_parser(sub: argparse._SubParsersAction) -> None:
     """The ``demo`` subcommand."""
     p = sub.add_parser("demo", help="the main job on the shipped default: simulate grasps, estimate, snapshot")
@@ -930,6 +980,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_familiarity_parser(sub)
     _add_shift_parser(sub)
     _add_profiles_parser(sub)
+    _add_active_parser(sub)
     _add_demo_parser(sub)
     for name, command in sub.choices.items():  # --debug after the command too; SUPPRESS keeps the global one's value
         command.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
@@ -952,6 +1003,7 @@ EXAMPLES = {
     "familiarity": "grasp-belief familiarity --model runs/mine --val val,shift_val,shift_val_offset",
     "shift": "grasp-belief shift --model world --split world_beyond",
     "profiles": "grasp-belief profiles --train-limit 450 --out results/profiles",
+    "active": "grasp-belief active --test iid_standard,iid_stair --val val_log_standard,val_log_stair",
     "demo": "grasp-belief demo --limit 6",
 }
 """One example command line per subcommand, shown at the end of its ``--help`` (tests parse each)."""

@@ -450,12 +450,6 @@ def test_a_probe_of_a_profile_without_a_bank_is_refused(two):
         run_active_object(planner, two, 0)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="run_active_object (decide/active.py, the `len(grasps) < limit` branch) checks a probe's profile only"
-    " below the limit: at the limit Probe('tap') of a source without a 'tap' bank grips instead of raising the"
-    " documented ValueError",
-)
 def test_a_probe_of_a_profile_without_a_bank_is_refused_at_the_limit_too(two):
     with pytest.raises(ValueError, match="no bank of profile 'tap'"):
         run_active_object(Script(Probe("table1"), Probe("tap")), two, 0, max_probes=1)

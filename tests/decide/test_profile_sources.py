@@ -248,3 +248,14 @@ def test_subset_refuses_unknown_duplicate_or_no_profiles():
         CORR.subset(["table1", "table1"])
     with pytest.raises(ValueError, match="distinct non-empty"):
         CORR.subset([])
+
+
+
+def test_numpy_durations_are_accepted(banks):
+    src = ProfileBanks([banks["table1"]], durations={"table1": np.float32(4.4)})
+    assert src.duration("table1") == pytest.approx(4.4)
+
+
+def test_a_string_is_not_a_list_of_profiles():
+    with pytest.raises(ValueError, match="sequence of names"):
+        ProfileCorrelation("ab", ((0.1, 0.0), (0.0, 0.1)))

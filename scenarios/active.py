@@ -1,0 +1,507 @@
+"""Active probing in closed loop: the ``active`` planner against single-profile policies, paired.
+
+Every policy runs in one loop (:func:`decide.run_active_policy`) on the same objects and
+poses: a bank per probe profile of a test split (:class:`decide.ProfileBanks`), fused with
+the correlation matrix estimated on the validation banks of the same profiles; ``active``'s
+error model is fitted on those validation banks too, and each single-profile threshold policy
+is tuned there. Nothing is tuned on the test split.
+
+What it reports (failure and drop rates with 95 % bootstrap intervals over objects):
+
+- curves of failure rate against mean probe cost, without the hand-over: threshold and
+  expected-cost with each single profile (min_success and the decision's probe price swept),
+  and ``active`` (its decision's probe price swept);
+- at equal cost: each single-profile policy's operating point on the test split, and the
+  ``active`` curve read at that point's mean probe cost, with a paired bootstrap interval of
+  the difference (objects resampled, every curve recomputed, the read repeated);
+- the same for the drops of the softest objects (k <= :data:`SOFT_K`);
+- with the hand-over, at the comparison's costs: expected cost of ``active`` and of
+  expected-cost with each profile, paired differences;
+- what each object class gets: the share of each profile among ``active``'s grasps, and of its
+  first decision after the opening grasp (grip, hand-over or a profile), against true k (PNG).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from decide import (
+    ActivePlanner,
+    BankSource,
+    CostConfig,
+    GripConfig,
+    Outcome,
+    ProbeBank,
+    ProfileBanks,
+    ProfileErrorModel,
+    SingleProfile,
+    estimate_profile_correlation,
+    make_planner,
+    run_active_policy,
+    summarise,
+)
+from decide.active import ActiveResult
+from decide.profile_sources import bank_profile
+from scenarios.closed_loop import EXPECTED_COST_PROBE_PRICES, THRESHOLD_SWEEP, tune_threshold
+from sim.files import temp_path
+from sim.profiles import get_profile
+
+SOFT_K = 4.0
+"""N/m: the soft end whose drops the comparison counts apart (iid's k = 3 objects; val_log's 2 and 4)."""
+
+ACTIVE_PROBE_PRICES = EXPECTED_COST_PROBE_PRICES
+"""The decision probe prices ``active``'s curve is traced over (as expected-cost's)."""
+
+BOOTSTRAP = 1000
+
+DEFAULT_TEST_BANKS = ("iid_standard", "iid_stair")
+"""The shipped banks ``grasp-belief active`` compares on: iid's objects grasped with Table 1's
+probe (read by ``models/standard``) and with ``stair`` (read by ``models/stair``)."""
+DEFAULT_VAL_BANKS = ("val_log_standard", "val_log_stair")
+"""The validation banks of the same two estimators: error model, correlation, thresholds' tuning."""
+
+
+@dataclass
+class Curve:
+    """A policy family's episodes per setting (no hand-over): per-object probe costs, failures, soft drops."""
+
+    name: str
+    settings: list[float]
+    cost: np.ndarray  # (settings, objects): probe cost per object (mean probes at equal durations)
+    failed: np.ndarray  # (settings, objects) bool
+    soft_drop: np.ndarray  # (settings, objects) bool: a drop of an object with k <= SOFT_K
+
+    def point(self, index: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per setting: mean probe cost, failure rate, soft-drop count scaled to all objects (objects ``index``)."""
+        idx = slice(None) if index is None else index
+        return self.cost[:, idx].mean(1), self.failed[:, idx].mean(1), self.soft_drop[:, idx].mean(1)
+
+
+def profile_banks(paths: Sequence[Path | str | ProbeBank], val: ProfileBanks | None = None) -> ProfileBanks:
+    """Banks of one split, one per profile; correlation estimated on them (``val`` None) or taken from ``val``."""
+    banks = [p if isinstance(p, ProbeBank) else ProbeBank.load(Path(p)) for p in paths]
+    named = {bank_profile(b): b for b in banks}
+    correlation = estimate_profile_correlation(named) if val is None else val.correlation
+    durations = {name: get_profile(name).duration for name in named}
+    return ProfileBanks(banks, correlation=correlation, durations=durations)
+
+
+def _probe_cost(results: Sequence[ActiveResult], source: ProfileBanks, costs: CostConfig) -> np.ndarray:
+    """Probe cost per object in units of c_probe (= probes when every profile lasts Table 1's 2.2 s)."""
+    out = []
+    for r in results:
+        total = 0.0
+        for p in r.profiles:
+            d = source.duration(p)
+            total += 1.0 if d is None else costs.probe_cost(d) / costs.c_probe
+        out.append(total)
+    return np.array(out)
+
+
+def _curve(name: str, settings: Sequence[float], runs: Sequence[list[ActiveResult]], source, costs) -> Curve:
+    k = np.array([source.truth(i).stiffness for i in range(source.n_objects)])
+    soft = k <= SOFT_K
+    return Curve(
+        name,
+        list(settings),
+        np.stack([_probe_cost(r, source, costs) for r in runs]),
+        np.stack([[x.outcome.failed for x in r] for r in runs]),
+        np.stack([[x.outcome is Outcome.DROP for x in r] for r in runs]) & soft[None, :],
+    )
+
+
+def threshold_planner(source: ProfileBanks, profile: str, min_success: float, max_probes: int, grip: GripConfig):
+    """Threshold (no hand-over) with one profile."""
+    planner = make_planner("threshold-no-abstain", grip=grip, min_success=min_success, max_probes=max_probes)
+    return SingleProfile(planner, profile)
+
+
+def expected_cost_planner(
+    source: ProfileBanks, profile: str, price: float, costs: CostConfig, grip: GripConfig, abstain: bool
+):
+    """expected-cost with one profile, deciding with probe price ``price`` (rho: the profile's own)."""
+    priced = CostConfig(c_probe=price, c_fail=costs.c_fail, c_abstain=costs.c_abstain)
+    name = "expected-cost" if abstain else "expected-cost-no-abstain"
+    rho = source.correlation.rho(profile, profile)
+    planner = make_planner(name, costs=priced, grip=grip, rho=rho, prior=source.prior, max_probes=source.max_probes)
+    return SingleProfile(planner, profile)
+
+
+def active_planner(
+    source: ProfileBanks, errors: ProfileErrorModel, price: float, costs: CostConfig, grip: GripConfig, abstain: bool
+) -> ActivePlanner:
+    """``active`` over every profile of ``source``, deciding with probe price ``price`` (per Table 1 probe)."""
+    priced = CostConfig(c_probe=price, c_fail=costs.c_fail, c_abstain=costs.c_abstain)
+    durations = {p: source.duration(p) for p in source.profiles}
+    return ActivePlanner(
+        errors,
+        source.correlation,
+        source.prior,
+        priced,
+        grip,
+        durations=None if None in durations.values() else durations,
+        max_probes=source.max_probes,
+        abstain=abstain,
+    )
+
+
+def _run(planner, source: ProfileBanks, grip: GripConfig, costs: CostConfig) -> list[ActiveResult]:
+    return run_active_policy(planner, source, grip=grip, costs=costs, max_probes=source.max_probes)
+
+
+def curves(source: ProfileBanks, errors: ProfileErrorModel, grip: GripConfig, costs: CostConfig) -> dict[str, Curve]:
+    """Every family's curve on ``source`` (threshold@p, expected-cost@p per profile; active)."""
+    out = {}
+    for p in source.profiles:
+        runs = [
+            _run(threshold_planner(source, p, t, source.max_probes, grip), source, grip, costs) for t in THRESHOLD_SWEEP
+        ]
+        out[f"threshold@{p}"] = _curve(f"threshold@{p}", THRESHOLD_SWEEP, runs, source, costs)
+        runs = [
+            _run(expected_cost_planner(source, p, c, costs, grip, False), source, grip, costs)
+            for c in EXPECTED_COST_PROBE_PRICES
+        ]
+        out[f"expected-cost@{p}"] = _curve(f"expected-cost@{p}", EXPECTED_COST_PROBE_PRICES, runs, source, costs)
+    runs = [
+        _run(active_planner(source, errors, c, costs, grip, False), source, grip, costs) for c in ACTIVE_PROBE_PRICES
+    ]
+    out["active"] = _curve("active", ACTIVE_PROBE_PRICES, runs, source, costs)
+    return out
+
+
+def _read(curve: Curve, at: float, index: np.ndarray | None = None) -> tuple[float, float] | None:
+    """The curve's failure rate and soft-drop rate interpolated at mean probe cost ``at`` (None: out of reach)."""
+    x, fail, soft = curve.point(index)
+    order = np.argsort(x, kind="stable")
+    x, fail, soft = x[order], fail[order], soft[order]
+    if not x[0] - 1e-9 <= at <= x[-1] + 1e-9:
+        return None
+    return float(np.interp(at, x, fail)), float(np.interp(at, x, soft))
+
+
+def _interval(values: list[float]) -> tuple[float, float]:
+    lo, hi = np.percentile(values, [2.5, 97.5])
+    return float(lo), float(hi)
+
+
+def equal_cost(
+    test_curves: Mapping[str, Curve], points: Mapping[str, tuple[str, int]], n_boot: int, seed: int = 0
+) -> list[dict]:
+    """Each single-profile operating point against ``active``'s curve read at its mean probe cost.
+
+    ``points`` maps a policy's label to (curve name, setting index) on the test curves. Per
+    row: the point's mean cost, failure rate and soft drops; active's read values; the
+    differences with paired bootstrap intervals (objects resampled once for both).
+    """
+    active = test_curves["active"]
+    n = active.cost.shape[1]
+    rng = np.random.default_rng(seed)
+    draws = [rng.integers(0, n, n) for _ in range(n_boot)]
+    rows = []
+    for label, (name, i) in points.items():
+        c = test_curves[name]
+        cost, fail, soft = (float(v[i]) for v in c.point())
+        read = _read(active, cost)
+        row = {"policy": label, "mean_cost": cost, "failure": fail, "soft_drops": soft * n}
+        if read is None:
+            row["active"] = None
+            rows.append(row)
+            continue
+        boot_f, boot_s, boot_fail, boot_soft = [], [], [], []
+        for idx in draws:
+            cb, fb, sb = (float(v[i]) for v in c.point(idx))
+            rb = _read(active, cb, idx)
+            if rb is None:
+                continue
+            boot_f.append(rb[0] - fb)
+            boot_s.append((rb[1] - sb) * n)
+            boot_fail.append(fb)
+            boot_soft.append(sb * n)
+        row |= {
+            "failure_interval": _interval(boot_fail),
+            "soft_drops_interval": _interval(boot_soft),
+            "active": {"failure": read[0], "soft_drops": read[1] * n},
+            "active_minus_policy": {
+                "failure": read[0] - fail,
+                "failure_interval": _interval(boot_f),
+                "soft_drops": (read[1] - soft) * n,
+                "soft_drops_interval": _interval(boot_s),
+            },
+            "bootstrap_reads": len(boot_f),
+        }
+        rows.append(row)
+    return rows
+
+
+def _nearest(curve: Curve, at: float) -> int:
+    """The setting whose mean probe cost is nearest ``at``."""
+    return int(np.argmin(np.abs(curve.point()[0] - at)))
+
+
+def first_decisions(results: Sequence[ActiveResult], source: ProfileBanks) -> dict:
+    """Per true k: share of each profile among all grasps, and of each first decision after the opening grasp."""
+    out: dict[str, dict] = {}
+    by_k: dict[float, list[ActiveResult]] = {}
+    for r in results:
+        by_k.setdefault(source.truth(r.obj).stiffness, []).append(r)
+    for k, rs in sorted(by_k.items()):
+        grasps = [p for r in rs for p in r.profiles]
+        second = []
+        for r in rs:
+            if len(r.profiles) >= 2:
+                second.append(r.profiles[1])
+            elif r.outcome is Outcome.ABSTAIN:
+                second.append("abstain")
+            else:
+                second.append("grip")
+        choices = [*source.profiles, "grip", "abstain"]
+        out[f"{k:g}"] = {
+            "objects": len(rs),
+            "opening": {p: sum(r.profiles[:1] == (p,) for r in rs) / len(rs) for p in source.profiles},
+            "grasp_share": {p: grasps.count(p) / max(len(grasps), 1) for p in source.profiles},
+            "after_opening": {c: second.count(c) / len(rs) for c in choices},
+            "mean_probes": float(np.mean([r.probes for r in rs])),
+        }
+    return out
+
+
+def compare_active(
+    test: ProfileBanks,
+    val: ProfileBanks,
+    *,
+    grip: GripConfig | None = None,
+    costs: CostConfig | None = None,
+    n_boot: int = BOOTSTRAP,
+) -> dict:
+    """The whole comparison (module docstring); ``val`` fits the error model and tunes the thresholds."""
+    grip = grip or GripConfig()
+    costs = costs or CostConfig()
+    if test.profiles != val.profiles:
+        raise ValueError(f"test banks hold profiles {list(test.profiles)}, validation banks {list(val.profiles)}")
+    errors = ProfileErrorModel.fit(val)
+    tuned = {}
+    for p in val.profiles:
+        rho = val.correlation.rho(p, p)
+        tuned[p] = tune_threshold(BankSource(val.bank(p), rho=rho), grip, costs, "cost")
+    test_curves = curves(test, errors, grip, costs)
+    points = {}
+    for p in test.profiles:
+        min_success, max_probes = tuned[p]
+        runs = [_run(threshold_planner(test, p, min_success, max_probes, grip), test, grip, costs)]
+        test_curves[f"threshold@{p} (tuned)"] = _curve(f"threshold@{p}", [min_success], runs, test, costs)
+        points[f"threshold@{p}, tuned on validation (min_success {min_success:g}, max {max_probes})"] = (
+            f"threshold@{p} (tuned)",
+            0,
+        )
+        ec = test_curves[f"expected-cost@{p}"]
+        points[f"expected-cost@{p} at the probe price c_probe = {costs.c_probe:g}"] = (
+            f"expected-cost@{p}",
+            list(ec.settings).index(costs.c_probe),
+        )
+    rows = equal_cost(test_curves, points, n_boot)
+    with_abstain = {}
+    runs = {"active": _run(active_planner(test, errors, costs.c_probe, costs, grip, True), test, grip, costs)}
+    for p in test.profiles:
+        runs[f"expected-cost@{p}"] = _run(
+            expected_cost_planner(test, p, costs.c_probe, costs, grip, True), test, grip, costs
+        )
+    for name, res in runs.items():
+        with_abstain[name] = summarise(res, n_boot)
+        if name != "active":
+            with_abstain[name]["active_minus_this_cost"] = _paired(runs["active"], res, n_boot)
+    default = _run(active_planner(test, errors, costs.c_probe, costs, grip, False), test, grip, costs)
+    return {
+        "profiles": list(test.profiles),
+        "objects": test.n_objects,
+        "max_probes": test.max_probes,
+        "correlation": test.correlation.to_dict(),
+        "error_model": errors.to_dict(),
+        "tuned_thresholds": {p: {"min_success": t[0], "max_probes": t[1]} for p, t in tuned.items()},
+        "costs": {"c_probe": costs.c_probe, "c_fail": costs.c_fail, "c_abstain": costs.c_abstain},
+        "curves": {
+            name: {
+                "settings": c.settings,
+                "mean_cost": c.point()[0].tolist(),
+                "failure": c.point()[1].tolist(),
+                "soft_drops": (c.point()[2] * test.n_objects).tolist(),
+            }
+            for name, c in test_curves.items()
+        },
+        "equal_cost": rows,
+        "with_abstain": with_abstain,
+        "first_decisions": first_decisions(default, test),
+        "soft_objects": int(sum(test.truth(i).stiffness <= SOFT_K for i in range(test.n_objects))),
+    }
+
+
+def _paired(a: Sequence[ActiveResult], b: Sequence[ActiveResult], n_boot: int, seed: int = 0) -> dict:
+    """Mean cost of ``a`` minus ``b`` on the same objects, paired bootstrap (95 %)."""
+    da = np.array([r.cost for r in a]) - np.array([r.cost for r in b])
+    rng = np.random.default_rng(seed)
+    boots = [float(da[rng.integers(0, len(da), len(da))].mean()) for _ in range(n_boot)]
+    lo, hi = _interval(boots)
+    return {"value": float(da.mean()), "lo": lo, "hi": hi}
+
+
+def _shares(shares: Mapping[str, float]) -> str:
+    return ", ".join(f"{name} {_pct(v)}" for name, v in shares.items() if v > 0)
+
+
+def _pct(x: float) -> str:
+    return f"{100 * x:.1f} %"
+
+
+def format_report(result: dict, test_name: str, val_name: str) -> str:
+    """README.md of the comparison."""
+    lines = [
+        "# Active probing: choosing the probe profile, against single-profile policies",
+        "",
+        f"Objects of `{test_name}` ({result['objects']}), each grasped by every profile at the same poses"
+        f" ({', '.join(result['profiles'])}; at most {result['max_probes']} grasps). Error model, correlation"
+        f" matrix and the thresholds' tuning from `{val_name}` (never the test split). Costs: c_probe"
+        f" {result['costs']['c_probe']:g} per 2.2 s probe, c_fail {result['costs']['c_fail']:g}, c_abstain"
+        f" {result['costs']['c_abstain']:g}. 95 % bootstrap intervals over objects.",
+        "",
+        "## At equal mean probe cost (no hand-over)",
+        "",
+        f"Failure rate, and drops of the {result['soft_objects']} objects with k <= {SOFT_K:g} N/m, of each"
+        " single-profile operating point; `active`'s curve (its decision's probe price swept) read at that"
+        " point's mean probe cost; the difference with a paired interval.",
+        "",
+        "| policy | mean probes | failure | k <= 4 drops | active: failure | difference"
+        " | active: k <= 4 drops | difference |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for row in result["equal_cost"]:
+        if row.get("active") is None:
+            lines.append(
+                f"| {row['policy']} | {row['mean_cost']:.2f} | {_pct(row['failure'])} | {row['soft_drops']:.0f}"
+                " | out of reach | | | |"
+            )
+            continue
+        d = row["active_minus_policy"]
+        fi, si = d["failure_interval"], d["soft_drops_interval"]
+        lines.append(
+            f"| {row['policy']} | {row['mean_cost']:.2f} | {_pct(row['failure'])} | {row['soft_drops']:.0f} |"
+            f" {_pct(row['active']['failure'])} |"
+            f" {100 * d['failure']:+.1f} [{100 * fi[0]:+.1f}, {100 * fi[1]:+.1f}] pp |"
+            f" {row['active']['soft_drops']:.1f} | {d['soft_drops']:+.1f} [{si[0]:+.1f}, {si[1]:+.1f}] |"
+        )
+    lines += [
+        "",
+        "## With the hand-over, at the comparison's costs",
+        "",
+        "| policy | failure | abstain | mean probes | expected cost | active minus this |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for name, s in result["with_abstain"].items():
+        diff = s.get("active_minus_this_cost")
+        dtext = "" if diff is None else f"{diff['value']:+.4f} [{diff['lo']:+.4f}, {diff['hi']:+.4f}]"
+        lines.append(
+            f"| {name} | {_pct(s['failure']['value'])} | {_pct(s['abstain']['value'])} |"
+            f" {s['mean_probes']['value']:.2f} | {s['expected_cost']['value']:.4f}"
+            f" [{s['expected_cost']['lo']:.4f}, {s['expected_cost']['hi']:.4f}] | {dtext} |"
+        )
+    corr = result["correlation"]
+    lines += [
+        "",
+        "## What each object class gets (active at c_probe, no hand-over)",
+        "",
+        "| true k | opening grasp | share of grasps | first decision after the opening grasp | mean probes |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    for k, d in result["first_decisions"].items():
+        lines.append(
+            f"| {k} | {_shares(d['opening'])} | {_shares(d['grasp_share'])} | {_shares(d['after_opening'])}"
+            f" | {d['mean_probes']:.2f} |"
+        )
+    lines += [
+        "",
+        "Correlation matrix of the grasps' errors (estimated on the validation banks):",
+        "",
+        "| | " + " | ".join(corr["profiles"]) + " |",
+        "| --- | " + " | ".join("---" for _ in corr["profiles"]) + " |",
+    ]
+    for name, row in zip(corr["profiles"], corr["matrix"], strict=True):
+        lines.append(f"| {name} | " + " | ".join(f"{v:.3f}" for v in row) + " |")
+    lines += ["", "Curves: `active_curves.png`; shares: `active_first_probe.png`; every number: `active.json`."]
+    return "\n".join(lines)
+
+
+def plot(result: dict, out_dir: Path) -> list[Path]:
+    """``active_curves.png`` (failure and k <= 4 drops against mean probe cost) and ``active_first_probe.png``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    paths = []
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for name, c in result["curves"].items():
+        if name.endswith("(tuned)"):
+            continue
+        style = "k-o" if name == "active" else ("--" if name.startswith("threshold") else ":")
+        order = np.argsort(c["mean_cost"])
+        x = np.array(c["mean_cost"])[order]
+        axes[0].plot(x, np.array(c["failure"])[order], style, label=name, ms=3)
+        axes[1].plot(x, np.array(c["soft_drops"])[order], style, label=name, ms=3)
+    for row in result["equal_cost"]:
+        axes[0].plot(row["mean_cost"], row["failure"], "rx")
+        axes[1].plot(row["mean_cost"], row["soft_drops"], "rx")
+    axes[0].set_ylabel("failure rate (no hand-over)")
+    axes[1].set_ylabel(f"drops of objects with k <= {SOFT_K:g} N/m")
+    for ax in axes:
+        ax.set_xlabel("mean probe cost (Table 1 probes)")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    paths.append(_save(fig, out_dir / "active_curves.png"))
+    plt.close(fig)
+
+    fd = result["first_decisions"]
+    ks = list(fd)
+    choices = list(next(iter(fd.values()))["after_opening"])
+    fig, ax = plt.subplots(figsize=(7, 4))
+    bottom = np.zeros(len(ks))
+    for choice in choices:
+        share = np.array([fd[k]["after_opening"][choice] for k in ks])
+        ax.bar(ks, share, bottom=bottom, label=choice)
+        bottom += share
+    ax.set_xlabel("true stiffness k (N/m)")
+    ax.set_ylabel("share of objects")
+    ax.set_title("active: first decision after the opening grasp")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    paths.append(_save(fig, out_dir / "active_first_probe.png"))
+    plt.close(fig)
+    return paths
+
+
+def _save(fig, path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = temp_path(path, path.suffix)
+    fig.savefig(tmp, format="png", dpi=120)
+    os.replace(tmp, path)
+    return path
+
+
+def write_report(result: dict, out_dir: Path, test_name: str, val_name: str) -> list[Path]:
+    """``active.json``, ``README.md`` and the two PNGs under ``out_dir``, atomically."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for name, text in (
+        ("active.json", json.dumps(result, indent=2) + "\n"),
+        ("README.md", format_report(result, test_name, val_name) + "\n"),
+    ):
+        path = out_dir / name
+        tmp = temp_path(path)
+        tmp.write_text(text)
+        os.replace(tmp, path)
+        paths.append(path)
+    return paths + plot(result, out_dir)

@@ -1,0 +1,125 @@
+"""The active-probing comparison: synthetic banks of two profiles, one of them sharper at the soft end."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from decide import ProbeBank
+from scenarios.active import SOFT_K, compare_active, equal_cost, format_report, profile_banks
+from scenarios.cli import main
+
+PRIOR = {"k_mean": 60.0, "k_var": 1800.0, "shape_probs": [1 / 3, 1 / 3, 1 / 3]}
+KS = (3.0, 30.0, 100.0)
+
+
+def _bank(profile: str | None, seed: int, soft_bias: float, rel_sd: float, n_per_k: int = 20) -> ProbeBank:
+    """Banks of the same objects (k in KS, one shape each third); ``soft_bias``: soft objects read that much too stiff."""
+    rng = np.random.default_rng(seed)
+    k = np.repeat(KS, n_per_k)
+    shape = np.tile(np.arange(3), len(k) // 3 + 1)[: len(k)].astype(np.int8)
+    grasps = 5
+    bias = np.where(k <= SOFT_K, soft_bias, 0.0)[:, None] + 0.05 * rng.standard_normal((len(k), 1))
+    sd = rel_sd * k[:, None] * np.ones((1, grasps))
+    mean = k[:, None] * (1.0 + bias) + sd * rng.standard_normal((len(k), grasps))
+    probs = np.full((len(k), grasps, 3), 0.02)
+    probs[np.arange(len(k)), :, shape] = 0.96
+    meta = {"prior": PRIOR, "rho": 0.3, "split": "synthetic"} | ({} if profile is None else {"profile": profile})
+    return ProbeBank(k, shape, mean, sd**2, probs, np.zeros((len(k), grasps), dtype=np.uint64), meta)
+
+
+@pytest.fixture(scope="module")
+def pair():
+    """Validation and test sources: table1 reads soft objects 60 % too stiff, stair reads them right."""
+    val = profile_banks([_bank(None, 1, 0.6, 0.08), _bank("stair", 2, 0.0, 0.08)])
+    test = profile_banks([_bank(None, 3, 0.6, 0.08), _bank("stair", 4, 0.0, 0.08)], val)
+    return test, val
+
+
+@pytest.fixture(scope="module")
+def result(pair):
+    test, val = pair
+    return compare_active(test, val, n_boot=50)
+
+
+def test_test_banks_take_the_validation_correlation(pair):
+    test, val = pair
+    assert test.correlation == val.correlation
+    assert test.profiles == ("table1", "stair")
+
+
+def test_active_drops_fewer_soft_objects_than_table1_alone(result):
+    rows = {row["policy"].split(",")[0]: row for row in result["equal_cost"]}
+    table1 = rows["threshold@table1"]
+    assert table1["soft_drops"] > 0  # the biased profile drops soft objects
+    assert table1["active"] is not None
+    assert table1["active"]["soft_drops"] < table1["soft_drops"]
+
+
+def test_every_read_lies_on_the_active_curve(result):
+    curve = result["curves"]["active"]
+    lo, hi = min(curve["failure"]), max(curve["failure"])
+    for row in result["equal_cost"]:
+        if row.get("active") is not None:
+            assert lo - 1e-12 <= row["active"]["failure"] <= hi + 1e-12
+            d = row["active_minus_policy"]
+            assert d["failure_interval"][0] <= d["failure"] + 1e-12 or row["bootstrap_reads"] < 50
+
+
+def test_first_decisions_cover_every_object(result, pair):
+    test, _ = pair
+    total = sum(d["objects"] for d in result["first_decisions"].values())
+    assert total == test.n_objects
+    for d in result["first_decisions"].values():
+        assert sum(d["after_opening"].values()) == pytest.approx(1.0)
+
+
+def test_report_names_the_comparisons(result):
+    text = format_report(result, "synthetic", "synthetic_val")
+    assert "At equal mean probe cost" in text
+    assert "threshold@stair" in text and "expected-cost@table1" in text
+
+
+def test_mismatched_profiles_are_refused(pair):
+    test, val = pair
+    with pytest.raises(ValueError, match="profiles"):
+        compare_active(test.select(["table1"]), val)
+
+
+def test_equal_cost_without_reach_says_so(result, pair):
+    from scenarios.active import Curve
+
+    # A point far beyond the active curve's costs cannot be read.
+    active = Curve("active", [0.0], np.zeros((1, 4)), np.zeros((1, 4), bool), np.zeros((1, 4), bool))
+    far = Curve("far", [0.0], np.full((1, 4), 9.0), np.zeros((1, 4), bool), np.zeros((1, 4), bool))
+    rows = equal_cost({"active": active, "far": far}, {"far": ("far", 0)}, n_boot=5)
+    assert rows[0]["active"] is None
+
+
+def test_cli_writes_the_report(tmp_path):
+    paths = []
+    for name, bank in (
+        ("val_t", _bank(None, 1, 0.6, 0.08)),
+        ("val_s", _bank("stair", 2, 0.0, 0.08)),
+        ("test_t", _bank(None, 3, 0.6, 0.08)),
+        ("test_s", _bank("stair", 4, 0.0, 0.08)),
+    ):
+        paths.append(bank.save(tmp_path / f"{name}.npz"))
+    out = tmp_path / "out"
+    code = main(
+        ["active", "--val", f"{paths[0]},{paths[1]}", "--test", f"{paths[2]},{paths[3]}", "--bootstrap", "20"]
+        + ["--out", str(out)]
+    )
+    assert code == 0
+    data = json.loads((out / "active.json").read_text())
+    assert data["profiles"] == ["table1", "stair"]
+    assert (out / "active_curves.png").stat().st_size > 0
+    assert (out / "active_first_probe.png").stat().st_size > 0
+
+
+def test_cli_names_an_unknown_bank(tmp_path, capsys):
+    code = main(["active", "--val", "val_log_standard", "--test", "no_such_bank", "--out", str(tmp_path)])
+    assert code == 2
+    assert "no_such_bank" in capsys.readouterr().err
