@@ -173,7 +173,8 @@ def _checked_durations(durations: Mapping[str, float] | None, profiles: tuple[st
         if name not in durations:
             raise ValueError(f"durations lack profile {name!r} (given: {sorted(durations)})")
         value = durations[name]
-        if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Real) or not 0.0 < float(value) < math.inf:
+        real = isinstance(value, numbers.Real) and not isinstance(value, bool | np.bool_)
+        if not real or not 0.0 < float(value) < math.inf:
             raise ValueError(f"duration of profile {name!r} must be a finite number of seconds > 0, got {value!r}")
         out[name] = float(value)
     return out

@@ -16,7 +16,7 @@ KS = (3.0, 30.0, 100.0)
 
 
 def _bank(profile: str | None, seed: int, soft_bias: float, rel_sd: float, n_per_k: int = 20) -> ProbeBank:
-    """Banks of the same objects (k in KS, one shape each third); ``soft_bias``: soft objects read that much too stiff."""
+    """Banks of the same objects (k in KS, shapes in turn); ``soft_bias``: soft objects read that much too stiff."""
     rng = np.random.default_rng(seed)
     k = np.repeat(KS, n_per_k)
     shape = np.tile(np.arange(3), len(k) // 3 + 1)[: len(k)].astype(np.int8)
