@@ -250,7 +250,6 @@ def test_subset_refuses_unknown_duplicate_or_no_profiles():
         CORR.subset([])
 
 
-
 def test_numpy_durations_are_accepted(banks):
     src = ProfileBanks([banks["table1"]], durations={"table1": np.float32(4.4)})
     assert src.duration("table1") == pytest.approx(4.4)
