@@ -24,7 +24,6 @@ What it reports (failure and drop rates with 95 % bootstrap intervals over objec
 from __future__ import annotations
 
 import json
-import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -49,7 +48,7 @@ from decide import (
 from decide.active import ActiveResult
 from decide.profile_sources import bank_profile
 from scenarios.closed_loop import EXPECTED_COST_PROBE_PRICES, THRESHOLD_SWEEP, tune_threshold
-from sim.files import temp_path
+from sim.files import save_figure_atomic, write_text_atomic
 from sim.profiles import get_profile
 
 SOFT_K = 4.0
@@ -461,7 +460,7 @@ def plot(result: dict, out_dir: Path) -> list[Path]:
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7)
     fig.tight_layout()
-    paths.append(_save(fig, out_dir / "active_curves.png"))
+    paths.append(save_figure_atomic(fig, out_dir / "active_curves.png", format="png", dpi=120))
     plt.close(fig)
 
     fd = result["first_decisions"]
@@ -478,30 +477,15 @@ def plot(result: dict, out_dir: Path) -> list[Path]:
     ax.set_title("active: first decision after the opening grasp")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    paths.append(_save(fig, out_dir / "active_first_probe.png"))
+    paths.append(save_figure_atomic(fig, out_dir / "active_first_probe.png", format="png", dpi=120))
     plt.close(fig)
     return paths
 
 
-def _save(fig, path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = temp_path(path, path.suffix)
-    fig.savefig(tmp, format="png", dpi=120)
-    os.replace(tmp, path)
-    return path
-
-
 def write_report(result: dict, out_dir: Path, test_name: str, val_name: str) -> list[Path]:
     """``active.json``, ``README.md`` and the two PNGs under ``out_dir``, atomically."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    paths = []
-    for name, text in (
-        ("active.json", json.dumps(result, indent=2) + "\n"),
-        ("README.md", format_report(result, test_name, val_name) + "\n"),
-    ):
-        path = out_dir / name
-        tmp = temp_path(path)
-        tmp.write_text(text)
-        os.replace(tmp, path)
-        paths.append(path)
+    paths = [
+        write_text_atomic(out_dir / "active.json", json.dumps(result, indent=2) + "\n"),
+        write_text_atomic(out_dir / "README.md", format_report(result, test_name, val_name) + "\n"),
+    ]
     return paths + plot(result, out_dir)

@@ -26,7 +26,7 @@ from percept.metrics import BOOTSTRAP, Predictions, bootstrap  # noqa: E402
 from percept.model import EstimatorConfig  # noqa: E402
 from percept.train import TrainConfig, train_on_split  # noqa: E402
 from sim.dataset import load_split  # noqa: E402
-from sim.files import temp_path  # noqa: E402
+from sim.files import write_text_atomic  # noqa: E402
 
 SWEEP_ALPHAS = (1e1, 1e0, 1e-3, 1e-4, 1e-5)  # Figure 8 (the authors' scripts)
 DEFAULT_RUNS_DIR = Path("results/baseline_sweep")
@@ -146,10 +146,7 @@ def run_sweep(cfg: SweepConfig, figure: Path | None = None, progress: bool = Tru
         "eval_episodes": len(test),
         "runs": rows,
     }
-    runs_dir.mkdir(parents=True, exist_ok=True)
-    tmp = temp_path(runs_dir / "sweep.json")  # also removes the temp files of killed writes here
-    tmp.write_text(json.dumps(result, indent=2) + "\n")
-    tmp.replace(runs_dir / "sweep.json")
+    write_text_atomic(runs_dir / "sweep.json", json.dumps(result, indent=2) + "\n")
     if figure is not None:
         plot_sweep(result, figure)
     return result

@@ -6,7 +6,6 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import matplotlib
@@ -14,9 +13,9 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from decide.files import temp_path  # noqa: E402
 from scenarios.closed_loop import ABSTAINING  # noqa: E402
 from scenarios.policies import is_plugin  # noqa: E402
+from sim.files import save_figure_atomic  # noqa: E402
 
 
 def _plot_curve(ax, rows: list[dict], fmt: str, label: str, **style: object) -> None:
@@ -149,15 +148,8 @@ def _title(result: dict) -> str:
 
 
 def _save_figure(fig, path: Path) -> Path:
-    """Write a figure atomically (a temporary file in the same folder, then a rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = temp_path(path, path.suffix)  # savefig reads the format off the suffix; stale temps removed
+    """Write a figure atomically (a temporary file in the same folder, then a rename) and close it."""
     try:
-        fig.savefig(tmp, dpi=110)
-        os.replace(tmp, path)
+        return save_figure_atomic(fig, path, dpi=110)
     finally:
         plt.close(fig)
-        if tmp.exists():
-            tmp.unlink()
-    return path

@@ -8,11 +8,10 @@
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
-from decide.files import temp_path
 from scenarios.closed_loop_plots import plot_abstain, plot_tradeoff
+from sim.files import write_text_atomic
 
 
 def _fmt(value: float | None) -> str:
@@ -163,23 +162,11 @@ def format_comparison(result: dict, rho: float) -> str:
     return "\n".join(lines)
 
 
-def _write_text(path: Path, text: str) -> Path:
-    """Write a text file atomically."""
-    tmp = temp_path(path)  # also removes the temp files of killed writes in this folder
-    try:
-        tmp.write_text(text)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
-
-
 def write_report(result: dict, out_dir: Path, name: str = "closed_loop") -> list[Path]:
     """JSON and PNG of one comparison (and a PNG of the hand-over where it swept c_abstain)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    paths = [_write_text(out_dir / f"{name}.json", json.dumps(result, indent=2) + "\n")]
+    paths = [write_text_atomic(out_dir / f"{name}.json", json.dumps(result, indent=2) + "\n")]
     paths.append(plot_tradeoff(result, out_dir / f"{name}.png"))
     if result.get("abstain_sweep"):
         paths.append(plot_abstain(result, out_dir / f"{name}_abstain.png"))

@@ -18,6 +18,7 @@ from scipy import stats  # noqa: E402
 
 from percept.metrics import LATE_S, Predictions, by_stiffness  # noqa: E402
 from sim.constants import SHAPES  # noqa: E402
+from sim.files import save_figure_atomic  # noqa: E402
 
 BEFORE_TOUCH_S = 0.4  # the hand reaches the object at about 0.5 s (Fig. 7): before this, no contact
 RELIABILITY_LEVELS = np.linspace(0.05, 0.95, 19)
@@ -36,11 +37,10 @@ def _k_colourbar(fig: plt.Figure, ax: np.ndarray, k_values: np.ndarray) -> None:
 
 
 def _save(fig: plt.Figure, path: Path) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=FIGURE_DPI)
-    plt.close(fig)
-    return path
+    try:
+        return save_figure_atomic(fig, path, dpi=FIGURE_DPI)
+    finally:
+        plt.close(fig)
 
 
 def _first_episode(p: Predictions, shape: int, k: float) -> int | None:

@@ -33,7 +33,7 @@ from scenarios import figures
 from scenarios.baseline_sweep import plot_sweep
 from scenarios.probes import RHO_PROBES, build_bank, model_fingerprint
 from sim.dataset import load_split
-from sim.files import temp_path
+from sim.files import write_text_atomic
 from sim.splits import PAPER_TEST_SPLITS, TEST_SPLITS, TUNING_SPLIT, WORLD_TEST_SPLITS, get_split
 
 REPO = Path(__file__).resolve().parents[1]
@@ -285,8 +285,8 @@ def run_paper(cfg: PaperConfig) -> dict:
     report = Path(cfg.report) if cfg.report is not None else out / "report.md"
     report.parent.mkdir(parents=True, exist_ok=True)
     result["figure_prefix"] = Path(os.path.relpath(fig_dir.resolve(), report.parent.resolve())).as_posix()
-    _write_atomic(out / "report.json", json.dumps(result, indent=2, sort_keys=True) + "\n")
-    _write_atomic(report, format_report(result))
+    write_text_atomic(out / "report.json", json.dumps(result, indent=2, sort_keys=True) + "\n")
+    write_text_atomic(report, format_report(result))
     result["report"] = str(report)
     return result
 
@@ -301,12 +301,6 @@ def _config_dict(cfg: PaperConfig) -> dict:
         "fused_probes": cfg.fused_probes,
         "fused_objects": cfg.fused_limit or "all",
     }
-
-
-def _write_atomic(path: Path, text: str) -> None:
-    tmp = temp_path(path)  # also removes the temp files of killed writes in this folder
-    tmp.write_text(text)
-    tmp.replace(path)
 
 
 def _ci(v: dict, digits: int) -> str:

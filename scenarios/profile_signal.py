@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -27,7 +26,7 @@ from percept.reference import ReferenceEstimator, features, noisy_features
 from percept.train import AUG_LOG10_SIGMA
 from sim.dataset import load_split
 from sim.episode import Noise, add_noise
-from sim.files import temp_path
+from sim.files import save_figure_atomic, write_text_atomic
 from sim.profiles import PROFILES, TABLE1, get_profile
 from sim.splits import LARGE_NOISE_VAR
 
@@ -215,27 +214,17 @@ def plot(results: list[ProfileSignal], path: Path) -> Path:
     axes[0][0].set_ylabel("mean |k_hat - k| / k")
     axes[0][0].legend()
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = temp_path(path, path.suffix)
-    fig.savefig(tmp, format="png", dpi=120)
+    save_figure_atomic(fig, path, format="png", dpi=120)
     plt.close(fig)
-    os.replace(tmp, path)
     return path
 
 
 def write_report(results: list[ProfileSignal], out_dir: Path) -> list[Path]:
     """``profile_signal.json``, ``README.md`` and ``profile_signal.png`` under ``out_dir``, atomically."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    paths = []
-    for name, text in (
-        ("profile_signal.json", json.dumps([asdict(r) for r in results], indent=2) + "\n"),
-        ("README.md", format_report(results) + "\n"),
-    ):
-        path = out_dir / name
-        tmp = temp_path(path)
-        tmp.write_text(text)
-        os.replace(tmp, path)
-        paths.append(path)
+    paths = [
+        write_text_atomic(out_dir / "profile_signal.json", json.dumps([asdict(r) for r in results], indent=2) + "\n"),
+        write_text_atomic(out_dir / "README.md", format_report(results) + "\n"),
+    ]
     paths.append(plot(results, out_dir / "profile_signal.png"))
     return paths
 

@@ -25,7 +25,7 @@ from percept.evaluation import predict_with_familiarity  # noqa: E402
 from percept.familiarity import Familiarity, auroc  # noqa: E402
 from percept.metrics import BOOTSTRAP, Predictions, bootstrap, point_metrics  # noqa: E402
 from scenarios.figures import RELIABILITY_LEVELS, reliability  # noqa: E402
-from sim.files import temp_path  # noqa: E402
+from sim.files import save_figure_atomic, write_text_atomic  # noqa: E402
 
 REPORT_KEYS = ("mae", "coverage_90", "mean_z2", "r", "shape_accuracy", "rel_mae", "nll")
 IN_DISTRIBUTION = "iid"
@@ -110,9 +110,7 @@ def shift_report(
         str(plot_reliability_pair(preds, f"{name}: reliability", out / f"shift_{split}_reliability.png")),
     ]
     path = out / f"shift_{split}.json"
-    tmp = temp_path(path)  # also removes the temp files of killed writes in this folder
-    tmp.write_text(json.dumps(result, indent=2) + "\n")
-    tmp.replace(path)
+    write_text_atomic(path, json.dumps(result, indent=2) + "\n")
     return result
 
 
@@ -147,10 +145,10 @@ def plot_reliability_pair(preds: dict[str, dict[str, Predictions]], title: str, 
 
 
 def _save(fig: plt.Figure, path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
-    return path
+    try:
+        return save_figure_atomic(fig, path, dpi=80)
+    finally:
+        plt.close(fig)
 
 
 def format_shift(result: dict) -> str:

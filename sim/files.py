@@ -19,6 +19,7 @@ import struct
 import time
 import zipfile
 import zlib
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -150,6 +151,35 @@ def temp_path(path: Path, suffix: str = "") -> Path:
     path = Path(path)
     remove_stale_temps(path.parent)
     return path.with_name(f".{path.name}.tmp{os.getpid()}{suffix}")
+
+
+def atomic_write(path: Path, write: Callable[[Path], object], suffix: str = "") -> Path:
+    """Write ``path`` atomically: ``write(temp)`` into a hidden temp file beside it, then a rename.
+
+    ``suffix`` ends the temp file's name (a figure's ``.png``: savefig reads the format off it).
+    The folder is created if missing; a failed write leaves no temp file and the old ``path``.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = temp_path(path, suffix)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return path
+
+
+def write_text_atomic(path: Path, text: str) -> Path:
+    """Write a text file atomically (:func:`atomic_write`)."""
+    return atomic_write(path, lambda tmp: tmp.write_text(text))
+
+
+def save_figure_atomic(fig: object, path: Path, **savefig: object) -> Path:
+    """Save a matplotlib figure atomically (:func:`atomic_write`; the format from ``path``'s suffix)."""
+    path = Path(path)
+    return atomic_write(path, lambda tmp: fig.savefig(tmp, **savefig), suffix=path.suffix)
 
 
 def remove_stale_temps(folder: Path, now: float | None = None) -> list[Path]:

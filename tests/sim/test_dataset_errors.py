@@ -286,3 +286,19 @@ def test_generate_simulates_a_damaged_target_again(tmp_path):
         assert generate("iid", data_dir=tmp_path, limit=1, progress=False, workers=1) == path
     assert len(read_dataset(path)) == 1
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".iid")] == []  # no temp file left
+
+
+def test_atomic_write_keeps_the_old_file_when_the_write_fails(tmp_path):
+    from sim.files import atomic_write, write_text_atomic
+
+    path = write_text_atomic(tmp_path / "sub" / "a.txt", "old")  # creates the folder
+    assert path.read_text() == "old"
+
+    def broken(tmp):
+        tmp.write_text("half")
+        raise RuntimeError("disk full")
+
+    with pytest.raises(RuntimeError, match="disk full"):
+        atomic_write(path, broken)
+    assert path.read_text() == "old"
+    assert [p.name for p in path.parent.iterdir()] == ["a.txt"]  # no temp file left
