@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import pickle
 import zipfile
 from pathlib import Path
@@ -22,7 +21,7 @@ import torch
 
 from percept.ensemble import Ensemble, EnsembleConfig, is_ensemble_config
 from percept.model import Estimator, EstimatorConfig
-from sim.files import describe_head, file_head, temp_path
+from sim.files import atomic_write, describe_head, file_head
 
 FORMAT_VERSION = 1
 WEIGHTS = "weights.pt"
@@ -38,22 +37,12 @@ class CheckpointError(ValueError):
         super().__init__(f"{path}: {problem}")
 
 
-def _atomic_write_bytes(path: Path, write) -> None:
-    tmp = temp_path(path)  # also removes the temp files of killed writes in this folder
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
 def save_checkpoint(folder: Path, model: Estimator | Ensemble, meta: dict | None = None) -> Path:
     """Write ``model`` and ``meta`` (JSON-serialisable) into ``folder``; return the folder."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     state = {k: v.detach().cpu() for k, v in model.state_dict().items()}
-    _atomic_write_bytes(folder / WEIGHTS, lambda p: torch.save(state, p))
+    atomic_write(folder / WEIGHTS, lambda p: torch.save(state, p))
     # The hash goes last: metadata copied from an older checkpoint carries that one's.
     doc = {
         "format_version": FORMAT_VERSION,
@@ -62,7 +51,7 @@ def save_checkpoint(folder: Path, model: Estimator | Ensemble, meta: dict | None
         "weights_sha256": _sha256(folder / WEIGHTS),
     }
     text = json.dumps(doc, indent=2, sort_keys=True) + "\n"
-    _atomic_write_bytes(folder / CONFIG, lambda p: p.write_text(text))
+    atomic_write(folder / CONFIG, lambda p: p.write_text(text))
     return folder
 
 

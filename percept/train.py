@@ -47,10 +47,11 @@ import torch
 from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from tqdm.auto import tqdm
 
-from percept.checkpoint import _atomic_write_bytes, save_checkpoint
+from percept.checkpoint import save_checkpoint
 from percept.chunking import chunk
 from percept.losses import LOSSES, baseline_loss, beta_nll_ce, nll_ce
 from percept.model import Estimator, EstimatorConfig, log_space_moments, zero_rest_chunks
+from sim.files import atomic_write
 from sim.profiles import TABLE1, get_profile
 from sim.progress import TRAIN_S_PER_EPISODE_EPOCH, announce
 
@@ -395,7 +396,7 @@ def train(
             blob["ema"] = ema.state_dict()
         if dev.type == "cuda":
             blob["cuda_rng"] = torch.cuda.get_rng_state(dev)
-        _atomic_write_bytes(state_path, lambda p: torch.save(blob, p))
+        atomic_write(state_path, lambda p: torch.save(blob, p))
 
     if st["epochs"] is None:
         st["epochs"] = _epochs_for_budget(model, cfg, data, train_idx, val_idx, dev)
