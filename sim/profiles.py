@@ -192,7 +192,21 @@ SQUEEZE = CommandProfile(
     summary="a deep press (1.4 A of Table 1's amplitude) reached by 0.95 s and held: more penetration at the stiff end",
 )
 
-PROFILES: dict[str, CommandProfile] = {p.name: p for p in (TABLE1, STAIR, SQUEEZE)}
+# Short press (docs/profiles.md): stair's first level alone, and the episode ends when it
+# would step up. A probe's cost is its time, and most objects are gripped after one grasp:
+# where a shallow, short press reads k well enough (the stiff half, whose success window is as
+# wide in N/m as its k is large), a planner that chooses its probe pays 0.59 of a Table 1
+# probe, and keeps the two-level press for the objects that need it.
+PRESS_END = 1.3  # s: stair's step up
+PRESS = CommandProfile(
+    name="press",
+    phases=STAIR.phases[:3],
+    steps=round(PRESS_END / TIMESTEP),
+    sense=(0.4, PRESS_END),
+    summary="one held press at 0.7 A (stair's first level), 1.3 s in all: 0.59 of Table 1's time",
+)
+
+PROFILES: dict[str, CommandProfile] = {p.name: p for p in (TABLE1, STAIR, SQUEEZE, PRESS)}
 
 
 def get_profile(name: str) -> CommandProfile:
@@ -203,4 +217,4 @@ def get_profile(name: str) -> CommandProfile:
         raise ValueError(f"unknown profile {name!r}; expected one of {sorted(PROFILES)}") from None
 
 
-__all__ = ["CommandProfile", "Phase", "PROFILES", "SQUEEZE", "STAIR", "TABLE1", "get_profile"]
+__all__ = ["CommandProfile", "Phase", "PRESS", "PROFILES", "SQUEEZE", "STAIR", "TABLE1", "get_profile"]

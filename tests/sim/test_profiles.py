@@ -37,7 +37,7 @@ def test_bad_profiles_are_refused():
 def test_the_registry_holds_table1_and_the_stair_probe():
     from sim.profiles import PROFILES, SQUEEZE, SQUEEZE_LEVEL, SQUEEZE_TOP, STAIR, STAIR_HIGH, STAIR_LOW
 
-    assert list(PROFILES) == ["table1", "stair", "squeeze"] and PROFILES["stair"] is STAIR
+    assert list(PROFILES) == ["table1", "stair", "squeeze", "press"] and PROFILES["stair"] is STAIR
     assert all(get_profile(name).name == name for name in PROFILES)
     cmd = STAIR.commands()
     j1 = FLEXION_JOINTS.index("ffj1")
@@ -53,6 +53,17 @@ def test_the_registry_holds_table1_and_the_stair_probe():
     top = round(SQUEEZE_TOP * 1000)
     assert np.all(np.diff(sq[400:top]) > 0)
     np.testing.assert_allclose(sq[top:], SQUEEZE_LEVEL * 0.84)
+
+
+def test_the_press_is_the_stairs_first_level_alone():
+    from sim.profiles import PRESS, STAIR
+
+    # The same commands as stair until its step up, where the shorter episode ends: one press
+    # of the 1.3 s costs 1.3 / 2.2 of a Table 1 probe.
+    assert PRESS.steps == 1300 and PRESS.duration == pytest.approx(1.3)
+    np.testing.assert_array_equal(PRESS.commands(), STAIR.commands()[:1300])
+    assert PRESS.sense_window == (0.4, 1.3)
+    assert PRESS.fingerprint() != STAIR.fingerprint()
 
 
 def test_a_profile_without_a_sense_window_reads_the_whole_episode():
