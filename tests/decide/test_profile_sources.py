@@ -221,8 +221,10 @@ def correlations(draw):
     c = a @ a.T
     c = 0.5 * (c + c.T)  # exactly symmetric
     top = float(np.diag(c).max())
-    if top > 0.0:
+    if top > 1e-12:  # a tinier (subnormal) diagonal would overflow the scale
         c = c * (draw(st.floats(0.05, 0.95)) / top)
+    else:
+        c = np.zeros_like(c)
     names = tuple(f"p{i}" for i in range(n))
     return ProfileCorrelation(names, tuple(tuple(float(v) for v in row) for row in c))
 
