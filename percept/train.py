@@ -39,7 +39,7 @@ import hashlib
 import json
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -482,6 +482,9 @@ def train_on_split(
 
     ds = load_split(split, data_dir, limit, generate_missing=True, workers=workers, profile=get_profile(profile))
     data = prepare(ds.obs, ds.stiffness, ds.shape, cfg.model.chunk)
+    # The time normalisation covers the episodes' own length: Table 1's 44 chunks, a shorter
+    # probe profile's fewer (press: 26).
+    cfg = replace(cfg, model=replace(cfg.model, max_chunks=int(data.chunks.shape[1])))
     meta = {
         "data": {
             "split": split,

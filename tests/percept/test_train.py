@@ -230,3 +230,35 @@ def test_normalisation_statistics_are_taken_after_the_rest_zeroing():
     sensed = torch.arange(330) % 33 < 22
     assert plain[:, sensed].mean() > 2.5 and mean[:, sensed].abs().mean() < 0.5  # q, q_dot read from rest
     torch.testing.assert_close(mean[:, ~sensed], plain[:, ~sensed])  # the commands as they are
+
+
+def test_a_shorter_probe_profile_trains_with_its_own_number_of_chunks(tmp_path, monkeypatch):
+    # press episodes are 1.3 s (26 chunks), Table 1's 2.2 s (44): the time normalisation
+    # covers the episodes' own length, whatever the config's default.
+    import sim.dataset
+
+    n, steps = 24, 30
+    rng = np.random.default_rng(0)
+
+    class FakeSplit:
+        obs = rng.normal(0, 1, (n, steps, 33)).astype(np.float32)
+        stiffness = rng.uniform(1, 197, n)
+        shape = np.arange(n) % 3
+        metadata = {
+            "complete": True,
+            "schema_version": 1,
+            "mujoco_version": "test",
+            "object_model": "shell",
+            "base_seed": 0,
+            "profile": "press",
+        }
+
+        def __len__(self):
+            return n
+
+    monkeypatch.setattr(sim.dataset, "load_split", lambda *a, **k: FakeSplit())
+    cfg = _cfg(epochs=2)  # max_chunks=4 in the config; the episodes have 3
+    train_mod.train_on_split("standard", tmp_path / "m", cfg, progress=False, profile="press")
+    model, meta = load_checkpoint(tmp_path / "m")
+    assert model.config.max_chunks == steps // 10
+    assert meta["data"]["profile"] == "press"
