@@ -215,6 +215,11 @@ class ActivePlanner:
             averaging the next grasp's variance).
         abstain: Whether handing over (``costs.c_abstain``) is one of the ends.
         max_shift: Hand over at once when the fused shift score exceeds this; None ignores it.
+        opening: The profile of the first grasp, or None (default) to choose it as every
+            other grasp. Before any grasp the belief is the prior, the same for every object,
+            so the first choice is one number to tune on validation objects; and a one-step
+            preposterior is myopic there: it values a cheap first touch without counting the
+            decisive grasp that must follow it on the objects it cannot settle.
     """
 
     name = "active"
@@ -233,6 +238,7 @@ class ActivePlanner:
         nodes: int = QUADRATURE_NODES,
         abstain: bool = True,
         max_shift: float | None = None,
+        opening: str | None = None,
     ) -> None:
         if not isinstance(errors, ProfileErrorModel):
             raise TypeError(f"errors must be a ProfileErrorModel, got {type(errors).__name__}")
@@ -249,6 +255,9 @@ class ActivePlanner:
         for p in self.profiles:
             errors._row(p)
             correlation.index(p)
+        if opening is not None and opening not in self.profiles:
+            raise ValueError(f"opening profile {opening!r} is not one of the planner's profiles {list(self.profiles)}")
+        self.opening = opening
         self.costs = costs if costs is not None else CostConfig()
         self.grip = grip if grip is not None else GripConfig()
         self.abstain = abstain
@@ -277,6 +286,8 @@ class ActivePlanner:
         _check_belief(belief)
         grasps = _checked_grasps(grasps, self.correlation)
         n = len(grasps)
+        if n == 0 and self.opening is not None:
+            return Probe(self.opening)
         if n and _too_unfamiliar(belief, self.max_shift):
             return Abstain()
         choice = grip_rule(belief, self.grip)
@@ -353,7 +364,7 @@ class ActivePlanner:
     def __repr__(self) -> str:
         return (
             f"ActivePlanner(profiles={list(self.profiles)}, costs={self.costs}, max_probes={self.max_probes}, "
-            f"abstain={self.abstain}, max_shift={self.max_shift})"
+            f"abstain={self.abstain}, max_shift={self.max_shift}, opening={self.opening!r})"
         )
 
 

@@ -19,11 +19,15 @@ What it reports (failure and drop rates with 95 % bootstrap intervals over objec
   expected-cost with each profile, paired differences;
 - what each object class gets: the share of each profile among ``active``'s grasps, and of its
   first decision after the opening grasp (grip, hand-over or a profile), against true k (PNG).
+
+``active``'s first grasp is the one choice it makes on the prior alone, the same for every
+object: it is tuned on the validation banks (:func:`tune_opening`), as the thresholds are.
 """
 
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -59,10 +63,11 @@ ACTIVE_PROBE_PRICES = EXPECTED_COST_PROBE_PRICES
 
 BOOTSTRAP = 1000
 
-DEFAULT_TEST_BANKS = ("iid_standard", "iid_stair")
+DEFAULT_TEST_BANKS = ("iid_standard", "iid_stair", "iid_press")
 """The shipped banks ``grasp-belief active`` compares on: iid's objects grasped with Table 1's
-probe (read by ``models/standard``) and with ``stair`` (read by ``models/stair``)."""
-DEFAULT_VAL_BANKS = ("val_log_standard", "val_log_stair")
+probe (read by ``models/standard``), with ``stair`` (``models/stair``) and with ``press``
+(``models/press``)."""
+DEFAULT_VAL_BANKS = ("val_log_standard", "val_log_stair", "val_log_press")
 """The validation banks of the same two estimators: error model, correlation, thresholds' tuning."""
 
 
@@ -133,7 +138,13 @@ def expected_cost_planner(
 
 
 def active_planner(
-    source: ProfileBanks, errors: ProfileErrorModel, price: float, costs: CostConfig, grip: GripConfig, abstain: bool
+    source: ProfileBanks,
+    errors: ProfileErrorModel,
+    price: float,
+    costs: CostConfig,
+    grip: GripConfig,
+    abstain: bool,
+    opening: str | None = None,
 ) -> ActivePlanner:
     """``active`` over every profile of ``source``, deciding with probe price ``price`` (per Table 1 probe)."""
     priced = CostConfig(c_probe=price, c_fail=costs.c_fail, c_abstain=costs.c_abstain)
@@ -147,14 +158,32 @@ def active_planner(
         durations=None if None in durations.values() else durations,
         max_probes=source.max_probes,
         abstain=abstain,
+        opening=opening,
     )
+
+
+def tune_opening(val: ProfileBanks, errors: ProfileErrorModel, grip: GripConfig, costs: CostConfig) -> str | None:
+    """The first grasp's profile that gives ``active`` the lowest expected cost on ``val`` (None: its own choice).
+
+    With the hand-over, at the comparison's costs; a tie keeps the planner's own choice, then
+    the profiles in order.
+    """
+    best, best_cost = None, math.inf
+    for opening in (None, *val.profiles):
+        res = _run(active_planner(val, errors, costs.c_probe, costs, grip, True, opening), val, grip, costs)
+        cost = float(np.mean([r.cost for r in res]))
+        if cost < best_cost - 1e-12:
+            best, best_cost = opening, cost
+    return best
 
 
 def _run(planner, source: ProfileBanks, grip: GripConfig, costs: CostConfig) -> list[ActiveResult]:
     return run_active_policy(planner, source, grip=grip, costs=costs, max_probes=source.max_probes)
 
 
-def curves(source: ProfileBanks, errors: ProfileErrorModel, grip: GripConfig, costs: CostConfig) -> dict[str, Curve]:
+def curves(
+    source: ProfileBanks, errors: ProfileErrorModel, grip: GripConfig, costs: CostConfig, opening: str | None = None
+) -> dict[str, Curve]:
     """Every family's curve on ``source`` (threshold@p, expected-cost@p per profile; active)."""
     out = {}
     for p in source.profiles:
@@ -168,7 +197,8 @@ def curves(source: ProfileBanks, errors: ProfileErrorModel, grip: GripConfig, co
         ]
         out[f"expected-cost@{p}"] = _curve(f"expected-cost@{p}", EXPECTED_COST_PROBE_PRICES, runs, source, costs)
     runs = [
-        _run(active_planner(source, errors, c, costs, grip, False), source, grip, costs) for c in ACTIVE_PROBE_PRICES
+        _run(active_planner(source, errors, c, costs, grip, False, opening), source, grip, costs)
+        for c in ACTIVE_PROBE_PRICES
     ]
     out["active"] = _curve("active", ACTIVE_PROBE_PRICES, runs, source, costs)
     return out
@@ -288,7 +318,8 @@ def compare_active(
     for p in val.profiles:
         rho = val.correlation.rho(p, p)
         tuned[p] = tune_threshold(BankSource(val.bank(p), rho=rho), grip, costs, "cost")
-    test_curves = curves(test, errors, grip, costs)
+    opening = tune_opening(val, errors, grip, costs)
+    test_curves = curves(test, errors, grip, costs, opening)
     points = {}
     for p in test.profiles:
         min_success, max_probes = tuned[p]
@@ -305,7 +336,8 @@ def compare_active(
         )
     rows = equal_cost(test_curves, points, n_boot)
     with_abstain = {}
-    runs = {"active": _run(active_planner(test, errors, costs.c_probe, costs, grip, True), test, grip, costs)}
+    planner = active_planner(test, errors, costs.c_probe, costs, grip, True, opening)
+    runs = {"active": _run(planner, test, grip, costs)}
     for p in test.profiles:
         runs[f"expected-cost@{p}"] = _run(
             expected_cost_planner(test, p, costs.c_probe, costs, grip, True), test, grip, costs
@@ -314,7 +346,7 @@ def compare_active(
         with_abstain[name] = summarise(res, n_boot)
         if name != "active":
             with_abstain[name]["active_minus_this_cost"] = _paired(runs["active"], res, n_boot)
-    default = _run(active_planner(test, errors, costs.c_probe, costs, grip, False), test, grip, costs)
+    default = _run(active_planner(test, errors, costs.c_probe, costs, grip, False, opening), test, grip, costs)
     return {
         "profiles": list(test.profiles),
         "objects": test.n_objects,
@@ -322,6 +354,7 @@ def compare_active(
         "correlation": test.correlation.to_dict(),
         "error_model": errors.to_dict(),
         "tuned_thresholds": {p: {"min_success": t[0], "max_probes": t[1]} for p, t in tuned.items()},
+        "opening": opening,
         "costs": {"c_probe": costs.c_probe, "c_fail": costs.c_fail, "c_abstain": costs.c_abstain},
         "curves": {
             name: {
@@ -348,6 +381,10 @@ def _paired(a: Sequence[ActiveResult], b: Sequence[ActiveResult], n_boot: int, s
     return {"value": float(da.mean()), "lo": lo, "hi": hi}
 
 
+def _opening(opening: str | None) -> str:
+    return "its own choice (the preposterior)" if opening is None else f"`{opening}`"
+
+
 def _shares(shares: Mapping[str, float]) -> str:
     return ", ".join(f"{name} {_pct(v)}" for name, v in shares.items() if v > 0)
 
@@ -365,7 +402,8 @@ def format_report(result: dict, test_name: str, val_name: str) -> str:
         f" ({', '.join(result['profiles'])}; at most {result['max_probes']} grasps). Error model, correlation"
         f" matrix and the thresholds' tuning from `{val_name}` (never the test split). Costs: c_probe"
         f" {result['costs']['c_probe']:g} per 2.2 s probe, c_fail {result['costs']['c_fail']:g}, c_abstain"
-        f" {result['costs']['c_abstain']:g}. 95 % bootstrap intervals over objects.",
+        f" {result['costs']['c_abstain']:g}. `active`'s first grasp, tuned on the validation banks:"
+        f" {_opening(result['opening'])}. 95 % bootstrap intervals over objects.",
         "",
         "## At equal mean probe cost (no hand-over)",
         "",
@@ -373,7 +411,7 @@ def format_report(result: dict, test_name: str, val_name: str) -> str:
         " single-profile operating point; `active`'s curve (its decision's probe price swept) read at that"
         " point's mean probe cost; the difference with a paired interval.",
         "",
-        "| policy | mean probes | failure | k <= 4 drops | active: failure | difference"
+        "| policy | mean probe cost | failure | k <= 4 drops | active: failure | difference"
         " | active: k <= 4 drops | difference |",
         "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
@@ -474,7 +512,8 @@ def plot(result: dict, out_dir: Path) -> list[Path]:
         bottom += share
     ax.set_xlabel("true stiffness k (N/m)")
     ax.set_ylabel("share of objects")
-    ax.set_title("active: first decision after the opening grasp")
+    openings = {p: np.mean([fd[k]["opening"][p] for k in ks]) for p in next(iter(fd.values()))["opening"]}
+    ax.set_title(f"active: first decision after the opening grasp (opening: {_shares(openings)})", fontsize=10)
     ax.legend(fontsize=8)
     fig.tight_layout()
     paths.append(save_figure_atomic(fig, out_dir / "active_first_probe.png", format="png", dpi=120))

@@ -1003,7 +1003,7 @@ EXAMPLES = {
     "familiarity": "grasp-belief familiarity --model runs/mine --val val,shift_val,shift_val_offset",
     "shift": "grasp-belief shift --model world --split world_beyond",
     "profiles": "grasp-belief profiles --train-limit 450 --out results/profiles",
-    "active": "grasp-belief active --test iid_standard,iid_stair --val val_log_standard,val_log_stair",
+    "active": "grasp-belief active --test iid_standard,iid_stair --val val_log_standard,val_log_stair --out results/a",
     "demo": "grasp-belief demo --limit 6",
 }
 """One example command line per subcommand, shown at the end of its ``--help`` (tests parse each)."""

@@ -656,3 +656,18 @@ def test_fuse_of_one_profile_is_what_the_env_observes():
     obs, *_ = env.step(2)
     fused = fuse([TABLE1.belief(9, 0), TABLE1.belief(9, 1)], TABLE1.prior, rho=TABLE1.rho)
     assert obs[0] == np.float32(fused.stiffness_mean) and obs[1] == np.float32(fused.std)
+
+
+def test_an_opening_profile_makes_the_first_grasp_and_only_that():
+    errors = flat_model({"table1": 100.0, "slow": 10.0})
+    corr = ProfileCorrelation(("table1", "slow"), ((0.3, 0.1), (0.1, 0.2)))
+    free = ActivePlanner(errors, corr, PRIOR)
+    assert free.decide(PRIOR, ()) == Probe("slow")  # the sharper profile, by its own choice
+    forced = ActivePlanner(errors, corr, PRIOR, opening="table1")
+    assert forced.decide(PRIOR, ()) == Probe("table1")
+    after = (("table1", Belief(50.0, 400.0, (0.98, 0.01, 0.01))),)
+    assert forced.decide(Belief(50.0, 400.0, (0.98, 0.01, 0.01)), after) == free.decide(
+        Belief(50.0, 400.0, (0.98, 0.01, 0.01)), after
+    )
+    with pytest.raises(ValueError, match="opening profile 'tap'"):
+        ActivePlanner(errors, corr, PRIOR, opening="tap")

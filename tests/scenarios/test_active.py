@@ -123,3 +123,18 @@ def test_cli_names_an_unknown_bank(tmp_path, capsys):
     code = main(["active", "--val", "val_log_standard", "--test", "no_such_bank", "--out", str(tmp_path)])
     assert code == 2
     assert "no_such_bank" in capsys.readouterr().err
+
+
+def test_the_opening_is_the_cheapest_on_validation(pair):
+    from decide import CostConfig, GripConfig, ProfileErrorModel
+    from scenarios.active import _run, active_planner, tune_opening
+
+    _, val = pair
+    errors, grip, costs = ProfileErrorModel.fit(val), GripConfig(), CostConfig()
+    chosen = tune_opening(val, errors, grip, costs)
+
+    def cost(opening):
+        res = _run(active_planner(val, errors, costs.c_probe, costs, grip, True, opening), val, grip, costs)
+        return float(np.mean([r.cost for r in res]))
+
+    assert all(cost(chosen) <= cost(o) + 1e-12 for o in (None, *val.profiles))
