@@ -15,7 +15,7 @@ the whole comparison with the plain loop instead of the fast replays
 (``scenarios.closed_loop.FAST_REPLAYS``; the same report), alternated with it.
 
     python benchmarks/bench_decide.py [--bank decide/banks/iid_standard.npz] [--val-bank ...] [--plain]
-        [--active-test iid_standard,iid_stair] [--active-val val_log_standard,val_log_stair]
+        [--active-test iid_standard,iid_stair,iid_press] [--active-val val_log_standard,val_log_stair,val_log_press]
 """
 
 from __future__ import annotations
@@ -30,6 +30,7 @@ from decide import BankSource, Belief, CostConfig, GripConfig, ProfileErrorModel
 from decide.env import DEFAULT_BANK, DEFAULT_VAL_BANK
 from decide.grip import clear_grip_cache, grip_rule
 from decide.planners import clear_preposterior_cache
+from scenarios.active import DEFAULT_TEST_BANKS, DEFAULT_VAL_BANKS
 from scenarios.closed_loop import ABSTAINING, POLICIES, clear_memos, compare
 
 
@@ -95,8 +96,8 @@ def main() -> None:
     p.add_argument("--bank", default=DEFAULT_BANK)
     p.add_argument("--val-bank", default=DEFAULT_VAL_BANK)
     p.add_argument("--plain", action="store_true", help="also time the whole comparison with the plain loop")
-    p.add_argument("--active-test", default="iid_standard,iid_stair", help="a shipped bank per profile (active)")
-    p.add_argument("--active-val", default="val_log_standard,val_log_stair", help="their validation banks")
+    p.add_argument("--active-test", default=",".join(DEFAULT_TEST_BANKS), help="a shipped bank per profile (active)")
+    p.add_argument("--active-val", default=",".join(DEFAULT_VAL_BANKS), help="their validation banks")
     args = p.parse_args()
     bench_active(args.active_test, args.active_val)
     src, val = BankSource(args.bank), BankSource(args.val_bank)
