@@ -356,6 +356,7 @@ def compare_active(
         "tuned_thresholds": {p: {"min_success": t[0], "max_probes": t[1]} for p, t in tuned.items()},
         "opening": opening,
         "costs": {"c_probe": costs.c_probe, "c_fail": costs.c_fail, "c_abstain": costs.c_abstain},
+        "window": grip.window,
         "curves": {
             name: {
                 "settings": c.settings,
@@ -402,7 +403,8 @@ def format_report(result: dict, test_name: str, val_name: str) -> str:
         f" ({', '.join(result['profiles'])}; at most {result['max_probes']} grasps). Error model, correlation"
         f" matrix and the thresholds' tuning from `{val_name}` (never the test split). Costs: c_probe"
         f" {result['costs']['c_probe']:g} per 2.2 s probe, c_fail {result['costs']['c_fail']:g}, c_abstain"
-        f" {result['costs']['c_abstain']:g}. `active`'s first grasp, tuned on the validation banks:"
+        f" {result['costs']['c_abstain']:g}; grip window W = {result['window']:g}. `active`'s first grasp,"
+        " tuned on the validation banks:"
         f" {_opening(result['opening'])}. 95 % bootstrap intervals over objects.",
         "",
         "## At equal mean probe cost (no hand-over)",

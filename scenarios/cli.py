@@ -450,6 +450,7 @@ def _cmd_profiles(args: argparse.Namespace) -> int:
 
 
 def _cmd_active(args: argparse.Namespace) -> int:
+    from decide import GripConfig
     from decide.env import BANKS_DIR
     from scenarios.active import compare_active, format_report, profile_banks, write_report
     from scenarios.closed_loop import resolve_bank
@@ -459,7 +460,7 @@ def _cmd_active(args: argparse.Namespace) -> int:
     test_paths = [resolve_bank(n, BANKS_DIR) for n in args.test.split(",")]
     val = profile_banks(val_paths)
     test = profile_banks(test_paths, val)
-    result = compare_active(test, val, n_boot=args.bootstrap)
+    result = compare_active(test, val, grip=GripConfig(window=args.window), n_boot=args.bootstrap)
     test_name, val_name = (",".join(p.stem for p in paths) for paths in (test_paths, val_paths))
     print(format_report(result, test_name, val_name))
     for path in write_report(result, args.out, test_name, val_name):
@@ -944,6 +945,12 @@ def _add_active_parser(sub: argparse._SubParsersAction) -> None:
         type=positive_int,
         default=ACTIVE_BOOTSTRAP,
         help="bootstrap resamples (default: %(default)s)",
+    )
+    p.add_argument(
+        "--window",
+        type=float,
+        default=DEFAULT_WINDOW,
+        help="success window W of the grip (crush-to-hold force ratio, > 1; default: %(default)s)",
     )
     p.add_argument("--out", type=Path, default=Path("results/active"), help="output folder (default: results/active)")
     p.set_defaults(func=_cmd_active)

@@ -110,11 +110,12 @@ def test_cli_writes_the_report(tmp_path):
     out = tmp_path / "out"
     code = main(
         ["active", "--val", f"{paths[0]},{paths[1]}", "--test", f"{paths[2]},{paths[3]}", "--bootstrap", "20"]
-        + ["--out", str(out)]
+        + ["--window", "1.8", "--out", str(out)]
     )
     assert code == 0
     data = json.loads((out / "active.json").read_text())
     assert data["profiles"] == ["table1", "stair"]
+    assert data["window"] == 1.8
     assert (out / "active_curves.png").stat().st_size > 0
     assert (out / "active_first_probe.png").stat().st_size > 0
 
