@@ -28,6 +28,7 @@ from scenarios.cli_args import (  # noqa: E402
     add_ranges,
     closed_unit_interval,
     finite_float,
+    grip_window,
     model_arg,
     non_negative_float,
     non_negative_int,
@@ -948,9 +949,9 @@ def _add_active_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--window",
-        type=float,
+        type=grip_window,
         default=DEFAULT_WINDOW,
-        help="success window W of the grip (crush-to-hold force ratio, > 1; default: %(default)s)",
+        help="success window W of the grip, the crush-to-hold force ratio (default: %(default)s)",
     )
     p.add_argument("--out", type=Path, default=Path("results/active"), help="output folder (default: results/active)")
     p.set_defaults(func=_cmd_active)

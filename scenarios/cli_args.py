@@ -76,6 +76,8 @@ open_unit_interval = Number(float, low=0.0, high=1.0, low_open=True, high_open=T
 """A number in (0, 1) (a moving-average decay)."""
 closed_unit_interval = Number(float, low=0.0, high=1.0)
 """A number in [0, 1] (a weight)."""
+grip_window = Number(float, low=1.0, low_open=True)
+"""A grip's success window W (crush-to-hold force ratio): > 1."""
 
 
 class ShippedName(str):

@@ -412,7 +412,10 @@ def test_mix_names_resolve_to_the_shipped_banks_or_files(tmp_path):
     assert resolve_bank("iid", BANKS_DIR, DEFAULT_MODEL_NAME) == DEFAULT_BANK  # the default model's
     path = synthetic_bank(n=3, probes=2).save(tmp_path / "mine.json")
     assert resolve_bank(str(path), BANKS_DIR) == path
-    known = r"unknown bank 'nowhere'; known banks \(in .*, model 'standard'\): (.*, )?iid, iid_standard, .*file's path"
+    known = (
+        r"unknown bank 'nowhere'; known banks \(in .*, model 'standard'\): (.*, )?iid, (.*, )?iid_standard,"
+        r" .*file's path"
+    )
     with pytest.raises(ValueError, match=known):
         resolve_bank("nowhere", BANKS_DIR, "standard")
     with pytest.raises(ValueError, match="does not exist"):
