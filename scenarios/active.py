@@ -63,11 +63,12 @@ ACTIVE_PROBE_PRICES = EXPECTED_COST_PROBE_PRICES
 
 BOOTSTRAP = 1000
 
-DEFAULT_TEST_BANKS = ("iid_standard", "iid_stair", "iid_press")
+DEFAULT_TEST_BANKS = ("iid_standard", "iid_stair", "iid_quickstair")
 """The shipped banks ``grasp-belief active`` compares on: iid's objects grasped with Table 1's
-probe (read by ``models/standard``), with ``stair`` (``models/stair``) and with ``press``
-(``models/press``)."""
-DEFAULT_VAL_BANKS = ("val_log_standard", "val_log_stair", "val_log_press")
+probe (read by ``models/standard``), with ``stair`` (``models/stair``) and with the 1.3 s
+``quickstair`` (``models/quickstair``). ``press`` (``iid_press``, ``models/press``) reads less
+than ``quickstair`` in every band at the same duration, so it is left out by default."""
+DEFAULT_VAL_BANKS = ("val_log_standard", "val_log_stair", "val_log_quickstair")
 """The validation banks of the same two estimators: error model, correlation, thresholds' tuning."""
 
 

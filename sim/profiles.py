@@ -206,7 +206,25 @@ PRESS = CommandProfile(
     summary="one held press at 0.7 A (stair's first level), 1.3 s in all: 0.59 of Table 1's time",
 )
 
-PROFILES: dict[str, CommandProfile] = {p.name: p for p in (TABLE1, STAIR, SQUEEZE, PRESS)}
+# Quick stair (docs/profiles.md): stair's two levels held for 0.45 s each, in a 1.3 s episode.
+# The difference of the two presses is what reads k (stair, above); the screen found the hand
+# close enough to steady after 0.45 s for it to read k as well as the 0.9 s holds do above
+# 5 N/m, at 0.59 of the time.
+QUICKSTAIR_STEP = 0.85  # s: the step up, halfway through the pressing interval
+QUICKSTAIR = CommandProfile(
+    name="quickstair",
+    phases=(
+        Phase(0.0, 0.2, "hold", {}),
+        Phase(0.2, 0.4, "hold", _PRETOUCH),
+        Phase(0.4, QUICKSTAIR_STEP, "hold", _scaled(_CLOSING, STAIR_LOW)),
+        Phase(QUICKSTAIR_STEP, PRESS_END, "hold", _scaled(_CLOSING, STAIR_HIGH)),
+    ),
+    steps=round(PRESS_END / TIMESTEP),
+    sense=(0.4, PRESS_END),
+    summary="stair's two presses held 0.45 s each, 1.3 s in all: 0.59 of Table 1's time",
+)
+
+PROFILES: dict[str, CommandProfile] = {p.name: p for p in (TABLE1, STAIR, SQUEEZE, PRESS, QUICKSTAIR)}
 
 
 def get_profile(name: str) -> CommandProfile:
@@ -217,4 +235,4 @@ def get_profile(name: str) -> CommandProfile:
         raise ValueError(f"unknown profile {name!r}; expected one of {sorted(PROFILES)}") from None
 
 
-__all__ = ["CommandProfile", "Phase", "PRESS", "PROFILES", "SQUEEZE", "STAIR", "TABLE1", "get_profile"]
+__all__ = ["CommandProfile", "Phase", "PRESS", "PROFILES", "QUICKSTAIR", "SQUEEZE", "STAIR", "TABLE1", "get_profile"]

@@ -37,7 +37,7 @@ def test_bad_profiles_are_refused():
 def test_the_registry_holds_table1_and_the_stair_probe():
     from sim.profiles import PROFILES, SQUEEZE, SQUEEZE_LEVEL, SQUEEZE_TOP, STAIR, STAIR_HIGH, STAIR_LOW
 
-    assert list(PROFILES) == ["table1", "stair", "squeeze", "press"] and PROFILES["stair"] is STAIR
+    assert list(PROFILES) == ["table1", "stair", "squeeze", "press", "quickstair"] and PROFILES["stair"] is STAIR
     assert all(get_profile(name).name == name for name in PROFILES)
     cmd = STAIR.commands()
     j1 = FLEXION_JOINTS.index("ffj1")
@@ -64,6 +64,16 @@ def test_the_press_is_the_stairs_first_level_alone():
     np.testing.assert_array_equal(PRESS.commands(), STAIR.commands()[:1300])
     assert PRESS.sense_window == (0.4, 1.3)
     assert PRESS.fingerprint() != STAIR.fingerprint()
+
+
+def test_the_quick_stair_holds_stairs_two_levels_for_half_as_long():
+    from sim.profiles import QUICKSTAIR, STAIR, STAIR_HIGH, STAIR_LOW
+
+    cmd, j1 = QUICKSTAIR.commands(), FLEXION_JOINTS.index("ffj1")
+    assert QUICKSTAIR.steps == 1300 and QUICKSTAIR.sense_window == (0.4, 1.3)
+    np.testing.assert_array_equal(cmd[:850], STAIR.commands()[:850])  # the same until its step up
+    np.testing.assert_allclose(cmd[400:850, j1], STAIR_LOW * 0.84)
+    np.testing.assert_allclose(cmd[850:, j1], STAIR_HIGH * 0.84)
 
 
 def test_a_profile_without_a_sense_window_reads_the_whole_episode():
