@@ -83,10 +83,17 @@ def bench_active(test_names: str, val_names: str) -> None:
                     (profiles[j % len(profiles)], test.probe(i, profiles[j % len(profiles)], j)) for j in range(n)
                 )
                 cases[n].append((fuse_profiles(grasps, test.prior, correlation=test.correlation), grasps))
-        times = {n: per_call_us(lambda c, pl=planner: pl.decide(*c), items) for n, items in cases.items()}
+
+        def fresh(c, pl=planner):
+            pl.clear_memo()  # work the first choice out, as for a new prior
+            return pl.decide(*c)
+
+        times = {n: per_call_us(fresh, items) for n, items in cases.items()}
+        remembered = per_call_us(lambda c, pl=planner: pl.decide(*c), cases[0] * 100)
         label = "with the hand-over" if abstain else "no hand-over"
         print(
-            f"  active decision ({label}): before any grasp {times[0]:8.1f} us, after 1 grasp {times[1]:8.1f} us,"
+            f"  active decision ({label}): before any grasp {times[0]:8.1f} us worked out"
+            f" ({remembered:.1f} us remembered, every later object), after 1 grasp {times[1]:8.1f} us,"
             f" after 2 (mixed profiles) {times[2]:8.1f} us   (goal <= 1000 us)"
         )
 

@@ -277,17 +277,35 @@ class ActivePlanner:
         self._w = w / w.sum()
         self._c = np.array(correlation.matrix)
         self._lam0 = 0.0 if prior is None else 1.0 / prior.stiffness_var
+        self._before_any: dict[Belief, ActiveAction] = {}  # the first choice: one per prior, not per object
 
     def reset(self) -> None:
-        """Stateless: nothing to forget."""
+        """Nothing per object to forget (the first choice depends on the prior only, and is kept)."""
+
+    def clear_memo(self) -> None:
+        """Forget the remembered first choices (benchmarks time the planner working it out)."""
+        self._before_any.clear()
 
     def decide(self, belief: Belief, grasps: Grasps = ()) -> ActiveAction:
-        """Probe with the profile of the largest net saving if it is > 0, else grip or abstain (the cheaper)."""
+        """Probe with the profile of the largest net saving if it is > 0, else grip or abstain (the cheaper).
+
+        Before any grasp the belief is the prior, the same for every object: that answer is
+        worked out once and remembered.
+        """
         _check_belief(belief)
         grasps = _checked_grasps(grasps, self.correlation)
         n = len(grasps)
         if n == 0 and self.opening is not None:
             return Probe(self.opening)
+        if n == 0:
+            hit = self._before_any.get(belief)
+            if hit is None:
+                hit = self._before_any[belief] = self._decide(belief, grasps)
+            return hit
+        return self._decide(belief, grasps)
+
+    def _decide(self, belief: Belief, grasps: tuple[tuple[str, Belief], ...]) -> ActiveAction:
+        n = len(grasps)
         if n and _too_unfamiliar(belief, self.max_shift):
             return Abstain()
         choice = grip_rule(belief, self.grip)

@@ -671,3 +671,17 @@ def test_an_opening_profile_makes_the_first_grasp_and_only_that():
     )
     with pytest.raises(ValueError, match="opening profile 'tap'"):
         ActivePlanner(errors, corr, PRIOR, opening="tap")
+
+
+def test_the_first_choice_is_worked_out_once_per_prior():
+    errors = flat_model({"table1": 100.0, "slow": 10.0})
+    corr = ProfileCorrelation(("table1", "slow"), ((0.3, 0.1), (0.1, 0.2)))
+    planner = ActivePlanner(errors, corr, PRIOR)
+    calls = []
+    real = planner._decide
+    planner._decide = lambda b, g: calls.append(1) or real(b, g)
+    first = planner.decide(PRIOR, ())
+    planner.reset()
+    assert planner.decide(PRIOR, ()) == first and len(calls) == 1  # remembered across objects
+    planner.clear_memo()
+    assert planner.decide(PRIOR, ()) == first and len(calls) == 2
