@@ -48,9 +48,9 @@ import numpy as np
 
 from decide.bank import ProbeBank
 from decide.beliefs import Belief
-from decide.closed_loop import ObjectResult
+from decide.closed_loop import ObjectResult, episode_step
 from decide.grip import grip_rule
-from decide.outcome import CostConfig, GripConfig, Outcome, grip_outcome
+from decide.outcome import CostConfig, GripConfig, Outcome, realised_cost
 from decide.planners import (
     DEFAULT_MAX_PROBES,
     QUADRATURE_NODES,
@@ -64,7 +64,7 @@ from decide.planners import (
     _node_success,
     _too_unfamiliar,
 )
-from decide.profile_fusion import ProfileCorrelation, fuse_profiles
+from decide.profile_fusion import ProfileCorrelation, checked_profile_names, fuse_profiles
 from decide.profile_sources import ProfileBanks
 
 MAX_KNOTS = 16
@@ -114,11 +114,7 @@ class ProfileErrorModel:
     log_var: tuple[tuple[float, ...], ...]
 
     def __post_init__(self) -> None:
-        if isinstance(self.profiles, str):
-            raise ValueError(f"profiles must be a sequence of names, got the string {self.profiles!r}")
-        names = tuple(self.profiles)
-        if not names or len(set(names)) != len(names) or not all(isinstance(n, str) and n for n in names):
-            raise ValueError(f"profiles must be distinct non-empty names, got {self.profiles!r}")
+        names = checked_profile_names(self.profiles)
         knots = np.asarray(self.log_k, dtype=float)
         if knots.ndim != 1 or len(knots) < 1 or not np.isfinite(knots).all() or np.any(np.diff(knots) <= 0):
             raise ValueError(f"log_k must be finite and strictly increasing, got {self.log_k!r}")
@@ -451,7 +447,8 @@ def run_active_object(
     belief = source.prior
     if belief is None:
         raise ValueError("the active loop needs the sources' training prior: it is the belief before any grasp")
-    while True:
+    end = None
+    while end is None:
         action = planner.decide(belief, tuple(grasps))
         if isinstance(action, Probe):
             source.bank(action.profile)  # a clear error for a profile without a bank, at the limit too
@@ -459,17 +456,13 @@ def run_active_object(
                 grasps.append((action.profile, source.probe(obj, action.profile, len(grasps))))
                 belief = fuse_profiles(grasps, source.prior, correlation=source.correlation)
                 continue
-            depth: float | None = grip_rule(belief, grip).depth_m
-        elif isinstance(action, Grip):
-            depth = action.depth_m
-        elif isinstance(action, Abstain):
-            depth = None
-        else:
+            action = Reprobe()  # at the limit: the shared step grips at the grip rule's depth
+        elif not isinstance(action, Grip | Abstain):
             raise TypeError(
                 f"planner {planner!r} returned {action!r}; expected Probe(profile), Grip(depth_m) or Abstain()"
             )
-        break
-    outcome = Outcome.ABSTAIN if depth is None else grip_outcome(truth.stiffness, truth.shape, depth, grip)
+        end = episode_step(action, belief, len(grasps), len(grasps), truth, grip, planner)
+    depth, outcome = end
     profiles = tuple(p for p, _ in grasps)
     return ActiveResult(obj, len(grasps), depth, outcome, active_cost(outcome, profiles, source, costs), obj, profiles)
 
@@ -484,17 +477,7 @@ def run_active_policy(
 
 def active_cost(outcome: Outcome, profiles: Sequence[str], source: ProfileBanks, costs: CostConfig) -> float:
     """Each grasp's probe cost (by its profile's duration) plus the end's cost."""
-    probes = 0.0
-    for p in profiles:
-        duration = source.duration(p)
-        probes += costs.c_probe if duration is None else costs.probe_cost(duration)
-    if outcome is Outcome.SUCCESS:
-        end = 0.0
-    elif outcome is Outcome.ABSTAIN:
-        end = costs.c_abstain
-    else:
-        end = costs.c_fail
-    return probes + end
+    return math.fsum(source.probe_cost(p, costs) for p in profiles) + realised_cost(outcome, 0, costs)
 
 
 def _checked_grasps(grasps: Grasps, correlation: ProfileCorrelation) -> tuple[tuple[str, Belief], ...]:

@@ -57,8 +57,7 @@ from gymnasium import spaces
 from decide.beliefs import Belief
 from decide.closed_loop import episode_step
 from decide.fusion import fuse
-from decide.grip import grip_rule
-from decide.outcome import CostConfig, GripConfig, Outcome, grip_outcome, realised_cost
+from decide.outcome import CostConfig, GripConfig, Outcome, realised_cost
 from decide.planners import DEFAULT_MAX_PROBES, Abstain, Reprobe
 from decide.profile_fusion import fuse_profiles
 from decide.profile_sources import ProfileBanks
@@ -127,12 +126,7 @@ class RegraspEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """Start a new object (``options={"object": i}`` to choose it) and grasp it once."""
         super().reset(seed=seed)
-        obj = (options or {}).get("object")
-        if obj is None:
-            obj = int(self.np_random.integers(self.source.n_objects))
-        if not 0 <= int(obj) < self.source.n_objects:
-            raise ValueError(f"object {obj} out of range 0..{self.source.n_objects - 1}")
-        self._obj = int(obj)
+        self._obj = _chosen_object(self, options)
         self._beliefs = []
         self._done = False
         self._probe()
@@ -260,10 +254,7 @@ class ActiveRegraspEnv(gym.Env):
             raise ValueError(f"max_probes={max_probes} must be >= 1")
         self.max_probes = limit
         self.profiles = source.profiles
-        self._probe_cost = {}
-        for p in self.profiles:
-            duration = source.duration(p)
-            self._probe_cost[p] = self.costs.c_probe if duration is None else self.costs.probe_cost(duration)
+        self._probe_cost = {p: source.probe_cost(p, self.costs) for p in self.profiles}
         n_p, bound = len(self.profiles), OBS_STIFFNESS_BOUND
         self.observation_space = spaces.Box(
             low=np.array([-bound, 0, 0, 0, 0, 0, 0] + [0] * n_p, dtype=np.float32),
@@ -297,12 +288,7 @@ class ActiveRegraspEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """Start a new object (``options={"object": i}`` to choose it); no grasp is made yet."""
         super().reset(seed=seed)
-        obj = (options or {}).get("object")
-        if obj is None:
-            obj = int(self.np_random.integers(self.source.n_objects))
-        if not 0 <= int(obj) < self.source.n_objects:
-            raise ValueError(f"object {obj} out of range 0..{self.source.n_objects - 1}")
-        self._obj = int(obj)
+        self._obj = _chosen_object(self, options)
         self._grasps = []
         self._fused = self.source.prior
         self._done = False
@@ -323,16 +309,24 @@ class ActiveRegraspEnv(gym.Env):
             self._grasps.append((profile, self.source.probe(self._obj, profile, len(self._grasps))))
             self._fused = fuse_profiles(self._grasps, self.source.prior, correlation=self.source.correlation)
             return self._observe(), -self._probe_cost[profile], False, False, self._info()
-        truth = self.source.truth(self._obj)
-        if a == ACTIVE_ABSTAIN:
-            depth: float | None = None
-            outcome, reward = Outcome.ABSTAIN, -self.costs.c_abstain
-        else:  # a grip, or a probe at the limit: grip at the grip rule's depth
-            depth = grip_rule(self._fused, self.grip).depth_m
-            outcome = grip_outcome(truth.stiffness, truth.shape, depth, self.grip)
-            reward = 0.0 if outcome is Outcome.SUCCESS else -self.costs.c_fail
+        # A grip, or a probe at the limit, grips at the grip rule's depth (a re-probe at the limit).
+        decided = Abstain() if a == ACTIVE_ABSTAIN else Reprobe()
+        n = len(self._grasps)
+        depth, outcome = episode_step(decided, self._fused, n, n, self.source.truth(self._obj), self.grip, self)
         self._done = True
+        reward = -realised_cost(outcome, 0, self.costs)  # the probes were paid as they were made
         return self._observe(), reward, True, False, self._info(outcome=outcome.value, depth_m=depth)
+
+
+def _chosen_object(env: gym.Env, options: dict[str, Any] | None) -> int:
+    """The object ``reset`` starts: ``options["object"]``, else one drawn from ``env.np_random``."""
+    n = env.source.n_objects
+    obj = (options or {}).get("object")
+    if obj is None:
+        obj = int(env.np_random.integers(n))
+    if not 0 <= int(obj) < n:
+        raise ValueError(f"object {obj} out of range 0..{n - 1}")
+    return int(obj)
 
 
 def register() -> None:

@@ -75,11 +75,7 @@ class ProfileCorrelation:
     matrix: tuple[tuple[float, ...], ...]
 
     def __post_init__(self) -> None:
-        if isinstance(self.profiles, str):
-            raise ValueError(f"profiles must be a sequence of names, got the string {self.profiles!r}")
-        names = tuple(self.profiles)
-        if not names or len(set(names)) != len(names) or not all(isinstance(n, str) and n for n in names):
-            raise ValueError(f"profiles must be distinct non-empty names, got {self.profiles!r}")
+        names = checked_profile_names(self.profiles)
         rows = tuple(tuple(row) for row in self.matrix)
         if len(rows) != len(names) or any(len(row) != len(names) for row in rows):
             raise ValueError(f"matrix must be {len(names)} x {len(names)} (one row per profile), got {self.matrix!r}")
@@ -140,6 +136,16 @@ class ProfileCorrelation:
         if not isinstance(data, Mapping) or set(data) != {"profiles", "matrix"}:
             raise ValueError(f"expected a mapping with 'profiles' and 'matrix', got {data!r}")
         return cls(tuple(data["profiles"]), tuple(tuple(row) for row in data["matrix"]))
+
+
+def checked_profile_names(profiles: Sequence[str]) -> tuple[str, ...]:
+    """``profiles`` as a tuple of distinct non-empty names (a plain string is refused, not split)."""
+    if isinstance(profiles, str):
+        raise ValueError(f"profiles must be a sequence of names, got the string {profiles!r}")
+    names = tuple(profiles)
+    if not names or len(set(names)) != len(names) or not all(isinstance(n, str) and n for n in names):
+        raise ValueError(f"profiles must be distinct non-empty names, got {profiles!r}")
+    return names
 
 
 def fuse_profiles(

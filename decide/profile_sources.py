@@ -21,6 +21,7 @@ import numpy as np
 
 from decide.bank import ProbeBank
 from decide.beliefs import SHAPES, Belief
+from decide.outcome import CostConfig
 from decide.profile_fusion import ProfileCorrelation
 from decide.sources import ObjectTruth
 
@@ -126,6 +127,11 @@ class ProfileBanks:
         """Seconds per ``profile`` probe (None: as long as Table 1's)."""
         self.bank(profile)
         return None if self._durations is None else self._durations[profile]
+
+    def probe_cost(self, profile: str, costs: CostConfig) -> float:
+        """What one ``profile`` probe costs: :meth:`CostConfig.probe_cost` of its duration (``c_probe`` without one)."""
+        duration = self.duration(profile)
+        return costs.c_probe if duration is None else costs.probe_cost(duration)
 
     def truth(self, obj: int) -> ObjectTruth:
         """True stiffness and shape of object ``obj``."""

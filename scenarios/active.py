@@ -29,7 +29,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -98,15 +98,9 @@ def profile_banks(paths: Sequence[Path | str | ProbeBank], val: ProfileBanks | N
 
 
 def _probe_cost(results: Sequence[ActiveResult], source: ProfileBanks, costs: CostConfig) -> np.ndarray:
-    """Probe cost per object in units of c_probe (= probes when every profile lasts Table 1's 2.2 s)."""
-    out = []
-    for r in results:
-        total = 0.0
-        for p in r.profiles:
-            d = source.duration(p)
-            total += 1.0 if d is None else costs.probe_cost(d) / costs.c_probe
-        out.append(total)
-    return np.array(out)
+    """Probe cost per object in Table 1 probes (= probes when every profile lasts Table 1's 2.2 s)."""
+    unit = replace(costs, c_probe=1.0)
+    return np.array([math.fsum(source.probe_cost(p, unit) for p in r.profiles) for r in results])
 
 
 def _curve(name: str, settings: Sequence[float], runs: Sequence[list[ActiveResult]], source, costs) -> Curve:
