@@ -4,12 +4,16 @@
 
 1. references and the typical distance from the checkpoint's own training split (the
    episodes it trained on, and the ones it held out: both already chosen by training);
-2. (after 3) the epistemic map fitted on validation splits the caller names (never a test split:
+2. (after 4) the epistemic map fitted on validation splits the caller names (never a test split:
    refused), on the final-chunk beliefs of the network. The first validation split is the
    familiar one; it is also used a second time with white sensor noise at levels drawn as
    the model's training augmentation draws them, so that noise the model was trained to
    ignore does not read as unfamiliar;
-3. a flag threshold: the 98th percentile of the familiar validation episodes' final shift
+3. optionally (``size_split``) a size reading beside the nearest-neighbour score
+   (:mod:`percept.size_reading`), fitted on a split whose objects vary in size (never a test
+   split), and its unit ``u`` such that on the familiar validation episodes (clean and noisy)
+   the 98th percentiles of ``s_knn`` and ``z / u`` coincide;
+4. a flag threshold: the 98th percentile of the familiar validation episodes' final shift
    scores (clean and noisy together), the score above which a belief counts as unfamiliar
    and the epistemic term begins (``s_min``; below it the network's belief is kept as it is).
 
@@ -25,12 +29,13 @@ import numpy as np
 
 from percept.checkpoint import load_checkpoint, training_profile
 from percept.evaluation import predict
-from percept.familiarity import Familiarity, FamiliarityConfig, Prior, auroc
+from percept.familiarity import EpistemicMap, Familiarity, FamiliarityConfig, Prior, auroc, chunk_features
 from percept.metrics import LATE_S
 from percept.train import AUG_LOG10_SIGMA, episode_split_seed, split_episodes
 
 FLAG_PERCENTILE = 98.0  # of familiar validation scores: the flag threshold (about 2 % false alarms there)
 NOISE_SEED = 29
+Z_FLOOR = 1.0  # the least size deviation (standard units) that counts like the familiar 98th percentile
 
 
 def augmentation_noise(obs: np.ndarray, log10_sigma: tuple[float, float], seed: int = NOISE_SEED) -> np.ndarray:
@@ -55,14 +60,22 @@ def fit_familiarity(
     limit: int | None = None,
     keep_mean: bool = True,
     save: bool = True,
+    size_split: str | None = None,
+    size_limit: int | None = None,
+    size_features: str = "q",
+    reuse_reference: bool = False,
 ) -> tuple[Familiarity, dict]:
     """Fit a checkpoint's familiarity and epistemic map (module docstring); return it and a report.
 
     ``limit`` takes the first episodes of each validation split only (quick runs);
-    ``keep_mean`` chooses the form of the epistemic belief (:class:`EpistemicMap`).
+    ``keep_mean`` chooses the form of the epistemic belief (:class:`EpistemicMap`);
+    ``size_split`` (its first ``size_limit`` episodes) adds a size reading of ``size_features``;
+    ``reuse_reference`` keeps the nearest-neighbour part stored in the checkpoint's
+    ``familiarity.npz`` (its references and typical distances), so the training split is not
+    needed, and refits the rest.
     """
     from sim.dataset import load_split
-    from sim.splits import get_split
+    from sim.splits import episode_labels, get_split
 
     config = config or FamiliarityConfig()
     if not val_splits:
@@ -71,6 +84,10 @@ def fit_familiarity(
         role = get_split(name).role
         if role != "val":
             raise ValueError(f"split {name!r} is a {role} split; the epistemic map is fitted on validation splits only")
+    if size_split is not None and get_split(size_split).role == "test":
+        raise ValueError(
+            f"split {size_split!r} is a test split; a size reading is fitted on training or validation data"
+        )
     model_dir = Path(model_dir)
     model, meta = load_checkpoint(model_dir)
     cfg = model.config
@@ -90,12 +107,25 @@ def fit_familiarity(
         )
     train_limit = None if data.get("complete", True) else data["episodes"]
     profile = training_profile(meta)  # every split below is read as the model's probe profile makes it
-    tr = load_split(data["split"], data_dir, train_limit, generate_missing=True, workers=workers, profile=profile)
-    train_idx, held_idx = split_episodes(len(tr), train["val_fraction"], episode_split_seed(train))
-    fam = Familiarity.fit(
-        tr.obs[train_idx], tr.obs[held_idx], chunk=cfg.chunk, zero_rest=cfg.zero_rest, prior=Prior.from_meta(meta),
-        config=config,
-    )  # fmt: skip
+    labels = episode_labels(get_split(data["split"]))[:train_limit]
+    trained_scales = np.array([lab.scale for lab in labels])
+    if reuse_reference:
+        stored = Familiarity.load(model_dir)
+        if stored is None:
+            raise ValueError(f"{model_dir}: no familiarity.npz to reuse the references of")
+        if config != FamiliarityConfig() and config != stored.config:
+            raise ValueError(f"{model_dir}: its stored familiarity has {stored.config}, not the requested {config}")
+        stored.check_model(cfg.chunk, cfg.zero_rest, model_dir)
+        config = stored.config
+        kept = {k: v for k, v in stored.fitted.items() if k == "heldout_episodes"}
+        fam = stored._replace(epistemic=EpistemicMap(), size=None, size_unit=1.0, fitted=kept)
+    else:
+        tr = load_split(data["split"], data_dir, train_limit, generate_missing=True, workers=workers, profile=profile)
+        train_idx, held_idx = split_episodes(len(tr), train["val_fraction"], episode_split_seed(train))
+        fam = Familiarity.fit(
+            tr.obs[train_idx], tr.obs[held_idx], chunk=cfg.chunk, zero_rest=cfg.zero_rest,
+            prior=Prior.from_meta(meta), config=config,
+        )  # fmt: skip
     aug = tuple(train.get("aug_log10_sigma", AUG_LOG10_SIGMA)) if train.get("augment", True) else (-9.0, -9.0)
 
     parts = []  # (name, obs, k, shape)
@@ -104,10 +134,19 @@ def fit_familiarity(
         parts.append((name, ds.obs, ds.stiffness, ds.shape.astype(int)))
         if i == 0:
             parts.append((f"{name}+noise", augmentation_noise(ds.obs, aug), ds.stiffness, ds.shape.astype(int)))
+    size_report = None
+    if size_split is not None:
+        fam, size_report = _with_size_reading(
+            fam, parts[:2], size_split, trained_scales, size_features,
+            data_dir=data_dir, limit=size_limit, workers=workers, profile=profile,
+        )  # fmt: skip
     mus, vars_, probs, ks, shapes, shifts, owner, whole = [], [], [], [], [], [], [], {}
+    parts_knn = {}
     for name, obs, k, shape in parts:
         mu, var, p, times = predict(model, obs)
-        s = fam.scores(obs)
+        knn, size_z = fam.score_parts(obs)
+        s = knn if size_z is None else np.maximum(knn, size_z / fam.size_unit)
+        parts_knn[name] = knn[:, -1]
         lam = s.shape[1]
         whole[name] = (mu[:, :lam], var[:, :lam], p[:, :lam], s, times[:lam])
         mus.append(mu[:, lam - 1])
@@ -132,10 +171,13 @@ def fit_familiarity(
         "flag_threshold": threshold,
         "epistemic": fam.epistemic.__dict__,
         "epistemic_fit": fam.fitted["epistemic_fit"],
+        "size_reading": size_report,
         "by_part": {},
     }
+    familiar_knn = np.concatenate([parts_knn[parts[0][0]], parts_knn[parts[1][0]]])
     for name, *_ in parts:
         m = owner == name
+        is_familiar = name in (parts[0][0], parts[1][0])
         mu2, var2, p2 = fam.apply(cat(mus)[m], cat(vars_)[m], cat(probs)[m], cat(shifts)[m])
         k, shape, s = cat(ks)[m], cat(shapes)[m], cat(shifts)[m]
         z2 = (k - mu2) ** 2 / var2
@@ -148,7 +190,8 @@ def fit_familiarity(
             "episodes": int(m.sum()),
             "median_shift": float(np.median(s)),
             "flagged": float((s > threshold).mean()),
-            "auroc_vs_familiar": None if name in (parts[0][0], parts[1][0]) else auroc(familiar, s),
+            "auroc_vs_familiar": None if is_familiar else auroc(familiar, s),
+            "auroc_knn_vs_familiar": None if is_familiar else auroc(familiar_knn, parts_knn[name]),
             "mae": float(np.abs(k - mu2).mean()),
             "mean_z2": float(z2.mean()),
             "coverage_90": float((z2 <= 1.6448536269514722**2).mean()),
@@ -158,3 +201,42 @@ def fit_familiarity(
     if save:
         fam.save(model_dir)
     return fam, report
+
+
+def _with_size_reading(
+    fam: Familiarity,
+    familiar_parts: list,
+    split: str,
+    trained_scales: np.ndarray,
+    features: str,
+    *,
+    data_dir: Path | None,
+    limit: int | None,
+    workers: int | None,
+    profile,
+) -> tuple[Familiarity, dict]:
+    """``fam`` with a size reading fitted on ``split`` and its unit set on the familiar episodes."""
+    from percept.size_reading import SizeReading, chunk_noise_cov
+    from sim.dataset import load_split
+
+    ds = load_split(split, data_dir, limit, generate_missing=True, workers=workers, profile=profile)
+    feats = chunk_features(ds.obs, fam.chunk, fam.zero_rest, "sensors")
+    if feats.shape[1] < fam.n_chunks:
+        raise ValueError(f"split {split!r} has episodes of {feats.shape[1]} chunks, the model {fam.n_chunks}")
+    feats = feats[:, : fam.n_chunks]
+    objects = np.array([f"{k:.6g}@{c:.6g}" for k, c in zip(ds.stiffness, ds.scale, strict=True)])
+    trained = (float(np.min(trained_scales)), float(np.max(trained_scales)))
+    cov = chunk_noise_cov(fam.chunk, fam.n_chunks, fam.zero_rest)
+    reading, report = SizeReading.fit(
+        feats, ds.scale, objects, features=features, trained=trained, noise_cov=cov
+    )  # fmt: skip
+    with_size = fam.with_size(reading, 1.0)
+    knn, z = zip(*(with_size.score_parts(obs) for _, obs, _, _ in familiar_parts), strict=True)
+    knn98 = float(np.percentile(np.concatenate([a[:, -1] for a in knn]), FLAG_PERCENTILE))
+    z98 = float(np.percentile(np.concatenate([a[:, -1] for a in z]), FLAG_PERCENTILE))
+    # A model trained on a range of sizes reads familiar objects inside it (z = 0): then a
+    # deviation of Z_FLOOR standard units counts as the nearest-neighbour score's 98th percentile.
+    unit = max(z98, Z_FLOOR) / knn98
+    report |= {"split": split, "features": features, "trained_scales": list(trained), "unit": unit,
+               "familiar_knn_p98": knn98, "familiar_z_p98": z98}  # fmt: skip
+    return fam.with_size(reading, unit, {"size_reading": {k: v for k, v in report.items() if k != "prefixes"}}), report

@@ -53,6 +53,14 @@ NLL for ``a_c``, ``s0_c``) on validation episodes that the caller constructs (fa
 shifted ones), never on a test split. A fit that finds no gain leaves ``w`` near 0: whether
 the shape probabilities should flatten is measured, not assumed.
 
+**Size reading.** A model trained on one size finds a smaller stiff object familiar: in its
+inputs it lies inside the fan of normal soft ones. An optional second part of the score,
+:class:`percept.size_reading.SizeReading`, reads the object's scale from the same chunk means
+(fitted on episodes of other sizes) and scores how far it lies outside the model's training
+scales, ``z`` (a standard normal deviation). The shift score is then ``max(s_knn, z / u)``,
+``u`` chosen on familiar validation episodes so that the two parts raise about as many false
+alarms there (``size_unit``).
+
 Everything is NumPy; it is stored beside a checkpoint as ``familiarity.npz`` (arrays and a
 JSON metadata entry, no pickle), which the checkpoint's loaders pick up.
 """
@@ -68,11 +76,13 @@ import numpy as np
 from scipy.optimize import minimize
 
 from percept.model import REST_SAMPLES, SENSED_DIM
+from percept.size_reading import SizeReading
 
 FEATURES = ("sensors", "q", "q_dot")
 """Channels a chunk is summarised by: q and q_dot (``sensors``), or one of them."""
 FAMILIARITY_FILE = "familiarity.npz"
-FAMILIARITY_VERSION = 1
+FAMILIARITY_VERSION = 2
+READABLE_VERSIONS = (1, 2)  # 1: without a size reading
 _N_DOF = SENSED_DIM // 2
 _CHANNELS = {"sensors": slice(0, SENSED_DIM), "q": slice(0, _N_DOF), "q_dot": slice(_N_DOF, SENSED_DIM)}
 _NLL_CONST = 0.5 * math.log(2 * math.pi)
@@ -242,6 +252,8 @@ class Familiarity:
         prior: Prior,
         epistemic: EpistemicMap = EpistemicMap(),
         fitted: dict | None = None,
+        size: SizeReading | None = None,
+        size_unit: float = 1.0,
     ) -> None:
         lam, f = scale.shape
         if reference.ndim != 3 or reference.shape[1:] != (lam, f) or typical.shape != (lam,):
@@ -263,6 +275,11 @@ class Familiarity:
         self.scale, self.typical, self.prior, self.epistemic = scale, typical, prior, epistemic
         self.fitted = dict(fitted or {})
         self.keep = noise_keep(self.chunk, lam, self.zero_rest)
+        if size is not None and size.n_chunks < lam:
+            raise ValueError(f"the size reading covers {size.n_chunks} chunks, the reference {lam}")
+        if not (isinstance(size_unit, (int, float)) and math.isfinite(size_unit) and size_unit > 0):
+            raise ValueError(f"size_unit={size_unit!r} must be a finite value > 0")
+        self.size, self.size_unit = size, float(size_unit)
 
     @property
     def n_chunks(self) -> int:
@@ -302,18 +319,20 @@ class Familiarity:
 
     def with_epistemic(self, epistemic: EpistemicMap, fitted: dict | None = None) -> Familiarity:
         """The same scores with another epistemic map."""
-        out = Familiarity(
-            self.config,
-            self.chunk,
-            self.zero_rest,
-            self.reference * self.scale,
-            self.scale,
-            self.typical,
-            self.prior,
-            epistemic,
-            self.fitted | (fitted or {}),
-        )
-        return out
+        return self._replace(epistemic=epistemic, fitted=self.fitted | (fitted or {}))
+
+    def with_size(self, size: SizeReading | None, unit: float = 1.0, fitted: dict | None = None) -> Familiarity:
+        """The same nearest-neighbour score with a size reading beside it (None: without)."""
+        return self._replace(size=size, size_unit=unit, fitted=self.fitted | (fitted or {}))
+
+    def _replace(self, **changes) -> Familiarity:
+        kw = dict(
+            epistemic=self.epistemic, fitted=self.fitted, size=self.size, size_unit=self.size_unit
+        ) | changes  # fmt: skip
+        ref = self.reference * self.scale
+        return Familiarity(
+            self.config, self.chunk, self.zero_rest, ref, self.scale, self.typical, self.prior, **kw
+        )  # fmt: skip
 
     # --- scores ---
 
@@ -341,13 +360,24 @@ class Familiarity:
 
     def scores(self, obs: np.ndarray) -> np.ndarray:
         """Shift score (N, L) of every chunk of (N, T, 33) episodes (at most about 1: familiar)."""
-        feats = chunk_features(obs, self.chunk, self.zero_rest, self.config.features)
-        if feats.shape[1] > self.n_chunks:
-            raise ValueError(f"episodes of {feats.shape[1]} chunks are longer than the reference's {self.n_chunks}")
-        d2 = self.mean_knn_d2(feats)
+        knn, size_z = self.score_parts(obs)
+        return knn if size_z is None else np.maximum(knn, size_z / self.size_unit)
+
+    def score_parts(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """(N, L) nearest-neighbour scores and (N, L) size scores ``z`` (None without a size reading)."""
+        sensed = chunk_features(obs, self.chunk, self.zero_rest, "sensors")
+        if sensed.shape[1] > self.n_chunks:
+            raise ValueError(f"episodes of {sensed.shape[1]} chunks are longer than the reference's {self.n_chunks}")
+        d2 = self.mean_knn_d2(sensed[..., _CHANNELS[self.config.features]])
+        noise = None
         if self.config.noise_rest:
-            d2 = d2 - self.noise_d2(rest_noise_var(obs, self.chunk, self.config.noise_rest))
-        return np.sqrt(np.maximum(d2, 0.0) / self.typical[: feats.shape[1]])
+            noise = rest_noise_var(obs, self.chunk, self.config.noise_rest)
+            d2 = d2 - self.noise_d2(noise)
+        knn = np.sqrt(np.maximum(d2, 0.0) / self.typical[: sensed.shape[1]])
+        if self.size is None:
+            return knn, None
+        noise = np.zeros(sensed.shape[:2] + (2,)) if noise is None else noise
+        return knn, self.size.z(sensed, noise)[0]
 
     def stream(self) -> FamiliarityStream:
         """A causal scorer fed one observation at a time (equal to :meth:`scores`)."""
@@ -396,8 +426,11 @@ class Familiarity:
             "reference": (self.reference * self.scale).astype(np.float32),
             "scale": self.scale.astype(np.float64),
             "typical": self.typical.astype(np.float64),
-            "metadata": np.array(json.dumps(meta, sort_keys=True)),
         }
+        if self.size is not None:
+            meta["size"] = {"features": self.size.features, "trained": list(self.size.trained), "unit": self.size_unit}
+            arrays |= self.size.arrays()
+        arrays["metadata"] = np.array(json.dumps(meta, sort_keys=True))
         write_npz(path, arrays)
         return path
 
@@ -416,11 +449,15 @@ class Familiarity:
         except Exception as err:  # BadZipFile, EOFError, a pickle or text file, no metadata: all "not one"
             problem = f"not a familiarity file (npz with metadata): {type(err).__name__}: {err}"
             raise CheckpointError(path, problem) from None
-        if not isinstance(meta, dict) or meta.get("version") != FAMILIARITY_VERSION:
+        if not isinstance(meta, dict) or meta.get("version") not in READABLE_VERSIONS:
             found = meta.get("version") if isinstance(meta, dict) else type(meta).__name__
-            raise CheckpointError(path, f"familiarity version {found!r}, expected {FAMILIARITY_VERSION}")
+            raise CheckpointError(path, f"familiarity version {found!r}, expected one of {READABLE_VERSIONS}")
         try:
             prior = meta["prior"]
+            size, unit = None, 1.0
+            if "size" in meta:
+                size = SizeReading.from_arrays(arrays, meta["size"]["features"], tuple(meta["size"]["trained"]))
+                unit = float(meta["size"]["unit"])
             return cls(
                 FamiliarityConfig(**meta["config"]),
                 meta["chunk"],
@@ -431,6 +468,8 @@ class Familiarity:
                 Prior(prior["k_mean"], prior["k_var"], tuple(prior["shape_probs"])),
                 EpistemicMap(**meta["epistemic"]),
                 meta.get("fitted"),
+                size,
+                unit,
             )
         except (KeyError, TypeError, ValueError) as err:
             problem = f"familiarity file with missing or bad entries: {type(err).__name__}: {err}"
@@ -465,6 +504,7 @@ class FamiliarityStream:
         self._steps = 0
         self._chunk = 0
         self._d2 = np.zeros(len(self.fam.reference))
+        self._means = np.zeros((self.fam.n_chunks, SENSED_DIM))  # completed chunks' means, for the size reading
 
     def push(self, y: np.ndarray) -> float | None:
         """Add one observation; return the chunk's shift score when it completes one."""
@@ -488,8 +528,10 @@ class FamiliarityStream:
         lo = self._chunk
         if lo >= fam.n_chunks:
             raise ValueError(f"chunk {lo} is past the {fam.n_chunks} chunks of the familiarity reference")
-        z = (self._sum / fam.chunk)[self._channels] / fam.scale[lo]
+        means = self._sum / fam.chunk
+        z = means[self._channels] / fam.scale[lo]
         self._d2 += (z @ z) - 2.0 * (fam._ref_blocks[lo] @ z) + fam._ref_norm2[lo]
+        noise = np.zeros(2)
         if fam.config.noise_rest:
             noise = self._diff2 / max(self._ndiff, 1) / 2.0
             per_sample = np.repeat(noise, _N_DOF)[self._channels]
@@ -497,6 +539,9 @@ class FamiliarityStream:
         n = fam.config.neighbours
         d2 = float(np.partition(self._d2, n - 1)[:n].mean()) - self._noise_d2
         score = math.sqrt(max(d2, 0.0) / fam.typical[lo])
+        if fam.size is not None:
+            self._means[lo] = means
+            score = max(score, fam.size.z_one(self._means[: lo + 1], noise) / fam.size_unit)
         self._sum[:] = 0.0
         self._filled = 0
         self._chunk += 1

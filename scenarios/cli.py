@@ -394,13 +394,23 @@ def _cmd_familiarity(args: argparse.Namespace) -> int:
         workers=args.workers,
         limit=args.limit,
         keep_mean=not args.move_mean,
+        size_split=args.size_split,
+        size_limit=args.size_limit,
+        size_features=args.size_features,
+        reuse_reference=args.reuse_reference,
     )
     e = fam.epistemic
     print(
-        f"familiarity of {args.model}: {cfg.features} features, {len(fam.reference)} references;"
+        f"familiarity of {args.model}: {fam.config.features} features, {len(fam.reference)} references;"
         f" epistemic map a {e.a:.3g}, s0 {e.s0:.3g} (shape a {e.a_shape:.3g}, s0 {e.s0_shape:.3g});"
         f" flag threshold {report['flag_threshold']:.3f}"
     )
+    if fam.size is not None:
+        sr = report["size_reading"]
+        print(
+            f"  size reading: {sr['features']} on {sr['episodes']} {sr['split']} episodes, held-out RMSE"
+            f" {min(sr['final_heldout_rmse']):.4f} (final chunk, sharpest read-out), unit {fam.size_unit:.3g}"
+        )
     for name, part in report["by_part"].items():
         a = part["auroc_vs_familiar"]
         print(
@@ -874,6 +884,25 @@ def _add_familiarity_parser(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="let the epistemic term move the mean toward the prior (the moment-matched mixture) instead of keeping"
         " the network's estimate and widening its variance (default)",
+    )
+    p.add_argument(
+        "--size-split",
+        default=None,
+        metavar="SPLIT",
+        help="add a size reading to the shift score, fitted on this training or validation split of varied sizes"
+        " (e.g. world; default: none)",
+    )
+    p.add_argument(
+        "--size-limit", type=positive_int, default=None, help="the first N episodes of --size-split (default: all)"
+    )
+    p.add_argument(
+        "--size-features", choices=("q", "sensors"), default="q", help="channels the size reading reads (default: q)"
+    )
+    p.add_argument(
+        "--reuse-reference",
+        action="store_true",
+        help="keep the nearest-neighbour references stored in the checkpoint's familiarity.npz (the training split"
+        " is not read) and refit the size reading, the map and the threshold",
     )
     _common(p, out=None)
     p.set_defaults(func=_cmd_familiarity)

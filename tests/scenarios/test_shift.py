@@ -1,7 +1,9 @@
 import json
 
+import numpy as np
 import pytest
 
+from percept.familiarity import Familiarity
 from scenarios.cli import main
 
 
@@ -38,6 +40,26 @@ def test_familiarity_then_the_shift_report(tiny, tmp_path, capsys):
     assert result["complete"] is False
     for png in result["figures"]:
         assert (report / png.split("/")[-1]).read_bytes()[:4] == b"\x89PNG"
+
+
+def test_a_size_reading_joins_the_score_with_the_stored_references_kept(tiny, capsys):
+    data, model = tiny
+    argv = ["familiarity", "--model", str(model), "--val", "val,shift_val", "--limit", "6", "--data-dir", str(data)]
+    assert main(argv) == 0
+    before = Familiarity.load(model)
+    capsys.readouterr()
+    size = ["--reuse-reference", "--size-split", "shift_val", "--size-limit", "12", "--size-features", "sensors"]
+    assert main([*argv, *size]) == 0
+    out = capsys.readouterr().out
+    assert "size reading: sensors on 12 shift_val episodes" in out
+    after = Familiarity.load(model)
+    assert after.size is not None and after.size.features == "sensors" and after.size.trained == (1.0, 1.0)
+    np.testing.assert_array_equal(after.reference, before.reference)  # the nearest-neighbour part is kept
+    fit = json.loads((model / "familiarity_fit.json").read_text())
+    assert fit["size_reading"]["episodes"] == 12 and fit["size_reading"]["unit"] == after.size_unit > 0
+    assert fit["by_part"]["shift_val"]["auroc_knn_vs_familiar"] is not None
+    assert main([*argv, "--size-split", "bigger"]) == 2
+    assert "'bigger' is a test split" in capsys.readouterr().err
 
 
 def test_the_map_is_never_fitted_on_a_test_split(tiny, capsys):
