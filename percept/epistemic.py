@@ -28,10 +28,11 @@ from pathlib import Path
 import numpy as np
 
 from percept.checkpoint import load_checkpoint, training_profile
+from percept.defaults import AUG_LOG10_SIGMA
 from percept.evaluation import predict
 from percept.familiarity import EpistemicMap, Familiarity, FamiliarityConfig, Prior, auroc, chunk_features
 from percept.metrics import LATE_S
-from percept.train import AUG_LOG10_SIGMA, episode_split_seed, split_episodes
+from percept.train import episode_split_seed, split_episodes
 
 FLAG_PERCENTILE = 98.0  # of familiar validation scores: the flag threshold (about 2 % false alarms there)
 NOISE_SEED = 29

@@ -12,11 +12,11 @@ import torch
 
 from percept.checkpoint import check_profile, checkpoint_profile, load_checkpoint
 from percept.chunking import chunk, chunk_end_times
+from percept.defaults import AUG_LOG10_SIGMA
 from percept.familiarity import Familiarity
 from percept.metrics import BOOTSTRAP, Predictions, bootstrap, evaluate
 from percept.model import Estimator
 from percept.reference import REFERENCE_FILE, ReferenceEstimator, ReferenceState, ReferenceStateError
-from percept.train import AUG_LOG10_SIGMA
 
 REFERENCE_CACHE = "references"  # the data cache's folder of fitted reference states
 

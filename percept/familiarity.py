@@ -75,6 +75,7 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import minimize
 
+from percept.defaults import NEIGHBOURS, STD_FLOOR
 from percept.model import REST_SAMPLES, SENSED_DIM
 from percept.size_reading import SizeReading
 
@@ -106,8 +107,8 @@ class FamiliarityConfig:
     """
 
     features: str = "sensors"
-    neighbours: int = 5
-    std_floor: float = 5e-3
+    neighbours: int = NEIGHBOURS
+    std_floor: float = STD_FLOOR
     max_reference: int = 2000
     noise_rest: int = REST_SAMPLES
 

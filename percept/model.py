@@ -44,6 +44,7 @@ import torch
 from torch import nn
 
 from percept.chunking import DEFAULT_CHUNK
+from percept.defaults import HIDDEN, POOL
 from sim.constants import OBS_DIM, SENSED_SLICE
 
 SENSED_DIM = SENSED_SLICE.stop  # q and q_dot lead each sample (y = [q, q_dot, q_cmd]); q_cmd is known exactly
@@ -61,7 +62,7 @@ class EstimatorConfig:
 
     chunk: int = DEFAULT_CHUNK
     obs_dim: int = OBS_DIM
-    hidden: int = 256
+    hidden: int = HIDDEN
     layers: int = 1
     dropout: float = 0.5
     n_shapes: int = N_SHAPES
@@ -69,7 +70,7 @@ class EstimatorConfig:
     mu_scale: float = MU_SCALE
     normalisation: str = "time"
     max_chunks: int = MAX_CHUNKS
-    pool: int = 1  # samples averaged into one LSTM input sample within a chunk (1: the paper's 33 K input)
+    pool: int = POOL  # samples averaged into one LSTM input sample within a chunk (1: the paper's 33 K input)
     stiffness_space: str = "linear"  # "log": eq. 11 in log k, a lognormal belief returned as its moments
     # Knots (N/m) of a piecewise-linear log-variance correction in the predicted mean, fitted
     # after training (percept.calibration); () for none.

@@ -49,6 +49,7 @@ from tqdm.auto import tqdm
 
 from percept.checkpoint import save_checkpoint
 from percept.chunking import chunk
+from percept.defaults import ALPHA, AUG_LOG10_SIGMA, BETA, LR
 from percept.losses import LOSSES, baseline_loss, beta_nll_ce, nll_ce
 from percept.model import Estimator, EstimatorConfig, log_space_moments, zero_rest_chunks
 from sim.files import atomic_write
@@ -56,7 +57,6 @@ from sim.profiles import TABLE1, get_profile
 from sim.progress import TRAIN_S_PER_EPISODE_EPOCH, announce
 
 SENSED_CHANNELS = 22  # q and q_dot of 11 joints come first in each 33-value sample (sim.constants)
-AUG_LOG10_SIGMA = (-4.0, -1.0)  # Sec. 2.4
 AUG_PER = ("batch", "episode")  # one noise level per mini-batch (Sec. 2.4) or per episode
 STATE_FILE = "training_state.pt"
 CONSTANT_CHANNEL_STD = 1e-6  # below this a training channel counts as constant (not scaled)
@@ -67,9 +67,9 @@ class TrainConfig:
     """Everything that defines a training run (stored in the checkpoint)."""
 
     loss: str = "nll"
-    alpha: float = 1e-3  # baseline (eq. 13) only
-    beta: float = 0.5  # beta-nll only
-    lr: float = 1e-3
+    alpha: float = ALPHA  # baseline (eq. 13) only
+    beta: float = BETA  # beta-nll only
+    lr: float = LR
     final_lr_ratio: float = 0.01
     warmup: float = 0.05
     clip_norm: float = 5.0

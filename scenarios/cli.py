@@ -23,6 +23,7 @@ from decide.closed_loop import BOOTSTRAP  # noqa: E402
 from decide.env import DEFAULT_MODEL_NAME  # noqa: E402
 from decide.outcome import DEFAULT_WINDOW, WINDOW_SWEEP  # noqa: E402
 from decide.planners import PLANNER_NAMES  # noqa: E402
+from percept import defaults  # noqa: E402  (torch-free)
 from scenarios.cli_args import (  # noqa: E402
     ShippedName,
     add_ranges,
@@ -171,7 +172,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 def _cmd_train(args: argparse.Namespace) -> int:
     from percept.losses import LOSSES
     from percept.model import EstimatorConfig
-    from percept.train import AUG_LOG10_SIGMA, TrainConfig, train_on_split
+    from percept.train import TrainConfig, train_on_split
 
     if not (math.isfinite(args.augment_max_sigma) and args.augment_max_sigma > 0):
         raise ValueError(f"--augment-max-sigma must be a finite value > 0 (rad), got {args.augment_max_sigma}")
@@ -184,7 +185,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         alpha=args.alpha,
         beta=args.beta,
         lr=args.lr,
-        aug_log10_sigma=(AUG_LOG10_SIGMA[0], math.log10(args.augment_max_sigma)),
+        aug_log10_sigma=(defaults.AUG_LOG10_SIGMA[0], math.log10(args.augment_max_sigma)),
         ema_decay=args.ema,
         aug_per=args.augment_per,
         aug_offset_std=args.augment_offset,
@@ -591,14 +592,19 @@ def _add_train_parser(sub: argparse._SubParsersAction) -> None:
         help=f"probe profile of the training grasps: one of {', '.join(sorted(PROFILES))} (default {TABLE1.name})",
     )
     p.add_argument("--loss", default="nll", help="nll (eq. 10, default), baseline (eq. 13) or beta-nll")
-    p.add_argument("--alpha", type=positive_float, default=1e-3, help="weight of the baseline's squared error (eq. 13)")
     p.add_argument(
-        "--beta", type=closed_unit_interval, default=0.5, help="beta of the beta-nll loss (default: %(default)s)"
+        "--alpha", type=positive_float, default=defaults.ALPHA, help="weight of the baseline's squared error (eq. 13)"
+    )
+    p.add_argument(
+        "--beta",
+        type=closed_unit_interval,
+        default=defaults.BETA,
+        help="beta of the beta-nll loss (default: %(default)s)",
     )
     p.add_argument(
         "--augment-max-sigma",
         type=positive_float,
-        default=0.1,
+        default=10.0 ** defaults.AUG_LOG10_SIGMA[1],
         metavar="RAD",
         help="largest noise sigma of the augmentation, log-uniform from 1e-4 (Sec. 2.4; default: %(default)s)",
     )
@@ -621,12 +627,12 @@ def _add_train_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--time-budget", type=positive_float, default=None, metavar="MIN", help="fit the schedule into MIN minutes"
     )
-    p.add_argument("--lr", type=positive_float, default=1e-3, help="peak learning rate (default: %(default)s)")
-    p.add_argument("--hidden", type=positive_int, default=256, help="LSTM units (default: %(default)s)")
+    p.add_argument("--lr", type=positive_float, default=defaults.LR, help="peak learning rate (default: %(default)s)")
+    p.add_argument("--hidden", type=positive_int, default=defaults.HIDDEN, help="LSTM units (default: %(default)s)")
     p.add_argument(
         "--pool",
         type=positive_int,
-        default=1,
+        default=defaults.POOL,
         help="average each chunk's samples in groups of this many before the LSTM (default 1: the paper's input)",
     )
     p.add_argument(
@@ -871,10 +877,16 @@ def _add_familiarity_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--features", default="sensors", help="sensors (q and q_dot, default), q or q_dot")
     p.add_argument(
-        "--neighbours", type=positive_int, default=5, help="nearest reference episodes (default: %(default)s)"
+        "--neighbours",
+        type=positive_int,
+        default=defaults.NEIGHBOURS,
+        help="nearest reference episodes (default: %(default)s)",
     )
     p.add_argument(
-        "--std-floor", type=positive_float, default=5e-3, help="floor on a feature's spread (default: %(default)s)"
+        "--std-floor",
+        type=positive_float,
+        default=defaults.STD_FLOOR,
+        help="floor on a feature's spread (default: %(default)s)",
     )
     p.add_argument(
         "--limit", type=positive_int, default=None, help="the first N episodes of each validation split (quick runs)"

@@ -22,8 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from percept.defaults import AUG_LOG10_SIGMA
 from percept.reference import ReferenceEstimator, features, noisy_features
-from percept.train import AUG_LOG10_SIGMA
 from sim.dataset import load_split
 from sim.episode import Noise, add_noise
 from sim.files import save_figure_atomic, write_text_atomic

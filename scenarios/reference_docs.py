@@ -41,6 +41,7 @@ ENTRY_POINTS: dict[str, dict[str, tuple[str, ...]]] = {
         "percept.checkpoint": ("load_checkpoint", "save_checkpoint", "CheckpointError"),
         "percept.streaming": ("StreamingEstimator", "ChunkBelief", "batch_beliefs"),
         "percept.familiarity": ("Familiarity",),
+        "percept.size_reading": ("SizeReading",),
         "percept.evaluation": ("predict", "predict_with_familiarity", "evaluate_on_split"),
         "percept.user_data": ("read_log", "write_beliefs_csv"),
         "percept.model": ("Estimator", "EstimatorConfig"),

@@ -17,11 +17,11 @@ from pathlib import Path
 import numpy as np
 
 from percept.checkpoint import load_checkpoint
+from percept.defaults import AUG_LOG10_SIGMA
 from percept.epistemic import augmentation_noise
 from percept.evaluation import predict_with_familiarity
 from percept.familiarity import Familiarity
 from percept.metrics import Predictions, point_metrics
-from percept.train import AUG_LOG10_SIGMA
 from sim.dataset import load_split
 
 KEYS = ("nll", "mean_z2", "coverage_90", "mae", "r", "shape_accuracy", "shape_nll")

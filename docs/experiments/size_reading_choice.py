@@ -22,7 +22,8 @@ from pathlib import Path
 import numpy as np
 
 from percept.checkpoint import load_checkpoint
-from percept.epistemic import AUG_LOG10_SIGMA, augmentation_noise, fit_familiarity
+from percept.defaults import AUG_LOG10_SIGMA
+from percept.epistemic import augmentation_noise, fit_familiarity
 from percept.familiarity import Familiarity, auroc, chunk_features
 from percept.size_reading import SizeReading, chunk_noise_cov
 from sim.dataset import load_split
