@@ -204,3 +204,19 @@ def test_estimate_with_the_shipped_model_reports_its_shift_score(tmp_path, capsy
     assert "shift score" in out
     rows = list(csv.DictReader((tmp_path / "out" / "beliefs.csv").open()))
     assert len(rows) == 44 and float(rows[-1]["shift"]) > 2.0  # flagged as unfamiliar
+
+
+def test_the_command_lines_defaults_are_the_codes_defaults():
+    from percept.familiarity import FamiliarityConfig
+    from percept.model import EstimatorConfig
+    from percept.train import TrainConfig
+    from scenarios.cli import build_parser
+
+    parser = build_parser()
+    train = parser.parse_args(["train"])
+    cfg, model = TrainConfig(), EstimatorConfig()
+    assert (train.lr, train.alpha, train.beta) == (cfg.lr, cfg.alpha, cfg.beta)
+    assert (train.hidden, train.pool) == (model.hidden, model.pool)
+    assert train.augment_max_sigma == pytest.approx(10.0 ** cfg.aug_log10_sigma[1])
+    fam = parser.parse_args(["familiarity", "--model", "standard", "--val", "val"])
+    assert (fam.neighbours, fam.std_floor) == (FamiliarityConfig().neighbours, FamiliarityConfig().std_floor)
