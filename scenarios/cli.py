@@ -201,6 +201,25 @@ def _cmd_train(args: argparse.Namespace) -> int:
             zero_rest=args.zero_rest,
         ),
     )
+    if args.members > 1:
+        from scenarios.members import member_runs, train_ensemble
+
+        runs = member_runs(
+            args.split, args.out, cfg, args.members, data_dir=args.data_dir, limit=args.limit, profile=args.profile
+        )
+        result = train_ensemble(
+            runs, args.out, backend=args.backend, resume=args.resume, device=args.device, workers=args.workers
+        )
+        cal = result["calibration"]
+        print(
+            f"ensemble of {args.members} members ({', '.join(result['members'])}), each calibrated on its held-out"
+            f" episodes; mixed on {cal['episodes']} of them: final-chunk MAE {cal['mae_final']:.2f} N/m,"
+            f" variance x {cal['mean_z2_final_before']:.3f}"
+        )
+        print(f"wrote {args.out}")
+        return 0
+    if args.backend != "local":
+        raise ValueError("--backend ray trains ensemble members (--members N >= 2); a single run trains here")
     summary = train_on_split(
         args.split,
         args.out,
@@ -666,7 +685,15 @@ def _add_train_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
     p.add_argument("--limit", type=positive_int, default=None, help="train on the first N episodes only (quick runs)")
     p.add_argument("--device", default=None, choices=["cpu", "cuda"], help="default: cuda when present")
+    p.add_argument(
+        "--members",
+        type=positive_int,
+        default=1,
+        help="train a deep ensemble of this many members (seeds --seed, --seed + 1, ...; one shared held-out split),"
+        " calibrate each and mix them into --out (members in OUT/members/); default 1: one model",
+    )
     _common(p, out="models/standard", seed_help="training seed: split, initialisation, batches, noise")
+    _backend_option(p, "where ensemble members train: one after another here (default), or as Ray Tune trials")
     p.set_defaults(func=_cmd_train)
 
 

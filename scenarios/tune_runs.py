@@ -21,6 +21,7 @@ from pathlib import Path
 from percept.train import TrainConfig, train_on_split
 from sim.backends import connect_ray, import_ray
 from sim.dataset import default_data_dir
+from sim.profiles import TABLE1
 
 MAX_FAILURES = 2
 """Times Tune restarts a trial whose worker died; the restart resumes the run's training."""
@@ -35,6 +36,7 @@ class TrainRun:
     cfg: TrainConfig
     data_dir: Path | None = None
     limit: int | None = None
+    profile: str = TABLE1.name  # probe profile of the training grasps (sim.profiles)
 
     def absolute(self) -> TrainRun:
         """This run with absolute paths: a Tune trial runs in a folder of its own, maybe on another node."""
@@ -48,8 +50,9 @@ def _trial(config: dict, runs: Sequence[TrainRun]) -> None:
 
     run = runs[config["index"]]
     summary = train_on_split(
-        run.split, run.out_dir, run.cfg, data_dir=run.data_dir, limit=run.limit, resume=True, workers=1, progress=False
-    )
+        run.split, run.out_dir, run.cfg, data_dir=run.data_dir, limit=run.limit, resume=True, workers=1,
+        progress=False, profile=run.profile,
+    )  # fmt: skip
     tune.report({"epochs": summary["train"]["epochs_run"], "best_val_loss": summary["train"]["best_val_loss"]})
 
 
