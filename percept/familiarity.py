@@ -77,7 +77,7 @@ from scipy.optimize import minimize
 
 from percept.defaults import NEIGHBOURS, STD_FLOOR
 from percept.model import REST_SAMPLES, SENSED_DIM
-from percept.size_reading import SizeReading
+from percept.size_reading import SizeReading, chunk_noise_cov
 
 FEATURES = ("sensors", "q", "q_dot")
 """Channels a chunk is summarised by: q and q_dot (``sensors``), or one of them."""
@@ -199,17 +199,9 @@ def noise_keep(chunk: int, n_chunks: int, zero_rest: int) -> np.ndarray:
     """(L,) the share of a white sample's variance that chunk l's feature keeps.
 
     A chunk mean keeps 1/K; with rest zeroing each sample also loses its running rest mean, a
-    linear combination of earlier samples, so the exact share is the squared norm of the
-    chunk feature's coefficients on the samples.
+    linear combination of earlier samples: the diagonal of :func:`percept.size_reading.chunk_noise_cov`.
     """
-    if not zero_rest:
-        return np.full(n_chunks, 1.0 / chunk)
-    steps = n_chunks * chunk
-    t = np.arange(steps)
-    last = np.minimum(t, zero_rest - 1)  # sample t subtracts the mean of samples 0 .. last[t]
-    coef = np.eye(steps) - (np.arange(steps)[None, :] <= last[:, None]) / (last[:, None] + 1.0)
-    chunk_coef = coef.reshape(n_chunks, chunk, steps).mean(1)  # (L, T)
-    return (chunk_coef**2).sum(1)
+    return np.diag(chunk_noise_cov(chunk, n_chunks, zero_rest)).copy()
 
 
 def chunk_features(obs: np.ndarray, chunk: int, zero_rest: int, features: str) -> np.ndarray:

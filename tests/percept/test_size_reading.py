@@ -90,12 +90,16 @@ def test_the_noise_gain_is_the_read_outs_variance_under_white_noise(zero_rest):
     np.testing.assert_allclose(reads.mean(1), sr.read(clean)[:, 0, -1], atol=4 * np.sqrt(expected / trials).max())
 
 
-def test_the_chunk_noise_covariance_keeps_what_the_shift_score_assumes():
+def test_the_chunk_noise_covariance_is_that_of_the_chunk_features_of_white_noise():
+    rng = np.random.default_rng(3)
+    noise = np.zeros((6000, STEPS, 33))
+    noise[..., :22] = rng.standard_normal((6000, STEPS, 22))
     for zero_rest in (0, REST):
         cov = chunk_noise_cov(CHUNK, STEPS // CHUNK, zero_rest)
+        feats = chunk_features(noise, CHUNK, zero_rest, "sensors")  # (N, L, 22): 22 independent channels
+        empirical = np.mean([np.cov(feats[..., c].T) for c in range(22)], axis=0)
+        np.testing.assert_allclose(empirical, cov, atol=4e-3)
         np.testing.assert_allclose(np.diag(cov), noise_keep(CHUNK, STEPS // CHUNK, zero_rest))
-        np.testing.assert_allclose(cov, cov.T)
-        assert np.linalg.eigvalsh(cov).min() > -1e-12
     assert not (chunk_noise_cov(CHUNK, 4, 0) - np.eye(4) / CHUNK).any()
 
 
