@@ -72,8 +72,9 @@ def fit_familiarity(
     ``keep_mean`` chooses the form of the epistemic belief (:class:`EpistemicMap`);
     ``size_split`` (its first ``size_limit`` episodes) adds a size reading of ``size_features``;
     ``reuse_reference`` keeps the nearest-neighbour part stored in the checkpoint's
-    ``familiarity.npz`` (its references and typical distances), so the training split is not
-    needed, and refits the rest.
+    ``familiarity.npz`` (its references, typical distances and config: a default ``config``
+    takes the stored one, another is refused), so the training split is not needed, and
+    refits the rest.
     """
     from sim.dataset import load_split
     from sim.splits import episode_labels, get_split
@@ -119,7 +120,7 @@ def fit_familiarity(
         stored.check_model(cfg.chunk, cfg.zero_rest, model_dir)
         config = stored.config
         kept = {k: v for k, v in stored.fitted.items() if k == "heldout_episodes"}
-        fam = stored._replace(epistemic=EpistemicMap(), size=None, size_unit=1.0, fitted=kept)
+        fam = stored.replace(epistemic=EpistemicMap(), size=None, size_unit=1.0, fitted=kept)
     else:
         tr = load_split(data["split"], data_dir, train_limit, generate_missing=True, workers=workers, profile=profile)
         train_idx, held_idx = split_episodes(len(tr), train["val_fraction"], episode_split_seed(train))
@@ -137,16 +138,22 @@ def fit_familiarity(
             parts.append((f"{name}+noise", augmentation_noise(ds.obs, aug), ds.stiffness, ds.shape.astype(int)))
     size_report = None
     if size_split is not None:
-        fam, size_report = _with_size_reading(
-            fam, parts[:2], size_split, trained_scales, size_features,
+        reading, size_report = _fit_size_reading(
+            fam, size_split, trained_scales, size_features,
             data_dir=data_dir, limit=size_limit, workers=workers, profile=profile,
         )  # fmt: skip
+        fam = fam.with_size(reading, 1.0)
+    scored = {name: fam.score_parts(obs) for name, obs, _, _ in parts}  # (knn, z) once per part
+    if fam.size is not None:
+        unit = _size_unit(scored[parts[0][0]], scored[parts[1][0]])
+        size_report |= {"unit": unit}
+        fam = fam.with_size(fam.size, unit, {"size_reading": size_report})
     mus, vars_, probs, ks, shapes, shifts, owner, whole = [], [], [], [], [], [], [], {}
     parts_knn = {}
     for name, obs, k, shape in parts:
         mu, var, p, times = predict(model, obs)
-        knn, size_z = fam.score_parts(obs)
-        s = knn if size_z is None else np.maximum(knn, size_z / fam.size_unit)
+        knn, size_z = scored[name]
+        s = fam.combine(knn, size_z)
         parts_knn[name] = knn[:, -1]
         lam = s.shape[1]
         whole[name] = (mu[:, :lam], var[:, :lam], p[:, :lam], s, times[:lam])
@@ -204,9 +211,8 @@ def fit_familiarity(
     return fam, report
 
 
-def _with_size_reading(
+def _fit_size_reading(
     fam: Familiarity,
-    familiar_parts: list,
     split: str,
     trained_scales: np.ndarray,
     features: str,
@@ -215,8 +221,8 @@ def _with_size_reading(
     limit: int | None,
     workers: int | None,
     profile,
-) -> tuple[Familiarity, dict]:
-    """``fam`` with a size reading fitted on ``split`` and its unit set on the familiar episodes."""
+) -> tuple:
+    """A :class:`~percept.size_reading.SizeReading` for ``fam``'s chunking, fitted on ``split``, and its report."""
     from percept.size_reading import SizeReading, chunk_noise_cov
     from sim.dataset import load_split
 
@@ -224,20 +230,22 @@ def _with_size_reading(
     feats = chunk_features(ds.obs, fam.chunk, fam.zero_rest, "sensors")
     if feats.shape[1] < fam.n_chunks:
         raise ValueError(f"split {split!r} has episodes of {feats.shape[1]} chunks, the model {fam.n_chunks}")
-    feats = feats[:, : fam.n_chunks]
     objects = np.array([f"{k:.6g}@{c:.6g}" for k, c in zip(ds.stiffness, ds.scale, strict=True)])
     trained = (float(np.min(trained_scales)), float(np.max(trained_scales)))
     cov = chunk_noise_cov(fam.chunk, fam.n_chunks, fam.zero_rest)
     reading, report = SizeReading.fit(
-        feats, ds.scale, objects, features=features, trained=trained, noise_cov=cov
+        feats[:, : fam.n_chunks], ds.scale, objects, features=features, trained=trained, noise_cov=cov
     )  # fmt: skip
-    with_size = fam.with_size(reading, 1.0)
-    knn, z = zip(*(with_size.score_parts(obs) for _, obs, _, _ in familiar_parts), strict=True)
-    knn98 = float(np.percentile(np.concatenate([a[:, -1] for a in knn]), FLAG_PERCENTILE))
-    z98 = float(np.percentile(np.concatenate([a[:, -1] for a in z]), FLAG_PERCENTILE))
-    # A model trained on a range of sizes reads familiar objects inside it (z = 0): then a
-    # deviation of Z_FLOOR standard units counts as the nearest-neighbour score's 98th percentile.
-    unit = max(z98, Z_FLOOR) / knn98
-    report |= {"split": split, "features": features, "trained_scales": list(trained), "unit": unit,
-               "familiar_knn_p98": knn98, "familiar_z_p98": z98}  # fmt: skip
-    return fam.with_size(reading, unit, {"size_reading": {k: v for k, v in report.items() if k != "prefixes"}}), report
+    return reading, report | {"split": split, "features": features, "trained_scales": list(trained)}
+
+
+def _size_unit(*familiar: tuple[np.ndarray, np.ndarray]) -> float:
+    """``u`` such that the familiar episodes' 98th percentiles of ``s_knn`` and ``z / u`` coincide.
+
+    ``familiar`` holds the (knn, z) score parts of the familiar validation episodes. A model
+    trained on a range of sizes reads familiar objects inside it (z = 0): then a deviation of
+    :data:`Z_FLOOR` standard units counts as the nearest-neighbour score's 98th percentile.
+    """
+    knn98 = float(np.percentile(np.concatenate([knn[:, -1] for knn, _ in familiar]), FLAG_PERCENTILE))
+    z98 = float(np.percentile(np.concatenate([z[:, -1] for _, z in familiar]), FLAG_PERCENTILE))
+    return max(z98, Z_FLOOR) / knn98

@@ -312,13 +312,14 @@ class Familiarity:
 
     def with_epistemic(self, epistemic: EpistemicMap, fitted: dict | None = None) -> Familiarity:
         """The same scores with another epistemic map."""
-        return self._replace(epistemic=epistemic, fitted=self.fitted | (fitted or {}))
+        return self.replace(epistemic=epistemic, fitted=self.fitted | (fitted or {}))
 
     def with_size(self, size: SizeReading | None, unit: float = 1.0, fitted: dict | None = None) -> Familiarity:
         """The same nearest-neighbour score with a size reading beside it (None: without)."""
-        return self._replace(size=size, size_unit=unit, fitted=self.fitted | (fitted or {}))
+        return self.replace(size=size, size_unit=unit, fitted=self.fitted | (fitted or {}))
 
-    def _replace(self, **changes) -> Familiarity:
+    def replace(self, **changes) -> Familiarity:
+        """The same references with other ``epistemic``, ``fitted``, ``size`` or ``size_unit``."""
         kw = dict(
             epistemic=self.epistemic, fitted=self.fitted, size=self.size, size_unit=self.size_unit
         ) | changes  # fmt: skip
@@ -353,7 +354,10 @@ class Familiarity:
 
     def scores(self, obs: np.ndarray) -> np.ndarray:
         """Shift score (N, L) of every chunk of (N, T, 33) episodes (at most about 1: familiar)."""
-        knn, size_z = self.score_parts(obs)
+        return self.combine(*self.score_parts(obs))
+
+    def combine(self, knn: np.ndarray, size_z: np.ndarray | None) -> np.ndarray:
+        """The shift score from its parts (:meth:`score_parts`): ``max(s_knn, z / size_unit)``."""
         return knn if size_z is None else np.maximum(knn, size_z / self.size_unit)
 
     def score_parts(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:

@@ -33,6 +33,10 @@ def test_train_members_trains_calibrates_and_mixes_them(tmp_path, capsys):
     assert len(held) == 1  # one shared held-out set, on which the ensemble is calibrated
     for i in (0, 1):  # each member was calibrated on it before the mix
         assert "calibration" in load_checkpoint(out / "members" / f"member{i}")[1]
+    before = [(out / "members" / f"member{i}" / "config.json").read_bytes() for i in (0, 1)]
+    assert main([*argv, "--out", str(out), "--data-dir", str(data), "--device", "cpu", "--resume"]) == 0
+    after = [(out / "members" / f"member{i}" / "config.json").read_bytes() for i in (0, 1)]
+    assert after == before  # a finished run resumed: no second calibration stacked on the first
 
 
 def test_members_go_to_ray_tune_with_backend_ray_and_a_single_run_stays_local(tmp_path, monkeypatch, capsys):

@@ -60,6 +60,19 @@ def test_a_size_reading_joins_the_score_with_the_stored_references_kept(tiny, ca
     assert fit["by_part"]["shift_val"]["auroc_knn_vs_familiar"] is not None
     assert main([*argv, "--size-split", "bigger"]) == 2
     assert "'bigger' is a test split" in capsys.readouterr().err
+    assert main([*argv, "--reuse-reference", "--features", "q"]) == 2  # the stored references are of sensors
+    assert "its stored familiarity has FamiliarityConfig(features='sensors'" in capsys.readouterr().err
+
+
+def test_reusing_references_needs_a_stored_familiarity(tiny, tmp_path, capsys):
+    import shutil
+
+    data, model = tiny
+    bare = tmp_path / "bare"
+    shutil.copytree(model, bare, ignore=shutil.ignore_patterns("familiarity*"))
+    argv = ["familiarity", "--model", str(bare), "--val", "val,shift_val", "--limit", "6", "--data-dir", str(data)]
+    assert main([*argv, "--reuse-reference"]) == 2
+    assert "no familiarity.npz to reuse the references of" in capsys.readouterr().err
 
 
 def test_the_map_is_never_fitted_on_a_test_split(tiny, capsys):
