@@ -32,6 +32,7 @@ from percept.defaults import AUG_LOG10_SIGMA
 from percept.evaluation import predict
 from percept.familiarity import EpistemicMap, Familiarity, FamiliarityConfig, Prior, auroc, chunk_features
 from percept.metrics import LATE_S
+from percept.size_variance import SizeVariance
 from percept.train import episode_split_seed, split_episodes
 
 FLAG_PERCENTILE = 98.0  # of familiar validation scores: the flag threshold (about 2 % false alarms there)
@@ -65,6 +66,7 @@ def fit_familiarity(
     size_limit: int | None = None,
     size_features: str = "q",
     reuse_reference: bool = False,
+    size_variance: int | None = None,
 ) -> tuple[Familiarity, dict]:
     """Fit a checkpoint's familiarity and epistemic map (module docstring); return it and a report.
 
@@ -74,7 +76,9 @@ def fit_familiarity(
     ``reuse_reference`` keeps the nearest-neighbour part stored in the checkpoint's
     ``familiarity.npz`` (its references, typical distances and config: a default ``config``
     takes the stored one, another is refused), so the training split is not needed, and
-    refits the rest.
+    refits the rest. ``size_variance`` (K, with a size reading) replaces the prior's term of
+    flagged beliefs by the squared error of the K validation episodes of nearest (mu, read
+    scale) (:class:`~percept.size_variance.SizeVariance`).
     """
     from sim.dataset import load_split
     from sim.splits import episode_labels, get_split
@@ -90,6 +94,8 @@ def fit_familiarity(
         raise ValueError(
             f"split {size_split!r} is a test split; a size reading is fitted on training or validation data"
         )
+    if size_variance is not None and size_split is None:
+        raise ValueError("a size-aware variance is indexed by the read scale: give a size split as well")
     model_dir = Path(model_dir)
     model, meta = load_checkpoint(model_dir)
     cfg = model.config
@@ -120,7 +126,7 @@ def fit_familiarity(
         stored.check_model(cfg.chunk, cfg.zero_rest, model_dir)
         config = stored.config
         kept = {k: v for k, v in stored.fitted.items() if k == "heldout_episodes"}
-        fam = stored.replace(epistemic=EpistemicMap(), size=None, size_unit=1.0, fitted=kept)
+        fam = stored.replace(epistemic=EpistemicMap(), size=None, size_unit=1.0, size_variance=None, fitted=kept)
     else:
         tr = load_split(data["split"], data_dir, train_limit, generate_missing=True, workers=workers, profile=profile)
         train_idx, held_idx = split_episodes(len(tr), train["val_fraction"], episode_split_seed(train))
@@ -131,9 +137,11 @@ def fit_familiarity(
     aug = tuple(train.get("aug_log10_sigma", AUG_LOG10_SIGMA)) if train.get("augment", True) else (-9.0, -9.0)
 
     parts = []  # (name, obs, k, shape)
+    val_scales = []
     for i, name in enumerate(val_splits):
         ds = load_split(name, data_dir, limit, generate_missing=True, workers=workers, profile=profile)
         parts.append((name, ds.obs, ds.stiffness, ds.shape.astype(int)))
+        val_scales += [float(ds.scale.min()), float(ds.scale.max())]
         if i == 0:
             parts.append((f"{name}+noise", augmentation_noise(ds.obs, aug), ds.stiffness, ds.shape.astype(int)))
     size_report = None
@@ -143,20 +151,22 @@ def fit_familiarity(
             data_dir=data_dir, limit=size_limit, workers=workers, profile=profile,
         )  # fmt: skip
         fam = fam.with_size(reading, 1.0)
-    scored = {name: fam.score_parts(obs) for name, obs, _, _ in parts}  # (knn, z) once per part
+    scored = {name: fam.score_parts_with_reads(obs) for name, obs, _, _ in parts}  # (knn, z, read) once per part
     if fam.size is not None:
-        unit = _size_unit(scored[parts[0][0]], scored[parts[1][0]])
+        unit = _size_unit(scored[parts[0][0]][:2], scored[parts[1][0]][:2])
         size_report |= {"unit": unit}
         fam = fam.with_size(fam.size, unit, {"size_reading": size_report})
-    mus, vars_, probs, ks, shapes, shifts, owner, whole = [], [], [], [], [], [], [], {}
+    mus, vars_, probs, ks, shapes, shifts, reads, owner, whole = [], [], [], [], [], [], [], [], {}
     parts_knn = {}
     for name, obs, k, shape in parts:
         mu, var, p, times = predict(model, obs)
-        knn, size_z = scored[name]
+        knn, size_z, read = scored[name]
         s = fam.combine(knn, size_z)
         parts_knn[name] = knn[:, -1]
         lam = s.shape[1]
-        whole[name] = (mu[:, :lam], var[:, :lam], p[:, :lam], s, times[:lam])
+        read = np.full(s.shape, np.nan) if read is None else read
+        whole[name] = (mu[:, :lam], var[:, :lam], p[:, :lam], s, read, times[:lam])
+        reads.append(read[:, -1])
         mus.append(mu[:, lam - 1])
         vars_.append(var[:, lam - 1])
         probs.append(p[:, lam - 1])
@@ -170,6 +180,19 @@ def fit_familiarity(
     fam = fam.fit_epistemic(
         cat(mus), cat(vars_), cat(probs), cat(ks), cat(shapes), cat(shifts), keep_mean, s_min=threshold
     )
+    size_var_report = None
+    if size_variance is not None:
+        if not keep_mean:
+            raise ValueError("a size-aware variance replaces the kept mean's spread: it needs keep_mean")
+        e = fam.epistemic
+        w = EpistemicMap.weight(cat(shifts), e.a, e.s0, e.s_min)
+        scales = (min(val_scales), max(val_scales))
+        sv = SizeVariance.fit(cat(mus), cat(reads), cat(ks), w, scales, size_variance)
+        fam = fam.replace(size_variance=sv)
+        size_var_report = {
+            "neighbours": sv.neighbours, "episodes": len(sv.mu), "read_range": list(sv.read_range),
+            "validation_scales": list(scales), "by_part_in_sample": True,
+        }  # fmt: skip
     owner = np.array(owner)
     report = {
         "model": str(model_dir),
@@ -180,18 +203,19 @@ def fit_familiarity(
         "epistemic": fam.epistemic.__dict__,
         "epistemic_fit": fam.fitted["epistemic_fit"],
         "size_reading": size_report,
+        "size_variance": size_var_report,
         "by_part": {},
     }
     familiar_knn = np.concatenate([parts_knn[parts[0][0]], parts_knn[parts[1][0]]])
     for name, *_ in parts:
         m = owner == name
         is_familiar = name in (parts[0][0], parts[1][0])
-        mu2, var2, p2 = fam.apply(cat(mus)[m], cat(vars_)[m], cat(probs)[m], cat(shifts)[m])
+        mu2, var2, p2 = fam.apply(cat(mus)[m], cat(vars_)[m], cat(probs)[m], cat(shifts)[m], cat(reads)[m])
         k, shape, s = cat(ks)[m], cat(shapes)[m], cat(shifts)[m]
         z2 = (k - mu2) ** 2 / var2
-        wm, wv, wp, ws, times = whole[name]
+        wm, wv, wp, ws, wr, times = whole[name]
         late = times > LATE_S
-        lm, lv, _ = fam.apply(wm[:, late], wv[:, late], wp[:, late], ws[:, late])
+        lm, lv, _ = fam.apply(wm[:, late], wv[:, late], wp[:, late], ws[:, late], wr[:, late])
         sig, err = np.sqrt(lv).ravel(), np.abs(k[:, None] - lm).ravel()
         report["by_part"][name] = {
             "r_late": float(np.corrcoef(sig, err)[0, 1]) if sig.std() > 0 and err.std() > 0 else None,

@@ -54,9 +54,9 @@ def predict_with_familiarity(
     if familiarity is None:
         return mu, var, probs, times, None
     familiarity.check_model(model.config.chunk, model.config.zero_rest)
-    shift = familiarity.scores(obs)
+    shift, read = familiarity.scores_and_reads(obs)
     lam = shift.shape[1]
-    mu, var, probs = familiarity.apply(mu[:, :lam], var[:, :lam], probs[:, :lam], shift)
+    mu, var, probs = familiarity.apply(mu[:, :lam], var[:, :lam], probs[:, :lam], shift, read)
     return mu, var, probs, times[:lam], shift
 
 

@@ -61,6 +61,12 @@ scales, ``z`` (a standard normal deviation). The shift score is then ``max(s_knn
 ``u`` chosen on familiar validation episodes so that the two parts raise about as many false
 alarms there (``size_unit``).
 
+**Size-aware variance.** Off its size such a model's reading saturates, and its error follows
+its own mean and the read scale, not the prior's spread about the mean. With an optional
+:class:`percept.size_variance.SizeVariance` the prior part ``v0 + (mu - m0)^2`` is replaced,
+wherever the episode's read scale lies inside the reference's, by ``V(mu, s_hat)``: the mean
+squared error of the nearest flagged validation episodes in (mu, s_hat).
+
 Everything is NumPy; it is stored beside a checkpoint as ``familiarity.npz`` (arrays and a
 JSON metadata entry, no pickle), which the checkpoint's loaders pick up.
 """
@@ -78,12 +84,13 @@ from scipy.optimize import minimize
 from percept.defaults import NEIGHBOURS, STD_FLOOR
 from percept.model import REST_SAMPLES, SENSED_DIM
 from percept.size_reading import SizeReading, chunk_noise_cov
+from percept.size_variance import SizeVariance
 
 FEATURES = ("sensors", "q", "q_dot")
 """Channels a chunk is summarised by: q and q_dot (``sensors``), or one of them."""
 FAMILIARITY_FILE = "familiarity.npz"
-FAMILIARITY_VERSION = 2
-READABLE_VERSIONS = (1, 2)  # 1: without a size reading
+FAMILIARITY_VERSION = 3
+READABLE_VERSIONS = (1, 2, 3)  # 1: without a size reading; 2: without a size-aware variance
 _N_DOF = SENSED_DIM // 2
 _CHANNELS = {"sensors": slice(0, SENSED_DIM), "q": slice(0, _N_DOF), "q_dot": slice(_N_DOF, SENSED_DIM)}
 _NLL_CONST = 0.5 * math.log(2 * math.pi)
@@ -247,6 +254,7 @@ class Familiarity:
         fitted: dict | None = None,
         size: SizeReading | None = None,
         size_unit: float = 1.0,
+        size_variance: SizeVariance | None = None,
     ) -> None:
         lam, f = scale.shape
         if reference.ndim != 3 or reference.shape[1:] != (lam, f) or typical.shape != (lam,):
@@ -273,6 +281,9 @@ class Familiarity:
         if not (isinstance(size_unit, (int, float)) and math.isfinite(size_unit) and size_unit > 0):
             raise ValueError(f"size_unit={size_unit!r} must be a finite value > 0")
         self.size, self.size_unit = size, float(size_unit)
+        if size_variance is not None and size is None:
+            raise ValueError("a size-aware variance needs a size reading (it is indexed by the read scale)")
+        self.size_variance = size_variance
 
     @property
     def n_chunks(self) -> int:
@@ -319,9 +330,10 @@ class Familiarity:
         return self.replace(size=size, size_unit=unit, fitted=self.fitted | (fitted or {}))
 
     def replace(self, **changes) -> Familiarity:
-        """The same references with other ``epistemic``, ``fitted``, ``size`` or ``size_unit``."""
+        """The same references with other ``epistemic``, ``fitted``, ``size``, ``size_unit`` or ``size_variance``."""
         kw = dict(
-            epistemic=self.epistemic, fitted=self.fitted, size=self.size, size_unit=self.size_unit
+            epistemic=self.epistemic, fitted=self.fitted, size=self.size, size_unit=self.size_unit,
+            size_variance=self.size_variance,
         ) | changes  # fmt: skip
         ref = self.reference * self.scale
         return Familiarity(
@@ -356,12 +368,21 @@ class Familiarity:
         """Shift score (N, L) of every chunk of (N, T, 33) episodes (at most about 1: familiar)."""
         return self.combine(*self.score_parts(obs))
 
+    def scores_and_reads(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """(N, L) shift scores and (N, L) read scales (None without a size reading), for :meth:`apply`."""
+        knn, z, read = self.score_parts_with_reads(obs)
+        return self.combine(knn, z), read
+
     def combine(self, knn: np.ndarray, size_z: np.ndarray | None) -> np.ndarray:
         """The shift score from its parts (:meth:`score_parts`): ``max(s_knn, z / size_unit)``."""
         return knn if size_z is None else np.maximum(knn, size_z / self.size_unit)
 
     def score_parts(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         """(N, L) nearest-neighbour scores and (N, L) size scores ``z`` (None without a size reading)."""
+        return self.score_parts_with_reads(obs)[:2]
+
+    def score_parts_with_reads(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+        """(N, L) nearest-neighbour scores, size scores and read scales (the last two None without a size reading)."""
         sensed = chunk_features(obs, self.chunk, self.zero_rest, "sensors")
         if sensed.shape[1] > self.n_chunks:
             raise ValueError(f"episodes of {sensed.shape[1]} chunks are longer than the reference's {self.n_chunks}")
@@ -372,9 +393,9 @@ class Familiarity:
             d2 = d2 - self.noise_d2(noise)
         knn = np.sqrt(np.maximum(d2, 0.0) / self.typical[: sensed.shape[1]])
         if self.size is None:
-            return knn, None
+            return knn, None, None
         noise = np.zeros(sensed.shape[:2] + (2,)) if noise is None else noise
-        return knn, self.size.z(sensed, noise)[0]
+        return knn, *self.size.z(sensed, noise)
 
     def stream(self) -> FamiliarityStream:
         """A causal scorer fed one observation at a time (equal to :meth:`scores`)."""
@@ -383,10 +404,15 @@ class Familiarity:
     # --- the epistemic belief ---
 
     def apply(
-        self, mu: np.ndarray, var: np.ndarray, probs: np.ndarray, shift: np.ndarray
+        self, mu: np.ndarray, var: np.ndarray, probs: np.ndarray, shift: np.ndarray, read: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Beliefs (mu, var, probs) widened by the epistemic map at shift scores ``shift``."""
-        return epistemic_belief(mu, var, probs, shift, self.prior, self.epistemic)
+        """Beliefs (mu, var, probs) widened by the epistemic map at shift scores ``shift``.
+
+        ``read``: the read scales (:meth:`scores_and_reads`), which a size-aware variance
+        needs; without them the prior's term is used.
+        """
+        size_variance = self.size_variance if read is not None else None
+        return epistemic_belief(mu, var, probs, shift, self.prior, self.epistemic, read, size_variance)
 
     def fit_epistemic(
         self,
@@ -427,6 +453,9 @@ class Familiarity:
         if self.size is not None:
             meta["size"] = {"features": self.size.features, "trained": list(self.size.trained), "unit": self.size_unit}
             arrays |= self.size.arrays()
+        if self.size_variance is not None:
+            meta["size_variance"] = {"neighbours": self.size_variance.neighbours}
+            arrays |= self.size_variance.arrays()
         arrays["metadata"] = np.array(json.dumps(meta, sort_keys=True))
         write_npz(path, arrays)
         return path
@@ -455,6 +484,9 @@ class Familiarity:
             if "size" in meta:
                 size = SizeReading.from_arrays(arrays, meta["size"]["features"], tuple(meta["size"]["trained"]))
                 unit = float(meta["size"]["unit"])
+            size_variance = None
+            if "size_variance" in meta:
+                size_variance = SizeVariance.from_arrays(arrays, meta["size_variance"]["neighbours"])
             return cls(
                 FamiliarityConfig(**meta["config"]),
                 meta["chunk"],
@@ -467,6 +499,7 @@ class Familiarity:
                 meta.get("fitted"),
                 size,
                 unit,
+                size_variance,
             )
         except (KeyError, TypeError, ValueError) as err:
             problem = f"familiarity file with missing or bad entries: {type(err).__name__}: {err}"
@@ -502,6 +535,7 @@ class FamiliarityStream:
         self._chunk = 0
         self._d2 = np.zeros(len(self.fam.reference))
         self._means = np.zeros((self.fam.n_chunks, SENSED_DIM))  # completed chunks' means, for the size reading
+        self.read: float | None = None  # the last completed chunk's read scale (None without a size reading)
 
     def push(self, y: np.ndarray) -> float | None:
         """Add one observation; return the chunk's shift score when it completes one."""
@@ -538,7 +572,8 @@ class FamiliarityStream:
         score = math.sqrt(max(d2, 0.0) / fam.typical[lo])
         if fam.size is not None:
             self._means[lo] = means
-            score = max(score, fam.size.z_one(self._means[: lo + 1], noise) / fam.size_unit)
+            z, self.read = fam.size.z_read_one(self._means[: lo + 1], noise)
+            score = max(score, z / fam.size_unit)
         self._sum[:] = 0.0
         self._filled = 0
         self._chunk += 1
@@ -546,9 +581,20 @@ class FamiliarityStream:
 
 
 def epistemic_belief(
-    mu: np.ndarray, var: np.ndarray, probs: np.ndarray, shift: np.ndarray, prior: Prior, emap: EpistemicMap
+    mu: np.ndarray,
+    var: np.ndarray,
+    probs: np.ndarray,
+    shift: np.ndarray,
+    prior: Prior,
+    emap: EpistemicMap,
+    read: np.ndarray | None = None,
+    size_variance: SizeVariance | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The moment-matched mixture of the network's belief and the prior (module docstring)."""
+    """The moment-matched mixture of the network's belief and the prior (module docstring).
+
+    With ``size_variance`` and the beliefs' read scales ``read`` (kept-mean maps only), the
+    prior's term ``v0 + (mu - m0)^2`` gives way to ``V(mu, read)`` wherever that is defined.
+    """
     mu, var, shift = (np.asarray(a, dtype=float) for a in (mu, var, shift))
     probs = np.asarray(probs, dtype=float)
     w = EpistemicMap.weight(shift, emap.a, emap.s0, emap.s_min)
@@ -556,7 +602,13 @@ def epistemic_belief(
     m0, v0 = prior.k_mean, prior.k_var
     if emap.keep_mean:
         mu2 = mu
-        var2 = (1.0 - w) * var + w * (v0 + (mu - m0) ** 2)
+        spread = v0 + (mu - m0) ** 2
+        if size_variance is not None and read is not None:
+            flagged = np.broadcast_to(w > 0.0, mu.shape)  # V only matters where the map weighs in
+            local = np.full(mu.shape, np.nan)
+            local[flagged] = size_variance.second_moment(mu[flagged], np.broadcast_to(read, mu.shape)[flagged])
+            spread = np.where(np.isfinite(local), local, spread)
+        var2 = (1.0 - w) * var + w * spread
     else:
         mu2 = (1.0 - w) * mu + w * m0
         var2 = (1.0 - w) * var + w * v0 + w * (1.0 - w) * (mu - m0) ** 2

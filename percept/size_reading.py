@@ -205,13 +205,17 @@ class SizeReading:
 
     def z_one(self, chunk_means: np.ndarray, noise: np.ndarray) -> float:
         """The size score after the chunks seen so far: (l + 1, 22) chunk means and the (2,) noise variances."""
+        return self.z_read_one(chunk_means, noise)[0]
+
+    def z_read_one(self, chunk_means: np.ndarray, noise: np.ndarray) -> tuple[float, float]:
+        """(size score, read scale) after the chunks seen so far (:meth:`z_one`)."""
         lo_ = len(chunk_means) - 1
         spread2 = self.sd[:, lo_] ** 2 + self.gain[:, lo_] @ noise
         r = int(spread2.argmin())
         w = self.weights[r, lo_, : lo_ + 1]
         read = float(np.vdot(w, chunk_means[:, : w.shape[1]])) + float(self.bias[r, lo_])
         lo, hi = self.trained
-        return (max(lo - read, 0.0) + max(read - hi, 0.0)) / math.sqrt(float(spread2[r]))
+        return (max(lo - read, 0.0) + max(read - hi, 0.0)) / math.sqrt(float(spread2[r])), read
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The arrays to store (``size_*`` entries of ``familiarity.npz``)."""

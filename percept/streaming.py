@@ -307,7 +307,9 @@ class StreamingEstimator:
             self._state = out[3]
             mu, log_var, logits = (t[0].double().cpu().numpy() for t in out[:3])
         shifts = None if shift is None else np.array([shift])
-        belief = _beliefs(mu, log_var, logits, [self._steps * self.dt], self._chunks, shifts, self.familiarity)[0]
+        reads = None if shift is None or self._fam_stream.read is None else np.array([self._fam_stream.read])
+        times = [self._steps * self.dt]
+        belief = _beliefs(mu, log_var, logits, times, self._chunks, shifts, self.familiarity, reads)[0]
         self._chunks += 1
         return belief
 
@@ -340,10 +342,19 @@ def batch_beliefs(
     if familiarity is None:
         return [_beliefs(mu[b], log_var[b], logits[b], times) for b in range(obs.shape[0])]
     familiarity.check_model(k, model.config.zero_rest)
-    shift = familiarity.scores(obs)
+    shift, read = familiarity.scores_and_reads(obs)
     lam = shift.shape[1]
     return [
-        _beliefs(mu[b, :lam], log_var[b, :lam], logits[b, :lam], times[:lam], 0, shift[b], familiarity)
+        _beliefs(
+            mu[b, :lam],
+            log_var[b, :lam],
+            logits[b, :lam],
+            times[:lam],
+            0,
+            shift[b],
+            familiarity,
+            None if read is None else read[b],
+        )  # fmt: skip
         for b in range(obs.shape[0])
     ]
 
@@ -356,12 +367,13 @@ def _beliefs(
     first: int = 0,
     shift: np.ndarray | None = None,
     familiarity: Familiarity | None = None,
+    read: np.ndarray | None = None,
 ) -> list[ChunkBelief]:
     var = np.exp(log_var)
     z = np.exp(logits - logits.max(-1, keepdims=True))  # softmax in float64
     probs = z / z.sum(-1, keepdims=True)
     if familiarity is not None:
-        mu, var, probs = familiarity.apply(mu, var, probs, shift)
+        mu, var, probs = familiarity.apply(mu, var, probs, shift, read)
     ent = shape_entropy(probs)
     out = []
     for i, t in enumerate(times):

@@ -418,6 +418,7 @@ def _cmd_familiarity(args: argparse.Namespace) -> int:
         size_limit=args.size_limit,
         size_features=args.size_features,
         reuse_reference=args.reuse_reference,
+        size_variance=args.size_variance,
     )
     e = fam.epistemic
     print(
@@ -430,6 +431,13 @@ def _cmd_familiarity(args: argparse.Namespace) -> int:
         print(
             f"  size reading: {sr['features']} on {sr['episodes']} {sr['split']} episodes, held-out RMSE"
             f" {min(sr['final_heldout_rmse']):.4f} (final chunk, sharpest read-out), unit {fam.size_unit:.3g}"
+        )
+    if fam.size_variance is not None:
+        sv = report["size_variance"]
+        lo, hi = sv["read_range"]
+        print(
+            f"  size-aware variance: {sv['neighbours']} nearest of {sv['episodes']} flagged validation episodes,"
+            f" read scales {lo:.3f}-{hi:.3f} (the parts below read it in sample)"
         )
     for name, part in report["by_part"].items():
         a = part["auroc_vs_familiar"]
@@ -936,6 +944,15 @@ def _add_familiarity_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--size-features", choices=("q", "sensors"), default="q", help="channels the size reading reads (default: q)"
+    )
+    p.add_argument(
+        "--size-variance",
+        type=positive_int,
+        default=None,
+        metavar="K",
+        help="with --size-split: the variance of a flagged belief is the mean squared error of the K validation"
+        " episodes nearest in (mean, read scale) instead of the prior's spread (percept.size_variance; K = 5 was"
+        " chosen for standard; default: off)",
     )
     p.add_argument(
         "--reuse-reference",
