@@ -26,6 +26,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+from scipy.special import ndtri
 
 from percept.checkpoint import load_checkpoint, training_profile
 from percept.defaults import AUG_LOG10_SIGMA
@@ -37,7 +38,9 @@ from percept.train import episode_split_seed, split_episodes
 
 FLAG_PERCENTILE = 98.0  # of familiar validation scores: the flag threshold (about 2 % false alarms there)
 NOISE_SEED = 29
-Z_FLOOR = 1.0  # the least size deviation (standard units) that counts like the familiar 98th percentile
+# The least size deviation (standard units) that counts like the familiar 98th percentile: z's
+# own 98th percentile where z is a standard normal deviation beyond the trained scales (2.054).
+Z_FLOOR = float(ndtri(FLAG_PERCENTILE / 100.0))
 
 
 def augmentation_noise(obs: np.ndarray, log10_sigma: tuple[float, float], seed: int = NOISE_SEED) -> np.ndarray:
@@ -267,8 +270,10 @@ def _size_unit(*familiar: tuple[np.ndarray, np.ndarray]) -> float:
     """``u`` such that the familiar episodes' 98th percentiles of ``s_knn`` and ``z / u`` coincide.
 
     ``familiar`` holds the (knn, z) score parts of the familiar validation episodes. A model
-    trained on a range of sizes reads familiar objects inside it (z = 0): then a deviation of
-    :data:`Z_FLOOR` standard units counts as the nearest-neighbour score's 98th percentile.
+    trained on a range of sizes reads familiar objects inside it (z = 0 for most): then a
+    deviation of :data:`Z_FLOOR` standard units, the 98th percentile of a standard normal,
+    counts as the nearest-neighbour score's 98th percentile (with a floor of 1 unit, noisy
+    familiar objects near the edges of the range raised 5.3 % false alarms on ``world``).
     """
     knn98 = float(np.percentile(np.concatenate([knn[:, -1] for knn, _ in familiar]), FLAG_PERCENTILE))
     z98 = float(np.percentile(np.concatenate([z[:, -1] for _, z in familiar]), FLAG_PERCENTILE))

@@ -58,13 +58,12 @@ def test_the_fresh_machine_commands_are_there_verbatim():
         assert command in lines
 
 
-def test_the_command_list_names_every_subcommand_once():
+def test_the_command_table_lists_every_subcommand_once():
     parser = build_parser()
     subcommands = next(a for a in parser._actions if a.dest == "command").choices
     section = readme().split("\n## Commands\n", 1)[1].split("\n## ", 1)[0]
-    listing = section.split("`grasp-belief COMMAND`:", 1)[1].split("\n\n", 1)[0].split("Every option", 1)[0]
-    named = re.findall(r"`([a-z-]+)`", listing)
-    assert sorted(named) == sorted(subcommands)
+    table = re.findall(r"^\| `([a-z-]+)` \|", section, flags=re.MULTILINE)
+    assert sorted(table) == sorted(subcommands)
 
 
 @pytest.mark.parametrize("page", PAGES, ids=lambda p: p.relative_to(ROOT).as_posix())

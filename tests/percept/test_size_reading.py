@@ -176,3 +176,18 @@ def test_the_excess_is_the_distance_to_the_trained_interval(reading, read, lo, w
     assert e >= 0.0
     assert (e == 0.0) == (lo <= read <= hi)
     assert e == pytest.approx(min(abs(read - lo), abs(read - hi)) if e > 0 else 0.0)
+
+
+def test_the_size_unit_makes_a_deviation_at_the_normal_98th_percentile_count_like_the_familiar_one():
+    from scipy.stats import norm
+
+    from percept.epistemic import _size_unit
+
+    rng = np.random.default_rng(0)
+    knn = rng.uniform(0.2, 1.5, (500, 3))
+    inside = np.zeros((500, 3))  # a model trained on a range of sizes reads familiar objects inside it
+    knn98 = np.percentile(knn[:, -1], 98)
+    assert _size_unit((knn, inside)) == pytest.approx(norm.ppf(0.98) / knn98)
+    spread = np.abs(rng.normal(0, 3.0, (500, 3)))  # one size: familiar objects read about it
+    z98 = np.percentile(spread[:, -1], 98)
+    assert z98 > norm.ppf(0.98) and _size_unit((knn, spread)) == pytest.approx(z98 / knn98)
