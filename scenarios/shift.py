@@ -31,6 +31,16 @@ REPORT_KEYS = ("mae", "coverage_90", "mean_z2", "r", "shape_accuracy", "rel_mae"
 IN_DISTRIBUTION = "iid"
 
 
+def _describe(fam: Familiarity) -> dict:
+    """What a report says of the familiarity that produced its epistemic beliefs."""
+    out = {"config": fam.config.__dict__, "epistemic": fam.epistemic.__dict__, "size_reading": None}
+    if fam.size is not None:
+        out["size_reading"] = {"features": fam.size.features, "trained": list(fam.size.trained), "unit": fam.size_unit}
+    sv = fam.size_variance
+    out["size_variance"] = None if sv is None else {"neighbours": sv.neighbours, "episodes": len(sv.mu)}
+    return out
+
+
 def _metrics(p: Predictions, n_boot: int) -> dict:
     return bootstrap(p, lambda q: {k: v for k, v in point_metrics(q).items() if k in REPORT_KEYS}, n_boot)
 
@@ -84,7 +94,7 @@ def shift_report(
         "episodes": {name: len(ds) for name, ds in sets.items()},
         "complete": all(ds.metadata["complete"] for ds in sets.values()),
         "trained_on": meta.get("data", {}).get("split"),
-        "familiarity": None if fam is None else {"config": fam.config.__dict__, "epistemic": fam.epistemic.__dict__},
+        "familiarity": None if fam is None else _describe(fam),
         "network": {name: _metrics(p, n_boot) for name, p in preds["network"].items()},
     }
     if fam is not None:

@@ -38,6 +38,7 @@ def test_familiarity_then_the_shift_report(tiny, tmp_path, capsys):
         assert set(result[kind]["bigger"]) >= {"mae", "coverage_90", "mean_z2", "r", "shape_accuracy"}
     assert 0.0 <= result["auroc"]["value"] <= 1.0 and result["episodes"] == {"iid": 3, "bigger": 3}
     assert result["complete"] is False
+    assert result["familiarity"]["size_reading"] is None and result["familiarity"]["size_variance"] is None
     for png in result["figures"]:
         assert (report / png.split("/")[-1]).read_bytes()[:4] == b"\x89PNG"
 
@@ -60,6 +61,10 @@ def test_a_size_reading_joins_the_score_with_the_stored_references_kept(tiny, ca
     assert fit["by_part"]["shift_val"]["auroc_knn_vs_familiar"] is not None
     assert main([*argv, "--size-split", "bigger"]) == 2
     assert "'bigger' is a test split" in capsys.readouterr().err
+    assert main([*argv, *size, "--size-variance", "5"]) == 2  # 12 validation episodes, few of them flagged
+    assert "a size-aware variance needs at least 10" in capsys.readouterr().err
+    assert main([*argv, "--size-variance", "5"]) == 2
+    assert "give a size split as well" in capsys.readouterr().err
     assert main([*argv, "--reuse-reference", "--features", "q"]) == 2  # the stored references are of sensors
     assert "its stored familiarity has FamiliarityConfig(features='sensors'" in capsys.readouterr().err
 
