@@ -99,6 +99,8 @@ def fit_familiarity(
         )
     if size_variance is not None and size_split is None:
         raise ValueError("a size-aware variance is indexed by the read scale: give a size split as well")
+    if size_variance is not None and not keep_mean:
+        raise ValueError("a size-aware variance replaces the kept mean's spread: it needs keep_mean")
     model_dir = Path(model_dir)
     model, meta = load_checkpoint(model_dir)
     cfg = model.config
@@ -185,8 +187,6 @@ def fit_familiarity(
     )
     size_var_report = None
     if size_variance is not None:
-        if not keep_mean:
-            raise ValueError("a size-aware variance replaces the kept mean's spread: it needs keep_mean")
         e = fam.epistemic
         w = EpistemicMap.weight(cat(shifts), e.a, e.s0, e.s_min)
         scales = (min(val_scales), max(val_scales))

@@ -106,6 +106,8 @@ def test_the_fit_refuses_a_size_aware_variance_without_a_size_reading(tmp_path):
 
     with pytest.raises(ValueError, match="give a size split"):
         fit_familiarity(tmp_path, ("val",), size_variance=5)
+    with pytest.raises(ValueError, match="needs keep_mean"):
+        fit_familiarity(tmp_path, ("val",), size_split="world", size_variance=5, keep_mean=False)
 
 
 def _familiarity_with_size():
