@@ -305,16 +305,17 @@ def calibrate_checkpoint(
     (unless not ``mean_shift``) and the variance per chunk and by mean (by mean unless not
     ``mean_correction``). The episodes are :func:`calibration_episodes`'.
 
+    An ensemble keeps its members as they are (their means and calibrations) and refits its
+    own variance, one factor and, by mean unless not ``mean_correction``, ``h``
+    (:func:`fit_ensemble_variance`); ``rescale`` multiplies its variance by one factor.
+
     Raises:
-        ValueError: For an ensemble (calibrate its members), or episodes
-            :func:`calibration_episodes` refuses.
+        ValueError: For episodes :func:`calibration_episodes` refuses.
     """
     model, meta = load_checkpoint(model_dir)
-    if isinstance(model, Ensemble):
-        raise ValueError(
-            f"{model_dir} is an ensemble: calibrate each member, then rebuild it with grasp-belief ensemble"
-        )
     obs, k, source = calibration_episodes(meta, split, probes, data_dir=data_dir, workers=workers)
+    if isinstance(model, Ensemble):
+        return _calibrate_ensemble_checkpoint(model_dir, model, meta, obs, k, split, source, rescale, mean_correction)
     if rescale:
         fit = fit_rescale(model, obs, k)
         previous = meta.get("calibration") or {}
@@ -341,11 +342,96 @@ def calibrate_checkpoint(
     return fit, source
 
 
-def calibrate_ensemble(members: Sequence[Path], out: Path, data_dir: Path | None = None) -> dict:
+def fit_ensemble_variance(
+    mu: np.ndarray, var: np.ndarray, k: np.ndarray, knots: tuple[float, ...] = DEFAULT_VARIANCE_KNOTS
+) -> dict:
+    """An ensemble's variance calibration from the final chunk of its unscaled mixture, (N,) each.
+
+    Without knots, one factor (:func:`~percept.ensemble.fit_variance_factor`, mean z^2 = 1);
+    with them, the factor and ``h`` at the knots together by maximum Gaussian likelihood
+    (:func:`fit_log_variance` on one chunk). ``mean_z2_final_before`` is the unscaled mean z^2.
+    """
+    log_s = fit_variance_factor(mu, var, k)  # validates the inputs
+    mu, var, k = (np.asarray(a, dtype=float) for a in (mu, var, k))
+    record = {
+        "episodes": int(len(k)),
+        "mean_z2_final_before": math.exp(log_s),
+        "mae_final": float(np.abs(k - mu).mean()),
+        "variance_knots": [],
+        "log_var_at_knots": [],
+    }
+    if not knots:
+        return record | {"log_var_scale": log_s}
+    fit = fit_log_variance(mu[:, None], np.log(var)[:, None], k, knots, 1)
+    return record | {
+        "log_var_scale": fit["log_var_offset"][0],
+        "variance_knots": fit["variance_knots"],
+        "log_var_at_knots": fit["log_var_at_knots"],
+        "mean_z2_final_after": fit["mean_z2_final_after"],
+        "nll_scalar": float(0.5 * (np.log(2 * np.pi * var) + log_s + 1.0).mean()),
+        "nll_after": fit["nll_after"],
+    }
+
+
+def ensemble_with_variance(ens: Ensemble, fit: dict) -> Ensemble:
+    """A copy of ``ens`` (the same members) carrying the variance calibration of ``fit``."""
+    knots = tuple(float(x) for x in fit["variance_knots"])
+    values = np.asarray(fit["log_var_at_knots"], dtype=float)
+    if values.shape != (len(knots),) or not (np.isfinite(values).all() and math.isfinite(fit["log_var_scale"])):
+        raise ValueError(f"an ensemble's variance needs a finite factor and one value per knot, got {fit!r}")
+    out = Ensemble.of(list(ens.members), knots)
+    with torch.no_grad():
+        out.log_var_scale.fill_(float(fit["log_var_scale"]))
+        if knots:
+            out.log_var_at_knots.copy_(torch.from_numpy(values).float())
+    return out
+
+
+def _raw_mixture(ens: Ensemble, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Final-chunk mean and variance of ``ens``'s members mixed without its own calibration."""
+    mu, var, _, _ = predict(Ensemble.of(list(ens.members)), obs)
+    return mu[:, -1], var[:, -1]
+
+
+def _calibrate_ensemble_checkpoint(
+    model_dir: Path, ens: Ensemble, meta: dict, obs: np.ndarray, k: np.ndarray, split: str, source: str,
+    rescale: bool, mean_correction: bool,
+) -> tuple[dict, str]:  # fmt: skip
+    """:func:`calibrate_checkpoint` for an ensemble (its members untouched)."""
+    previous = meta.get("calibration") or {}
+    if rescale:
+        mu, var, _, _ = predict(ens, obs)
+        log_s = fit_variance_factor(mu[:, -1], var[:, -1], k)
+        fit = {
+            "variance_factor": math.exp(log_s),
+            "episodes": int(len(k)),
+            "mae_final": float(np.abs(mu[:, -1] - k).mean()),
+            "log_var_scale": float(ens.log_var_scale) + log_s,
+            "variance_knots": list(ens.config.variance_knots),
+            "log_var_at_knots": [] if ens.mean_correction_np() is None else ens.mean_correction_np()[1].tolist(),
+        }
+        record = previous | {
+            "log_var_scale": fit["log_var_scale"],
+            "rescale": {"variance_factor": fit["variance_factor"], "episodes": fit["episodes"], "split": split}
+            | {"source": source},
+        }
+    else:
+        fit = fit_ensemble_variance(*_raw_mixture(ens, obs), k, DEFAULT_VARIANCE_KNOTS if mean_correction else ())
+        record = {"split": split, "source": source, **fit}
+    save_checkpoint(
+        model_dir, ensemble_with_variance(ens, fit), _kept_metadata(meta, "calibration") | {"calibration": record}
+    )
+    return fit, source
+
+
+def calibrate_ensemble(
+    members: Sequence[Path], out: Path, data_dir: Path | None = None, mean_correction: bool = True
+) -> dict:
     """Mix the checkpoints ``members`` into one :class:`~percept.ensemble.Ensemble` written to ``out``.
 
-    Its variance factor is fitted on the episodes every member's training held out (final-chunk
-    mean z^2 = 1), so the members must share the held-out episodes and the training prior.
+    Its variance factor and, unless not ``mean_correction``, its term ``h`` by mean
+    (:func:`fit_ensemble_variance`) are fitted on the episodes every member's training held
+    out, so the members must share the held-out episodes and the training prior.
     Returns the calibration record written into the ensemble's metadata.
 
     Raises:
@@ -365,23 +451,15 @@ def calibrate_ensemble(members: Sequence[Path], out: Path, data_dir: Path | None
             )
     ens = Ensemble.of([m for m, _ in loaded])
     obs, k, source = held_out_episodes(metas[0], data_dir)
-    mu, var, _, _ = predict(ens, obs)
-    log_scale = fit_variance_factor(mu[:, -1], var[:, -1], k)
-    ens.log_var_scale.fill_(log_scale)
+    fit = fit_ensemble_variance(*_raw_mixture(ens, obs), k, DEFAULT_VARIANCE_KNOTS if mean_correction else ())
+    ens = ensemble_with_variance(ens, fit)
     meta = _kept_metadata(metas[0], "calibration")
     meta |= {
         "members": [
             {"path": str(p), "train": m["train"], "calibration": m.get("calibration")}
             for p, m in zip(members, metas, strict=True)
         ],
-        "calibration": {
-            "split": "held-out",
-            "source": source,
-            "episodes": int(len(k)),
-            "log_var_scale": log_scale,
-            "mean_z2_final_before": math.exp(log_scale),
-            "mae_final": float(abs(k - mu[:, -1]).mean()),
-        },
+        "calibration": {"split": "held-out", "source": source, **fit},
     }
     save_checkpoint(out, ens, meta)
     return meta["calibration"]

@@ -5,12 +5,17 @@ mixture of their beliefs becomes one Gaussian and one categorical (Lakshminaraya
 2017, eq. 6)::
 
     mu = mean_i mu_i
-    var = s (mean_i var_i + mean_i (mu_i - mu)^2)       # spread between members adds variance
+    var = s h(mu) (mean_i var_i + mean_i (mu_i - mu)^2)   # spread between members adds variance
     p = mean_i p_i
 
 ``s = exp(log_var_scale)`` is one variance factor fitted on episodes that no member trained
 on (:func:`fit_variance_factor`): members that each match their own held-out errors are
 jointly under-confident once their disagreement is added (measured in docs/experiments).
+``log h`` is piecewise linear in the mixture's mean between ``variance_knots`` (1 without
+knots), fitted with ``s`` on the same episodes by likelihood
+(:func:`percept.calibration.fit_ensemble_variance`): how much the disagreement overstates
+the error depends on the stiffness (soft objects are read better than the members' spread
+says).
 The ensemble has the estimator's interface (``config.chunk``, ``forward`` returning mu,
 log_var, logits and a state), so evaluation, streaming and checkpoints take either.
 """
@@ -24,7 +29,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from percept.model import Estimator, EstimatorConfig
+from percept.model import Estimator, EstimatorConfig, interp_knots
 
 # Fields every member must share: they fix the input and the output of a chunk step.
 SHARED_FIELDS = ("chunk", "obs_dim", "n_shapes", "max_chunks", "variance_head", "zero_rest")
@@ -35,10 +40,15 @@ class EnsembleConfig:
     """The members' architectures; stored as JSON beside the weights."""
 
     members: tuple[EstimatorConfig, ...]
+    variance_knots: tuple[float, ...] = ()  # N/m; the mixture's log-variance term h is linear between them
 
     def __post_init__(self) -> None:
         members = tuple(self.members)
         object.__setattr__(self, "members", members)
+        knots = tuple(float(x) for x in self.variance_knots)
+        object.__setattr__(self, "variance_knots", knots)
+        if knots and (len(knots) < 2 or not all(np.isfinite(knots)) or bool(np.any(np.diff(knots) <= 0))):
+            raise ValueError(f"variance_knots={knots!r} must be two or more finite, increasing stiffnesses (N/m)")
         if len(members) < 1 or not all(isinstance(m, EstimatorConfig) for m in members):
             raise ValueError(f"an ensemble needs >= 1 EstimatorConfig members, got {members!r}")
         for name in SHARED_FIELDS:
@@ -85,15 +95,19 @@ class EnsembleConfig:
         return self.members[0].variance_head
 
     def to_dict(self) -> dict:
-        """Plain data for JSON."""
-        return {"ensemble": [m.to_dict() for m in self.members]}
+        """Plain data for JSON (``variance_knots`` only where there are knots)."""
+        out = {"ensemble": [m.to_dict() for m in self.members]}
+        return out | {"variance_knots": list(self.variance_knots)} if self.variance_knots else out
 
     @classmethod
     def from_dict(cls, d: dict) -> EnsembleConfig:
         """Inverse of to_dict."""
-        if set(d) != {"ensemble"}:
-            raise ValueError(f"an ensemble config holds only 'ensemble', got keys {sorted(d)}")
-        return cls(tuple(EstimatorConfig.from_dict(m) for m in d["ensemble"]))
+        if "ensemble" not in d or not set(d) <= {"ensemble", "variance_knots"}:
+            raise ValueError(
+                f"an ensemble config holds 'ensemble' and optionally 'variance_knots', got keys {sorted(d)}"
+            )
+        members = tuple(EstimatorConfig.from_dict(m) for m in d["ensemble"])
+        return cls(members, tuple(d.get("variance_knots", ())))
 
 
 def is_ensemble_config(d: dict) -> bool:
@@ -109,11 +123,14 @@ class Ensemble(nn.Module):
         self.config = config
         self.members = nn.ModuleList(Estimator(c) for c in config.members)
         self.register_buffer("log_var_scale", torch.zeros(()))
+        if config.variance_knots:
+            self.register_buffer("variance_knots", torch.tensor(config.variance_knots, dtype=torch.float32))
+            self.register_buffer("log_var_at_knots", torch.zeros(len(config.variance_knots)))
 
     @classmethod
-    def of(cls, members: Sequence[Estimator]) -> Ensemble:
-        """An ensemble holding copies of trained ``members`` (scale 1)."""
-        ens = cls(EnsembleConfig(tuple(m.config for m in members)))
+    def of(cls, members: Sequence[Estimator], variance_knots: Sequence[float] = ()) -> Ensemble:
+        """An ensemble holding copies of trained ``members`` (scale 1, h = 1 at every knot)."""
+        ens = cls(EnsembleConfig(tuple(m.config for m in members), tuple(variance_knots)))
         for mine, theirs in zip(ens.members, members, strict=True):
             mine.load_state_dict(theirs.state_dict())
         return ens.to(next(members[0].parameters()).device).eval()
@@ -139,7 +156,15 @@ class Ensemble(nn.Module):
             torch.stack([o[2] for o in outs]),
             self.log_var_scale,
         )
+        if self.config.variance_knots:
+            log_var = log_var + interp_knots(mu, self.variance_knots, self.log_var_at_knots)
         return mu, log_var, logits, tuple(o[3] for o in outs)
+
+    def mean_correction_np(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(knots, log h at the knots) as float64 arrays for NumPy callers (None without knots)."""
+        if not self.config.variance_knots:
+            return None
+        return self.variance_knots.double().cpu().numpy(), self.log_var_at_knots.double().cpu().numpy()
 
 
 def mixture(mu: torch.Tensor, log_var: torch.Tensor, logits: torch.Tensor, log_scale: torch.Tensor | float = 0.0):

@@ -234,7 +234,7 @@ class Estimator(nn.Module):
         raw_log_var = self.log_var_head(h).squeeze(-1) if self.log_var_head is not None else None
         mu, log_var = stiffness_moments(self.mu_head(h).squeeze(-1), raw_log_var, self.config, torch)
         if self.config.mean_knots:
-            mu = mu + _interp(mu, self.mean_knots, self.mean_shift_at_knots)
+            mu = mu + interp_knots(mu, self.mean_knots, self.mean_shift_at_knots)
         if log_var is not None:
             idx = torch.arange(start, start + chunks.shape[1], device=chunks.device)
             log_var = log_var + self.log_var_offset[idx.clamp_max(self.config.max_chunks - 1)]
@@ -244,7 +244,7 @@ class Estimator(nn.Module):
 
     def mean_correction(self, mu: torch.Tensor) -> torch.Tensor:
         """The calibrated log-variance term at predicted means ``mu`` (np.interp semantics)."""
-        return _interp(mu, self.variance_knots, self.log_var_at_knots)
+        return interp_knots(mu, self.variance_knots, self.log_var_at_knots)
 
 
 def zero_at_rest(samples: torch.Tensor, rest: int) -> torch.Tensor:
@@ -296,7 +296,7 @@ def log_space_moments(mu, log_var, xp):
     return xp.log(mu) - 0.5 * s2, s2
 
 
-def _interp(x: torch.Tensor, knots: torch.Tensor, values: torch.Tensor) -> torch.Tensor:
+def interp_knots(x: torch.Tensor, knots: torch.Tensor, values: torch.Tensor) -> torch.Tensor:
     """Piecewise-linear interpolation of ``values`` at ``x`` (np.interp semantics: flat outside)."""
     x = x.clamp(knots[0], knots[-1])
     i = torch.searchsorted(knots, x.contiguous(), right=True).clamp(1, len(knots) - 1)

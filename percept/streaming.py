@@ -230,6 +230,7 @@ class StreamingEstimator:
         self._numpy = [_NumpyStep(m) for m in members] if numpy_ok else None
         self._stack = _NumpyStack(self._numpy) if numpy_ok and _NumpyStack.fits(self._numpy) else None
         self._log_scale = float(model.log_var_scale) if self._ensemble else 0.0
+        self._knots = model.mean_correction_np() if self._ensemble else None  # the mixture's h(mu)
         self.reset()
 
     def reset(self) -> None:
@@ -286,6 +287,7 @@ class StreamingEstimator:
             mu, log_var, logits = _mixture_np(
                 mu.astype(float), log_var.astype(float), logits.astype(float), self._log_scale
             )
+            log_var = log_var + self._correction(mu)
             mu, log_var, logits = np.array([mu], float), np.array([log_var], float), np.asarray(logits, float)[None]
         elif self._numpy is not None:
             outs = []
@@ -295,6 +297,7 @@ class StreamingEstimator:
                 outs.append((float(mu), float(log_var), np.asarray(logits, float)))
             if self._ensemble:
                 mu, log_var, logits = _mixture_np(*(np.array(x) for x in zip(*outs, strict=True)), self._log_scale)
+                log_var = log_var + self._correction(mu)
             else:
                 mu, log_var, logits = outs[0]
             mu, log_var, logits = np.array([mu], float), np.array([log_var], float), np.asarray(logits, float)[None]
@@ -312,6 +315,10 @@ class StreamingEstimator:
         belief = _beliefs(mu, log_var, logits, times, self._chunks, shifts, self.familiarity, reads)[0]
         self._chunks += 1
         return belief
+
+    def _correction(self, mu: float) -> float:
+        """The ensemble's log-variance term at its mean (0 without knots)."""
+        return 0.0 if self._knots is None else float(np.interp(mu, *self._knots))
 
     def run(self, obs: np.ndarray) -> list[ChunkBelief]:
         """Stream a whole (T, 33) episode from a fresh state; a last partial chunk is dropped."""

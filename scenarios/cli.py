@@ -214,7 +214,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         print(
             f"ensemble of {args.members} members ({', '.join(result['members'])}), each calibrated on its held-out"
             f" episodes; mixed on {cal['episodes']} of them: final-chunk MAE {cal['mae_final']:.2f} N/m,"
-            f" variance x {cal['mean_z2_final_before']:.3f}"
+            f" variance x {math.exp(cal['log_var_scale']):.3f}"
         )
         print(f"wrote {args.out}")
         return 0
@@ -377,6 +377,14 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
             f" (their final-chunk mean z^2; MAE {fit['mae_final']:.2f} N/m); wrote {args.model}"
         )
         return 0
+    if "log_var_scale" in fit:  # an ensemble: its own variance, the members kept
+        by_mean = f", by mean at {len(fit['variance_knots'])} knots" if fit["variance_knots"] else ""
+        print(
+            f"ensemble variance fitted on {fit['episodes']} {source}: factor {math.exp(fit['log_var_scale']):.3f}"
+            f"{by_mean}; final-chunk MAE {fit['mae_final']:.2f} N/m, unscaled mean z^2"
+            f" {fit['mean_z2_final_before']:.3f}; wrote {args.model}"
+        )
+        return 0
     print(
         f"calibration fitted on {fit['episodes']} {source}: final-chunk MAE {fit['mae_final_before']:.2f} ->"
         f" {fit['mae_final_after']:.2f} N/m (mean shift), NLL {fit['nll_before']:.3f} ->"
@@ -389,11 +397,12 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
 def _cmd_ensemble(args: argparse.Namespace) -> int:
     from percept.calibration import calibrate_ensemble
 
-    cal = calibrate_ensemble(args.members, args.out, args.data_dir)
-    factor = cal["mean_z2_final_before"]
+    cal = calibrate_ensemble(args.members, args.out, args.data_dir, mean_correction=not args.no_mean_correction)
+    by_mean = f" and a term by mean at {len(cal['variance_knots'])} knots" if cal["variance_knots"] else ""
     print(
         f"ensemble of {len(args.members)} on {cal['episodes']} {cal['source']}: final-chunk MAE {cal['mae_final']:.2f}"
-        f" N/m, mean z^2 {factor:.3f} -> 1 (variance x {factor:.3f}); wrote {args.out}"
+        f" N/m, unscaled mean z^2 {cal['mean_z2_final_before']:.3f}; variance x"
+        f" {math.exp(cal['log_var_scale']):.3f}{by_mean}; wrote {args.out}"
     )
     return 0
 
@@ -725,7 +734,11 @@ def _add_evaluate_parser(sub: argparse._SubParsersAction) -> None:
 
 def _add_calibrate_parser(sub: argparse._SubParsersAction) -> None:
     """The ``calibrate`` subcommand."""
-    p = sub.add_parser("calibrate", help="recalibrate the variance on held-out episodes (per chunk and by mean)")
+    p = sub.add_parser(
+        "calibrate",
+        help="recalibrate the variance on held-out episodes (per chunk and by mean; an ensemble: its own factor and"
+        " term by mean, the members kept)",
+    )
     p.add_argument("--model", type=model_arg, default=DEFAULT_MODEL, help="checkpoint folder (updated)")
     p.add_argument(
         "--split",
@@ -755,6 +768,9 @@ def _add_ensemble_parser(sub: argparse._SubParsersAction) -> None:
     """The ``ensemble`` subcommand."""
     p = sub.add_parser("ensemble", help="mix trained estimators into one, calibrated on their shared held-out episodes")
     p.add_argument("--members", type=model_arg, nargs="+", required=True, help="checkpoint folders of the members")
+    p.add_argument(
+        "--no-mean-correction", action="store_true", help="one variance factor only (no term by mean at knots)"
+    )
     _common(p, out="results/ensemble")
     p.set_defaults(func=_cmd_ensemble)
 

@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 import torch
 
+from percept.calibration import ensemble_with_variance, fit_ensemble_variance
 from percept.checkpoint import load_checkpoint, save_checkpoint
 from percept.ensemble import Ensemble, EnsembleConfig, fit_variance_factor
 from percept.evaluation import predict
@@ -93,8 +94,11 @@ def test_members_that_disagree_on_the_chunk_step_are_refused():
         EnsembleConfig((EstimatorConfig(chunk=10), EstimatorConfig(chunk=50)))
     with pytest.raises(ValueError, match="variance head"):
         EnsembleConfig((EstimatorConfig(variance_head=False),))
-    with pytest.raises(ValueError, match="only 'ensemble'"):
+    with pytest.raises(ValueError, match="optionally 'variance_knots'"):
         EnsembleConfig.from_dict({"ensemble": [], "extra": 1})
+    for bad in ((5.0,), (0.0, 5.0, 5.0), (0.0, float("nan"))):
+        with pytest.raises(ValueError, match="increasing stiffnesses"):
+            EnsembleConfig((EstimatorConfig(),), bad)
 
 
 def test_the_scale_makes_mean_z2_one_and_refuses_bad_input():
@@ -123,3 +127,52 @@ def test_members_of_one_size_stream_as_one_stack_equal_to_the_batch_pass():
         assert s.stiffness_var == pytest.approx(b.stiffness_var, rel=1e-4)
         np.testing.assert_allclose(s.shape_probs, b.shape_probs, rtol=1e-5)
     assert StreamingEstimator(Ensemble.of([_member(1), _member(2, hidden=8)]))._stack is None  # mixed sizes
+
+
+def _with_knots(ens: Ensemble) -> tuple[Ensemble, np.ndarray, np.ndarray]:
+    """``ens`` with a term by mean whose knots bracket its means, and those knots and values."""
+    mu = predict(ens, _obs())[0]
+    knots = np.linspace(mu.min() - 1.0, mu.max() + 1.0, 4)
+    values = np.array([0.7, -0.4, 0.2, -0.9])
+    fit = {"log_var_scale": np.log(0.8), "variance_knots": knots.tolist(), "log_var_at_knots": values.tolist()}
+    return ensemble_with_variance(ens, fit), knots, values
+
+
+def test_the_term_by_mean_scales_the_mixture_and_streams_and_round_trips(ensemble, tmp_path):
+    knotted, knots, values = _with_knots(ensemble)
+    obs = _obs()
+    mu, var, probs, _ = predict(knotted, obs)
+    mu0, var0, probs0, _ = predict(ensemble, obs)  # the same members, scale 0.8, no term
+    np.testing.assert_allclose(mu, mu0, rtol=1e-6)
+    np.testing.assert_allclose(var, var0 * np.exp(np.interp(mu0, knots, values)), rtol=1e-4)
+    assert not np.allclose(var, var0, rtol=1e-2)  # the term is not 1 anywhere it matters
+    for stream in (StreamingEstimator(knotted), StreamingEstimator(Ensemble.of(list(knotted.members), knots))):
+        if stream.model is not knotted:  # an ensemble with knots at h = 0 streams as one without
+            stream.model.log_var_scale.fill_(np.log(0.8))
+            stream = StreamingEstimator(stream.model)
+            want = batch_beliefs(ensemble, obs[:1])[0]
+        else:
+            want = batch_beliefs(knotted, obs[:1])[0]
+        for s, b in zip(stream.run(obs[0]), want, strict=True):
+            assert s.stiffness_var == pytest.approx(b.stiffness_var, rel=1e-4)
+    save_checkpoint(tmp_path / "k", knotted, {})
+    loaded, _ = load_checkpoint(tmp_path / "k")
+    assert loaded.config.variance_knots == tuple(knots)
+    np.testing.assert_array_equal(predict(loaded, obs)[1], var)
+
+
+def test_fitting_the_term_by_mean_recovers_an_error_that_follows_the_stiffness():
+    rng = np.random.default_rng(1)
+    k = rng.uniform(1, 200, 4000)
+    var = np.full(k.shape, 16.0)
+    knots = (0.0, 20.0, 40.0, 100.0, 200.0)
+    true_sd = np.exp(np.interp(k, knots, np.log([2.0, 2.0, 3.0, 6.0, 6.0])))  # soft read better than the sd 4 says
+    mu = k + rng.normal(0.0, true_sd)
+    scalar = fit_ensemble_variance(mu, var, k, ())
+    assert scalar["log_var_scale"] == pytest.approx(fit_variance_factor(mu, var, k)) and scalar["variance_knots"] == []
+    fit = fit_ensemble_variance(mu, var, k, knots)
+    scale = np.exp(fit["log_var_scale"] + np.interp([10.0, 150.0], fit["variance_knots"], fit["log_var_at_knots"]))
+    np.testing.assert_allclose(np.sqrt(16.0 * scale), [2.0, 6.0], rtol=0.1)
+    assert fit["nll_after"] < fit["nll_scalar"] - 0.1
+    with pytest.raises(ValueError, match="var > 0"):
+        fit_ensemble_variance(mu, -var, k)

@@ -1,6 +1,7 @@
 import json
 
 import pytest
+import torch
 
 from scenarios.cli import main
 
@@ -172,12 +173,19 @@ def test_an_ensemble_is_built_from_members_that_share_their_held_out_episodes(tm
     evaluate = ["evaluate", "--model", str(ens), "--split", "iid", "--limit", "3", "--bootstrap", "1", "--no-reference"]
     assert main([*evaluate, "--data-dir", str(data), "--out", str(tmp_path / "eval")]) == 0
     assert "iid: 3 episodes" in capsys.readouterr().out
-    # a member that held out other episodes is refused, and so is recalibrating the ensemble
+    # a member that held out other episodes is refused
     bad = ["ensemble", "--members", str(tmp_path / "a"), str(tmp_path / "c"), "--data-dir", str(data)]
     assert main([*bad, "--out", str(tmp_path / "bad")]) == 2
     assert "differ in their held-out episodes" in capsys.readouterr().err
-    assert main(["calibrate", "--model", str(ens), "--data-dir", str(data)]) == 2
-    assert "is an ensemble: calibrate each member" in capsys.readouterr().err
+    # recalibrating the ensemble refits its own variance (one factor here) and keeps its members
+    before = {k: v.clone() for k, v in model.state_dict().items() if k.startswith("members.")}
+    assert meta["calibration"]["variance_knots"]  # by mean by default
+    assert main(["calibrate", "--model", str(ens), "--data-dir", str(data), "--no-mean-correction"]) == 0
+    assert "ensemble variance fitted on 2 held-out episodes of standard" in capsys.readouterr().out
+    model2, meta2 = load_checkpoint(ens)
+    assert model2.config.variance_knots == () and meta2["calibration"]["variance_knots"] == []
+    assert float(model2.log_var_scale) == pytest.approx(meta2["calibration"]["log_var_scale"])
+    assert all(torch.equal(v, model2.state_dict()[k]) for k, v in before.items())
 
 
 def test_train_refuses_an_unknown_stiffness_space(tmp_path, capsys):
