@@ -1,10 +1,11 @@
-"""The size-aware epistemic variance against the prior's, cross-fitted on standard's validation pool.
+"""The size-aware epistemic variance against the prior's, cross-fitted on a model's validation pool.
 
-Usage: python docs/experiments/size_aware_variance.py   (2026-12-17-size-aware-variance.md)
+Usage: python docs/experiments/size_aware_variance.py [MODEL]   (2026-12-17-size-aware-variance.md)
 
-Final-chunk beliefs of ``models/standard`` with its shipped shift score (nearest neighbours
-and size reading) on ``val``, ``val`` with the augmentation's noise, ``shift_val`` and
-``shift_val_offset``. Every part is halved by episode (three seeds, both halves); the
+Final-chunk beliefs of ``models/MODEL`` (default ``standard``) with its shipped shift score
+(nearest neighbours and size reading) on its familiarity's validation splits (``standard``:
+``val``, ``val`` with the augmentation's noise, ``shift_val`` and ``shift_val_offset``;
+``world``: the same with ``world_val`` first). Every part is halved by episode (three seeds, both halves); the
 :class:`percept.size_variance.SizeVariance` reference is built from one half and read on the
 other, for K in 3, 5, 10, 20, beside the prior's term. The map ``w`` is the shipped one. No
 test split is read.
@@ -12,6 +13,7 @@ test split is read.
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -24,20 +26,21 @@ from percept.size_variance import SizeVariance
 from sim.dataset import load_split
 
 Z90_SQ = 1.6448536269514722**2
-PARTS = ("val", "val+noise", "shift_val", "shift_val_offset")
 NEIGHBOURS = (3, 5, 10, 20)
 SEEDS = (0, 1, 2)
 
 
 def _pool(model, fam: Familiarity) -> dict[str, dict[str, np.ndarray]]:
-    """Final-chunk beliefs, shift scores, read scales and truths of every part."""
-    val, sv, svo = load_split("val"), load_split("shift_val"), load_split("shift_val_offset")
+    """Final-chunk beliefs, shift scores, read scales and truths of every part (the familiar one first)."""
+    first, *rest = fam.fitted["validation"]
+    familiar = load_split(first)
     sources = {
-        "val": (val, val.obs),
-        "val+noise": (val, augmentation_noise(val.obs, (-4.0, -1.0))),
-        "shift_val": (sv, sv.obs),
-        "shift_val_offset": (svo, svo.obs),
+        first: (familiar, familiar.obs),
+        f"{first}+noise": (familiar, augmentation_noise(familiar.obs, (-4.0, -1.0))),
     }
+    for name in rest:
+        ds = load_split(name)
+        sources[name] = (ds, ds.obs)
     pool = {}
     for name, (ds, obs) in sources.items():
         mu, var, probs, _ = predict(model, obs)
@@ -51,7 +54,7 @@ def _pool(model, fam: Familiarity) -> dict[str, dict[str, np.ndarray]]:
 
 
 def _cat(pool: dict, index: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    return {key: np.concatenate([pool[p][key][index[p]] for p in PARTS]) for key in pool["val"]}
+    return {key: np.concatenate([pool[p][key][index[p]] for p in pool]) for key in next(iter(pool.values()))}
 
 
 def _nll(mu: np.ndarray, var: np.ndarray, k: np.ndarray) -> np.ndarray:
@@ -60,18 +63,20 @@ def _nll(mu: np.ndarray, var: np.ndarray, k: np.ndarray) -> np.ndarray:
 
 def main() -> None:
     """Print the cross-fitted pooled NLL, and shift_val's r and coverage, per K."""
-    model, _ = load_checkpoint(Path("models/standard"))
-    fam = Familiarity.load(Path("models/standard"))
+    folder = Path("models") / (sys.argv[1] if len(sys.argv) > 1 else "standard")
+    model, _ = load_checkpoint(folder)
+    fam = Familiarity.load(folder)
     e = fam.epistemic
     pool = _pool(model, fam)
-    scales = (min(pool[p]["scale"].min() for p in PARTS), max(pool[p]["scale"].max() for p in PARTS))
+    parts = list(pool)
+    scales = (min(pool[p]["scale"].min() for p in parts), max(pool[p]["scale"].max() for p in parts))
     rows = {kk: [] for kk in (None, *NEIGHBOURS)}
     for seed in SEEDS:
         rng = np.random.default_rng(seed)
-        halves = {p: np.array_split(rng.permutation(len(pool[p]["k"])), 2) for p in PARTS}
+        halves = {p: np.array_split(rng.permutation(len(pool[p]["k"])), 2) for p in parts}
         for fold in (0, 1):
-            fit = _cat(pool, {p: halves[p][fold] for p in PARTS})
-            read_on = {p: halves[p][1 - fold] for p in PARTS}
+            fit = _cat(pool, {p: halves[p][fold] for p in parts})
+            read_on = {p: halves[p][1 - fold] for p in parts}
             test = _cat(pool, read_on)
             shifted = {key: v[read_on["shift_val"]] for key, v in pool["shift_val"].items()}
             w = EpistemicMap.weight(fit["shift"], e.a, e.s0, e.s_min)
