@@ -17,6 +17,7 @@ from percept.familiarity import Familiarity
 from percept.metrics import BOOTSTRAP, Predictions, bootstrap, evaluate
 from percept.model import Estimator
 from percept.reference import REFERENCE_FILE, ReferenceEstimator, ReferenceState, ReferenceStateError
+from sim.files import write_text_atomic
 
 REFERENCE_CACHE = "references"  # the data cache's folder of fitted reference states
 
@@ -302,8 +303,4 @@ def format_table(result: dict) -> str:
 
 def write_result(result: dict, out_dir: Path) -> Path:
     """Write ``metrics_{split}.json`` into ``out_dir``."""
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    path = out_dir / f"metrics_{result['split']}.json"
-    path.write_text(json.dumps(result, indent=2) + "\n")
-    return path
+    return write_text_atomic(Path(out_dir) / f"metrics_{result['split']}.json", json.dumps(result, indent=2) + "\n")

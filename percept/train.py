@@ -52,7 +52,7 @@ from percept.chunking import chunk
 from percept.defaults import ALPHA, AUG_LOG10_SIGMA, BETA, LR
 from percept.losses import LOSSES, baseline_loss, beta_nll_ce, nll_ce
 from percept.model import Estimator, EstimatorConfig, log_space_moments, zero_rest_chunks
-from sim.files import atomic_write
+from sim.files import atomic_write, write_text_atomic
 from sim.profiles import TABLE1, get_profile
 from sim.progress import TRAIN_S_PER_EPISODE_EPOCH, announce
 
@@ -456,7 +456,7 @@ def train(
         **(meta or {}),
     }
     save_checkpoint(out_dir, model.cpu(), summary)
-    (out_dir / "history.json").write_text(json.dumps(st["history"]) + "\n")
+    write_text_atomic(out_dir / "history.json", json.dumps(st["history"]) + "\n")
     return summary
 
 

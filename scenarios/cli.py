@@ -410,6 +410,7 @@ def _cmd_ensemble(args: argparse.Namespace) -> int:
 def _cmd_familiarity(args: argparse.Namespace) -> int:
     from percept.epistemic import fit_familiarity
     from percept.familiarity import FamiliarityConfig
+    from sim.files import write_text_atomic
 
     splits = tuple(s.strip() for s in args.val.split(",") if s.strip())
     cfg = FamiliarityConfig(features=args.features, neighbours=args.neighbours, std_floor=args.std_floor)
@@ -456,7 +457,7 @@ def _cmd_familiarity(args: argparse.Namespace) -> int:
             f" 90 % coverage {part['coverage_90']:.3f}, r {part['r_late'] or float('nan'):.3f}"
         )
     out = args.model / "familiarity_fit.json"
-    out.write_text(json.dumps(report, indent=2) + "\n")
+    write_text_atomic(out, json.dumps(report, indent=2) + "\n")
     print(f"wrote {args.model / 'familiarity.npz'} and {out}")
     return 0
 
