@@ -75,6 +75,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -414,6 +415,13 @@ class Familiarity:
         size_variance = self.size_variance if read is not None else None
         return epistemic_belief(mu, var, probs, shift, self.prior, self.epistemic, read, size_variance)
 
+    def apply_one(
+        self, mu: float, var: float, probs: Sequence[float], shift: float, read: float | None = None
+    ) -> tuple[float, float, tuple[float, ...]]:
+        """:meth:`apply` of one belief in plain floats (:func:`epistemic_belief_one`)."""
+        size_variance = self.size_variance if read is not None else None
+        return epistemic_belief_one(mu, var, probs, shift, self.prior, self.epistemic, read, size_variance)
+
     def fit_epistemic(
         self,
         mu: np.ndarray,
@@ -520,6 +528,10 @@ class FamiliarityStream:
     def __init__(self, fam: Familiarity) -> None:
         self.fam = fam
         self._channels = _CHANNELS[fam.config.features]
+        # The noise term per chunk is noise_q c_q + noise_qdot c_qdot: sum keep / scale^2 over each group's channels.
+        group = np.arange(SENSED_DIM)[self._channels] // _N_DOF
+        per = np.asarray(fam.keep, dtype=float)[:, None] / np.asarray(fam.scale, dtype=float) ** 2
+        self._noise_coef = np.stack([per[:, group == g].sum(1) for g in (0, 1)], 1)  # (chunks, 2)
         self.reset()
 
     def reset(self) -> None:
@@ -565,8 +577,8 @@ class FamiliarityStream:
         noise = np.zeros(2)
         if fam.config.noise_rest:
             noise = self._diff2 / max(self._ndiff, 1) / 2.0
-            per_sample = np.repeat(noise, _N_DOF)[self._channels]
-            self._noise_d2 += float((per_sample * fam.keep[lo] / fam.scale[lo] ** 2).sum())
+            coef = self._noise_coef[lo]
+            self._noise_d2 += float(noise[0] * coef[0] + noise[1] * coef[1])
         n = fam.config.neighbours
         d2 = float(np.partition(self._d2, n - 1)[:n].mean()) - self._noise_d2
         score = math.sqrt(max(d2, 0.0) / fam.typical[lo])
@@ -613,6 +625,43 @@ def epistemic_belief(
         mu2 = (1.0 - w) * mu + w * m0
         var2 = (1.0 - w) * var + w * v0 + w * (1.0 - w) * (mu - m0) ** 2
     probs2 = (1.0 - wc) * probs + wc * np.asarray(prior.shape_probs)
+    return mu2, var2, probs2
+
+
+def _weight_one(s: float, a: float, s0: float, s_min: float) -> float:
+    """:meth:`EpistemicMap.weight` of one score, in plain floats (the streaming path)."""
+    excess = s - s_min
+    if a == 0.0 or excess <= 0.0:
+        return 0.0
+    return 0.5 * (1.0 + math.tanh(0.5 * a * (math.log(max(excess, 1e-300)) - math.log(s0))))
+
+
+def epistemic_belief_one(
+    mu: float,
+    var: float,
+    probs: Sequence[float],
+    shift: float,
+    prior: Prior,
+    emap: EpistemicMap,
+    read: float | None = None,
+    size_variance: SizeVariance | None = None,
+) -> tuple[float, float, tuple[float, ...]]:
+    """:func:`epistemic_belief` of one belief in plain floats: the same numbers, without array overhead."""
+    w = _weight_one(shift, emap.a, emap.s0, emap.s_min)
+    wc = _weight_one(shift, emap.a_shape, emap.s0_shape, emap.s_min)
+    m0, v0 = prior.k_mean, prior.k_var
+    if emap.keep_mean:
+        mu2 = mu
+        spread = v0 + (mu - m0) ** 2
+        if size_variance is not None and read is not None and w > 0.0:
+            local = size_variance.second_moment_one(mu, read)
+            if math.isfinite(local):
+                spread = local
+        var2 = (1.0 - w) * var + w * spread
+    else:
+        mu2 = (1.0 - w) * mu + w * m0
+        var2 = (1.0 - w) * var + w * v0 + w * (1.0 - w) * (mu - m0) ** 2
+    probs2 = tuple((1.0 - wc) * p + wc * q for p, q in zip(probs, prior.shape_probs, strict=True))
     return mu2, var2, probs2
 
 

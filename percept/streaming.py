@@ -9,6 +9,7 @@ the batch pass given the same familiarity).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -138,10 +139,20 @@ class _NumpyStep:
 
 def _lstm_gates(g: np.ndarray, c: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     """New (h, c) from the gate pre-activations g (..., 4 n) in torch's i, f, g, o order."""
-    # sigmoid as 0.5 (1 + tanh(x / 2)): no overflow for large |x|
-    i, f_, o = (0.5 * (1.0 + np.tanh(0.5 * g[..., a * n : (a + 1) * n])) for a in (0, 1, 3))
-    c = f_ * c + i * np.tanh(g[..., 2 * n : 3 * n])
+    # sigmoid as 0.5 (1 + tanh(x / 2)): no overflow for large |x|; one tanh over all four gates
+    t = np.tanh(g * _gate_scale(n, g.dtype))
+    i, f_, o = (0.5 * (1.0 + t[..., a * n : (a + 1) * n]) for a in (0, 1, 3))
+    c = f_ * c + i * t[..., 2 * n : 3 * n]
     return o * np.tanh(c), c
+
+
+@functools.lru_cache(maxsize=8)
+def _gate_scale(n: int, dtype: np.dtype) -> np.ndarray:
+    """(4 n,) factors of the gate pre-activations before tanh: 1/2 for the sigmoid gates, 1 for g."""
+    scale = np.full(4 * n, 0.5, dtype=dtype)
+    scale[2 * n : 3 * n] = 1.0
+    scale.flags.writeable = False
+    return scale
 
 
 class _NumpyStack:
@@ -162,6 +173,7 @@ class _NumpyStack:
         self.bias = np.stack([s.bias for s in steps])  # (M, 4H)
         self.w_out = np.stack([s.w_out for s in steps])  # (M, 5, H)
         self.b_out = np.stack([s.b_out for s in steps])  # (M, 5)
+        self._heads = _StackedHeads.of(steps)
 
     @staticmethod
     def fits(steps: list[_NumpyStep]) -> bool:
@@ -190,18 +202,80 @@ class _NumpyStack:
         """Every member's chunk step: (mu (M,), log_var (M,), logits (M, C), h, c); ``h`` unused."""
         h, c = _lstm_gates(acc, c, self.hidden)
         out = np.matmul(self.w_out, h[:, :, None])[:, :, 0] + self.b_out
+        if self._heads is not None:
+            return (*self._heads(out, index), h, c)
         heads = [s.heads(o, index) for s, o in zip(self.steps, out, strict=True)]
         mu, log_var, logits = (np.array(x) for x in zip(*heads, strict=True))
         return mu, log_var, logits, h, c
 
 
+class _StackedHeads:
+    """:meth:`_NumpyStep.heads` of every member at once, for members that share their knots and head form."""
+
+    def __init__(self, steps: list[_NumpyStep]) -> None:
+        first = steps[0]
+        self.config, self.max_chunks = first.config, first.max_chunks
+        self.offsets = np.stack([s.log_var_offset for s in steps])  # (M, max_chunks)
+        self.mean_knots = first.mean_knots
+        self.mean_shift = None if first.mean_knots is None else np.stack([s.mean_shift for s in steps])
+        self.knots = first.knots
+        self.knot_values = None if first.knots is None else np.stack([s.knot_values for s in steps])
+
+    @classmethod
+    def of(cls, steps: list[_NumpyStep]) -> _StackedHeads | None:
+        """The stacked heads, or None where the members' head forms or knots differ."""
+        first = steps[0]
+
+        def same(a: np.ndarray | None, b: np.ndarray | None) -> bool:
+            return (a is None and b is None) or (a is not None and b is not None and np.array_equal(a, b))
+
+        ok = all(
+            s.config.stiffness_space == first.config.stiffness_space
+            and s.config.mu_scale == first.config.mu_scale
+            and same(s.mean_knots, first.mean_knots)
+            and same(s.knots, first.knots)
+            for s in steps
+        )
+        return cls(steps) if ok else None
+
+    def __call__(self, out: np.ndarray, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(mu (M,), log_var (M,), logits (M, C)) from the heads' raw outputs (M, 2 + C)."""
+        mu, log_var = stiffness_moments(out[:, 0], out[:, 1], self.config, np)
+        log_var = log_var + self.offsets[:, min(index, self.max_chunks - 1)]
+        if self.mean_knots is not None:
+            mu = mu + _interp_rows(mu, self.mean_knots, self.mean_shift).astype(np.float32)
+        if self.knots is not None:
+            log_var = log_var + _interp_rows(mu, self.knots, self.knot_values)
+        return mu, log_var, out[:, 2:]
+
+
+def _interp_rows(x: np.ndarray, knots: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """``np.interp(x[m], knots, values[m])`` for every row m at once (flat outside the knots)."""
+    x = np.clip(np.asarray(x, dtype=np.float64), knots[0], knots[-1])
+    i = np.clip(np.searchsorted(knots, x, side="right"), 1, len(knots) - 1)
+    x0, x1 = knots[i - 1], knots[i]
+    w = (x - x0) / (x1 - x0)
+    rows = np.arange(len(x))
+    return values[rows, i - 1] * (1.0 - w) + values[rows, i] * w
+
+
 def _mixture_np(mu: np.ndarray, log_var: np.ndarray, logits: np.ndarray, log_scale: float):
-    """:func:`percept.ensemble.mixture` for one chunk in NumPy (members on axis 0)."""
-    m = mu.mean()
-    var = np.exp(log_var).mean() + ((mu - m) ** 2).mean()
-    z = logits - logits.max(-1, keepdims=True)
-    p = (np.exp(z) / np.exp(z).sum(-1, keepdims=True)).mean(0)
-    return m, np.log(var) + log_scale, np.log(p)
+    """:func:`percept.ensemble.mixture` for one chunk (members on axis 0), in plain floats.
+
+    Returns (mean, log variance, log shape probabilities as a list); a handful of members
+    and shapes, where NumPy's per-call cost would outweigh the arithmetic.
+    """
+    mus = [float(x) for x in mu]
+    n = len(mus)
+    m = sum(mus) / n
+    var = (sum(math.exp(float(v)) for v in log_var) + sum((x - m) ** 2 for x in mus)) / n
+    p = None
+    for row in logits.tolist():
+        top = max(row)
+        e = [math.exp(v - top) for v in row]
+        total = sum(e) * n
+        p = [v / total for v in e] if p is None else [a + v / total for a, v in zip(p, e, strict=True)]
+    return m, math.log(var) + log_scale, [math.log(x) if x > 0.0 else -math.inf for x in p]
 
 
 class StreamingEstimator:
@@ -281,40 +355,40 @@ class StreamingEstimator:
         if self._filled < self.model.config.chunk:
             return None
         self._filled = 0
+        shift_read = None if shift is None else (shift, self._fam_stream.read)
         if self._stack is not None:
             mu, log_var, logits, h, c = self._stack.finish(self._acc, *self._state, self._chunks)
             self._state = (h, c)
-            mu, log_var, logits = _mixture_np(
-                mu.astype(float), log_var.astype(float), logits.astype(float), self._log_scale
-            )
-            log_var = log_var + self._correction(mu)
-            mu, log_var, logits = np.array([mu], float), np.array([log_var], float), np.asarray(logits, float)[None]
-        elif self._numpy is not None:
+            mu, log_var, log_p = _mixture_np(mu, log_var, logits, self._log_scale)
+            return self._emit(mu, log_var + self._correction(mu), log_p, shift_read)
+        if self._numpy is not None:
             outs = []
             for i, (step, acc) in enumerate(zip(self._numpy, self._acc, strict=True)):
                 mu, log_var, logits, h, c = step.finish(acc, *self._state[i], self._chunks)
                 self._state[i] = (h, c)
                 outs.append((float(mu), float(log_var), np.asarray(logits, float)))
             if self._ensemble:
-                mu, log_var, logits = _mixture_np(*(np.array(x) for x in zip(*outs, strict=True)), self._log_scale)
-                log_var = log_var + self._correction(mu)
-            else:
-                mu, log_var, logits = outs[0]
-            mu, log_var, logits = np.array([mu], float), np.array([log_var], float), np.asarray(logits, float)[None]
-        else:
-            x = self._buffer.reshape(-1)
-            with torch.no_grad():
-                out = self.model(
-                    torch.from_numpy(x)[None, None].to(self._device), self._state, start=self._chunks, rest_zeroed=True
-                )
-            self._state = out[3]
-            mu, log_var, logits = (t[0].double().cpu().numpy() for t in out[:3])
-        shifts = None if shift is None else np.array([shift])
-        reads = None if shift is None or self._fam_stream.read is None else np.array([self._fam_stream.read])
-        times = [self._steps * self.dt]
-        belief = _beliefs(mu, log_var, logits, times, self._chunks, shifts, self.familiarity, reads)[0]
+                mu, log_var, log_p = _mixture_np(*(np.array(x) for x in zip(*outs, strict=True)), self._log_scale)
+                return self._emit(mu, log_var + self._correction(mu), log_p, shift_read)
+            mu, log_var, logits = outs[0]
+            return self._emit(mu, log_var, logits.tolist(), shift_read)
+        x = self._buffer.reshape(-1)
+        with torch.no_grad():
+            out = self.model(
+                torch.from_numpy(x)[None, None].to(self._device), self._state, start=self._chunks, rest_zeroed=True
+            )
+        self._state = out[3]
+        mu, log_var, logits = (t[0, 0].double().cpu().numpy() for t in out[:3])
+        return self._emit(float(mu), float(log_var), logits.tolist(), shift_read)
+
+    def _emit(
+        self, mu: float, log_var: float, logits: list[float], shift_read: tuple[float, float | None] | None
+    ) -> ChunkBelief:
+        """The belief of the chunk just completed (:func:`_belief_one`), and on to the next chunk."""
+        shift, read = shift_read if shift_read is not None else (None, None)
+        index = self._chunks
         self._chunks += 1
-        return belief
+        return _belief_one(mu, log_var, logits, self._steps * self.dt, index, shift, self.familiarity, read)
 
     def _correction(self, mu: float) -> float:
         """The ensemble's log-variance term at its mean (0 without knots)."""
@@ -364,6 +438,32 @@ def batch_beliefs(
         )  # fmt: skip
         for b in range(obs.shape[0])
     ]
+
+
+def _belief_one(
+    mu: float,
+    log_var: float,
+    logits: list[float],
+    time: float,
+    index: int,
+    shift: float | None = None,
+    familiarity: Familiarity | None = None,
+    read: float | None = None,
+) -> ChunkBelief:
+    """:func:`_beliefs` of one chunk in plain floats (the streaming path; the same numbers)."""
+    var = math.exp(log_var)
+    top = max(logits)
+    e = [math.exp(v - top) for v in logits]
+    total = sum(e)
+    probs = tuple(v / total for v in e)
+    if familiarity is not None:
+        mu, var, probs = familiarity.apply_one(mu, var, probs, shift, read)
+    if not (math.isfinite(mu) and math.isfinite(var) and var > 0 and all(math.isfinite(p) for p in probs)):
+        raise FloatingPointError(
+            f"estimator produced a non-finite belief at chunk {index}: mu={mu}, var={var}, probs={probs}"
+        )
+    ent = -sum(p * math.log(max(p, 1e-300)) for p in probs) / math.log(len(probs))
+    return ChunkBelief(index, float(time), float(mu), float(var), tuple(float(p) for p in probs), ent, shift)
 
 
 def _beliefs(

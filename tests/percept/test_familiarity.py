@@ -13,8 +13,10 @@ from percept.familiarity import (
     auroc,
     chunk_features,
     epistemic_belief,
+    epistemic_belief_one,
     fit_epistemic_map,
 )
+from percept.size_variance import SizeVariance
 
 PRIOR = Prior(100.0, 3000.0, (1 / 3, 1 / 3, 1 / 3))
 CHUNK, STEPS = 10, 60
@@ -283,3 +285,30 @@ def test_below_the_hinge_the_network_belief_is_kept_exactly():
     assert fitted.s_min == 2.0 and fitted.a > 0
     _, v3, _ = epistemic_belief(mu, var, probs, shift, PRIOR, fitted)
     np.testing.assert_array_equal(v3[shift <= 2.0], var[shift <= 2.0])
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    mu=st.floats(-50, 400),
+    var=st.floats(1e-3, 1e4),
+    shift=st.floats(0, 50),
+    a=st.floats(0, 5),
+    s0=st.floats(0.05, 100),
+    s_min=st.floats(0, 3),
+    keep_mean=st.booleans(),
+    read=st.one_of(st.none(), st.floats(0.5, 1.5)),
+)
+def test_the_one_belief_path_gives_the_arrays_numbers(mu, var, shift, a, s0, s_min, keep_mean, read):
+    rng = np.random.default_rng(0)
+    sv = SizeVariance(rng.uniform(0, 200, 30), rng.uniform(0.7, 1.3, 30), rng.uniform(0, 900, 30), 5)
+    emap = EpistemicMap(a, s0, a / 2, s0 * 2, keep_mean=keep_mean, s_min=s_min)
+    probs = (0.2, 0.3, 0.5)
+    for size_variance in (None, sv if keep_mean else None):
+        r = None if read is None else np.array([read])
+        want = epistemic_belief(
+            np.array([mu]), np.array([var]), np.array([probs]), np.array([shift]), PRIOR, emap, r, size_variance
+        )
+        got = epistemic_belief_one(mu, var, probs, shift, PRIOR, emap, read, size_variance)
+        assert got[0] == pytest.approx(want[0][0], rel=1e-12, abs=1e-12)
+        assert got[1] == pytest.approx(want[1][0], rel=1e-12)
+        np.testing.assert_allclose(got[2], want[2][0], rtol=1e-12)

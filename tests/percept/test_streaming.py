@@ -3,10 +3,13 @@ import json
 import numpy as np
 import pytest
 import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from percept.checkpoint import load_checkpoint, save_checkpoint
+from percept.ensemble import Ensemble, mixture
 from percept.model import Estimator, EstimatorConfig
-from percept.streaming import StreamingEstimator, batch_beliefs, shape_entropy
+from percept.streaming import StreamingEstimator, _interp_rows, _mixture_np, batch_beliefs, shape_entropy
 
 
 @pytest.fixture(params=[1, 5], ids=["paper-input", "pooled-input"])
@@ -166,3 +169,46 @@ def test_streaming_with_a_familiarity_equals_the_batch_pass_and_carries_the_shif
     assert all(b.shift is None for b in plain)
     with pytest.raises(ValueError, match="familiarity built for chunk 10, zero_rest 0"):
         StreamingEstimator(Estimator(EstimatorConfig(chunk=10, hidden=16, max_chunks=6, zero_rest=5)), familiarity=fam)
+
+
+@settings(max_examples=60, deadline=None)
+@given(x=st.lists(st.floats(-50, 300), min_size=1, max_size=5), seed=st.integers(0, 99))
+def test_rowwise_interpolation_is_np_interp_of_each_row(x, seed):
+    rng = np.random.default_rng(seed)
+    knots = np.array([0.0, 5.0, 10.0, 40.0, 200.0])
+    values = rng.normal(size=(len(x), len(knots)))
+    want = [np.interp(v, knots, row) for v, row in zip(x, values, strict=True)]
+    np.testing.assert_allclose(_interp_rows(np.array(x), knots, values), want, rtol=1e-12, atol=1e-12)
+
+
+def test_the_streamed_mixture_is_the_ensembles():
+    rng = np.random.default_rng(3)
+    mu, log_var, logits = rng.normal(50, 20, 3), rng.normal(3, 1, 3), rng.normal(0, 2, (3, 3))
+    m, lv, lp = _mixture_np(mu, log_var, logits, 0.25)
+    want = mixture(*(torch.from_numpy(a) for a in (mu, log_var, logits)), 0.25)
+    assert m == pytest.approx(float(want[0])) and lv == pytest.approx(float(want[1]))
+    np.testing.assert_allclose(lp, want[2].numpy(), rtol=1e-10)
+
+
+def test_stacked_members_with_their_own_calibrations_stream_as_the_batch_pass():
+    members = []
+    for seed in (1, 2, 3):
+        torch.manual_seed(seed)
+        cfg = EstimatorConfig(
+            chunk=10, hidden=8, max_chunks=6, variance_knots=(0.0, 50.0, 200.0), mean_knots=(0.0, 200.0)
+        )
+        m = Estimator(cfg)
+        m.set_normalisation(torch.randn(6, 330) * 0.1, torch.full((33,), 0.5))
+        with torch.no_grad():  # each member its own calibration
+            m.log_var_at_knots.copy_(torch.randn(3))
+            m.mean_shift_at_knots.copy_(torch.randn(2) * 3)
+            m.log_var_offset.copy_(torch.randn(6) * 0.3)
+        members.append(m.eval())
+    ens = Ensemble.of(members)
+    stream = StreamingEstimator(ens)
+    assert stream._stack is not None and stream._stack._heads is not None
+    obs = _episode(seed=5)
+    for s, b in zip(stream.run(obs), batch_beliefs(ens, obs[None])[0], strict=True):
+        assert s.stiffness_mean == pytest.approx(b.stiffness_mean, rel=1e-5)
+        assert s.stiffness_var == pytest.approx(b.stiffness_var, rel=1e-4)
+        assert s.entropy == pytest.approx(b.entropy, rel=1e-5)
