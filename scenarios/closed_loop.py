@@ -927,7 +927,7 @@ def comparison_sources(
         from scenarios.probes import LiveSource, build_bank, model_fingerprint
         from sim.backends import open_backend
 
-        with open_backend(backend, workers) as runner:  # the banks' missing grasps; not the live ones
+        with open_backend(backend, workers) as runner:  # the banks' missing grasps, the live first grasps
             sim = {"data_dir": data_dir, "workers": workers, "backend": runner}
             if not val_given and _fingerprint(shipped_val) != model_fingerprint(model):
                 # Tune and take rho on the beliefs of the estimator the test objects get.
@@ -935,8 +935,9 @@ def comparison_sources(
                 val = BankSource(build_bank(val_split, model, BANK_PROBES, **sim))
             if live is None:
                 test = BankSource(build_bank(split, model, BANK_PROBES, rho=val.rho, **sim))
-        if live is not None:  # each grasp a policy asks for, simulated here as it asks
-            test = LiveSource(split or "iid", model, rho=val.rho, n_objects=live)
+            else:  # every object's first grasp at once on the backend; re-grasps here, as the policies ask
+                test = LiveSource(split or "iid", model, rho=val.rho, n_objects=live)
+                test.fetch_first_grasps(runner, workers)
     else:
         test = BankSource(bank or DEFAULT_BANK)
         made_by = (_fingerprint(test), None if val_given else _fingerprint(shipped_val))

@@ -23,7 +23,8 @@ from percept.familiarity import FAMILIARITY_FILE, Familiarity
 from percept.streaming import StreamingEstimator
 from sim.backends import ShardRunner
 from sim.dataset import load_split
-from sim.episode import run_episode
+from sim.episode import EpisodeResult, EpisodeSpec, run_episode, run_episodes
+from sim.objects import DEFAULT_OBJECT_MODEL
 from sim.profiles import TABLE1
 from sim.progress import announce, minutes
 from sim.splits import DEFAULT_SEED, TUNING_SPLIT, episode_labels, get_split, grasp_spec
@@ -70,7 +71,8 @@ class LiveSource:
         n = self.n_objects
         announce(
             f"grasping {n} objects of {self.split.name!r} live with {model_dir}: every grasp a policy asks for is"
-            f" simulated and streamed through the estimator, {n} to {DEFAULT_MAX_PROBES * n} grasps",
+            f" simulated and streamed through the estimator (the first grasp of every object at once, on the"
+            f" backend), {n} to {DEFAULT_MAX_PROBES * n} grasps",
             LIVE_GRASP_S * n,
             f"{LIVE_GRASP_S:g} s per grasp, measured on 2 cores; up to {minutes(LIVE_GRASP_S * DEFAULT_MAX_PROBES * n)}"
             f" if the policies ask for {DEFAULT_MAX_PROBES} grasps of every object",
@@ -107,13 +109,37 @@ class LiveSource:
         """Simulate grasp ``probe`` of object ``obj`` and return the final-chunk belief."""
         key = (obj, probe)
         if key not in self._cache:
-            result = run_episode(grasp_spec(self.split, self._labels[obj], probe, self._seed), self._profile)
-            if not result.stable:
-                raise RuntimeError(f"grasp {probe} of object {obj} was unstable: {result.warnings}")
-            b = self._stream.run(result.obs)[-1]
-            self._cache[key] = Belief(b.stiffness_mean, b.stiffness_var, b.shape_probs, b.shift)
-            self._bar.update(1)
+            self._store(obj, probe, run_episode(self._spec(obj, probe), self._profile))
         return self._cache[key]
+
+    def fetch_first_grasps(self, runner: ShardRunner | None = None, workers: int | None = None) -> int:
+        """Simulate the first grasp of every object not yet grasped, all at once; return how many.
+
+        Every policy grasps each object at least once, so none of this is wasted work: on
+        ``runner``'s workers (Ray tasks, :func:`sim.backends.open_backend`), else on ``workers``
+        local threads; each grasp is streamed through the estimator here, as :meth:`probe`
+        would. Re-grasps stay as the policies ask for them.
+        """
+        todo = [i for i in range(self.n_objects) if (i, 0) not in self._cache]
+        specs = [self._spec(i, 0) for i in todo]
+        if runner is None:
+            results = list(run_episodes(specs, self._profile, DEFAULT_OBJECT_MODEL, workers=workers))
+        else:
+            shards = runner.simulate_shards([specs], self._profile, DEFAULT_OBJECT_MODEL, on_episodes=lambda n: None)
+            results = [r for _, part in shards for r in part]
+        for i, result in zip(todo, results, strict=True):
+            self._store(i, 0, result)
+        return len(todo)
+
+    def _spec(self, obj: int, probe: int) -> EpisodeSpec:
+        return grasp_spec(self.split, self._labels[obj], probe, self._seed)
+
+    def _store(self, obj: int, probe: int, result: EpisodeResult) -> None:
+        if not result.stable:
+            raise RuntimeError(f"grasp {probe} of object {obj} was unstable: {result.warnings}")
+        b = self._stream.run(result.obs)[-1]
+        self._cache[(obj, probe)] = Belief(b.stiffness_mean, b.stiffness_var, b.shape_probs, b.shift)
+        self._bar.update(1)
 
 
 def build_bank(

@@ -65,3 +65,35 @@ def test_live_closed_loop_runs_on_two_objects(tmp_path, capsys):
     argv = ["closed-loop", "--live", "2", "--policies", "single-shot,threshold", "--bootstrap", "20"]
     assert main([*argv, "--out", str(tmp_path)]) == 0
     assert "2 objects" in capsys.readouterr().out
+
+
+class _RecordingRunner:
+    """A ShardRunner that simulates here and records what it was given."""
+
+    def __init__(self):
+        self.calls = []
+
+    def simulate_shards(self, shards, profile, object_model, on_episodes):
+        from sim.episode import run_episodes
+
+        for k, specs in enumerate(shards):
+            self.calls.append(len(specs))
+            results = list(run_episodes(specs, profile, object_model, workers=1))
+            on_episodes(len(results))
+            yield k, results
+
+    cpus = 1
+
+    def describe(self):
+        return "here"
+
+
+def test_first_grasps_fan_out_on_the_backend_and_give_the_lazy_beliefs():
+    runner = _RecordingRunner()
+    fetched = LiveSource("iid", MODEL, n_objects=2)
+    assert fetched.fetch_first_grasps(runner) == 2 and runner.calls == [2]
+    assert fetched.fetch_first_grasps(runner) == 0 and runner.calls == [2, 0]  # nothing grasped twice
+    lazy = LiveSource("iid", MODEL, n_objects=2)
+    for obj in (0, 1):
+        assert fetched._cache[(obj, 0)] == lazy.probe(obj, 0)
+    assert LiveSource("iid", MODEL, n_objects=1).fetch_first_grasps(None, workers=1) == 1  # local threads

@@ -45,3 +45,13 @@ def test_a_failed_trial_is_named(tmp_path):
     bad = TrainRun("standard", tmp_path / "run", TrainConfig(epochs=1), tmp_path / "data", limit=10**6)
     with pytest.raises(RuntimeError, match=r"1 of 1 training run\(s\) failed on Ray:\n  .*run: "):
         train_on_ray([bad], tmp_path / ".tune", max_failures=0)
+
+
+def test_live_first_grasps_run_as_ray_tasks_and_give_the_lazy_beliefs():
+    from scenarios.probes import LiveSource
+    from sim.backends import RayBackend
+    from tests.percept.test_shipped_model import MODEL
+
+    fetched, lazy = LiveSource("iid", MODEL, n_objects=2), LiveSource("iid", MODEL, n_objects=2)
+    assert fetched.fetch_first_grasps(RayBackend()) == 2
+    assert [fetched.probe(i, 0) for i in (0, 1)] == [lazy.probe(i, 0) for i in (0, 1)]
