@@ -546,6 +546,7 @@ class FamiliarityStream:
         self._steps = 0
         self._chunk = 0
         self._d2 = np.zeros(len(self.fam.reference))
+        self._dot = np.zeros(len(self.fam.reference))  # sum over the chunk's samples of the references . sample
         self._means = np.zeros((self.fam.n_chunks, SENSED_DIM))  # completed chunks' means, for the size reading
         self.read: float | None = None  # the last completed chunk's read scale (None without a size reading)
 
@@ -564,16 +565,19 @@ class FamiliarityStream:
                 self._rest += x
             x = x - self._rest / min(self._steps + 1, fam.zero_rest)
         self._sum += x
+        lo = self._chunk
+        if lo < fam.n_chunks:  # the references' cross term is linear in the samples: summed as they arrive
+            self._dot += fam._ref_blocks[lo] @ (x[self._channels] / fam.scale[lo])
         self._filled += 1
         self._steps += 1
         if self._filled < fam.chunk:
             return None
-        lo = self._chunk
         if lo >= fam.n_chunks:
             raise ValueError(f"chunk {lo} is past the {fam.n_chunks} chunks of the familiarity reference")
         means = self._sum / fam.chunk
         z = means[self._channels] / fam.scale[lo]
-        self._d2 += (z @ z) - 2.0 * (fam._ref_blocks[lo] @ z) + fam._ref_norm2[lo]
+        self._d2 += (z @ z) - (2.0 / fam.chunk) * self._dot + fam._ref_norm2[lo]
+        self._dot[:] = 0.0
         noise = np.zeros(2)
         if fam.config.noise_rest:
             noise = self._diff2 / max(self._ndiff, 1) / 2.0
