@@ -112,7 +112,7 @@ def test_a_log_space_head_returns_the_moments_of_its_lognormal():
         EstimatorConfig(stiffness_space="log", variance_head=False)
 
 
-# --- causal sensor zeroing at rest (issue 14) ---
+# --- causal sensor zeroing at rest ---
 
 
 def test_zeroing_at_rest_removes_a_constant_offset_exactly_after_the_rest_window():

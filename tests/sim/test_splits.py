@@ -150,7 +150,7 @@ def test_full_contains_every_standard_grasp_and_only_those():
     assert "contains" not in standard.to_dict() and full.to_dict()["contains"] == "standard"
 
 
-# --- random objects: continuous sizes (issue 14) ---
+# --- random objects: continuous sizes ---
 
 
 @settings(max_examples=40, deadline=None)
