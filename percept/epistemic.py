@@ -33,7 +33,7 @@ from percept.defaults import AUG_LOG10_SIGMA
 from percept.evaluation import predict
 from percept.familiarity import EpistemicMap, Familiarity, FamiliarityConfig, Prior, auroc, chunk_features
 from percept.metrics import LATE_S
-from percept.size_variance import SizeVariance
+from percept.size_variance import FORMS, SizeVariance
 from percept.train import episode_split_seed, split_episodes
 
 FLAG_PERCENTILE = 98.0  # of familiar validation scores: the flag threshold (about 2 % false alarms there)
@@ -70,6 +70,7 @@ def fit_familiarity(
     size_features: str = "q",
     reuse_reference: bool = False,
     size_variance: int | None = None,
+    size_variance_form: str = "mixture",
 ) -> tuple[Familiarity, dict]:
     """Fit a checkpoint's familiarity and epistemic map (module docstring); return it and a report.
 
@@ -81,7 +82,8 @@ def fit_familiarity(
     takes the stored one, another is refused), so the training split is not needed, and
     refits the rest. ``size_variance`` (K, with a size reading) replaces the prior's term of
     flagged beliefs by the squared error of the K validation episodes of nearest (mu, read
-    scale) (:class:`~percept.size_variance.SizeVariance`).
+    scale) (:class:`~percept.size_variance.SizeVariance`), in ``size_variance_form``
+    (:data:`~percept.size_variance.FORMS`).
     """
     from sim.dataset import load_split
     from sim.splits import episode_labels, get_split
@@ -101,6 +103,8 @@ def fit_familiarity(
         raise ValueError("a size-aware variance is indexed by the read scale: give a size split as well")
     if size_variance is not None and not keep_mean:
         raise ValueError("a size-aware variance replaces the kept mean's spread: it needs keep_mean")
+    if size_variance_form not in FORMS:
+        raise ValueError(f"size variance form {size_variance_form!r} unknown; expected one of {FORMS}")
     model_dir = Path(model_dir)
     model, meta = load_checkpoint(model_dir)
     cfg = model.config
@@ -188,12 +192,15 @@ def fit_familiarity(
     size_var_report = None
     if size_variance is not None:
         e = fam.epistemic
-        w = EpistemicMap.weight(cat(shifts), e.a, e.s0, e.s_min)
+        if size_variance_form == "floor":  # the reference: every flagged episode
+            w = (cat(shifts) > e.s_min).astype(float)
+        else:  # the episodes the map hands to the prior more than half
+            w = EpistemicMap.weight(cat(shifts), e.a, e.s0, e.s_min)
         scales = (min(val_scales), max(val_scales))
-        sv = SizeVariance.fit(cat(mus), cat(reads), cat(ks), w, scales, size_variance)
+        sv = SizeVariance.fit(cat(mus), cat(reads), cat(ks), w, scales, size_variance, size_variance_form)
         fam = fam.replace(size_variance=sv)
         size_var_report = {
-            "neighbours": sv.neighbours, "episodes": len(sv.mu), "read_range": list(sv.read_range),
+            "neighbours": sv.neighbours, "form": sv.form, "episodes": len(sv.mu), "read_range": list(sv.read_range),
             "validation_scales": list(scales), "by_part_in_sample": True,
         }  # fmt: skip
     owner = np.array(owner)

@@ -65,7 +65,9 @@ alarms there (``size_unit``).
 its own mean and the read scale, not the prior's spread about the mean. With an optional
 :class:`percept.size_variance.SizeVariance` the prior part ``v0 + (mu - m0)^2`` is replaced,
 wherever the episode's read scale lies inside the reference's, by ``V(mu, s_hat)``: the mean
-squared error of the nearest flagged validation episodes in (mu, s_hat).
+squared error of the nearest flagged validation episodes in (mu, s_hat) (form ``mixture``);
+or, for a model whose map widens flagged beliefs only a little, a flagged belief's variance is
+max(network variance, V) (form ``floor``).
 
 Everything is NumPy; it is stored beside a checkpoint as ``familiarity.npz`` (arrays and a
 JSON metadata entry, no pickle), which the checkpoint's loaders pick up.
@@ -90,8 +92,13 @@ from percept.size_variance import SizeVariance
 FEATURES = ("sensors", "q", "q_dot")
 """Channels a chunk is summarised by: q and q_dot (``sensors``), or one of them."""
 FAMILIARITY_FILE = "familiarity.npz"
-FAMILIARITY_VERSION = 3
-READABLE_VERSIONS = (1, 2, 3)  # 1: without a size reading; 2: without a size-aware variance
+FAMILIARITY_VERSION = 4
+READABLE_VERSIONS = (
+    1,
+    2,
+    3,
+    4,
+)  # 1: without a size reading; 2: without a size-aware variance; 3: its mixture form only
 _N_DOF = SENSED_DIM // 2
 _CHANNELS = {"sensors": slice(0, SENSED_DIM), "q": slice(0, _N_DOF), "q_dot": slice(_N_DOF, SENSED_DIM)}
 _NLL_CONST = 0.5 * math.log(2 * math.pi)
@@ -462,7 +469,7 @@ class Familiarity:
             meta["size"] = {"features": self.size.features, "trained": list(self.size.trained), "unit": self.size_unit}
             arrays |= self.size.arrays()
         if self.size_variance is not None:
-            meta["size_variance"] = {"neighbours": self.size_variance.neighbours}
+            meta["size_variance"] = {"neighbours": self.size_variance.neighbours, "form": self.size_variance.form}
             arrays |= self.size_variance.arrays()
         arrays["metadata"] = np.array(json.dumps(meta, sort_keys=True))
         write_npz(path, arrays)
@@ -494,7 +501,8 @@ class Familiarity:
                 unit = float(meta["size"]["unit"])
             size_variance = None
             if "size_variance" in meta:
-                size_variance = SizeVariance.from_arrays(arrays, meta["size_variance"]["neighbours"])
+                sv = meta["size_variance"]
+                size_variance = SizeVariance.from_arrays(arrays, sv["neighbours"], sv.get("form", "mixture"))
             return cls(
                 FamiliarityConfig(**meta["config"]),
                 meta["chunk"],
@@ -609,7 +617,9 @@ def epistemic_belief(
     """The moment-matched mixture of the network's belief and the prior (module docstring).
 
     With ``size_variance`` and the beliefs' read scales ``read`` (kept-mean maps only), the
-    prior's term ``v0 + (mu - m0)^2`` gives way to ``V(mu, read)`` wherever that is defined.
+    prior's term ``v0 + (mu - m0)^2`` gives way to ``V(mu, read)`` wherever that is defined
+    (form ``mixture``), or a belief above the flag threshold gets the variance
+    max(var, V(mu, read)) there (form ``floor``).
     """
     mu, var, shift = (np.asarray(a, dtype=float) for a in (mu, var, shift))
     probs = np.asarray(probs, dtype=float)
@@ -619,12 +629,18 @@ def epistemic_belief(
     if emap.keep_mean:
         mu2 = mu
         spread = v0 + (mu - m0) ** 2
+        local = None
         if size_variance is not None and read is not None:
-            flagged = np.broadcast_to(w > 0.0, mu.shape)  # V only matters where the map weighs in
+            floor = size_variance.form == "floor"
+            # V only matters where the map weighs in (mixture) or above the flag threshold (floor)
+            flagged = np.broadcast_to((shift > emap.s_min) if floor else (w > 0.0), mu.shape)
             local = np.full(mu.shape, np.nan)
             local[flagged] = size_variance.second_moment(mu[flagged], np.broadcast_to(read, mu.shape)[flagged])
-            spread = np.where(np.isfinite(local), local, spread)
+            if not floor:
+                spread = np.where(np.isfinite(local), local, spread)
         var2 = (1.0 - w) * var + w * spread
+        if local is not None and size_variance.form == "floor":
+            var2 = np.where(np.isfinite(local), np.maximum(var, local), var2)
     else:
         mu2 = (1.0 - w) * mu + w * m0
         var2 = (1.0 - w) * var + w * v0 + w * (1.0 - w) * (mu - m0) ** 2
@@ -657,11 +673,15 @@ def epistemic_belief_one(
     if emap.keep_mean:
         mu2 = mu
         spread = v0 + (mu - m0) ** 2
-        if size_variance is not None and read is not None and w > 0.0:
+        local = math.nan
+        floor = size_variance is not None and size_variance.form == "floor"
+        if size_variance is not None and read is not None and ((shift > emap.s_min) if floor else (w > 0.0)):
             local = size_variance.second_moment_one(mu, read)
-            if math.isfinite(local):
+            if math.isfinite(local) and not floor:
                 spread = local
         var2 = (1.0 - w) * var + w * spread
+        if floor and math.isfinite(local):
+            var2 = max(var, local)
     else:
         mu2 = (1.0 - w) * mu + w * m0
         var2 = (1.0 - w) * var + w * v0 + w * (1.0 - w) * (mu - m0) ** 2

@@ -30,6 +30,11 @@ import numpy as np
 NEIGHBOURS = 5
 """K: the least cross-fitted validation NLL among 3, 5, 10 and 20 (the experiment log)."""
 MIN_REFERENCE = 10  # fewer flagged validation episodes than this make no local estimate
+FORMS = ("mixture", "floor")
+"""How V enters a flagged belief: ``mixture`` replaces the prior's spread inside the epistemic
+mixture (a model whose map hands flagged beliefs to the prior, ``standard``); ``floor`` sets the
+variance to max(network variance, V) above the flag threshold (a model whose map only widens
+them a little, ``world``). Both chosen by cross-fitted validation NLL (the experiment log)."""
 
 
 @dataclass(frozen=True)
@@ -44,8 +49,11 @@ class SizeVariance:
     read: np.ndarray
     err2: np.ndarray
     neighbours: int = NEIGHBOURS
+    form: str = "mixture"
 
     def __post_init__(self) -> None:
+        if self.form not in FORMS:
+            raise ValueError(f"size variance form {self.form!r} unknown; expected one of {FORMS}")
         arrays = [np.asarray(a, dtype=np.float64) for a in (self.mu, self.read, self.err2)]
         if not (arrays[0].ndim == 1 and arrays[0].shape == arrays[1].shape == arrays[2].shape):
             shapes = [a.shape for a in arrays]
@@ -71,10 +79,12 @@ class SizeVariance:
         weight: np.ndarray,
         scales: tuple[float, float],
         neighbours: int = NEIGHBOURS,
+        form: str = "mixture",
     ) -> SizeVariance:
         """The reference from final-chunk validation beliefs: flagged episodes whose read is a size they had.
 
-        Kept: ``weight`` > 1/2 and a read scale inside ``scales``, the true scales of the
+        Kept: ``weight`` > 1/2 (the map's weight for ``mixture``; 1 above the flag threshold,
+        else 0, for ``floor``) and a read scale inside ``scales``, the true scales of the
         validation objects (a joint offset makes the read-out read scales in the hundreds,
         which no object had: such beliefs keep the prior's term).
 
@@ -85,6 +95,7 @@ class SizeVariance:
             weight: (N,) epistemic weights ``w`` of the episodes.
             scales: (lowest, highest) true scale of the validation objects.
             neighbours: K.
+            form: One of :data:`FORMS`.
 
         Raises:
             ValueError: For fewer than :data:`MIN_REFERENCE` such episodes, or mismatched inputs.
@@ -103,7 +114,7 @@ class SizeVariance:
                 f" a size-aware variance needs at least {max(MIN_REFERENCE, neighbours)}:"
                 " add shifted validation splits of other sizes"
             )
-        return cls(mu[keep], read[keep], (k[keep] - mu[keep]) ** 2, neighbours)
+        return cls(mu[keep], read[keep], (k[keep] - mu[keep]) ** 2, neighbours, form)
 
     @property
     def read_range(self) -> tuple[float, float]:
@@ -133,8 +144,7 @@ class SizeVariance:
         return {"size_variance_mu": self.mu, "size_variance_read": self.read, "size_variance_err2": self.err2}
 
     @classmethod
-    def from_arrays(cls, arrays: dict[str, np.ndarray], neighbours: int) -> SizeVariance:
+    def from_arrays(cls, arrays: dict[str, np.ndarray], neighbours: int, form: str = "mixture") -> SizeVariance:
         """Inverse of :meth:`arrays` (KeyError where one is missing)."""
-        return cls(
-            arrays["size_variance_mu"], arrays["size_variance_read"], arrays["size_variance_err2"], int(neighbours)
-        )
+        a = (arrays["size_variance_mu"], arrays["size_variance_read"], arrays["size_variance_err2"])
+        return cls(*a, int(neighbours), form)

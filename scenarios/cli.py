@@ -429,6 +429,7 @@ def _cmd_familiarity(args: argparse.Namespace) -> int:
         size_features=args.size_features,
         reuse_reference=args.reuse_reference,
         size_variance=args.size_variance,
+        size_variance_form=args.size_variance_form,
     )
     e = fam.epistemic
     print(
@@ -446,7 +447,8 @@ def _cmd_familiarity(args: argparse.Namespace) -> int:
         sv = report["size_variance"]
         lo, hi = sv["read_range"]
         print(
-            f"  size-aware variance: {sv['neighbours']} nearest of {sv['episodes']} flagged validation episodes,"
+            f"  size-aware variance ({sv['form']}): {sv['neighbours']} nearest of {sv['episodes']} flagged validation"
+            " episodes,"
             f" read scales {lo:.3f}-{hi:.3f} (the parts below read it in sample)"
         )
     for name, part in report["by_part"].items():
@@ -970,6 +972,13 @@ def _add_familiarity_parser(sub: argparse._SubParsersAction) -> None:
         help="with --size-split: the variance of a flagged belief is the mean squared error of the K validation"
         " episodes nearest in (mean, read scale) instead of the prior's spread (percept.size_variance; K = 5 was"
         " chosen for standard; default: off)",
+    )
+    p.add_argument(
+        "--size-variance-form",
+        choices=["mixture", "floor"],
+        default="mixture",
+        help="how that variance enters: in place of the prior's spread in the epistemic mixture (mixture, default;"
+        " standard), or as a floor under a flagged belief's network variance (floor; world)",
     )
     p.add_argument(
         "--reuse-reference",

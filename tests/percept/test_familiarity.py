@@ -300,10 +300,11 @@ def test_below_the_hinge_the_network_belief_is_kept_exactly():
 )
 def test_the_one_belief_path_gives_the_arrays_numbers(mu, var, shift, a, s0, s_min, keep_mean, read):
     rng = np.random.default_rng(0)
-    sv = SizeVariance(rng.uniform(0, 200, 30), rng.uniform(0.7, 1.3, 30), rng.uniform(0, 900, 30), 5)
+    ref = (rng.uniform(0, 200, 30), rng.uniform(0.7, 1.3, 30), rng.uniform(0, 900, 30), 5)
+    sv, floor = SizeVariance(*ref), SizeVariance(*ref, form="floor")
     emap = EpistemicMap(a, s0, a / 2, s0 * 2, keep_mean=keep_mean, s_min=s_min)
     probs = (0.2, 0.3, 0.5)
-    for size_variance in (None, sv if keep_mean else None):
+    for size_variance in (None, *((sv, floor) if keep_mean else ())):
         r = None if read is None else np.array([read])
         want = epistemic_belief(
             np.array([mu]), np.array([var]), np.array([probs]), np.array([shift]), PRIOR, emap, r, size_variance

@@ -1,3 +1,5 @@
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -149,3 +151,39 @@ def test_streaming_with_a_size_aware_variance_equals_the_batch_pass_and_survives
     assert [b.stiffness_var for b in again] == pytest.approx([b.stiffness_var for b in batch], rel=1e-6)
     with pytest.raises(ValueError, match="needs a size reading"):
         fam.replace(size=None)
+
+
+def test_the_floor_form_raises_a_flagged_belief_to_its_local_error_and_nothing_else():
+    mu, read, k = _reference()
+    sv = SizeVariance.fit(mu, read, k, np.ones(len(mu)), (0.75, 1.25), form="floor")
+    emap = EpistemicMap(a=0.4, s0=100.0, a_shape=0.4, s0_shape=100.0, s_min=1.0)  # a flat map, as world's
+    b_mu, b_var = np.full(4, 40.0), np.array([4.0, 4.0, 4.0, 1e5])
+    probs = np.full((4, 3), 1 / 3)
+    shift = np.array([0.5, 3.0, 3.0, 3.0])  # familiar, then flagged
+    b_read = np.array([0.9, 0.9, 7.0, 0.9])  # the third reads no size the reference had
+    _, v2, _ = epistemic_belief(b_mu, b_var, probs, shift, PRIOR, emap, b_read, sv)
+    _, v_map, _ = epistemic_belief(b_mu, b_var, probs, shift, PRIOR, emap)
+    local = sv.second_moment_one(40.0, 0.9)
+    assert v2[0] == b_var[0] == v_map[0]  # familiar: the network's
+    assert v2[1] == pytest.approx(max(4.0, local)) and v2[1] != pytest.approx(v_map[1])
+    assert v2[2] == v_map[2]  # outside the reference's reads: the map's
+    assert v2[3] == 1e5  # a floor never narrows the network's own variance
+    with pytest.raises(ValueError, match="form 'cap' unknown"):
+        SizeVariance(mu, read, k, form="cap")
+
+
+def test_the_floor_form_survives_storage_and_a_version_3_file_reads_as_the_mixture(tmp_path):
+    fam = _familiarity_with_size()
+    sv = fam.size_variance
+    floor = fam.replace(size_variance=SizeVariance(sv.mu, sv.read, sv.err2, sv.neighbours, "floor"))
+    floor.save(tmp_path)
+    assert Familiarity.load(tmp_path).size_variance.form == "floor"
+    path = fam.save(tmp_path)
+    with np.load(path, allow_pickle=False) as z:  # as a version-3 file was written: no form
+        arrays = dict(z)
+    meta = json.loads(str(arrays["metadata"]))
+    meta["version"] = 3
+    del meta["size_variance"]["form"]
+    arrays["metadata"] = np.array(json.dumps(meta))
+    np.savez(path, **arrays)
+    assert Familiarity.load(tmp_path).size_variance.form == "mixture"
