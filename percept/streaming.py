@@ -12,6 +12,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -306,6 +307,16 @@ class StreamingEstimator:
         self._log_scale = float(model.log_var_scale) if self._ensemble else 0.0
         self._knots = model.mean_correction_np() if self._ensemble else None  # the mixture's h(mu)
         self.reset()
+
+    @classmethod
+    def load(cls, model: str | Path, dt: float = 1e-3) -> StreamingEstimator:
+        """The checkpoint folder or shipped model name ``model``, streamed with its familiarity if it has one."""
+        from percept.checkpoint import load_checkpoint
+        from percept.shipped import resolve_model
+
+        folder = resolve_model(model)
+        net, _ = load_checkpoint(folder)
+        return cls(net, dt, familiarity=Familiarity.load(folder))
 
     def reset(self) -> None:
         """Start a new episode."""

@@ -212,3 +212,15 @@ def test_stacked_members_with_their_own_calibrations_stream_as_the_batch_pass():
         assert s.stiffness_mean == pytest.approx(b.stiffness_mean, rel=1e-5)
         assert s.stiffness_var == pytest.approx(b.stiffness_var, rel=1e-4)
         assert s.entropy == pytest.approx(b.entropy, rel=1e-5)
+
+
+def test_a_shipped_model_loads_by_name_with_its_familiarity_and_an_unknown_name_is_refused(tmp_path):
+    from percept.shipped import UnknownModelError, shipped_model
+
+    by_name = StreamingEstimator.load("world")
+    assert by_name.familiarity is not None and by_name.familiarity.size is not None
+    by_folder = StreamingEstimator.load(shipped_model("standard"))
+    obs = np.random.default_rng(0).normal(size=(100, 33)).astype(np.float32) * 0.01
+    assert len(by_folder.run(obs)) == 2 and by_folder.run(obs)[-1].shift is not None
+    with pytest.raises(UnknownModelError, match="'no-such-model' is neither"):
+        StreamingEstimator.load("no-such-model")
