@@ -402,13 +402,14 @@ def _calibrate_ensemble_checkpoint(
     if rescale:
         mu, var, _, _ = predict(ens, obs)
         log_s = fit_variance_factor(mu[:, -1], var[:, -1], k)
+        term = ens.mean_correction_np()
         fit = {
             "variance_factor": math.exp(log_s),
             "episodes": int(len(k)),
             "mae_final": float(np.abs(mu[:, -1] - k).mean()),
             "log_var_scale": float(ens.log_var_scale) + log_s,
             "variance_knots": list(ens.config.variance_knots),
-            "log_var_at_knots": [] if ens.mean_correction_np() is None else ens.mean_correction_np()[1].tolist(),
+            "log_var_at_knots": [] if term is None else term[1].tolist(),
         }
         record = previous | {
             "log_var_scale": fit["log_var_scale"],

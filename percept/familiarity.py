@@ -93,12 +93,8 @@ FEATURES = ("sensors", "q", "q_dot")
 """Channels a chunk is summarised by: q and q_dot (``sensors``), or one of them."""
 FAMILIARITY_FILE = "familiarity.npz"
 FAMILIARITY_VERSION = 4
-READABLE_VERSIONS = (
-    1,
-    2,
-    3,
-    4,
-)  # 1: without a size reading; 2: without a size-aware variance; 3: its mixture form only
+# 1: without a size reading; 2: without a size-aware variance; 3: its mixture form only
+READABLE_VERSIONS = (1, 2, 3, 4)
 _N_DOF = SENSED_DIM // 2
 _CHANNELS = {"sensors": slice(0, SENSED_DIM), "q": slice(0, _N_DOF), "q_dot": slice(_N_DOF, SENSED_DIM)}
 _NLL_CONST = 0.5 * math.log(2 * math.pi)

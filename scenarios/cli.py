@@ -24,6 +24,7 @@ from decide.env import DEFAULT_MODEL_NAME  # noqa: E402
 from decide.outcome import DEFAULT_WINDOW, WINDOW_SWEEP  # noqa: E402
 from decide.planners import PLANNER_NAMES  # noqa: E402
 from percept import defaults  # noqa: E402  (torch-free)
+from percept.size_variance import FORMS as SIZE_VARIANCE_FORMS  # noqa: E402  (NumPy only)
 from scenarios.cli_args import (  # noqa: E402
     ShippedName,
     add_ranges,
@@ -975,8 +976,8 @@ def _add_familiarity_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--size-variance-form",
-        choices=["mixture", "floor"],
-        default="mixture",
+        choices=list(SIZE_VARIANCE_FORMS),
+        default=SIZE_VARIANCE_FORMS[0],
         help="how that variance enters: in place of the prior's spread in the epistemic mixture (mixture, default;"
         " standard), or as a floor under a flagged belief's network variance (floor; world)",
     )

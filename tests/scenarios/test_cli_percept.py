@@ -1,4 +1,5 @@
 import json
+import math
 
 import pytest
 import torch
@@ -186,6 +187,15 @@ def test_an_ensemble_is_built_from_members_that_share_their_held_out_episodes(tm
     assert model2.config.variance_knots == () and meta2["calibration"]["variance_knots"] == []
     assert float(model2.log_var_scale) == pytest.approx(meta2["calibration"]["log_var_scale"])
     assert all(torch.equal(v, model2.state_dict()[k]) for k, v in before.items())
+    # --rescale multiplies the ensemble's variance by one factor (mean z^2 = 1 on the same episodes)
+    assert main(["calibrate", "--model", str(ens), "--data-dir", str(data), "--rescale"]) == 0
+    assert "variance factor" in capsys.readouterr().out
+    model3, meta3 = load_checkpoint(ens)
+    factor = meta3["calibration"]["rescale"]["variance_factor"]
+    assert float(model3.log_var_scale) == pytest.approx(float(model2.log_var_scale) + math.log(factor), rel=1e-6)
+    assert main(["calibrate", "--model", str(ens), "--data-dir", str(data), "--rescale"]) == 0
+    capsys.readouterr()
+    assert load_checkpoint(ens)[1]["calibration"]["rescale"]["variance_factor"] == pytest.approx(1.0, rel=1e-4)
 
 
 def test_train_refuses_an_unknown_stiffness_space(tmp_path, capsys):
