@@ -551,6 +551,7 @@ class FamiliarityStream:
         self._chunk = 0
         self._d2 = np.zeros(len(self.fam.reference))
         self._dot = np.zeros(len(self.fam.reference))  # sum over the chunk's samples of the references . sample
+        self._near: np.ndarray | None = None  # the previous chunk's nearest references
         self._means = np.zeros((self.fam.n_chunks, SENSED_DIM))  # completed chunks' means, for the size reading
         self.read: float | None = None  # the last completed chunk's read scale (None without a size reading)
 
@@ -580,15 +581,18 @@ class FamiliarityStream:
             raise ValueError(f"chunk {lo} is past the {fam.n_chunks} chunks of the familiarity reference")
         means = self._sum / fam.chunk
         z = means[self._channels] / fam.scale[lo]
-        self._d2 += (z @ z) - (2.0 / fam.chunk) * self._dot + fam._ref_norm2[lo]
-        self._dot[:] = 0.0
+        step = self._dot  # this chunk's squared distance to each reference, in place
+        step *= -2.0 / fam.chunk
+        step += fam._ref_norm2[lo]
+        step += z @ z
+        self._d2 += step
+        step[:] = 0.0
         noise = np.zeros(2)
         if fam.config.noise_rest:
             noise = self._diff2 / max(self._ndiff, 1) / 2.0
             coef = self._noise_coef[lo]
             self._noise_d2 += float(noise[0] * coef[0] + noise[1] * coef[1])
-        n = fam.config.neighbours
-        d2 = float(np.partition(self._d2, n - 1)[:n].mean()) - self._noise_d2
+        d2 = self._nearest_mean() - self._noise_d2
         score = math.sqrt(max(d2, 0.0) / fam.typical[lo])
         if fam.size is not None:
             self._means[lo] = means
@@ -598,6 +602,22 @@ class FamiliarityStream:
         self._filled = 0
         self._chunk += 1
         return score
+
+    def _nearest_mean(self) -> float:
+        """Mean of the ``neighbours`` smallest prefix distances, searched among few candidates.
+
+        A prefix distance only grows from chunk to chunk, so the previous chunk's nearest
+        references are at most ``t`` (the largest of their distances now) and the nearest now
+        are among the references within ``t``: the same set as a partition of them all.
+        """
+        d2, n = self._d2, self.fam.config.neighbours
+        if self._near is None:
+            near = np.argpartition(d2, n - 1)[:n]
+        else:
+            candidates = np.flatnonzero(d2 <= d2[self._near].max())
+            near = candidates[np.argpartition(d2[candidates], n - 1)[:n]]
+        self._near = near
+        return float(d2[near].mean())
 
 
 def epistemic_belief(

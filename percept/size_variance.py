@@ -23,6 +23,7 @@ hundred points per belief.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -68,6 +69,7 @@ class SizeVariance:
         for name, a in zip(("mu", "read", "err2"), arrays, strict=True):
             object.__setattr__(self, name, a)
         object.__setattr__(self, "_spread", spread)
+        object.__setattr__(self, "_range", (float(arrays[1].min()), float(arrays[1].max())))
         object.__setattr__(self, "_scaled", np.stack([arrays[0], arrays[1]], -1) / spread)  # (M, 2)
 
     @classmethod
@@ -119,7 +121,7 @@ class SizeVariance:
     @property
     def read_range(self) -> tuple[float, float]:
         """The read scales the reference covers; ``V`` is defined inside."""
-        return float(self.read.min()), float(self.read.max())
+        return self._range
 
     def second_moment(self, mu: np.ndarray, read: np.ndarray) -> np.ndarray:
         """``V(mu, s_hat)`` for beliefs of any shape (NaN where the read lies outside :attr:`read_range`)."""
@@ -137,7 +139,12 @@ class SizeVariance:
 
     def second_moment_one(self, mu: float, read: float) -> float:
         """:meth:`second_moment` of one belief (NaN outside the reference's read scales)."""
-        return float(self.second_moment(np.array([mu]), np.array([read]))[0])
+        lo, hi = self.read_range
+        if not (math.isfinite(read) and lo <= read <= hi):
+            return math.nan
+        q = np.array([mu, read]) / self._spread
+        d2 = ((q - self._scaled) ** 2).sum(-1)
+        return float(self.err2[np.argpartition(d2, self.neighbours - 1)[: self.neighbours]].mean())
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The arrays to store (``size_variance_*`` entries of ``familiarity.npz``)."""

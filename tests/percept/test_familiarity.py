@@ -1,4 +1,5 @@
 import math
+import types
 
 import numpy as np
 import pytest
@@ -313,3 +314,18 @@ def test_the_one_belief_path_gives_the_arrays_numbers(mu, var, shift, a, s0, s_m
         assert got[0] == pytest.approx(want[0][0], rel=1e-12, abs=1e-12)
         assert got[1] == pytest.approx(want[1][0], rel=1e-12)
         np.testing.assert_allclose(got[2], want[2][0], rtol=1e-12)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10_000), neighbours=st.integers(1, 6), ties=st.booleans())
+def test_the_streams_nearest_search_among_candidates_is_a_full_partitions(fam, seed, neighbours, ties):
+    # Prefix distances only grow: the stream searches the previous nearest's radius, exactly.
+    rng = np.random.default_rng(seed)
+    stream = fam.stream()
+    stream.fam = types.SimpleNamespace(config=types.SimpleNamespace(neighbours=neighbours))  # all it reads
+    stream._d2 = np.zeros(50)
+    for _ in range(8):
+        step = rng.exponential(1.0, 50) * rng.uniform(0.0, 3.0, 50)
+        stream._d2 += np.round(step, 1) if ties else step
+        want = np.sort(stream._d2)[:neighbours].mean()
+        assert stream._nearest_mean() == pytest.approx(want, rel=1e-12)
