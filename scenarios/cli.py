@@ -881,8 +881,9 @@ def _add_closed_loop_parser(sub: argparse._SubParsersAction) -> None:
     _common(p, out="results/closed_loop", seed_help="base seed of every episode, and of a mixed world's draw")
     _backend_option(
         p,
-        "where the missing grasps of the banks built with --split/--live and the first grasp of every --live"
-        " object are simulated (live re-grasps run here): local threads (default), or Ray tasks",
+        "where the missing grasps of the banks built with --split/--live and the --live grasps are simulated"
+        " (the first grasp of every object at once, then each built-in policy's re-grasps in rounds of every"
+        " object): local threads (default), or Ray tasks",
     )
     p.set_defaults(func=_cmd_closed_loop)
 

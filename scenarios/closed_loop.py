@@ -167,7 +167,18 @@ def _run(planner, source: ProbeSource, grip: GripConfig, costs: CostConfig) -> l
     replay = _replay(source, grip)
     if replay is not None and replay.serves(planner, source, grip, _limit(source)):
         return replay.run(planner, costs)
-    return run_policy(planner, source, grip=grip, costs=costs, max_probes=_limit(source), fused=_memo(source))
+    loop = {"grip": grip, "costs": costs, "max_probes": _limit(source)}
+    prefetch = getattr(source, "prefetch", None)
+    if prefetch is not None and _built_in(planner):
+        # A live source simulates the grasps the planner will ask for in rounds, every object at
+        # once; a plug-in may keep state across objects, so it is asked grasp by grasp.
+        prefetch(planner, **loop)
+    return run_policy(planner, source, fused=_memo(source), **loop)
+
+
+def _built_in(planner: object) -> bool:
+    """Whether the planner is one of decide's own (each decides by its beliefs alone)."""
+    return type(planner).__module__ == "decide.planners"
 
 
 def _planner(name: str, source: ProbeSource, grip: GripConfig, costs: CostConfig, tuned: dict | None = None):
@@ -925,8 +936,10 @@ def comparison_sources(
                 )
     elif live is not None or split is not None:
         from scenarios.probes import LiveSource, build_bank, model_fingerprint
-        from sim.backends import open_backend
+        from sim.backends import RayBackend, connect_ray, open_backend
 
+        if live is not None and backend != "local":
+            connect_ray(workers)  # kept up for the live re-grasps: Ray shuts down with the process
         with open_backend(backend, workers) as runner:  # the banks' missing grasps, the live first grasps
             sim = {"data_dir": data_dir, "workers": workers, "backend": runner}
             if not val_given and _fingerprint(shipped_val) != model_fingerprint(model):
@@ -935,9 +948,10 @@ def comparison_sources(
                 val = BankSource(build_bank(val_split, model, BANK_PROBES, **sim))
             if live is None:
                 test = BankSource(build_bank(split, model, BANK_PROBES, rho=val.rho, **sim))
-            else:  # every object's first grasp at once on the backend; re-grasps here, as the policies ask
-                test = LiveSource(split or "iid", model, rho=val.rho, n_objects=live)
-                test.fetch_first_grasps(runner, workers)
+            else:  # every object's first grasp at once on the backend, then each policy's re-grasps in rounds
+                held = RayBackend() if runner is not None else None  # outlives this block (above)
+                test = LiveSource(split or "iid", model, rho=val.rho, n_objects=live, runner=held, workers=workers)
+                test.fetch_first_grasps()
     else:
         test = BankSource(bank or DEFAULT_BANK)
         made_by = (_fingerprint(test), None if val_given else _fingerprint(shipped_val))

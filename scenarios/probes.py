@@ -10,13 +10,14 @@ estimator's output at the final chunk; a checkpoint with a familiarity
 from __future__ import annotations
 
 import hashlib
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
 from tqdm.auto import tqdm
 
-from decide import DEFAULT_MAX_PROBES, SHAPES, Belief, ObjectTruth, ProbeBank, estimate_rho
+from decide import DEFAULT_MAX_PROBES, SHAPES, Belief, ObjectTruth, Planner, ProbeBank, estimate_rho
+from decide.closed_loop import run_object
 from percept.checkpoint import WEIGHTS, checkpoint_profile, load_checkpoint, training_profile
 from percept.evaluation import predict_with_familiarity
 from percept.familiarity import FAMILIARITY_FILE, Familiarity
@@ -58,8 +59,11 @@ class LiveSource:
         rho: float = 0.0,
         n_objects: int | None = None,
         base_seed: int = DEFAULT_SEED,
+        runner: ShardRunner | None = None,
+        workers: int | None = None,
     ) -> None:
         self.split = get_split(split)
+        self.runner, self.workers = runner, workers  # where grasps fetched at once run (None: local threads)
         self.model, meta = load_checkpoint(model_dir)
         self._prior = _prior(meta)
         self._profile = training_profile(meta)  # grasp with the profile the model was trained on
@@ -71,8 +75,8 @@ class LiveSource:
         n = self.n_objects
         announce(
             f"grasping {n} objects of {self.split.name!r} live with {model_dir}: every grasp a policy asks for is"
-            f" simulated and streamed through the estimator (the first grasp of every object at once, on the"
-            f" backend), {n} to {DEFAULT_MAX_PROBES * n} grasps",
+            f" simulated and streamed through the estimator (the first grasp of every object at once, then the"
+            f" re-grasps in rounds of every object, on the backend), {n} to {DEFAULT_MAX_PROBES * n} grasps",
             LIVE_GRASP_S * n,
             f"{LIVE_GRASP_S:g} s per grasp, measured on 2 cores; up to {minutes(LIVE_GRASP_S * DEFAULT_MAX_PROBES * n)}"
             f" if the policies ask for {DEFAULT_MAX_PROBES} grasps of every object",
@@ -115,21 +119,60 @@ class LiveSource:
     def fetch_first_grasps(self, runner: ShardRunner | None = None, workers: int | None = None) -> int:
         """Simulate the first grasp of every object not yet grasped, all at once; return how many.
 
-        Every policy grasps each object at least once, so none of this is wasted work: on
-        ``runner``'s workers (Ray tasks, :func:`sim.backends.open_backend`), else on ``workers``
-        local threads; each grasp is streamed through the estimator here, as :meth:`probe`
-        would. Re-grasps stay as the policies ask for them.
+        Every policy grasps each object at least once, so none of this is wasted work. A
+        ``runner`` or ``workers`` given here become the source's (:meth:`fetch`).
         """
-        todo = [i for i in range(self.n_objects) if (i, 0) not in self._cache]
-        specs = [self._spec(i, 0) for i in todo]
-        if runner is None:
-            results = list(run_episodes(specs, self._profile, DEFAULT_OBJECT_MODEL, workers=workers))
+        if runner is not None:
+            self.runner = runner
+        if workers is not None:
+            self.workers = workers
+        return self.fetch([(i, 0) for i in range(self.n_objects)])
+
+    def fetch(self, keys: Sequence[tuple[int, int]]) -> int:
+        """Simulate the grasps ``(object, probe)`` of ``keys`` not yet made, all at once; return how many.
+
+        On the source's ``runner`` (Ray tasks, :class:`sim.backends.RayBackend`), else on its
+        ``workers`` local threads; each grasp is streamed through the estimator here, in the
+        order of ``keys``, as :meth:`probe` would.
+        """
+        todo = list(dict.fromkeys(k for k in keys if k not in self._cache))
+        for obj, probe in todo:
+            if not (0 <= obj < self.n_objects and probe >= 0):
+                raise ValueError(f"no grasp {probe} of object {obj}: {self.n_objects} objects, grasps from 0")
+        specs = [self._spec(obj, probe) for obj, probe in todo]
+        if not specs:
+            return 0
+        if self.runner is None:
+            results = list(run_episodes(specs, self._profile, DEFAULT_OBJECT_MODEL, workers=self.workers))
         else:
-            shards = runner.simulate_shards([specs], self._profile, DEFAULT_OBJECT_MODEL, on_episodes=lambda n: None)
+            shards = self.runner.simulate_shards(
+                [specs], self._profile, DEFAULT_OBJECT_MODEL, on_episodes=lambda n: None
+            )
             results = [r for _, part in shards for r in part]
-        for i, result in zip(todo, results, strict=True):
-            self._store(i, 0, result)
+        for (obj, probe), result in zip(todo, results, strict=True):
+            self._store(obj, probe, result)
         return len(todo)
+
+    def prefetch(self, planner: Planner, **loop: object) -> int:
+        """Simulate, in rounds of at once, every grasp ``planner`` will ask for; return how many.
+
+        Each round runs the planner on every object over the grasps made so far, notes the
+        first grasp each object still lacks, and fetches them all (:meth:`fetch`): the
+        re-grasps of all objects at once, one round per grasp the planner adds. The planner
+        must decide by the beliefs alone (the built-in ones do: each is reset per object), as
+        it is run once per round. ``loop`` goes to :func:`decide.closed_loop.run_object`.
+        """
+        view, fetched = _GraspsMade(self), 0
+        while True:
+            missing = []
+            for obj in range(self.n_objects):
+                try:
+                    run_object(planner, view, obj, **loop)
+                except _NotYetGrasped as gap:
+                    missing.append(gap.key)
+            if not missing:
+                return fetched
+            fetched += self.fetch(missing)
 
     def _spec(self, obj: int, probe: int) -> EpisodeSpec:
         return grasp_spec(self.split, self._labels[obj], probe, self._seed)
@@ -140,6 +183,32 @@ class LiveSource:
         b = self._stream.run(result.obs)[-1]
         self._cache[(obj, probe)] = Belief(b.stiffness_mean, b.stiffness_var, b.shape_probs, b.shift)
         self._bar.update(1)
+
+
+class _NotYetGrasped(LookupError):
+    """A grasp the live source has not simulated yet (:meth:`LiveSource.prefetch`)."""
+
+    def __init__(self, key: tuple[int, int]) -> None:
+        super().__init__(f"grasp {key[1]} of object {key[0]} not made yet")
+        self.key = key
+
+
+class _GraspsMade:
+    """A live source's grasps made so far, as a probe source that raises on any other."""
+
+    def __init__(self, live: LiveSource) -> None:
+        self._live = live
+        self.n_objects, self.max_probes = live.n_objects, live.max_probes
+        self.prior, self.rho = live.prior, live.rho
+
+    def truth(self, obj: int) -> ObjectTruth:
+        return self._live.truth(obj)
+
+    def probe(self, obj: int, probe: int) -> Belief:
+        belief = self._live._cache.get((obj, probe))
+        if belief is None:
+            raise _NotYetGrasped((obj, probe))
+        return belief
 
 
 def build_bank(

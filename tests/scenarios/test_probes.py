@@ -92,8 +92,43 @@ def test_first_grasps_fan_out_on_the_backend_and_give_the_lazy_beliefs():
     runner = _RecordingRunner()
     fetched = LiveSource("iid", MODEL, n_objects=2)
     assert fetched.fetch_first_grasps(runner) == 2 and runner.calls == [2]
-    assert fetched.fetch_first_grasps(runner) == 0 and runner.calls == [2, 0]  # nothing grasped twice
+    assert fetched.fetch_first_grasps(runner) == 0 and runner.calls == [2]  # nothing grasped twice, nor sent
     lazy = LiveSource("iid", MODEL, n_objects=2)
     for obj in (0, 1):
         assert fetched._cache[(obj, 0)] == lazy.probe(obj, 0)
     assert LiveSource("iid", MODEL, n_objects=1).fetch_first_grasps(None, workers=1) == 1  # local threads
+
+
+def test_a_planners_re_grasps_are_fetched_in_rounds_of_every_object_and_match_the_lazy_loop():
+    from decide import FixedProbesPlanner, GripConfig, ThresholdPlanner, run_policy
+
+    runner = _RecordingRunner()
+    fetched = LiveSource("iid", MODEL, n_objects=2, runner=runner)
+    assert fetched.fetch_first_grasps() == 2
+    loop = {"grip": GripConfig(), "max_probes": 3}
+    assert fetched.prefetch(FixedProbesPlanner(2), **loop) == 2 and runner.calls == [2, 2]  # one round: both objects
+    thorough = ThresholdPlanner(min_success=1.0, max_probes=3)  # never satisfied: every object to 3
+    assert fetched.prefetch(thorough, **loop) == 2 and runner.calls == [2, 2, 2]
+    assert fetched.prefetch(thorough, **loop) == 0 and runner.calls == [2, 2, 2]  # all made: nothing more
+    lazy = LiveSource("iid", MODEL, n_objects=2)
+    assert run_policy(thorough, fetched, **loop) == run_policy(thorough, lazy, **loop)
+    with pytest.raises(ValueError, match="no grasp 0 of object 5"):
+        fetched.fetch([(5, 0)])
+
+
+def test_only_the_built_in_planners_are_prefetched_for():
+    from decide import BankSource, CostConfig, FixedProbesPlanner, GripConfig, make_planner
+    from scenarios.closed_loop import _run
+    from tests.decide.banks import synthetic_bank
+
+    class Recorded(BankSource):
+        asked: list = []
+
+        def prefetch(self, planner, **loop):
+            self.asked.append(type(planner).__name__)
+            return 0
+
+    source = Recorded(synthetic_bank(n=4, probes=3))
+    _run(FixedProbesPlanner(2), source, GripConfig(), CostConfig())
+    _run(make_planner("examples.my_planner:MyPlanner"), source, GripConfig(), CostConfig())
+    assert source.asked == ["FixedProbesPlanner"]  # a plug-in may keep state across objects: not re-run
