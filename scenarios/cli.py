@@ -39,7 +39,7 @@ from scenarios.cli_args import (  # noqa: E402
     positive_int,
     unit_interval,
 )
-from scenarios.closed_loop import ORDERS_ALL  # noqa: E402
+from scenarios.closed_loop import DEFAULT_MAX_FAILURE, ORDERS_ALL  # noqa: E402
 from scenarios.policies import ALL as ALL_POLICIES  # noqa: E402
 from sim.constants import OBS_DIM, SHAPES  # noqa: E402
 from sim.dataset import default_data_dir, generate, read_dataset  # noqa: E402
@@ -86,6 +86,16 @@ def _backend_option(
         help=f"{what} on the cluster at $RAY_ADDRESS, else on a local Ray (needs the extra grasp-belief[ray];"
         " docs/scale_out.md)",
     )
+
+
+def _max_failure_arg(text: str) -> float | None:
+    """``--max-failure``: 'none' or a probability in (0, 1)."""
+    if text.strip().lower() == "none":
+        return None
+    value = finite_float(text)
+    if not 0.0 < value < 1.0:
+        raise argparse.ArgumentTypeError(f"expected a probability in (0, 1) or 'none', got {text!r}")
+    return value
 
 
 def _orders_arg(text: str) -> int | str:
@@ -352,6 +362,7 @@ def _cmd_closed_loop(args: argparse.Namespace) -> int:
             n_boot=args.bootstrap,
             tune=args.tune,
             orders=args.orders,
+            max_failure=args.max_failure,
         )
         print(format_comparison(result, test.rho))
         for p in write_report(result, args.out, f"closed_loop_W{w:g}"):
@@ -863,6 +874,15 @@ def _add_closed_loop_parser(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="cost of handing an object over, in (0, c_fail] (default: decide.C_ABSTAIN; the report also sweeps"
         " decide.ABSTAIN_COST_SWEEP)",
+    )
+    p.add_argument(
+        "--max-failure",
+        type=_max_failure_arg,
+        default=DEFAULT_MAX_FAILURE,
+        metavar="P",
+        help="tune the hand-over (threshold's floor and shift bound, expected-cost's bound) as the cheapest"
+        " setting whose failure is at most P, in (0, 1), on every shifted component of the validation world"
+        " (all but its first, familiar bank; default: %(default)s), or 'none' for the cheapest setting",
     )
     p.add_argument(
         "--mix",

@@ -50,7 +50,7 @@ from decide import (
 )
 from decide.beliefs import TYPICAL_SHIFT
 from decide.closed_loop import BOOTSTRAP, FusedPrefixes, ThresholdReplay, with_shift_bound
-from decide.outcome import ABSTAIN_COST_SWEEP, DEFAULT_WINDOW
+from decide.outcome import ABSTAIN_COST_SWEEP, DEFAULT_WINDOW, Outcome
 from decide.planners import DEFAULT_MAX_PROBES, PLANNER_NAMES
 from decide.sources import MIX_WEIGHT_TOL, ProbeOrders, ProbeSource
 from scenarios.policies import is_plugin, plugin_planner
@@ -112,6 +112,16 @@ MIX_OBJECTS = 2000
 # the offset level), so the hand-over's bound on the shift score has unfamiliar objects to be
 # tuned on (docs/experiments/2026-12-15-hand-over.md).
 DEFAULT_VAL_MIX = "val_log=0.8,shift_val=0.1,shift_val_offset=0.1"
+# The same with validation objects off the model's training sizes that nothing of the model is
+# fitted on (sim.splits' beyond_val, so far for world): where its bank ships, the hand-over is
+# tuned against objects as far off as the farthest test objects
+# (docs/experiments/2026-12-21-far-off-validation.md).
+DEFAULT_MAX_FAILURE = 0.05
+"""The ``closed-loop`` command's failure cap on the shifted validation objects (issue 15's bar for
+shifted objects; ``tune_abstain``'s ``max_failure``, off in the API)."""
+FAR_VAL_MIX = "val_log=0.7,shift_val=0.1,shift_val_offset=0.1,beyond_val=0.1"
+VAL_MIXES = (FAR_VAL_MIX, DEFAULT_VAL_MIX)
+"""The validation worlds a comparison tunes on by default, the first whose banks all ship for the model."""
 
 
 def _limit(source: ProbeSource) -> int:
@@ -259,20 +269,44 @@ def _check_objective(objective: str) -> None:
         raise ValueError(f"unknown tuning objective {objective!r}; expected one of {TUNING_OBJECTIVES}")
 
 
-def best_setting(curve: list[dict], objective: str) -> tuple[float, int]:
-    """The (min_success, max_probes) of a threshold grid that ``objective`` prefers (TUNING_OBJECTIVES)."""
+def best_setting(curve: list[dict], objective: str, tolerance: float = 0.0) -> tuple[float, int]:
+    """The (min_success, max_probes) of a threshold grid that ``objective`` prefers (TUNING_OBJECTIVES).
+
+    ``failure``: the fewest mean probes among the settings whose failure is within
+    ``tolerance`` (>= 0) of the least; ``cost``: the least expected cost. Remaining ties go to
+    the lower min_success, then the lower maximum.
+    """
     _check_objective(objective)
-    first = ("expected_cost",) if objective == "cost" else ("failure", "mean_probes")
-    row = min(curve, key=lambda r: (*(r[f] for f in first), r["min_success"], r["max_probes"]))
+    if not 0.0 <= tolerance < math.inf:
+        raise ValueError(f"tolerance must be a finite failure rate >= 0, got {tolerance!r}")
+    if objective == "cost":
+        row = min(curve, key=lambda r: (r["expected_cost"], r["min_success"], r["max_probes"]))
+    else:
+        least = min(r["failure"] for r in curve)
+        tied = [r for r in curve if r["failure"] <= least + tolerance]
+        row = min(tied, key=lambda r: (r["mean_probes"], r["failure"], r["min_success"], r["max_probes"]))
     return row["min_success"], row["max_probes"]
+
+
+def failure_tolerance(source: ProbeSource) -> float:
+    """The failure difference a validation source cannot resolve: one of its objects' worth, 1 / objects.
+
+    Rates are over episodes (every order of each object's grasps), but the independent units are
+    the objects (docs/experiments/2026-12-21-far-off-validation.md).
+    """
+    return 1.0 / _objects(source)
 
 
 def tune_threshold(
     val: BankSource, grip: GripConfig, costs: CostConfig, objective: str = "failure"
 ) -> tuple[float, int]:
-    """The (min_success, max_probes) the validation source prefers under ``objective``."""
+    """The (min_success, max_probes) the validation source prefers under ``objective``.
+
+    Failure-first, differences under one validation object (:func:`failure_tolerance`) are ties.
+    """
     _check_objective(objective)
-    return best_setting(threshold_grid(val, grip, costs), objective)
+    tolerance = failure_tolerance(val) if objective == "failure" else 0.0
+    return best_setting(threshold_grid(val, grip, costs), objective, tolerance)
 
 
 def _break_even(costs: CostConfig) -> float:
@@ -335,6 +369,7 @@ def tune_abstain(
     min_success: float | None,
     max_probes: int | None,
     planners: tuple[str, ...] = tuple(ABSTAINING),
+    max_failure: float | None = None,
 ) -> list[tuple[dict, list[dict]]]:
     """What the validation source prefers for the hand-over, for expected cost under each of ``costs``.
 
@@ -345,7 +380,10 @@ def tune_abstain(
     tuned with the floor, and ``expected-cost``'s bound on its own (which is all there is to
     tune of it: its three-way choice follows from the costs). The threshold planner's
     decisions do not depend on the costs, so each of its settings is run once and costed
-    under every entry of ``costs``.
+    under every entry of ``costs``. With ``max_failure``, only the settings whose failure is at
+    most that on every shifted component of a mixed validation world (all but the first, the
+    familiar one, whose failures re-probing answers for; the whole of a plain source) compete
+    on cost; where none is, the one of least worst-component failure is chosen.
 
     Args:
         val: The validation source.
@@ -354,14 +392,19 @@ def tune_abstain(
         min_success: The threshold planner's tuned min_success (needed with ``threshold``).
         max_probes: Its tuned maximum (None: all the source holds).
         planners: Which of ``threshold`` and ``expected-cost`` to tune.
+        max_failure: The failure cap, a probability in (0, 1), or None (cost alone decides).
 
     Returns:
         Per entry of ``costs``: ``({"abstain_below", "max_shift", "ec_max_shift"}, rows)``,
         the choice (None for what was not tuned) and one row per setting tried (``planner``,
-        the setting, failure, abstain, mean_probes, expected_cost).
+        the setting, failure, abstain, mean_probes, expected_cost; with a cap also
+        ``worst_failure``, the largest failure over the capped components).
     """
     if "threshold" in planners and min_success is None:
         raise ValueError("tuning the threshold planner's floor needs its tuned min_success")
+    cap = _check_max_failure(max_failure)
+    labels = _labels(val) if cap is not None else None
+    capped_parts = None if labels is None else set(labels) - {_first_label(val)}  # a mix: its shifted components
     bounds: list[float | None] = [None]
     if _has_shift(val):
         bounds = [None if m is None else m * TYPICAL_SHIFT for m in MAX_SHIFT_SWEEP]
@@ -379,9 +422,19 @@ def tune_abstain(
 
     def row(name: str, setting: dict, results: list) -> dict:
         s = summarise(results, n_boot=0)
-        return {"planner": name, **setting} | {
+        out = {"planner": name, **setting} | {
             k: s[k]["value"] for k in ("failure", "abstain", "mean_probes", "expected_cost")
         }
+        if cap is not None:
+            out["worst_failure"] = worst_failure(results, labels, capped_parts)
+        return out
+
+    def capped(tried: list[dict]) -> list[dict]:
+        """The settings that keep the cap (all of them without one); the least failing where none does."""
+        if cap is None:
+            return tried
+        kept = [r for r in tried if r["worst_failure"] <= cap]
+        return kept or [min(tried, key=lambda r: r["worst_failure"])]
 
     out = []
     for cost in costs:
@@ -403,7 +456,7 @@ def tune_abstain(
                         thr_runs[floor, bound] = _run(planner, val, grip, cost)
                     tried.append(row("threshold", setting, _recost(thr_runs[floor, bound], cost)))
             best = min(
-                tried,
+                capped(tried),
                 key=lambda r: (
                     r["expected_cost"],
                     abs(r["abstain_below"] - even),
@@ -428,12 +481,58 @@ def tune_abstain(
                     planner = _planner("expected-cost", val, grip, cost, {"ec_max_shift": bound})
                     results = _run(planner, val, grip, cost)
                 tried.append(row("expected-cost", {"ec_max_shift": bound}, results))
-            choice["ec_max_shift"] = min(tried, key=lambda r: (r["expected_cost"], loosest(r["ec_max_shift"])))[
+            choice["ec_max_shift"] = min(capped(tried), key=lambda r: (r["expected_cost"], loosest(r["ec_max_shift"])))[
                 "ec_max_shift"
             ]
             rows += tried
         out.append((choice, rows))
     return out
+
+
+def familiar_part(val: ProbeSource) -> ProbeSource:
+    """The part of a validation world the threshold's re-probing knobs are tuned on: its first component.
+
+    A mixed world's first bank holds the familiar objects (``val_log``); its shifted ones fail
+    whatever the threshold (they are the hand-over's to handle), so their share would only add
+    noise to the failure-first argmin (docs/experiments/2026-12-21-far-off-validation.md). A
+    plain source is its own familiar part.
+    """
+    return val.sources[0] if isinstance(val, MixedSource) else val
+
+
+def _first_label(val: ProbeSource) -> str | None:
+    """The label of a mixed world's first component (through a replay of it); None for a plain source."""
+    if isinstance(val, ProbeOrders):
+        return _first_label(val.source)
+    return val.labels[0] if isinstance(val, MixedSource) else None
+
+
+def _check_max_failure(value: float | None) -> float | None:
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+        raise ValueError(f"max_failure must be a probability in (0, 1) or None (no cap), got {value!r}")
+    cap = float(value)
+    if not 0.0 < cap < 1.0:  # also refuses NaN
+        raise ValueError(f"max_failure must be a probability in (0, 1) or None (no cap), got {value!r}")
+    return cap
+
+
+def worst_failure(results: list, labels: list[str] | None = None, parts: set[str] | None = None) -> float:
+    """The largest failure rate (crush or drop) over the components named by ``labels``.
+
+    ``labels`` gives each result's component (:func:`_labels`); None takes the results as one.
+    ``parts`` keeps only those components (None: every one); 0 where none is left.
+    """
+    if labels is None:
+        labels = [""] * len(results)
+    if len(labels) != len(results):
+        raise ValueError(f"{len(labels)} labels for {len(results)} results")
+    failed: dict[str, list[bool]] = {}
+    for r, lab in zip(results, labels, strict=True):
+        if parts is None or lab in parts:
+            failed.setdefault(lab, []).append(r.outcome in (Outcome.CRUSH, Outcome.DROP))
+    return max(float(np.mean(f)) for f in failed.values()) if failed else 0.0
 
 
 def _labels(source: ProbeSource) -> list[str] | None:
@@ -471,6 +570,7 @@ def compare(
     orders: int | str = 1,
     abstain_costs: tuple[float, ...] = ABSTAIN_COST_SWEEP,
     policy_args: Mapping[str, Mapping[str, object]] | None = None,
+    max_failure: float | None = None,
 ) -> dict:
     """Run every policy on ``test``; thresholds tuned on ``val`` (required for 'threshold').
 
@@ -487,9 +587,13 @@ def compare(
     The abstaining policies (``threshold``, ``expected-cost``) are run again at every cost of
     abstaining in ``abstain_costs`` (``abstain_sweep``; the threshold's floor re-tuned on
     ``val`` each time), beside the policies that never abstain, whose costs do not depend on
-    it; their differences are paired over objects.
+    it; their differences are paired over objects. ``max_failure`` caps the failure of the
+    hand-over's tuned settings on the shifted components of ``val`` (:func:`tune_abstain`).
+    The threshold's min_success and maximum are tuned on :func:`familiar_part` of ``val``,
+    the hand-over's knobs on the whole of it.
     """
     costs = costs or CostConfig()
+    _check_max_failure(max_failure)
     test, val = _replayed(test, orders), _replayed(val, orders)
     grip = GripConfig(window=window)
     unknown = [p for p in policies if p not in PLANNERS and not is_plugin(p)]
@@ -503,8 +607,10 @@ def compare(
     wants_threshold = any(p in THRESHOLDS for p in policies)
     if wants_threshold and val is None:
         raise ValueError("the threshold planner is tuned on a validation bank: give one")
-    val_grid = threshold_grid(val, grip, costs) if val is not None else None
-    tuned, tuned_max = best_setting(val_grid, tune) if wants_threshold else (None, None)
+    familiar = familiar_part(val) if val is not None else None
+    val_grid = threshold_grid(familiar, grip, costs) if familiar is not None else None
+    tolerance = failure_tolerance(familiar) if familiar is not None and tune == "failure" else 0.0
+    tuned, tuned_max = best_setting(val_grid, tune, tolerance) if wants_threshold else (None, None)
     abstainers = tuple(p for p in policies if p in ABSTAINING)
     setting: dict = {"min_success": tuned, "max_probes": tuned_max}
     swept = [costs] + [
@@ -515,7 +621,7 @@ def compare(
     choices: list[dict] = [{} for _ in swept]
     abstain_rows = None
     if abstainers and val is not None:
-        tuning = tune_abstain(val, grip, swept, tuned, tuned_max, abstainers)
+        tuning = tune_abstain(val, grip, swept, tuned, tuned_max, abstainers, max_failure=max_failure)
         choices = [choice for choice, _ in tuning]
         abstain_rows = tuning[0][1]
         setting |= choices[0]
@@ -530,11 +636,13 @@ def compare(
         "threshold_min_success": tuned,
         "threshold_max_probes": tuned_max,
         "threshold_tuned_for": tune if tuned is not None else None,
-        "threshold_tuned_on": val_split if tuned is not None else None,
+        "threshold_tuned_on": _split_name(familiar) if tuned is not None else None,
+        "threshold_failure_tolerance": tolerance if tuned is not None and tune == "failure" else None,
         "threshold_abstain_below": setting.get("abstain_below") if "threshold" in policies else None,
         "threshold_max_shift": setting.get("max_shift") if "threshold" in policies else None,
         "expected_cost_max_shift": setting.get("ec_max_shift") if "expected-cost" in policies else None,
         "abstain_tuned_on": val_split if abstain_rows else None,
+        "abstain_max_failure": max_failure if abstain_rows else None,
         "orders": _orders(test),
         "val_split": val_split,
         "policies": {},
@@ -818,10 +926,12 @@ def known_banks(banks_dir: Path, model: str | None = None) -> dict[str, Path]:
 
 
 def default_val_mix(banks_dir: Path, model: str) -> str | None:
-    """:data:`DEFAULT_VAL_MIX` where every bank it names ships for ``model``, else None."""
+    """The first of :data:`VAL_MIXES` whose every bank ships for ``model``, else None."""
     known = known_banks(banks_dir, model)
-    names = [name for name, _ in parse_mix(DEFAULT_VAL_MIX)]
-    return DEFAULT_VAL_MIX if all(f"{name}_{model}" in known for name in names) else None
+    for mix in VAL_MIXES:
+        if all(f"{name}_{model}" in known for name, _ in parse_mix(mix)):
+            return mix
+    return None
 
 
 def resolve_bank(name: str, banks_dir: Path, model: str | None = None) -> Path:

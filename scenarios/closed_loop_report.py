@@ -63,8 +63,10 @@ def format_report(result: dict) -> str:
     ]
     if result.get("threshold_abstain_below") is not None or result.get("expected_cost_max_shift") is not None:
         floor, bound = result.get("threshold_abstain_below"), result.get("threshold_max_shift")
+        cap = result.get("abstain_max_failure")
+        capped = f" with failure <= {cap:g} on each shifted source" if cap is not None else ""
         lines.append(
-            f"  hand-over tuned on {result.get('abstain_tuned_on') or 'val'} for cost: threshold abstains below"
+            f"  hand-over tuned on {result.get('abstain_tuned_on') or 'val'} for cost{capped}: threshold abstains below"
             f" {_fmt(floor)} success, above shift {_fmt(bound)};"
             f" expected-cost above shift {_fmt(result.get('expected_cost_max_shift'))}"
         )

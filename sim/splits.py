@@ -60,6 +60,9 @@ SHIFT_TEST_OFFSET_VAR = 2.0**2 * OFFSET_VAR
 # both sides; the shift-validation split spans the whole simulated range (SCALE_RANGE).
 WORLD_SCALE = (0.86, 1.14)
 BEYOND_SCALE = ((0.75, 0.81), (1.20, 1.25))
+# Everything of the simulated range outside the world's training scales: validation objects
+# off its sizes that nothing is fitted on (docs/experiments/2026-12-21-far-off-validation.md).
+OFF_WORLD_SCALE = ((SCALE_RANGE[0], WORLD_SCALE[0]), (WORLD_SCALE[1], SCALE_RANGE[1]))
 
 DEFAULT_SEED = 0
 
@@ -208,6 +211,9 @@ SPLITS: dict[str, SplitDef] = {
             objects=RandomObjects(80, scale=(SCALE_RANGE,)),
             noise=Noise("offset", SHIFT_VAL_OFFSET_VAR),
         ),
+        # Validation of the decision layer off the world's sizes: objects outside its training
+        # scales that neither the estimator nor its familiarity is fitted on.
+        SplitDef("beyond_val", "beyond_val", "val", poses=1, objects=RandomObjects(70, scale=OFF_WORLD_SCALE)),
     )
 }
 TEST_SPLITS = tuple(n for n, s in SPLITS.items() if s.role == "test")

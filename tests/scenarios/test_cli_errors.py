@@ -51,6 +51,7 @@ BAD_OPTIONS = [
     (["closed-loop", "--workers"], "--workers", ["0"]),
     (["closed-loop", "--mix-objects"], "--mix-objects", ["0"]),
     (["closed-loop", "--c-abstain"], "--c-abstain", ["inf", "x"]),
+    (["closed-loop", "--max-failure"], "--max-failure", ["0", "1", "1.5", "nan", "x"]),
     (["paper", "--sweep-budget"], "--sweep-budget", ["0"]),
     (["familiarity", "--neighbours"], "--neighbours", ["0"]),
     (["familiarity", "--std-floor"], "--std-floor", ["0"]),

@@ -10,6 +10,7 @@ from decide.env import DEFAULT_BANK, DEFAULT_MODEL_NAME, DEFAULT_VAL_BANK
 from scenarios.cli import main
 from scenarios.closed_loop import (
     TUNING_OBJECTIVES,
+    best_setting,
     compare,
     equal_budget,
     parse_mix,
@@ -35,10 +36,26 @@ def test_tuning_picks_the_best_setting_of_its_objective(val, objective):
     row = next(r for r in curve if (r["min_success"], r["max_probes"]) == tuned)
     if objective == "cost":
         assert row["expected_cost"] == min(r["expected_cost"] for r in curve)
-    else:
-        best = min(r["failure"] for r in curve)
-        assert row["failure"] == best
-        assert row["mean_probes"] == min(r["mean_probes"] for r in curve if r["failure"] == best)
+    else:  # the fewest probes among the settings within one object's worth of the least failure
+        best, tol = min(r["failure"] for r in curve), 1 / val.n_objects
+        assert row["failure"] <= best + tol
+        assert row["mean_probes"] == min(r["mean_probes"] for r in curve if r["failure"] <= best + tol)
+
+
+def test_a_failure_within_the_tolerance_is_a_tie_and_fewer_probes_win_it():
+    from scenarios.closed_loop import best_setting
+
+    curve = [
+        {"min_success": 0.99, "max_probes": 10, "failure": 0.050, "mean_probes": 5.1, "expected_cost": 0.30},
+        {"min_success": 0.99, "max_probes": 5, "failure": 0.052, "mean_probes": 3.2, "expected_cost": 0.21},
+        {"min_success": 0.9, "max_probes": 5, "failure": 0.060, "mean_probes": 2.0, "expected_cost": 0.16},
+    ]
+    assert best_setting(curve, "failure") == (0.99, 10)
+    assert best_setting(curve, "failure", 0.004) == (0.99, 5)
+    assert best_setting(curve, "failure", 0.02) == (0.9, 5)
+    assert best_setting(curve, "cost", 0.02) == (0.9, 5)
+    with pytest.raises(ValueError, match="tolerance must be a finite failure rate >= 0"):
+        best_setting(curve, "failure", -0.01)
 
 
 def test_failure_tuning_reprobes_where_probes_help(val):
@@ -61,9 +78,11 @@ def test_an_unknown_tuning_objective_is_refused(val, policies):
 def test_the_cli_reports_what_threshold_was_tuned_for(tmp_path, capsys):
     argv = ["closed-loop", "--policies", "single-shot,threshold", "--bootstrap", "1", "--tune", "cost"]
     assert main([*argv, "--out", str(tmp_path)]) == 0
-    from scenarios.closed_loop import DEFAULT_VAL_MIX
+    from scenarios.closed_loop import FAR_VAL_MIX
 
-    assert f"(tuned on {DEFAULT_VAL_MIX} for cost)" in capsys.readouterr().out  # the shipped validation world
+    out = capsys.readouterr().out  # the default model's validation world: re-probing on its familiar part
+    assert f"(tuned on {TUNING_SPLIT} for cost)" in out
+    assert f"hand-over tuned on {FAR_VAL_MIX} for cost with failure <= 0.05 on each shifted source" in out
     assert main([*argv, "--val-bank", str(DEFAULT_VAL_BANK), "--out", str(tmp_path)]) == 0
     assert f"(tuned on {TUNING_SPLIT} for cost)" in capsys.readouterr().out
 
@@ -216,9 +235,10 @@ def test_a_bank_of_another_model_is_not_tuned_on_the_shipped_val_bank(tmp_path, 
 # and every part of the report about re-probing, must give the same figures to the last bit.
 # Digest: sha256 of the parts below (see _digest).
 BANKS_BEFORE = Path(__file__).parent / "data"
+# (digest, threshold tuned failure-first with exact ties as before, and with ties within one object)
 BEFORE_THE_HAND_OVER = {
-    1: ("cd92f6431d12cca1dfd7161aa7dbf2ac0fb47399d2e738b5a0b2f6342602d2c4", (0.93, 3)),
-    2: ("eb8acd8e564a7182ea95b8a761815e72c99ff4b2fdbccd1080e8c942660fcc57", (0.95, 3)),
+    1: ("cd92f6431d12cca1dfd7161aa7dbf2ac0fb47399d2e738b5a0b2f6342602d2c4", (0.93, 3), (0.9, 3)),
+    2: ("eb8acd8e564a7182ea95b8a761815e72c99ff4b2fdbccd1080e8c942660fcc57", (0.95, 3), (0.93, 3)),
 }
 BEFORE_POLICIES_ORDERS_1 = {  # (failure, mean_probes, expected_cost) values with their intervals, n_boot = 200
     "single-shot": ((0.05714285714285714, 0.02857142857142857, 0.09047619047619047), (1.0, 1.0, 1.0)),
@@ -265,8 +285,9 @@ def test_without_the_hand_over_the_shipped_banks_give_the_figures_of_before(orde
     test = BankSource(BANKS_BEFORE / "iid_standard_before_familiarity.npz")
     val = BankSource(BANKS_BEFORE / "val_log_standard_before_familiarity.npz")
     result = compare(test, val, n_boot=200, orders=orders)
-    digest, tuned = BEFORE_THE_HAND_OVER[orders]
+    digest, exact, tuned = BEFORE_THE_HAND_OVER[orders]
     assert _digest(result) == digest
+    assert best_setting(result["threshold_grid_val"], "failure") == exact
     assert (result["threshold_min_success"], result["threshold_max_probes"]) == tuned
     if orders == 1:
         for name, stats in BEFORE_POLICIES_ORDERS_1.items():
@@ -482,10 +503,10 @@ def test_the_hand_over_is_also_tried_at_the_models_own_flag_threshold():
 
 def test_the_default_validation_world_is_used_where_its_banks_ship(tmp_path):
     from decide.env import BANKS_DIR
-    from scenarios.closed_loop import DEFAULT_VAL_MIX, default_val_mix
+    from scenarios.closed_loop import DEFAULT_VAL_MIX, FAR_VAL_MIX, default_val_mix
 
-    assert default_val_mix(BANKS_DIR, DEFAULT_MODEL_NAME) == DEFAULT_VAL_MIX
-    assert default_val_mix(BANKS_DIR, "standard") == DEFAULT_VAL_MIX
+    assert default_val_mix(BANKS_DIR, DEFAULT_MODEL_NAME) == FAR_VAL_MIX  # its beyond_val bank ships
+    assert default_val_mix(BANKS_DIR, "standard") == DEFAULT_VAL_MIX  # no beyond_val bank of standard
     assert default_val_mix(BANKS_DIR, "full") is None  # no shift_val bank ships for it
     assert default_val_mix(tmp_path, DEFAULT_MODEL_NAME) is None
 
@@ -498,3 +519,74 @@ def test_shift_bounds_no_validation_score_exceeds_are_not_tried():
     rows = tune_abstain(BankSource(familiar), GripConfig(), [CostConfig()], min_success=0.9, max_probes=2)[0][1]
     tried = {r["max_shift"] for r in rows if r["planner"] == "threshold"}
     assert None in tried and all(b is None or b < top for b in tried)  # 2.0, 3.0, 5.0 would act as None
+
+
+def _capped_world(level=3.0):
+    familiar = with_shift(synthetic_bank(n=60, probes=4, seed=5), level=1.0)
+    shifted = BankSource(shifted_bank(n=60, probes=4, level=level))
+    return MixedSource([("f", BankSource(familiar), 0.8), ("s", shifted, 0.2)], 80)
+
+
+def test_worst_failure_is_the_largest_rate_over_the_components():
+    from decide.closed_loop import ObjectResult
+    from scenarios.closed_loop import worst_failure
+
+    def res(outcome):
+        depth = None if outcome == Outcome.ABSTAIN else 0.01
+        return ObjectResult(obj=0, probes=1, depth_m=depth, outcome=outcome, cost=0)
+
+    results = [res(Outcome.SUCCESS), res(Outcome.DROP), res(Outcome.CRUSH), res(Outcome.ABSTAIN), res(Outcome.SUCCESS)]
+    assert worst_failure(results) == pytest.approx(0.4)
+    assert worst_failure(results, ["a", "a", "b", "b", "b"]) == pytest.approx(0.5)
+    assert worst_failure(results, ["a", "a", "b", "b", "b"], {"b"}) == pytest.approx(1 / 3)  # the shifted part
+    assert worst_failure(results, ["a"] * 5, {"b"}) == 0.0
+    with pytest.raises(ValueError, match="2 labels for 5 results"):
+        worst_failure(results, ["a", "b"])
+
+
+# Shifted objects scored far from the familiar ones (3: a bound hands them all over, the cheapest
+# setting keeps any cap) or close to them (1.3: none of the bounds tried keeps 2 %).
+@pytest.mark.parametrize("level", [3.0, 1.3])
+def test_a_failure_cap_keeps_the_cheapest_setting_within_it_else_the_least_failing(level):
+    world, cap = _capped_world(level), 0.02
+    (free, free_rows), *_ = tune_abstain(world, GripConfig(), [CostConfig()], 0.9, 2)
+    (choice, rows), *_ = tune_abstain(world, GripConfig(), [CostConfig()], 0.9, 2, max_failure=cap)
+    assert "worst_failure" not in free_rows[0] and all("worst_failure" in r for r in rows)
+    some_within = False
+    for planner, keys in (("threshold", ("abstain_below", "max_shift")), ("expected-cost", ("ec_max_shift",))):
+        tried = [r for r in rows if r["planner"] == planner]
+        chosen = next(r for r in tried if all(r[k] == choice[k] for k in keys))
+        within = [r for r in tried if r["worst_failure"] <= cap]
+        some_within |= bool(within)
+        if within:
+            assert chosen["worst_failure"] <= cap
+            assert chosen["expected_cost"] == min(r["expected_cost"] for r in within)
+        else:  # none keeps it: the least failing
+            assert chosen["worst_failure"] == min(r["worst_failure"] for r in tried)
+    assert some_within == (level == 3.0)
+    assert (choice == free) == (level == 3.0)  # kept by the cheapest: nothing changes; else the least failing
+    # the same settings tried and costed alike
+    assert [r["expected_cost"] for r in rows] == [r["expected_cost"] for r in free_rows]
+
+
+@pytest.mark.parametrize("bad", [0.0, 1.0, -0.1, float("nan"), True])
+def test_a_failure_cap_must_be_a_probability_strictly_inside_0_1(bad):
+    with pytest.raises(ValueError, match="max_failure must be a probability in"):
+        tune_abstain(_capped_world(), GripConfig(), [CostConfig()], 0.9, 2, max_failure=bad)
+
+
+def test_the_cap_binds_on_the_shifted_components_and_the_re_probing_knobs_on_the_familiar_one():
+    from decide.sources import ProbeOrders
+    from scenarios.closed_loop import _first_label, _labels, _planner, _run, familiar_part, worst_failure
+
+    world = _capped_world()
+    assert familiar_part(world) is world.sources[0] and familiar_part(world.sources[1]) is world.sources[1]
+    assert _first_label(world) == "f" and _first_label(ProbeOrders(world.sources[0], 2)) is None
+    (choice, rows), *_ = tune_abstain(world, GripConfig(), [CostConfig()], 0.9, 2, max_failure=0.02)
+    row = next(r for r in rows if r["planner"] == "expected-cost" and r["ec_max_shift"] == choice["ec_max_shift"])
+    grip, costs = GripConfig(), CostConfig()
+    results = _run(_planner("expected-cost", world, grip, costs, choice), world, grip, costs)
+    labels = _labels(world)
+    assert row["worst_failure"] == worst_failure(results, labels, {"s"})
+    result = compare(world, world, policies=("threshold",), n_boot=0, orders=1, abstain_costs=(), max_failure=0.02)
+    assert result["threshold_tuned_on"] == "synthetic" and result["abstain_max_failure"] == 0.02

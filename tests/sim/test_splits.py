@@ -8,6 +8,7 @@ from sim.episode import Noise
 from sim.splits import (
     BEYOND_SCALE,
     SPLITS,
+    TEST_SPLITS,
     TEST_STIFFNESS,
     TRAIN_STIFFNESS,
     TUNING_SPLIT,
@@ -206,6 +207,12 @@ def test_world_splits_cover_sizes_between_and_beyond_the_papers():
     assert (beyond < 1).any() and (beyond > 1).any()
     assert beyond.min() >= SCALE_RANGE[0] and beyond.max() <= SCALE_RANGE[1]
     assert all(a >= SCALE_RANGE[0] and b <= SCALE_RANGE[1] for a, b in BEYOND_SCALE)
+    # the far-off validation objects: outside the training range, over the rest of the simulated one
+    off = get_split("beyond_val")
+    far = np.array([sc for _, sc in split_objects(off)])
+    assert off.role == "val" and off.family not in {get_split(n).family for n in TEST_SPLITS}
+    assert np.all((far <= lo) | (far >= hi)) and far.min() < 0.77 and far.max() > 1.23
+    assert ((far > lo * 0.95) & (far < hi * 1.05)).any()  # nearer than world_beyond too
 
 
 def test_offset_and_validation_splits_share_their_clean_familys_objects_and_poses():
