@@ -185,8 +185,10 @@ def correlations(draw, names):
     c = a @ a.T
     c = 0.5 * (c + c.T)
     top = float(np.diag(c).max())
-    if top > 0.0:
+    if top > 1e-6:  # a tinier (subnormal) diagonal would overflow the scaling: take it as no correlation
         c = c * (draw(st.floats(0.05, 0.9)) / top)
+    else:
+        c = np.zeros_like(c)
     return ProfileCorrelation(names, tuple(tuple(float(v) for v in row) for row in c))
 
 
