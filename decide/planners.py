@@ -234,7 +234,9 @@ class ExpectedCostPlanner:
     ``max_probes`` it ends. It ends without quadrature when ``stop <= c_probe``. With the
     hand-over unavailable (``abstain=False``) every ``min`` is the grip's cost and this is
     the two-way rule above, exactly. The model of the next probe (the preposterior) is the
-    same in both.
+    same in both. A floor ``abstain_below`` replaces every ``min`` by "hand over below the
+    floor, else grip" (the break-even ``1 - c_abstain / c_fail`` is the ``min``): comparisons
+    tune it on validation objects, as the threshold planner's.
 
     g, the likelihood precision of one grasp: from ``probe_var`` when given (the variance of
     one grasp's belief, as the estimator outputs it): ``g = 1 / probe_var - 1 / prior_var``
@@ -253,6 +255,11 @@ class ExpectedCostPlanner:
         abstain: Whether handing over (cost ``costs.c_abstain``) is one of the choices.
         max_shift: Hand over at once when the fused shift score exceeds this (finite, >= 0);
             None (default) ignores the score. A belief without a score is never refused by it.
+        abstain_below: With the hand-over, end by handing over only where the grip rule's
+            success probability is under this floor, in [0, 1], and grip otherwise (in the
+            preposterior too); None (default) takes the break-even of the costs, the cheaper of
+            the two by the belief. A floor tuned on validation objects corrects claims that are
+            miscalibrated where the choice is made.
     """
 
     def __init__(
@@ -267,11 +274,15 @@ class ExpectedCostPlanner:
         nodes: int = QUADRATURE_NODES,
         abstain: bool = True,
         max_shift: float | None = None,
+        abstain_below: float | None = None,
     ) -> None:
         if not isinstance(abstain, bool):
             raise ValueError(f"abstain must be True or False, got {abstain!r}")
         self.abstain = abstain
         self.max_shift = _check_max_shift(max_shift)
+        if abstain_below is not None and not abstain:
+            raise ValueError("abstain_below is a floor of the hand-over: it needs abstain=True")
+        self.abstain_below = None if abstain_below is None else _check_probability(abstain_below, "abstain_below")
         self.name = "expected-cost" if abstain or self.max_shift is not None else "expected-cost-no-abstain"
         self.costs = costs if costs is not None else CostConfig()
         self.grip = grip if grip is not None else GripConfig()
@@ -310,10 +321,21 @@ class ExpectedCostPlanner:
             if n >= self.max_probes or grip_cost <= costs.c_probe:
                 return grip
             return Reprobe() if self.expected_drop(belief, n, p_now) > costs.c_probe else grip
-        stop: Grip | Abstain = Abstain() if costs.c_abstain < grip_cost else Grip(choice.depth_m)
-        if n >= self.max_probes or min(grip_cost, costs.c_abstain) <= costs.c_probe:
+        hand_over = self._hands_over(p_now)
+        stop: Grip | Abstain = Abstain() if hand_over else Grip(choice.depth_m)
+        if n >= self.max_probes or (costs.c_abstain if hand_over else grip_cost) <= costs.c_probe:
             return stop
         return Reprobe() if self.expected_saving(belief, n, p_now) > costs.c_probe else stop
+
+    def _hands_over(self, p: float) -> bool:
+        """Whether ending at success probability ``p`` hands over (the floor, else the cheaper end)."""
+        if self.abstain_below is None:
+            return self.costs.c_abstain < self.costs.c_fail * (1.0 - p)
+        return p < self.abstain_below
+
+    def _end_cost(self, p: float) -> float:
+        """The cost of ending at success probability ``p``: the hand-over's or the grip's expected failure."""
+        return self.costs.c_abstain if self._hands_over(p) else self.costs.c_fail * (1.0 - p)
 
     def expected_saving(self, belief: Belief, probes_used: int, p_now: float | None = None) -> float:
         """Predicted drop in the cost of ending (grip or abstain) from one more probe (class docstring).
@@ -324,23 +346,24 @@ class ExpectedCostPlanner:
             p_now: The grip rule's success probability under ``belief``, if known.
 
         Returns:
-            ``min(c_fail (1 - P*), c_abstain) - E[min(c_fail (1 - P*'), c_abstain)]`` (without
-            the hand-over, ``c_abstain`` drops out: :meth:`expected_drop`); >= 0 up to rounding.
+            ``end(P*) - E[end(P*')]`` with ``end(p) = min(c_fail (1 - p), c_abstain)`` (with a
+            floor ``abstain_below``: ``c_abstain`` below it, else ``c_fail (1 - p)``); without
+            the hand-over, ``c_abstain`` drops out (:meth:`expected_drop`). With the break-even
+            >= 0 up to rounding; a floor may make it negative.
         """
         if not self.abstain:
             return self.expected_drop(belief, probes_used, p_now)
         cfg = self.grip
         if p_now is None:
             p_now = grip_rule(belief, cfg).p_success
-        c_fail, c_abstain = self.costs.c_fail, self.costs.c_abstain
-        stop = min(c_fail * (1.0 - p_now), c_abstain)
+        stop = self._end_cost(p_now)
         sd_mean, var_post = self.preposterior(belief, probes_used)
         if sd_mean == 0.0:
             return 0.0
         after = _node_success(belief, sd_mean, var_post, cfg, self._nodes)
         expected = 0.0
         for p, w in zip(after, self._weights, strict=True):
-            expected += w * min(c_fail * (1.0 - p), c_abstain)
+            expected += w * self._end_cost(p)
         return stop - expected
 
     def expected_drop(self, belief: Belief, probes_used: int, p_now: float | None = None) -> float:
@@ -392,7 +415,7 @@ class ExpectedCostPlanner:
         return (
             f"ExpectedCostPlanner(costs={self.costs}, rho={self.rho}, probe_var={self.probe_var}, "
             f"max_probes={self.max_probes}, nodes={len(self._nodes)}, abstain={self.abstain}, "
-            f"max_shift={self.max_shift})"
+            f"max_shift={self.max_shift}, abstain_below={self.abstain_below})"
         )
 
 

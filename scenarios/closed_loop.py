@@ -201,7 +201,9 @@ def _planner(name: str, source: ProbeSource, grip: GripConfig, costs: CostConfig
             kwargs |= {"abstain_below": tuned["abstain_below"], "max_shift": tuned.get("max_shift")}
         return make_planner(name, grip=grip, **kwargs)
     if name in EXPECTED_COSTS:
-        kwargs = {"max_shift": tuned.get("ec_max_shift")} if name == "expected-cost" else {}
+        kwargs = {}
+        if name == "expected-cost":
+            kwargs = {"max_shift": tuned.get("ec_max_shift"), "abstain_below": tuned.get("ec_abstain_below")}
         return make_planner(
             name, costs=costs, grip=grip, rho=source.rho, prior=source.prior, max_probes=max_probes, **kwargs
         )
@@ -377,8 +379,9 @@ def tune_abstain(
     gets the floor of ABSTAIN_FLOOR_SWEEP, or the break-even ``1 - c_abstain / c_fail``,
     that costs least on val; ties keep the floor nearest the break-even, then no bound on the
     shift score. Where the val beliefs carry shift scores, its bound (MAX_SHIFT_SWEEP) is
-    tuned with the floor, and ``expected-cost``'s bound on its own (which is all there is to
-    tune of it: its three-way choice follows from the costs). The threshold planner's
+    tuned with the floor. ``expected-cost`` gets a floor and a bound the same way (its floor
+    None where the break-even wins: the planner choosing the cheaper end by its belief). The
+    threshold planner's
     decisions do not depend on the costs, so each of its settings is run once and costed
     under every entry of ``costs``. With ``max_failure``, only the settings whose failure is at
     most that on every shifted component of a mixed validation world (all but the first, the
@@ -395,7 +398,7 @@ def tune_abstain(
         max_failure: The failure cap, a probability in (0, 1), or None (cost alone decides).
 
     Returns:
-        Per entry of ``costs``: ``({"abstain_below", "max_shift", "ec_max_shift"}, rows)``,
+        Per entry of ``costs``: ``({"abstain_below", "max_shift", "ec_max_shift", "ec_abstain_below"}, rows)``,
         the choice (None for what was not tuned) and one row per setting tried (``planner``,
         the setting, failure, abstain, mean_probes, expected_cost; with a cap also
         ``worst_failure``, the largest failure over the capped components).
@@ -438,7 +441,7 @@ def tune_abstain(
 
     out = []
     for cost in costs:
-        choice: dict = {"abstain_below": None, "max_shift": None, "ec_max_shift": None}
+        choice: dict = {"abstain_below": None, "max_shift": None, "ec_max_shift": None, "ec_abstain_below": None}
         rows: list[dict] = []
         if "threshold" in planners:
             even = _break_even(cost)
@@ -466,24 +469,35 @@ def tune_abstain(
             )
             choice |= {"abstain_below": best["abstain_below"], "max_shift": best["max_shift"]}
             rows += tried
-        if "expected-cost" in planners and len(bounds) > 1:
+        if "expected-cost" in planners:
+            even = _break_even(cost)
             tried = []
             # Each bound's episodes follow from those without a bound (the planner's only use of it
             # is to hand over first), where the beliefs are a memo's.
             memo = _memo(val) if FAST_REPLAYS else None
-            unbounded = None
-            if memo is not None:
-                unbounded = _run(_planner("expected-cost", val, grip, cost, {"ec_max_shift": None}), val, grip, cost)
-            for bound in bounds:
-                if unbounded is not None:
-                    results = with_shift_bound(unbounded, bound, memo, cost)
-                else:
-                    planner = _planner("expected-cost", val, grip, cost, {"ec_max_shift": bound})
-                    results = _run(planner, val, grip, cost)
-                tried.append(row("expected-cost", {"ec_max_shift": bound}, results))
-            choice["ec_max_shift"] = min(capped(tried), key=lambda r: (r["expected_cost"], loosest(r["ec_max_shift"])))[
-                "ec_max_shift"
-            ]
+            for floor in sorted(set(ABSTAIN_FLOOR_SWEEP) | {even}):
+                ec_floor = None if floor == even else floor  # the break-even: the planner as it is
+                unbounded = None
+                if memo is not None:
+                    free = {"ec_max_shift": None, "ec_abstain_below": ec_floor}
+                    unbounded = _run(_planner("expected-cost", val, grip, cost, free), val, grip, cost)
+                for bound in bounds:
+                    setting = {"ec_max_shift": bound, "ec_abstain_below": ec_floor}
+                    if unbounded is not None:
+                        results = with_shift_bound(unbounded, bound, memo, cost)
+                    else:
+                        results = _run(_planner("expected-cost", val, grip, cost, setting), val, grip, cost)
+                    tried.append(row("expected-cost", {**setting, "ec_floor": floor}, results))
+            best = min(
+                capped(tried),
+                key=lambda r: (
+                    r["expected_cost"],
+                    abs(r["ec_floor"] - even),
+                    r["ec_floor"],
+                    loosest(r["ec_max_shift"]),
+                ),
+            )
+            choice |= {"ec_max_shift": best["ec_max_shift"], "ec_abstain_below": best["ec_abstain_below"]}
             rows += tried
         out.append((choice, rows))
     return out
@@ -641,6 +655,7 @@ def compare(
         "threshold_abstain_below": setting.get("abstain_below") if "threshold" in policies else None,
         "threshold_max_shift": setting.get("max_shift") if "threshold" in policies else None,
         "expected_cost_max_shift": setting.get("ec_max_shift") if "expected-cost" in policies else None,
+        "expected_cost_abstain_below": setting.get("ec_abstain_below") if "expected-cost" in policies else None,
         "abstain_tuned_on": val_split if abstain_rows else None,
         "abstain_max_failure": max_failure if abstain_rows else None,
         "orders": _orders(test),
@@ -747,6 +762,7 @@ def _abstain_row(
         "threshold_abstain_below": chosen.get("abstain_below") if "threshold" in runs else None,
         "threshold_max_shift": chosen.get("max_shift") if "threshold" in runs else None,
         "expected_cost_max_shift": chosen.get("ec_max_shift") if "expected-cost" in runs else None,
+        "expected_cost_abstain_below": chosen.get("ec_abstain_below") if "expected-cost" in runs else None,
         "policies": {name: summarise(here[name], n_boot=n_boot) for name in ABSTAINING if name in runs},
         "versus": {name: _versus(here, name, never, n_boot) for name in ABSTAINING if name in runs},
     }

@@ -68,7 +68,8 @@ def format_report(result: dict) -> str:
         lines.append(
             f"  hand-over tuned on {result.get('abstain_tuned_on') or 'val'} for cost{capped}: threshold abstains below"
             f" {_fmt(floor)} success, above shift {_fmt(bound)};"
-            f" expected-cost above shift {_fmt(result.get('expected_cost_max_shift'))}"
+            f" expected-cost below {_fmt(result.get('expected_cost_abstain_below'))} success"
+            f" (none: the break-even), above shift {_fmt(result.get('expected_cost_max_shift'))}"
         )
     for name, kwargs in result.get("policy_args", {}).items():
         built = ", ".join(f"{k}={json.dumps(v)}" for k, v in kwargs.items()) or "no arguments"

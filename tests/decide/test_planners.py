@@ -28,6 +28,8 @@ from decide import (
     grip_rule,
     make_planner,
 )
+from decide.grip import best_success_at_means
+from decide.planners import QUADRATURE_NODES
 
 from .strategies import beliefs, probabilities
 
@@ -482,3 +484,44 @@ def test_a_user_planner_may_hand_over():
 def test_the_oracle_never_hands_over(belief, shift, used):
     planner = OraclePlanner(50.0, "box")
     assert isinstance(planner.decide(_scored(belief, shift), used), Grip)
+
+
+@settings(max_examples=60, deadline=None)
+@given(beliefs(mean=(0.5, 250.0)), st.floats(0.0, 1.0), st.integers(1, 3))
+def test_expected_costs_floor_ends_by_handing_over_only_below_it(belief, floor, used):
+    choice = grip_rule(belief)
+    assume(abs(choice.p_success - floor) > 1e-9)
+    planner = ExpectedCostPlanner(max_probes=3, prior=PRIOR, rho=0.3, abstain_below=floor)
+    at_max = planner.decide(belief, 3)
+    assert at_max == (Abstain() if choice.p_success < floor else Grip(choice.depth_m))
+    action = planner.decide(belief, used)
+    if not isinstance(action, Reprobe):  # ending early ends the same way
+        assert action == at_max
+    # a probe saves what the floor's end costs now less what it is expected to cost after it
+    end = lambda p: 0.3 if p < floor else 1.0 - p  # noqa: E731  (the default costs)
+    sd, var = planner.preposterior(belief, used)
+    if sd > 0.0:
+        nodes, weights = np.polynomial.hermite_e.hermegauss(QUADRATURE_NODES)
+        cfg = GripConfig()
+        means = [belief.stiffness_mean + sd * x for x in nodes]
+        after = best_success_at_means(means, math.sqrt(var), belief.shape_probs, cfg.f_hold_n, cfg.window)
+        want = end(choice.p_success) - sum(w * end(p) for p, w in zip(after, weights / weights.sum(), strict=True))
+        assert planner.expected_saving(belief, used) == pytest.approx(want, abs=1e-9)
+
+
+@settings(max_examples=60, deadline=None)
+@given(beliefs(mean=(0.5, 250.0)), st.integers(1, 3))
+def test_a_floor_at_the_break_even_is_the_planner_without_one(belief, used):
+    free = ExpectedCostPlanner(prior=PRIOR, rho=0.3)
+    even = ExpectedCostPlanner(prior=PRIOR, rho=0.3, abstain_below=0.7)  # 1 - c_abstain / c_fail
+    assume(abs(grip_rule(belief).p_success - 0.7) > 1e-9)
+    assert even.decide(belief, used) == free.decide(belief, used)
+    assert even.expected_saving(belief, used) == pytest.approx(free.expected_saving(belief, used), abs=1e-12)
+
+
+def test_expected_costs_floor_needs_the_hand_over_and_a_probability():
+    with pytest.raises(ValueError, match="abstain_below is a floor of the hand-over: it needs abstain=True"):
+        ExpectedCostPlanner(abstain=False, abstain_below=0.5)
+    for bad in (-0.1, 1.5, float("nan"), "0.5"):
+        with pytest.raises(ValueError, match="abstain_below must be a probability"):
+            ExpectedCostPlanner(abstain_below=bad)

@@ -553,7 +553,10 @@ def test_a_failure_cap_keeps_the_cheapest_setting_within_it_else_the_least_faili
     (choice, rows), *_ = tune_abstain(world, GripConfig(), [CostConfig()], 0.9, 2, max_failure=cap)
     assert "worst_failure" not in free_rows[0] and all("worst_failure" in r for r in rows)
     some_within = False
-    for planner, keys in (("threshold", ("abstain_below", "max_shift")), ("expected-cost", ("ec_max_shift",))):
+    for planner, keys in (
+        ("threshold", ("abstain_below", "max_shift")),
+        ("expected-cost", ("ec_max_shift", "ec_abstain_below")),
+    ):
         tried = [r for r in rows if r["planner"] == planner]
         chosen = next(r for r in tried if all(r[k] == choice[k] for k in keys))
         within = [r for r in tried if r["worst_failure"] <= cap]
@@ -583,7 +586,8 @@ def test_the_cap_binds_on_the_shifted_components_and_the_re_probing_knobs_on_the
     assert familiar_part(world) is world.sources[0] and familiar_part(world.sources[1]) is world.sources[1]
     assert _first_label(world) == "f" and _first_label(ProbeOrders(world.sources[0], 2)) is None
     (choice, rows), *_ = tune_abstain(world, GripConfig(), [CostConfig()], 0.9, 2, max_failure=0.02)
-    row = next(r for r in rows if r["planner"] == "expected-cost" and r["ec_max_shift"] == choice["ec_max_shift"])
+    ec = ("ec_max_shift", "ec_abstain_below")
+    row = next(r for r in rows if r["planner"] == "expected-cost" and all(r[k] == choice[k] for k in ec))
     grip, costs = GripConfig(), CostConfig()
     results = _run(_planner("expected-cost", world, grip, costs, choice), world, grip, costs)
     labels = _labels(world)
