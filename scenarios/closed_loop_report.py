@@ -18,6 +18,11 @@ def _fmt(value: float | None) -> str:
     return "-" if value is None else f"{value:g}"
 
 
+def _floor(value: float | None) -> str:
+    """Expected-cost's hand-over floor as the report says it (None: the break-even of its costs)."""
+    return "the break-even" if value is None else f"{value:g} success"
+
+
 def _policy_table(policies: dict, indent: str = "  ") -> list[str]:
     """One line per policy: outcome rates (failure = crush + drop), abstentions, probes, cost."""
     width = max([24, *(len(n) for n in policies)])
@@ -68,8 +73,8 @@ def format_report(result: dict) -> str:
         lines.append(
             f"  hand-over tuned on {result.get('abstain_tuned_on') or 'val'} for cost{capped}: threshold abstains below"
             f" {_fmt(floor)} success, above shift {_fmt(bound)};"
-            f" expected-cost below {_fmt(result.get('expected_cost_abstain_below'))} success"
-            f" (none: the break-even), above shift {_fmt(result.get('expected_cost_max_shift'))}"
+            f" expected-cost below {_floor(result.get('expected_cost_abstain_below'))},"
+            f" above shift {_fmt(result.get('expected_cost_max_shift'))}"
         )
     for name, kwargs in result.get("policy_args", {}).items():
         built = ", ".join(f"{k}={json.dumps(v)}" for k, v in kwargs.items()) or "no arguments"

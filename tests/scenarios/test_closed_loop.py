@@ -83,6 +83,7 @@ def test_the_cli_reports_what_threshold_was_tuned_for(tmp_path, capsys):
     out = capsys.readouterr().out  # the default model's validation world: re-probing on its familiar part
     assert f"(tuned on {TUNING_SPLIT} for cost)" in out
     assert f"hand-over tuned on {FAR_VAL_MIX} for cost with failure <= 0.05 on each shifted source" in out
+    assert re.search(r"expected-cost below (the break-even|[0-9.]+ success), above shift", out)
     assert main([*argv, "--val-bank", str(DEFAULT_VAL_BANK), "--out", str(tmp_path)]) == 0
     assert f"(tuned on {TUNING_SPLIT} for cost)" in capsys.readouterr().out
 
