@@ -385,8 +385,9 @@ def tune_abstain(
     decisions do not depend on the costs, so each of its settings is run once and costed
     under every entry of ``costs``. With ``max_failure``, only the settings whose failure is at
     most that on every shifted component of a mixed validation world (all but the first, the
-    familiar one, whose failures re-probing answers for; the whole of a plain source) compete
-    on cost; where none is, the one of least worst-component failure is chosen.
+    familiar one, whose failures re-probing answers for) compete on cost; where none is, the
+    one of least worst-component failure is chosen. A plain validation source has no shifted
+    component, so no cap binds there.
 
     Args:
         val: The validation source.
@@ -407,7 +408,8 @@ def tune_abstain(
         raise ValueError("tuning the threshold planner's floor needs its tuned min_success")
     cap = _check_max_failure(max_failure)
     labels = _labels(val) if cap is not None else None
-    capped_parts = None if labels is None else set(labels) - {_first_label(val)}  # a mix: its shifted components
+    # A mix's shifted components; a plain source has none (its failures are the re-probe's): no cap binds.
+    capped_parts = set() if labels is None else set(labels) - {_first_label(val)}
     bounds: list[float | None] = [None]
     if _has_shift(val):
         bounds = [None if m is None else m * TYPICAL_SHIFT for m in MAX_SHIFT_SWEEP]
@@ -657,7 +659,7 @@ def compare(
         "expected_cost_max_shift": setting.get("ec_max_shift") if "expected-cost" in policies else None,
         "expected_cost_abstain_below": setting.get("ec_abstain_below") if "expected-cost" in policies else None,
         "abstain_tuned_on": val_split if abstain_rows else None,
-        "abstain_max_failure": max_failure if abstain_rows else None,
+        "abstain_max_failure": max_failure if abstain_rows and _first_label(val) is not None else None,
         "orders": _orders(test),
         "val_split": val_split,
         "policies": {},

@@ -595,3 +595,12 @@ def test_the_cap_binds_on_the_shifted_components_and_the_re_probing_knobs_on_the
     assert row["worst_failure"] == worst_failure(results, labels, {"s"})
     result = compare(world, world, policies=("threshold",), n_boot=0, orders=1, abstain_costs=(), max_failure=0.02)
     assert result["threshold_tuned_on"] == "synthetic" and result["abstain_max_failure"] == 0.02
+
+
+def test_a_cap_binds_nothing_on_a_plain_validation_source():
+    plain = BankSource(shifted_bank(n=60, probes=4, level=1.3))  # fails often: a cap on it would bind
+    (free, _), *_ = tune_abstain(plain, GripConfig(), [CostConfig()], 0.9, 2)
+    (capped, rows), *_ = tune_abstain(plain, GripConfig(), [CostConfig()], 0.9, 2, max_failure=0.02)
+    assert capped == free and all(r["worst_failure"] == 0.0 for r in rows)
+    result = compare(plain, plain, policies=("threshold",), n_boot=0, orders=1, abstain_costs=(), max_failure=0.02)
+    assert result["abstain_max_failure"] is None  # not said where it cannot bind
