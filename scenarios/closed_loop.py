@@ -441,6 +441,10 @@ def tune_abstain(
         kept = [r for r in tried if r["worst_failure"] <= cap]
         return kept or [min(tried, key=lambda r: r["worst_failure"])]
 
+    def cheapest(tried: list[dict], floor: str, bound: str, even: float) -> dict:
+        """The cheapest setting within the cap; ties keep the floor nearest the break-even, then the loosest bound."""
+        return min(capped(tried), key=lambda r: (r["expected_cost"], abs(r[floor] - even), r[floor], loosest(r[bound])))
+
     out = []
     for cost in costs:
         choice: dict = {"abstain_below": None, "max_shift": None, "ec_max_shift": None, "ec_abstain_below": None}
@@ -460,15 +464,7 @@ def tune_abstain(
                     if (floor, bound) not in thr_runs:
                         thr_runs[floor, bound] = _run(planner, val, grip, cost)
                     tried.append(row("threshold", setting, _recost(thr_runs[floor, bound], cost)))
-            best = min(
-                capped(tried),
-                key=lambda r: (
-                    r["expected_cost"],
-                    abs(r["abstain_below"] - even),
-                    r["abstain_below"],
-                    loosest(r["max_shift"]),
-                ),
-            )
+            best = cheapest(tried, "abstain_below", "max_shift", even)
             choice |= {"abstain_below": best["abstain_below"], "max_shift": best["max_shift"]}
             rows += tried
         if "expected-cost" in planners:
@@ -490,15 +486,7 @@ def tune_abstain(
                     else:
                         results = _run(_planner("expected-cost", val, grip, cost, setting), val, grip, cost)
                     tried.append(row("expected-cost", {**setting, "ec_floor": floor}, results))
-            best = min(
-                capped(tried),
-                key=lambda r: (
-                    r["expected_cost"],
-                    abs(r["ec_floor"] - even),
-                    r["ec_floor"],
-                    loosest(r["ec_max_shift"]),
-                ),
-            )
+            best = cheapest(tried, "ec_floor", "ec_max_shift", even)
             choice |= {"ec_max_shift": best["ec_max_shift"], "ec_abstain_below": best["ec_abstain_below"]}
             rows += tried
         out.append((choice, rows))
