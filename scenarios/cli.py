@@ -880,7 +880,7 @@ def _add_closed_loop_parser(sub: argparse._SubParsersAction) -> None:
         type=_max_failure_arg,
         default=DEFAULT_MAX_FAILURE,
         metavar="P",
-        help="tune the hand-over (threshold's floor and shift bound, expected-cost's bound) as the cheapest"
+        help="tune the hand-over (each planner's success floor and shift bound) as the cheapest"
         " setting whose failure is at most P, in (0, 1), on every shifted component of a mixed validation"
         " world (all but its first, familiar bank; a plain --val-bank has none; default: %(default)s), or"
         " 'none' for the cheapest setting",

@@ -50,7 +50,7 @@ from decide import (
 )
 from decide.beliefs import TYPICAL_SHIFT
 from decide.closed_loop import BOOTSTRAP, FusedPrefixes, ThresholdReplay, with_shift_bound
-from decide.outcome import ABSTAIN_COST_SWEEP, DEFAULT_WINDOW, Outcome
+from decide.outcome import ABSTAIN_COST_SWEEP, DEFAULT_WINDOW
 from decide.planners import DEFAULT_MAX_PROBES, PLANNER_NAMES
 from decide.sources import MIX_WEIGHT_TOL, ProbeOrders, ProbeSource
 from scenarios.policies import is_plugin, plugin_planner
@@ -116,12 +116,12 @@ DEFAULT_VAL_MIX = "val_log=0.8,shift_val=0.1,shift_val_offset=0.1"
 # fitted on (sim.splits' beyond_val, so far for world): where its bank ships, the hand-over is
 # tuned against objects as far off as the farthest test objects
 # (docs/experiments/2026-12-21-far-off-validation.md).
-DEFAULT_MAX_FAILURE = 0.05
-"""The ``closed-loop`` command's failure cap on the shifted validation objects (issue 15's bar for
-shifted objects; ``tune_abstain``'s ``max_failure``, off in the API)."""
 FAR_VAL_MIX = "val_log=0.7,shift_val=0.1,shift_val_offset=0.1,beyond_val=0.1"
 VAL_MIXES = (FAR_VAL_MIX, DEFAULT_VAL_MIX)
 """The validation worlds a comparison tunes on by default, the first whose banks all ship for the model."""
+DEFAULT_MAX_FAILURE = 0.05
+"""The ``closed-loop`` command's failure cap on the shifted validation objects (issue 15's bar for
+shifted objects; ``tune_abstain``'s ``max_failure``, off in the API)."""
 
 
 def _limit(source: ProbeSource) -> int:
@@ -535,7 +535,7 @@ def worst_failure(results: list, labels: list[str] | None = None, parts: set[str
     failed: dict[str, list[bool]] = {}
     for r, lab in zip(results, labels, strict=True):
         if parts is None or lab in parts:
-            failed.setdefault(lab, []).append(r.outcome in (Outcome.CRUSH, Outcome.DROP))
+            failed.setdefault(lab, []).append(r.outcome.failed)
     return max(float(np.mean(f)) for f in failed.values()) if failed else 0.0
 
 

@@ -163,16 +163,17 @@ class LiveSource:
         it is run once per round. ``loop`` goes to :func:`decide.closed_loop.run_object`.
         """
         view, fetched = _GraspsMade(self), 0
-        while True:
-            missing = []
-            for obj in range(self.n_objects):
+        pending = range(self.n_objects)  # an object whose run ended needs no other round
+        while pending:
+            missing = {}
+            for obj in pending:
                 try:
                     run_object(planner, view, obj, **loop)
                 except _NotYetGrasped as gap:
-                    missing.append(gap.key)
-            if not missing:
-                return fetched
-            fetched += self.fetch(missing)
+                    missing[obj] = gap.key
+            fetched += self.fetch(list(missing.values()))
+            pending = list(missing)
+        return fetched
 
     def _spec(self, obj: int, probe: int) -> EpisodeSpec:
         return grasp_spec(self.split, self._labels[obj], probe, self._seed)
