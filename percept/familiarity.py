@@ -203,7 +203,10 @@ def rest_noise_var(obs: np.ndarray, chunk: int, rest: int = REST_SAMPLES) -> np.
     groups = np.stack([d2[..., :_N_DOF].mean(-1), d2[..., _N_DOF:].mean(-1)], axis=-1)  # (N, n - 1, 2)
     cum = np.cumsum(groups, axis=1)
     ends = np.minimum((np.arange(lam) + 1) * chunk, n) - 1  # differences available at each chunk's end
-    return cum[:, ends - 1] / ends[None, :, None] / 2.0
+    taken = np.maximum(ends, 1)
+    var = cum[:, taken - 1] / taken[None, :, None] / 2.0
+    var[:, ends == 0] = 0.0  # a one-sample first chunk has no difference yet: no noise known (as streamed)
+    return var
 
 
 def noise_keep(chunk: int, n_chunks: int, zero_rest: int) -> np.ndarray:
@@ -527,7 +530,13 @@ class Familiarity:
 
 
 class FamiliarityStream:
-    """Chunk-by-chunk shift scores of one episode; :meth:`push` takes one (33,) observation."""
+    """Chunk-by-chunk shift scores of one episode; :meth:`push` takes one (33,) observation.
+
+    The push that completes a chunk is the latency a belief waits on, so what can be taken
+    earlier is: the references' cross term with all but the chunk's last sample one push
+    early (it is linear in the samples), and the squared feature norm of the chunk (the same
+    for every reference, so it never changes which are nearest) kept as one running offset.
+    """
 
     def __init__(self, fam: Familiarity) -> None:
         self.fam = fam
@@ -535,7 +544,10 @@ class FamiliarityStream:
         # The noise term per chunk is noise_q c_q + noise_qdot c_qdot: sum keep / scale^2 over each group's channels.
         group = np.arange(SENSED_DIM)[self._channels] // _N_DOF
         per = np.asarray(fam.keep, dtype=float)[:, None] / np.asarray(fam.scale, dtype=float) ** 2
-        self._noise_coef = np.stack([per[:, group == g].sum(1) for g in (0, 1)], 1)  # (chunks, 2)
+        self._noise_coef = np.stack([per[:, group == g].sum(1) for g in (0, 1)], 1).tolist()  # (chunks, 2)
+        self._cross = 2.0 / (fam.chunk * fam.scale)  # (L, F): a sample's factor in -2 z.r
+        self._to_z = 1.0 / (fam.chunk * fam.scale)  # (L, F): a chunk's sum -> its scaled mean z
+        self._typical = np.asarray(fam.typical, dtype=float).tolist()
         self.reset()
 
     def reset(self) -> None:
@@ -543,16 +555,19 @@ class FamiliarityStream:
         self._sum = np.zeros(SENSED_DIM)
         self._rest = np.zeros(SENSED_DIM)
         self._prev = None  # the previous sample at rest, for the noise estimate
-        self._diff2 = np.zeros(2)  # summed squared first differences at rest: q, q_dot (group means)
+        self._diff2 = np.zeros(SENSED_DIM)  # summed squared first differences at rest, per channel
         self._ndiff = 0
+        self._noise = np.zeros(2)  # white-noise variance of q and of q_dot read so far
+        self._noise_from = 0  # the differences it was read from
         self._noise_d2 = 0.0
         self._filled = 0
         self._steps = 0
         self._chunk = 0
-        self._d2 = np.zeros(len(self.fam.reference))
-        self._dot = np.zeros(len(self.fam.reference))  # sum over the chunk's samples of the references . sample
-        self._near: np.ndarray | None = None  # the previous chunk's nearest references
+        self._d2 = np.zeros(len(self.fam.reference))  # prefix distances less the running offset
+        self._offset = 0.0  # the chunks' summed |z|^2, common to every reference
         self._means = np.zeros((self.fam.n_chunks, SENSED_DIM))  # completed chunks' means, for the size reading
+        self._size_partial: list[float] = []  # every read-out's reading of this chunk from the chunks before it
+        self._size_choice: tuple[list[int], list[float]] | None = None  # per chunk: read-out, spread^2 at this noise
         self.read: float | None = None  # the last completed chunk's read scale (None without a size reading)
 
     def push(self, y: np.ndarray) -> float | None:
@@ -561,8 +576,8 @@ class FamiliarityStream:
         x = np.asarray(y, dtype=np.float64)[:SENSED_DIM]
         if self._steps < fam.config.noise_rest:
             if self._prev is not None:
-                d2 = (x - self._prev) ** 2
-                self._diff2 += (d2[:_N_DOF].mean(), d2[_N_DOF:].mean())
+                d = x - self._prev
+                self._diff2 += d * d
                 self._ndiff += 1
             self._prev = x
         if fam.zero_rest:
@@ -571,53 +586,47 @@ class FamiliarityStream:
             x = x - self._rest / min(self._steps + 1, fam.zero_rest)
         self._sum += x
         lo = self._chunk
-        if lo < fam.n_chunks:  # the references' cross term is linear in the samples: summed as they arrive
-            self._dot += fam._ref_blocks[lo] @ (x[self._channels] / fam.scale[lo])
         self._filled += 1
         self._steps += 1
+        if self._filled == fam.chunk - 1 and lo < fam.n_chunks:
+            self._d2 += fam._ref_norm2[lo]
+            self._d2 -= fam._ref_blocks[lo] @ (self._sum[self._channels] * self._cross[lo])
+            if fam.size is not None:
+                self._size_partial = fam.size.partial_reads(self._means, lo).tolist()
         if self._filled < fam.chunk:
             return None
         if lo >= fam.n_chunks:
             raise ValueError(f"chunk {lo} is past the {fam.n_chunks} chunks of the familiarity reference")
-        means = self._sum / fam.chunk
-        z = means[self._channels] / fam.scale[lo]
-        step = self._dot  # this chunk's squared distance to each reference, in place
-        step *= -2.0 / fam.chunk
-        step += fam._ref_norm2[lo]
-        step += z @ z
-        self._d2 += step
-        step[:] = 0.0
-        noise = np.zeros(2)
+        if fam.chunk == 1:  # no early push
+            self._d2 += fam._ref_norm2[lo]
+        self._d2 -= fam._ref_blocks[lo] @ (x[self._channels] * self._cross[lo])
+        z = self._sum[self._channels] * self._to_z[lo]
+        self._offset += float(z @ z)
+        noise = self._noise
         if fam.config.noise_rest:
-            noise = self._diff2 / max(self._ndiff, 1) / 2.0
+            if self._ndiff != self._noise_from:  # samples at rest came in: the noise level moved
+                pooled = self._diff2.reshape(2, _N_DOF).sum(1)
+                noise = self._noise = pooled / (2.0 * _N_DOF * max(self._ndiff, 1))
+                self._noise_from = self._ndiff
+                self._size_choice = None
             coef = self._noise_coef[lo]
-            self._noise_d2 += float(noise[0] * coef[0] + noise[1] * coef[1])
-        d2 = self._nearest_mean() - self._noise_d2
-        score = math.sqrt(max(d2, 0.0) / fam.typical[lo])
+            self._noise_d2 += float(noise[0]) * coef[0] + float(noise[1]) * coef[1]
+        n = fam.config.neighbours
+        nearest = float(np.partition(self._d2, n - 1)[:n].sum()) / n + self._offset
+        score = math.sqrt(max(nearest - self._noise_d2, 0.0) / self._typical[lo])
         if fam.size is not None:
-            self._means[lo] = means
-            z, self.read = fam.size.z_read_one(self._means[: lo + 1], noise)
-            score = max(score, z / fam.size_unit)
+            mean = np.multiply(self._sum, 1.0 / fam.chunk, out=self._means[lo])
+            if self._size_choice is None:
+                self._size_choice = fam.size.choice_per_chunk(noise)
+            if fam.chunk == 1:  # no early push
+                self._size_partial = fam.size.partial_reads(self._means, lo).tolist()
+            r, spread2 = self._size_choice[0][lo], self._size_choice[1][lo]
+            self.read = fam.size.complete_read(self._size_partial[r], r, lo, mean)
+            score = max(score, fam.size.excess_one(self.read) / math.sqrt(spread2) / fam.size_unit)
         self._sum[:] = 0.0
         self._filled = 0
         self._chunk += 1
         return score
-
-    def _nearest_mean(self) -> float:
-        """Mean of the ``neighbours`` smallest prefix distances, searched among few candidates.
-
-        A prefix distance only grows from chunk to chunk, so the previous chunk's nearest
-        references are at most ``t`` (the largest of their distances now) and the nearest now
-        are among the references within ``t``: the same set as a partition of them all.
-        """
-        d2, n = self._d2, self.fam.config.neighbours
-        if self._near is None:
-            near = np.argpartition(d2, n - 1)[:n]
-        else:
-            candidates = np.flatnonzero(d2 <= d2[self._near].max())
-            near = candidates[np.argpartition(d2[candidates], n - 1)[:n]]
-        self._near = near
-        return float(d2[near].mean())
 
 
 def epistemic_belief(

@@ -217,6 +217,32 @@ class SizeReading:
         lo, hi = self.trained
         return (max(lo - read, 0.0) + max(read - hi, 0.0)) / math.sqrt(float(spread2[r])), read
 
+    def choice_per_chunk(self, noise: np.ndarray) -> tuple[list[int], list[float]]:
+        """At (2,) noise variances: per chunk the read-out :meth:`z_read_one` picks and its spread^2.
+
+        For a stream, which reads the same noise level at every chunk after the rest.
+        """
+        spread2 = self.sd**2 + self.gain @ np.asarray(noise, dtype=np.float64)  # (R, L)
+        r = spread2.argmin(0)
+        return r.tolist(), spread2[r, np.arange(spread2.shape[1])].tolist()
+
+    def partial_reads(self, chunk_means: np.ndarray, lo: int) -> np.ndarray:
+        """(R,) every read-out's reading at chunk ``lo`` from the (lo, 22) means of the chunks before it.
+
+        A stream adds chunk ``lo``'s own term once it completes (:meth:`complete_read`).
+        """
+        x = self.channels(np.asarray(chunk_means, dtype=np.float64)[:lo])
+        return np.einsum("rmf,mf->r", self.weights[:, lo, :lo], x) + self.bias[:, lo]
+
+    def complete_read(self, partial: float, r: int, lo: int, chunk_mean: np.ndarray) -> float:
+        """Read-out ``r``'s reading at chunk ``lo``: its :meth:`partial_reads` plus the chunk's own (22,) mean."""
+        return partial + float(self.weights[r, lo, lo] @ self.channels(chunk_mean))
+
+    def excess_one(self, read: float) -> float:
+        """:meth:`excess` of one read scale."""
+        lo, hi = self.trained
+        return max(lo - read, 0.0) + max(read - hi, 0.0)
+
     def arrays(self) -> dict[str, np.ndarray]:
         """The arrays to store (``size_*`` entries of ``familiarity.npz``)."""
         return {

@@ -71,6 +71,11 @@ class SizeVariance:
         object.__setattr__(self, "_spread", spread)
         object.__setattr__(self, "_range", (float(arrays[1].min()), float(arrays[1].max())))
         object.__setattr__(self, "_scaled", np.stack([arrays[0], arrays[1]], -1) / spread)  # (M, 2)
+        # the same columns apart and the spreads as floats, for the one-belief path
+        object.__setattr__(self, "_scaled_mu", np.ascontiguousarray(arrays[0] / spread[0]))
+        object.__setattr__(self, "_scaled_read", np.ascontiguousarray(arrays[1] / spread[1]))
+        object.__setattr__(self, "_spread_mu", float(spread[0]))
+        object.__setattr__(self, "_spread_read", float(spread[1]))
 
     @classmethod
     def fit(
@@ -142,9 +147,13 @@ class SizeVariance:
         lo, hi = self.read_range
         if not (math.isfinite(read) and lo <= read <= hi):
             return math.nan
-        q = np.array([mu, read]) / self._spread
-        d2 = ((q - self._scaled) ** 2).sum(-1)
-        return float(self.err2[np.argpartition(d2, self.neighbours - 1)[: self.neighbours]].mean())
+        d_mu = self._scaled_mu - mu / self._spread_mu
+        d_read = self._scaled_read - read / self._spread_read
+        d_mu *= d_mu
+        d_read *= d_read
+        d_mu += d_read
+        nearest = np.argpartition(d_mu, self.neighbours - 1)[: self.neighbours]
+        return float(self.err2[nearest].sum()) / self.neighbours
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The arrays to store (``size_variance_*`` entries of ``familiarity.npz``)."""

@@ -9,6 +9,7 @@ the batch pass given the same familiarity).
 
 from __future__ import annotations
 
+import bisect
 import functools
 import math
 from dataclasses import dataclass
@@ -139,19 +140,32 @@ class _NumpyStep:
 
 
 def _lstm_gates(g: np.ndarray, c: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """New (h, c) from the gate pre-activations g (..., 4 n) in torch's i, f, g, o order."""
-    # sigmoid as 0.5 (1 + tanh(x / 2)): no overflow for large |x|; one tanh over all four gates
-    t = np.tanh(g * _gate_scale(n, g.dtype))
-    i, f_, o = (0.5 * (1.0 + t[..., a * n : (a + 1) * n]) for a in (0, 1, 3))
-    c = f_ * c + i * t[..., 2 * n : 3 * n]
-    return o * np.tanh(c), c
+    """New (h, c) from the gate pre-activations g (..., 4 n) in torch's i, f, g, o order.
+
+    Every nonlinearity is a logistic, ``tanh(x) = 2 sigmoid(2 x) - 1``, taken by torch in place
+    on the arrays' memory: its vectorised float32 sigmoid is several times faster here than
+    NumPy's tanh and exp, which the push that completes a chunk waits on.
+    """
+    s = g * _gate_scale(n, g.dtype)  # sigmoid gates as they are, the cell input doubled
+    torch.sigmoid_(torch.from_numpy(s))  # saturates to 0 or 1, never overflows
+    i, f_, o = (s[..., a * n : (a + 1) * n] for a in (0, 1, 3))
+    cell_in = s[..., 2 * n : 3 * n] * 2.0
+    cell_in -= 1.0
+    c = f_ * c
+    c += i * cell_in
+    h = c * 2.0
+    torch.sigmoid_(torch.from_numpy(h))
+    h *= 2.0
+    h -= 1.0  # tanh(c)
+    h *= o
+    return h, c
 
 
 @functools.lru_cache(maxsize=8)
 def _gate_scale(n: int, dtype: np.dtype) -> np.ndarray:
-    """(4 n,) factors of the gate pre-activations before tanh: 1/2 for the sigmoid gates, 1 for g."""
-    scale = np.full(4 * n, 0.5, dtype=dtype)
-    scale[2 * n : 3 * n] = 1.0
+    """(4 n,) factors of the gate pre-activations before the logistic: 1 for the sigmoid gates, 2 for g."""
+    scale = np.ones(4 * n, dtype=dtype)
+    scale[2 * n : 3 * n] = 2.0
     scale.flags.writeable = False
     return scale
 
@@ -221,6 +235,12 @@ class _StackedHeads:
         self.mean_shift = None if first.mean_knots is None else np.stack([s.mean_shift for s in steps])
         self.knots = first.knots
         self.knot_values = None if first.knots is None else np.stack([s.knot_values for s in steps])
+        # plain lists for the per-member float arithmetic of __call__
+        self._offsets = self.offsets.tolist()
+        self._mean_knots = None if self.mean_knots is None else np.asarray(self.mean_knots, float).tolist()
+        self._mean_shift = None if self.mean_shift is None else self.mean_shift.tolist()
+        self._knots = None if self.knots is None else np.asarray(self.knots, float).tolist()
+        self._knot_values = None if self.knot_values is None else self.knot_values.tolist()
 
     @classmethod
     def of(cls, steps: list[_NumpyStep]) -> _StackedHeads | None:
@@ -239,25 +259,37 @@ class _StackedHeads:
         )
         return cls(steps) if ok else None
 
-    def __call__(self, out: np.ndarray, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(mu (M,), log_var (M,), logits (M, C)) from the heads' raw outputs (M, 2 + C)."""
-        mu, log_var = stiffness_moments(out[:, 0], out[:, 1], self.config, np)
-        log_var = log_var + self.offsets[:, min(index, self.max_chunks - 1)]
-        if self.mean_knots is not None:
-            mu = mu + _interp_rows(mu, self.mean_knots, self.mean_shift).astype(np.float32)
-        if self.knots is not None:
-            log_var = log_var + _interp_rows(mu, self.knots, self.knot_values)
-        return mu, log_var, out[:, 2:]
+    def __call__(self, out: np.ndarray, index: int) -> tuple[list[float], list[float], np.ndarray]:
+        """(mu (M,), log_var (M,), logits (M, C)) from the heads' raw outputs (M, 2 + C).
+
+        Means and log variances come back as lists of floats: a handful of members, where
+        NumPy's per-call cost would outweigh the arithmetic (the same numbers as
+        :meth:`_NumpyStep.heads`, in double precision).
+        """
+        col = min(index, self.max_chunks - 1)
+        mus, log_vars = [], []
+        for m, (raw_mu, raw_log_var) in enumerate(out[:, :2].tolist()):
+            mu, log_var = stiffness_moments(raw_mu, raw_log_var, self.config, math)
+            log_var += self._offsets[m][col]
+            if self._mean_knots is not None:
+                mu += _interp_one(mu, self._mean_knots, self._mean_shift[m])
+            if self._knots is not None:
+                log_var += _interp_one(mu, self._knots, self._knot_values[m])
+            mus.append(mu)
+            log_vars.append(log_var)
+        return mus, log_vars, out[:, 2:]
 
 
-def _interp_rows(x: np.ndarray, knots: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """``np.interp(x[m], knots, values[m])`` for every row m at once (flat outside the knots)."""
-    x = np.clip(np.asarray(x, dtype=np.float64), knots[0], knots[-1])
-    i = np.clip(np.searchsorted(knots, x, side="right"), 1, len(knots) - 1)
+def _interp_one(x: float, knots: list[float], values: list[float]) -> float:
+    """``np.interp(x, knots, values)`` of one float (flat outside the knots)."""
+    if x <= knots[0]:
+        return values[0]
+    if x >= knots[-1]:
+        return values[-1]
+    i = bisect.bisect_right(knots, x)
     x0, x1 = knots[i - 1], knots[i]
     w = (x - x0) / (x1 - x0)
-    rows = np.arange(len(x))
-    return values[rows, i - 1] * (1.0 - w) + values[rows, i] * w
+    return values[i - 1] * (1.0 - w) + values[i] * w
 
 
 def _mixture_np(mu: np.ndarray, log_var: np.ndarray, logits: np.ndarray, log_scale: float):

@@ -1,5 +1,4 @@
 import math
-import types
 
 import numpy as np
 import pytest
@@ -92,6 +91,20 @@ def test_streaming_scores_equal_the_batch_scores_and_are_causal(fam):
     later = obs.copy()
     later[:, 35:] += 1.0
     np.testing.assert_array_equal(fam.scores(later)[:, :3], batch[:, :3])
+
+
+@pytest.mark.parametrize("chunk", [1, 2, 3, 12])  # 1: no early push, no noise known at chunk 0
+def test_streaming_equals_batch_for_any_chunk_length(chunk):
+    # the stream takes a chunk's cross term one push early: a one- or two-sample chunk too
+    cfg = FamiliarityConfig(neighbours=3, noise_rest=20)
+    fam = Familiarity.fit(_episodes(40, 0), _episodes(20, 1), chunk=chunk, zero_rest=20, prior=PRIOR, config=cfg)
+    obs = _episodes(2, 4, bump=0.02, noise=0.001)[:, : 4 * chunk + 24]
+    batch = fam.scores(obs)
+    stream = fam.stream()
+    for e in range(2):
+        stream.reset()
+        got = [s for y in obs[e] if (s := stream.push(y)) is not None]
+        np.testing.assert_allclose(got, batch[e], rtol=1e-9, atol=1e-6)  # sqrt of a rounding-level d2 at rest
 
 
 def test_rest_zeroing_makes_a_sensor_offset_familiar_and_without_it_the_offset_is_flagged():
@@ -316,16 +329,13 @@ def test_the_one_belief_path_gives_the_arrays_numbers(mu, var, shift, a, s0, s_m
         np.testing.assert_allclose(got[2], want[2][0], rtol=1e-12)
 
 
-@settings(max_examples=40, deadline=None)
-@given(seed=st.integers(0, 10_000), neighbours=st.integers(1, 6), ties=st.booleans())
-def test_the_streams_nearest_search_among_candidates_is_a_full_partitions(fam, seed, neighbours, ties):
-    # Prefix distances only grow: the stream searches the previous nearest's radius, exactly.
-    rng = np.random.default_rng(seed)
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 10_000), neighbours=st.integers(1, 6), bump=st.floats(0.0, 0.5), noise=st.floats(0.0, 0.01))
+def test_streamed_scores_are_the_batch_scores_for_any_neighbours_and_input(seed, neighbours, bump, noise):
+    # the stream's running offset and early cross term leave the nearest references and their mean as batch's
+    cfg = FamiliarityConfig(neighbours=neighbours, noise_rest=20)
+    fam = Familiarity.fit(_episodes(30, 0), _episodes(10, 1), chunk=CHUNK, zero_rest=20, prior=PRIOR, config=cfg)
+    obs = _episodes(1, seed, bump=bump, noise=noise)
     stream = fam.stream()
-    stream.fam = types.SimpleNamespace(config=types.SimpleNamespace(neighbours=neighbours))  # all it reads
-    stream._d2 = np.zeros(50)
-    for _ in range(8):
-        step = rng.exponential(1.0, 50) * rng.uniform(0.0, 3.0, 50)
-        stream._d2 += np.round(step, 1) if ties else step
-        want = np.sort(stream._d2)[:neighbours].mean()
-        assert stream._nearest_mean() == pytest.approx(want, rel=1e-12)
+    got = [s for y in obs[0] if (s := stream.push(y)) is not None]
+    np.testing.assert_allclose(got, fam.scores(obs)[0], rtol=1e-9, atol=1e-6)

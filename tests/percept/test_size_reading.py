@@ -130,8 +130,14 @@ def test_the_familiarity_takes_the_larger_part_streams_it_and_stores_it(reading,
     stream = fam.stream()
     for i in (0, 7):
         stream.reset()
-        got = [s for y in test[i] if (s := stream.push(y)) is not None]
-        np.testing.assert_allclose(got, fam.scores(test[i : i + 1])[0], rtol=1e-9, atol=1e-9)
+        got, reads = [], []
+        for y in test[i]:
+            if (s := stream.push(y)) is not None:
+                got.append(s)
+                reads.append(stream.read)
+        want, want_read = fam.scores_and_reads(test[i : i + 1])
+        np.testing.assert_allclose(got, want[0], rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(reads, want_read[0], rtol=1e-9)  # the read scale as batch's, chunk by chunk
     fam.save(tmp_path)
     back = Familiarity.load(tmp_path)
     assert back.size is not None and back.size_unit == 0.5 and back.size.trained == sr.trained

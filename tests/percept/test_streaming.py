@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from percept.checkpoint import load_checkpoint, save_checkpoint
 from percept.ensemble import Ensemble, mixture
 from percept.model import Estimator, EstimatorConfig
-from percept.streaming import StreamingEstimator, _interp_rows, _mixture_np, batch_beliefs, shape_entropy
+from percept.streaming import StreamingEstimator, _interp_one, _mixture_np, batch_beliefs, shape_entropy
 
 
 @pytest.fixture(params=[1, 5], ids=["paper-input", "pooled-input"])
@@ -171,14 +171,15 @@ def test_streaming_with_a_familiarity_equals_the_batch_pass_and_carries_the_shif
         StreamingEstimator(Estimator(EstimatorConfig(chunk=10, hidden=16, max_chunks=6, zero_rest=5)), familiarity=fam)
 
 
-@settings(max_examples=60, deadline=None)
-@given(x=st.lists(st.floats(-50, 300), min_size=1, max_size=5), seed=st.integers(0, 99))
-def test_rowwise_interpolation_is_np_interp_of_each_row(x, seed):
+@settings(max_examples=80, deadline=None)
+@given(x=st.floats(-50, 300), seed=st.integers(0, 99), on_knot=st.booleans())
+def test_one_float_interpolation_is_np_interp(x, seed, on_knot):
     rng = np.random.default_rng(seed)
     knots = np.array([0.0, 5.0, 10.0, 40.0, 200.0])
-    values = rng.normal(size=(len(x), len(knots)))
-    want = [np.interp(v, knots, row) for v, row in zip(x, values, strict=True)]
-    np.testing.assert_allclose(_interp_rows(np.array(x), knots, values), want, rtol=1e-12, atol=1e-12)
+    values = rng.normal(size=len(knots))
+    x = float(knots[seed % len(knots)]) if on_knot else x
+    want = float(np.interp(x, knots, values))
+    assert _interp_one(x, knots.tolist(), values.tolist()) == pytest.approx(want, rel=1e-12, abs=1e-12)
 
 
 def test_the_streamed_mixture_is_the_ensembles():
