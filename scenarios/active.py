@@ -157,17 +157,24 @@ def active_planner(
     )
 
 
-def tune_opening(val: ProfileBanks, errors: ProfileErrorModel, grip: GripConfig, costs: CostConfig) -> str | None:
+def tune_opening(
+    val: ProfileBanks, errors: ProfileErrorModel, grip: GripConfig, costs: CostConfig, tolerance: float | None = None
+) -> str | None:
     """The first grasp's profile that gives ``active`` the lowest expected cost on ``val`` (None: its own choice).
 
-    With the hand-over, at the comparison's costs; a tie keeps the planner's own choice, then
-    the profiles in order.
+    With the hand-over, at the comparison's costs. Candidates are taken in order, the
+    planner's own choice first, then the profiles; one replaces the best so far only if it
+    is cheaper by more than ``tolerance``, by default one validation object's failure
+    (``c_fail / objects``): a smaller difference is below what the validation set resolves.
     """
+    tol = costs.c_fail / val.n_objects if tolerance is None else float(tolerance)
+    if not (math.isfinite(tol) and tol >= 0.0):
+        raise ValueError(f"tolerance={tolerance!r} must be a finite cost >= 0")
     best, best_cost = None, math.inf
     for opening in (None, *val.profiles):
         res = _run(active_planner(val, errors, costs.c_probe, costs, grip, True, opening), val, grip, costs)
         cost = float(np.mean([r.cost for r in res]))
-        if cost < best_cost - 1e-12:
+        if cost < best_cost - tol or best_cost == math.inf:
             best, best_cost = opening, cost
     return best
 

@@ -138,4 +138,14 @@ def test_the_opening_is_the_cheapest_on_validation(pair):
         res = _run(active_planner(val, errors, costs.c_probe, costs, grip, True, opening), val, grip, costs)
         return float(np.mean([r.cost for r in res]))
 
-    assert all(cost(chosen) <= cost(o) + 1e-12 for o in (None, *val.profiles))
+    costs_of = {o: cost(o) for o in (None, *val.profiles)}
+    tol = costs.c_fail / val.n_objects
+    assert all(costs_of[chosen] <= c + tol for c in costs_of.values())  # cheapest, within one object's failure
+    if chosen is not None:  # a forced opening must beat the planner's own choice by more than that
+        assert costs_of[chosen] < costs_of[None] - tol
+    exact = tune_opening(val, errors, grip, costs, tolerance=0.0)
+    assert all(costs_of[exact] <= c + 1e-12 for c in costs_of.values())
+    # a tolerance wider than every difference keeps the planner's own choice
+    assert tune_opening(val, errors, grip, costs, tolerance=10.0) is None
+    with pytest.raises(ValueError, match="tolerance"):
+        tune_opening(val, errors, grip, costs, tolerance=-1.0)
