@@ -62,6 +62,8 @@ ACTIVE_PROBE_PRICES = EXPECTED_COST_PROBE_PRICES
 """The decision probe prices ``active``'s curve is traced over (as expected-cost's)."""
 
 BOOTSTRAP = 1000
+OWN_CHOICE = "own choice"
+"""The key of ``active``'s unforced opening in a report's ``opening_validation_costs``."""
 
 DEFAULT_TEST_BANKS = ("iid_standard", "iid_stair", "iid_quickstair")
 """The shipped banks ``grasp-belief active`` compares on: iid's objects grasped with Table 1's
@@ -157,23 +159,37 @@ def active_planner(
     )
 
 
+def opening_costs(
+    val: ProfileBanks, errors: ProfileErrorModel, grip: GripConfig, costs: CostConfig
+) -> dict[str | None, float]:
+    """``active``'s mean expected cost on ``val`` with each opening (None: its own choice), with the hand-over."""
+    out = {}
+    for opening in (None, *val.profiles):
+        res = _run(active_planner(val, errors, costs.c_probe, costs, grip, True, opening), val, grip, costs)
+        out[opening] = float(np.mean([r.cost for r in res]))
+    return out
+
+
 def tune_opening(
-    val: ProfileBanks, errors: ProfileErrorModel, grip: GripConfig, costs: CostConfig, tolerance: float | None = None
+    val: ProfileBanks,
+    errors: ProfileErrorModel,
+    grip: GripConfig,
+    costs: CostConfig,
+    tolerance: float | None = None,
+    measured: dict[str | None, float] | None = None,
 ) -> str | None:
     """The first grasp's profile that gives ``active`` the lowest expected cost on ``val`` (None: its own choice).
 
-    With the hand-over, at the comparison's costs. Candidates are taken in order, the
-    planner's own choice first, then the profiles; one replaces the best so far only if it
-    is cheaper by more than ``tolerance``, by default one validation object's failure
-    (``c_fail / objects``): a smaller difference is below what the validation set resolves.
+    Candidates (:func:`opening_costs`, or ``measured``) are taken in order, the planner's own
+    choice first, then the profiles; one replaces the best so far only if it is cheaper by
+    more than ``tolerance``, by default one validation object's failure (``c_fail /
+    objects``): a smaller difference is below what the validation set resolves.
     """
     tol = costs.c_fail / val.n_objects if tolerance is None else float(tolerance)
     if not (math.isfinite(tol) and tol >= 0.0):
         raise ValueError(f"tolerance={tolerance!r} must be a finite cost >= 0")
     best, best_cost = None, math.inf
-    for opening in (None, *val.profiles):
-        res = _run(active_planner(val, errors, costs.c_probe, costs, grip, True, opening), val, grip, costs)
-        cost = float(np.mean([r.cost for r in res]))
+    for opening, cost in (measured or opening_costs(val, errors, grip, costs)).items():
         if cost < best_cost - tol or best_cost == math.inf:
             best, best_cost = opening, cost
     return best
@@ -320,7 +336,8 @@ def compare_active(
     for p in val.profiles:
         rho = val.correlation.rho(p, p)
         tuned[p] = tune_threshold(BankSource(val.bank(p), rho=rho), grip, costs, "cost")
-    opening = tune_opening(val, errors, grip, costs)
+    val_costs = opening_costs(val, errors, grip, costs)
+    opening = tune_opening(val, errors, grip, costs, measured=val_costs)
     test_curves = curves(test, errors, grip, costs, opening)
     points = {}
     for p in test.profiles:
@@ -357,6 +374,8 @@ def compare_active(
         "error_model": errors.to_dict(),
         "tuned_thresholds": {p: {"min_success": t[0], "max_probes": t[1]} for p, t in tuned.items()},
         "opening": opening,
+        "opening_validation_costs": {OWN_CHOICE if o is None else o: c for o, c in val_costs.items()},
+        "opening_tolerance": costs.c_fail / val.n_objects,
         "costs": {"c_probe": costs.c_probe, "c_fail": costs.c_fail, "c_abstain": costs.c_abstain},
         "window": grip.window,
         "curves": {
@@ -388,6 +407,14 @@ def _opening(opening: str | None) -> str:
     return "its own choice (the preposterior)" if opening is None else f"`{opening}`"
 
 
+def _opening_costs(result: dict) -> str:
+    costs = ", ".join(f"{name} {c:.5f}" for name, c in result["opening_validation_costs"].items())
+    return (
+        f"validation expected cost per opening: {costs}; a forced opening must be cheaper by more than"
+        f" {result['opening_tolerance']:.5f}, one validation object's failure"
+    )
+
+
 def _shares(shares: Mapping[str, float]) -> str:
     return ", ".join(f"{name} {_pct(v)}" for name, v in shares.items() if v > 0)
 
@@ -407,7 +434,7 @@ def format_report(result: dict, test_name: str, val_name: str) -> str:
         f" {result['costs']['c_probe']:g} per 2.2 s probe, c_fail {result['costs']['c_fail']:g}, c_abstain"
         f" {result['costs']['c_abstain']:g}; grip window W = {result['window']:g}. `active`'s first grasp,"
         " tuned on the validation banks:"
-        f" {_opening(result['opening'])}. 95 % bootstrap intervals over objects.",
+        f" {_opening(result['opening'])} ({_opening_costs(result)}). 95 % bootstrap intervals over objects.",
         "",
         "## At equal mean probe cost (no hand-over)",
         "",
