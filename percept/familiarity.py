@@ -99,6 +99,8 @@ _N_DOF = SENSED_DIM // 2
 _CHANNELS = {"sensors": slice(0, SENSED_DIM), "q": slice(0, _N_DOF), "q_dot": slice(_N_DOF, SENSED_DIM)}
 _NLL_CONST = 0.5 * math.log(2 * math.pi)
 TYPICAL_FLOOR = 0.05  # floor of the typical squared distance per feature and chunk, in std_floor units
+CANDIDATES = 64
+"""References a stream keeps as candidates for the nearest when a chunk completes (:class:`FamiliarityStream`)."""
 LR_THRESHOLD = 0.5 * 5.991  # half the chi-square(2) 95 % quantile: the log-likelihood gain a fit must show
 
 
@@ -404,9 +406,9 @@ class Familiarity:
         noise = np.zeros(sensed.shape[:2] + (2,)) if noise is None else noise
         return knn, *self.size.z(sensed, noise)
 
-    def stream(self) -> FamiliarityStream:
-        """A causal scorer fed one observation at a time (equal to :meth:`scores`)."""
-        return FamiliarityStream(self)
+    def stream(self, candidates: int = CANDIDATES) -> FamiliarityStream:
+        """A causal scorer fed one observation at a time (equal to :meth:`scores`; ``candidates``: its speed-up)."""
+        return FamiliarityStream(self, candidates)
 
     # --- the epistemic belief ---
 
@@ -532,13 +534,23 @@ class Familiarity:
 class FamiliarityStream:
     """Chunk-by-chunk shift scores of one episode; :meth:`push` takes one (33,) observation.
 
-    The push that completes a chunk is the latency a belief waits on, so what can be taken
-    earlier is: the references' cross term with all but the chunk's last sample one push
-    early (it is linear in the samples), and the squared feature norm of the chunk (the same
-    for every reference, so it never changes which are nearest) kept as one running offset.
+    The push that completes a chunk is the latency a belief waits on, so it is left with as
+    little as can be exact. The cross term ``-2 z.r`` with every reference is linear in the
+    samples: one push early it is taken for all but the last sample, plus the last sample
+    predicted as the one before it. The ``candidates`` references nearest with that
+    prediction are set apart (their rows copied), and when the chunk completes only their
+    distances are corrected for the residual ``e`` (the last sample less its prediction, a
+    millisecond's change). Any other reference's distance moves by at most ``|e| |r|``
+    (Cauchy-Schwarz), so if the nearest ``neighbours`` candidates all lie closer than the
+    nearest other reference less ``|e| max |r|``, they are the nearest of all; otherwise
+    every distance is corrected now. The remaining references' correction waits for the next
+    push. The chunk's squared feature norm, the same for every reference, is kept as one
+    running offset. Every path gives the same numbers as :meth:`Familiarity.scores`.
     """
 
-    def __init__(self, fam: Familiarity) -> None:
+    def __init__(self, fam: Familiarity, candidates: int = CANDIDATES) -> None:
+        if not (isinstance(candidates, int) and candidates >= fam.config.neighbours):
+            raise ValueError(f"candidates={candidates!r} must be an integer >= neighbours={fam.config.neighbours}")
         self.fam = fam
         self._channels = _CHANNELS[fam.config.features]
         # The noise term per chunk is noise_q c_q + noise_qdot c_qdot: sum keep / scale^2 over each group's channels.
@@ -548,6 +560,8 @@ class FamiliarityStream:
         self._cross = 2.0 / (fam.chunk * fam.scale)  # (L, F): a sample's factor in -2 z.r
         self._to_z = 1.0 / (fam.chunk * fam.scale)  # (L, F): a chunk's sum -> its scaled mean z
         self._typical = np.asarray(fam.typical, dtype=float).tolist()
+        self._ref_norm_max = np.sqrt(fam._ref_norm2.max(1)).tolist()  # (L,) max |r| per chunk
+        self.candidates = min(candidates, len(fam.reference))
         self.reset()
 
     def reset(self) -> None:
@@ -565,6 +579,11 @@ class FamiliarityStream:
         self._chunk = 0
         self._d2 = np.zeros(len(self.fam.reference))  # prefix distances less the running offset
         self._offset = 0.0  # the chunks' summed |z|^2, common to every reference
+        self._predicted: np.ndarray | None = None  # the chunk's last sample as predicted one push early
+        self._near: tuple[np.ndarray, np.ndarray, float] | None = None  # candidates' rows and d2, the others' least d2
+        self._pending: tuple[int, np.ndarray] | None = None  # (chunk, residual) not yet applied to every reference
+        self.exact_by_candidates = 0  # chunks completed from the candidates alone
+        self.exact_by_all = 0  # chunks whose bound did not hold: every distance corrected at once
         self._means = np.zeros((self.fam.n_chunks, SENSED_DIM))  # completed chunks' means, for the size reading
         self._size_partial: list[float] = []  # every read-out's reading of this chunk from the chunks before it
         self._size_choice: tuple[list[int], list[float]] | None = None  # per chunk: read-out, spread^2 at this noise
@@ -573,6 +592,10 @@ class FamiliarityStream:
     def push(self, y: np.ndarray) -> float | None:
         """Add one observation; return the chunk's shift score when it completes one."""
         fam = self.fam
+        if self._pending is not None:  # the last chunk's residual, for the references not among its candidates
+            lo_done, e = self._pending
+            self._d2 -= fam._ref_blocks[lo_done] @ e
+            self._pending = None
         x = np.asarray(y, dtype=np.float64)[:SENSED_DIM]
         if self._steps < fam.config.noise_rest:
             if self._prev is not None:
@@ -589,17 +612,18 @@ class FamiliarityStream:
         self._filled += 1
         self._steps += 1
         if self._filled == fam.chunk - 1 and lo < fam.n_chunks:
-            self._d2 += fam._ref_norm2[lo]
-            self._d2 -= fam._ref_blocks[lo] @ (self._sum[self._channels] * self._cross[lo])
-            if fam.size is not None:
-                self._size_partial = fam.size.partial_reads(self._means, lo).tolist()
+            self._prepare(lo, x)
         if self._filled < fam.chunk:
             return None
         if lo >= fam.n_chunks:
             raise ValueError(f"chunk {lo} is past the {fam.n_chunks} chunks of the familiarity reference")
-        if fam.chunk == 1:  # no early push
+        if self._predicted is None:  # a one-sample chunk has no early push
             self._d2 += fam._ref_norm2[lo]
-        self._d2 -= fam._ref_blocks[lo] @ (x[self._channels] * self._cross[lo])
+            self._predicted = np.zeros(SENSED_DIM)
+            self._near = None
+        e = (x - self._predicted)[self._channels] * self._cross[lo]  # the last sample's residual term
+        self._predicted = None
+        nearest = self._nearest(lo, e)
         z = self._sum[self._channels] * self._to_z[lo]
         self._offset += float(z @ z)
         noise = self._noise
@@ -611,9 +635,7 @@ class FamiliarityStream:
                 self._size_choice = None
             coef = self._noise_coef[lo]
             self._noise_d2 += float(noise[0]) * coef[0] + float(noise[1]) * coef[1]
-        n = fam.config.neighbours
-        nearest = float(np.partition(self._d2, n - 1)[:n].sum()) / n + self._offset
-        score = math.sqrt(max(nearest - self._noise_d2, 0.0) / self._typical[lo])
+        score = math.sqrt(max(nearest + self._offset - self._noise_d2, 0.0) / self._typical[lo])
         if fam.size is not None:
             mean = np.multiply(self._sum, 1.0 / fam.chunk, out=self._means[lo])
             if self._size_choice is None:
@@ -627,6 +649,38 @@ class FamiliarityStream:
         self._filled = 0
         self._chunk += 1
         return score
+
+    def _prepare(self, lo: int, x: np.ndarray) -> None:
+        """One push before chunk ``lo`` completes: every distance with the last sample predicted as ``x``."""
+        fam = self.fam
+        self._predicted = x.copy()
+        self._d2 += fam._ref_norm2[lo]
+        self._d2 -= fam._ref_blocks[lo] @ ((self._sum + x)[self._channels] * self._cross[lo])
+        k = self.candidates
+        if k < len(self._d2):
+            order = np.argpartition(self._d2, k)
+            index, gap = order[:k], float(self._d2[order[k]])  # the nearest other reference's distance
+        else:
+            index, gap = np.arange(len(self._d2)), math.inf
+        self._near = (np.ascontiguousarray(fam._ref_blocks[lo][index]), self._d2[index], gap)
+        if fam.size is not None:
+            self._size_partial = fam.size.partial_reads(self._means, lo).tolist()
+
+    def _nearest(self, lo: int, e: np.ndarray) -> float:
+        """Mean of the ``neighbours`` least prefix distances once the residual term ``e`` is taken (less the offset)."""
+        n = self.fam.config.neighbours
+        if self._near is not None:
+            rows, d2, gap = self._near
+            self._near = None
+            exact = d2 - rows @ e
+            least = np.partition(exact, n - 1)[:n]
+            if gap - math.sqrt(float(e @ e)) * self._ref_norm_max[lo] >= float(least.max()):
+                self._pending = (lo, e)  # every distance's correction, at the next push
+                self.exact_by_candidates += 1
+                return float(least.sum()) / n
+        self._d2 -= self.fam._ref_blocks[lo] @ e
+        self.exact_by_all += 1
+        return float(np.partition(self._d2, n - 1)[:n].sum()) / n
 
 
 def epistemic_belief(

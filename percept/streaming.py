@@ -10,7 +10,6 @@ the batch pass given the same familiarity).
 from __future__ import annotations
 
 import bisect
-import functools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -81,6 +80,11 @@ class _NumpyStep:
         self.w_ih = f(model.input_weight()).astype(np.float32)  # (4H, 33 K), pooling folded in
         self.bias = (f(model.lstm.bias_ih_l0) + f(model.lstm.bias_hh_l0)).astype(np.float32)
         self.w_hh = f(model.lstm.weight_hh_l0).astype(np.float32)
+        # The cell input's rows doubled (exact: a power of two), so that its tanh is one logistic
+        # with the three sigmoid gates (:func:`_lstm_gates`).
+        cell = slice(2 * cfg.hidden, 3 * cfg.hidden)
+        for w in (self.w_ih, self.bias, self.w_hh):
+            w[cell] *= 2.0
         heads = [model.mu_head, model.log_var_head, model.shape_head]
         self.w_out = np.concatenate([f(h.weight) for h in heads]).astype(np.float32)
         self.b_out = np.concatenate([f(h.bias) for h in heads]).astype(np.float32)
@@ -98,6 +102,7 @@ class _NumpyStep:
             self.w_ih.reshape(-1, cfg.chunk, cfg.obs_dim).transpose(1, 0, 2), dtype=np.float32
         )
         self.inv_std_sample = self.inv_std[: cfg.obs_dim].copy()
+        self.logistic = _Logistic()
 
     def _row(self, index: int) -> int:
         if self.time_rows and index >= self.max_chunks:
@@ -124,7 +129,7 @@ class _NumpyStep:
         return self._cell(self.w_ih @ xn + self.w_hh @ h + self.bias, c, index)
 
     def _cell(self, g: np.ndarray, c: np.ndarray, index: int):
-        h, c = _lstm_gates(g, c, self.hidden)
+        h, c = _lstm_gates(g, c, self.hidden, self.logistic)
         mu, log_var, logits = self.heads(self.w_out @ h + self.b_out, index)
         return mu, log_var, logits, h, c
 
@@ -139,35 +144,58 @@ class _NumpyStep:
         return mu, log_var, out[2:]
 
 
-def _lstm_gates(g: np.ndarray, c: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+def _lstm_gates(g: np.ndarray, c: np.ndarray, n: int, logistic: _Logistic) -> tuple[np.ndarray, np.ndarray]:
     """New (h, c) from the gate pre-activations g (..., 4 n) in torch's i, f, g, o order.
 
-    Every nonlinearity is a logistic, ``tanh(x) = 2 sigmoid(2 x) - 1``, taken by torch in place
-    on the arrays' memory: its vectorised float32 sigmoid is several times faster here than
-    NumPy's tanh and exp, which the push that completes a chunk waits on.
+    The cell input's pre-activation comes doubled (:class:`_NumpyStep` doubles its rows of the
+    weights), so every nonlinearity is one logistic: ``tanh(x) = 2 sigmoid(2 x) - 1``. ``g`` is
+    overwritten (its callers' scratch).
     """
-    s = g * _gate_scale(n, g.dtype)  # sigmoid gates as they are, the cell input doubled
-    torch.sigmoid_(torch.from_numpy(s))  # saturates to 0 or 1, never overflows
-    i, f_, o = (s[..., a * n : (a + 1) * n] for a in (0, 1, 3))
-    cell_in = s[..., 2 * n : 3 * n] * 2.0
-    cell_in -= 1.0
+    logistic(g)
+    i, f_, o = (g[..., a * n : (a + 1) * n] for a in (0, 1, 3))
+    cell_in = g[..., 2 * n : 3 * n]
+    cell_in *= 2.0
+    cell_in -= 1.0  # tanh of the cell input
     c = f_ * c
     c += i * cell_in
-    h = c * 2.0
-    torch.sigmoid_(torch.from_numpy(h))
-    h *= 2.0
-    h -= 1.0  # tanh(c)
-    h *= o
-    return h, c
+    t = logistic.scratch(c.shape)
+    np.multiply(c, 2.0, out=t)
+    logistic(t)
+    t *= 2.0
+    t -= 1.0  # tanh(c)
+    return o * t, c
 
 
-@functools.lru_cache(maxsize=8)
-def _gate_scale(n: int, dtype: np.dtype) -> np.ndarray:
-    """(4 n,) factors of the gate pre-activations before the logistic: 1 for the sigmoid gates, 2 for g."""
-    scale = np.ones(4 * n, dtype=dtype)
-    scale[2 * n : 3 * n] = 2.0
-    scale.flags.writeable = False
-    return scale
+class _Logistic:
+    """The logistic in place on float32 NumPy buffers, by torch through a tensor view made once per buffer.
+
+    Torch's vectorised float32 sigmoid is several times faster here than NumPy's tanh and
+    exp, and making a tensor view costs as much as the sigmoid itself where the push that
+    completes a chunk waits on it; so views of the buffers that recur (an estimator's
+    accumulators, its scratch) are kept, with their arrays, so an address never outlives them.
+    One per step or stack: not shared between estimators (or threads).
+    """
+
+    _KEEP = 8  # views kept; a stream's recurring buffers are two or three
+
+    def __init__(self) -> None:
+        self._views: dict[int, tuple[np.ndarray, torch.Tensor]] = {}
+        self._scratch: dict[tuple[int, ...], np.ndarray] = {}
+
+    def __call__(self, a: np.ndarray) -> None:
+        entry = self._views.get(id(a))
+        if entry is None or entry[0] is not a:
+            if len(self._views) >= self._KEEP:
+                self._views.clear()
+            entry = self._views[id(a)] = (a, torch.from_numpy(a))
+        torch.sigmoid_(entry[1])  # saturates to 0 or 1, never overflows
+
+    def scratch(self, shape: tuple[int, ...]) -> np.ndarray:
+        """A float32 buffer of ``shape``, the same one at every call (overwritten by the next)."""
+        buf = self._scratch.get(shape)
+        if buf is None:
+            buf = self._scratch[shape] = np.empty(shape, np.float32)
+        return buf
 
 
 class _NumpyStack:
@@ -189,6 +217,7 @@ class _NumpyStack:
         self.w_out = np.stack([s.w_out for s in steps])  # (M, 5, H)
         self.b_out = np.stack([s.b_out for s in steps])  # (M, 5)
         self._heads = _StackedHeads.of(steps)
+        self.logistic = _Logistic()
 
     @staticmethod
     def fits(steps: list[_NumpyStep]) -> bool:
@@ -215,7 +244,7 @@ class _NumpyStack:
 
     def finish(self, acc: np.ndarray, h: np.ndarray, c: np.ndarray, index: int):
         """Every member's chunk step: (mu (M,), log_var (M,), logits (M, C), h, c); ``h`` unused."""
-        h, c = _lstm_gates(acc, c, self.hidden)
+        h, c = _lstm_gates(acc, c, self.hidden, self.logistic)
         out = np.matmul(self.w_out, h[:, :, None])[:, :, 0] + self.b_out
         if self._heads is not None:
             return (*self._heads(out, index), h, c)

@@ -329,13 +329,37 @@ def test_the_one_belief_path_gives_the_arrays_numbers(mu, var, shift, a, s0, s_m
         np.testing.assert_allclose(got[2], want[2][0], rtol=1e-12)
 
 
-@settings(max_examples=25, deadline=None)
-@given(seed=st.integers(0, 10_000), neighbours=st.integers(1, 6), bump=st.floats(0.0, 0.5), noise=st.floats(0.0, 0.01))
-def test_streamed_scores_are_the_batch_scores_for_any_neighbours_and_input(seed, neighbours, bump, noise):
-    # the stream's running offset and early cross term leave the nearest references and their mean as batch's
+@settings(max_examples=30, deadline=None)
+@given(
+    seed=st.integers(0, 10_000),
+    neighbours=st.integers(1, 6),
+    extra=st.integers(0, 40),
+    bump=st.floats(0.0, 0.5),
+    noise=st.floats(0.0, 0.05),
+)
+def test_streamed_scores_are_the_batch_scores_for_any_neighbours_candidates_and_input(
+    seed, neighbours, extra, bump, noise
+):
+    # the running offset, the early cross term and the candidates' bound leave the nearest mean as batch's
     cfg = FamiliarityConfig(neighbours=neighbours, noise_rest=20)
     fam = Familiarity.fit(_episodes(30, 0), _episodes(10, 1), chunk=CHUNK, zero_rest=20, prior=PRIOR, config=cfg)
-    obs = _episodes(1, seed, bump=bump, noise=noise)
-    stream = fam.stream()
-    got = [s for y in obs[0] if (s := stream.push(y)) is not None]
-    np.testing.assert_allclose(got, fam.scores(obs)[0], rtol=1e-9, atol=1e-6)
+    obs = _episodes(2, seed, bump=bump, noise=noise)
+    stream = fam.stream(candidates=neighbours + extra)
+    for e in range(2):
+        stream.reset()
+        got = [s for y in obs[e] if (s := stream.push(y)) is not None]
+        np.testing.assert_allclose(got, fam.scores(obs[e : e + 1])[0], rtol=1e-9, atol=1e-6)
+
+
+def test_the_stream_takes_both_paths_to_the_nearest_and_refuses_too_few_candidates(fam):
+    obs = np.concatenate([_episodes(4, 9, noise=0.002), _episodes(4, 10, bump=0.2, noise=0.03)])
+    batch = fam.scores(obs)
+    stream = fam.stream(candidates=4)
+    for e in range(len(obs)):
+        stream.reset()
+        got = [s for y in obs[e] if (s := stream.push(y)) is not None]
+        np.testing.assert_allclose(got, batch[e], rtol=1e-9, atol=1e-6)
+    assert stream.exact_by_candidates > 0 and stream.exact_by_all > 0  # summed over the last episode
+    assert fam.stream(candidates=len(fam.reference) + 10).candidates == len(fam.reference)
+    with pytest.raises(ValueError, match="candidates=2 must be an integer >= neighbours=3"):
+        fam.stream(candidates=2)
