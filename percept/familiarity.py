@@ -568,6 +568,7 @@ class FamiliarityStream:
         """Start a new episode."""
         self._sum = np.zeros(SENSED_DIM)
         self._rest = np.zeros(SENSED_DIM)
+        self._rest_mean = np.zeros(SENSED_DIM)
         self._prev = None  # the previous sample at rest, for the noise estimate
         self._diff2 = np.zeros(SENSED_DIM)  # summed squared first differences at rest, per channel
         self._ndiff = 0
@@ -604,9 +605,10 @@ class FamiliarityStream:
                 self._ndiff += 1
             self._prev = x
         if fam.zero_rest:
-            if self._steps < fam.zero_rest:
+            if self._steps < fam.zero_rest:  # the rest mean so far; fixed after the rest
                 self._rest += x
-            x = x - self._rest / min(self._steps + 1, fam.zero_rest)
+                self._rest_mean = self._rest / (self._steps + 1)
+            x = x - self._rest_mean
         self._sum += x
         lo = self._chunk
         self._filled += 1

@@ -394,6 +394,7 @@ class StreamingEstimator:
         self._steps = 0
         self._chunks = 0
         self._rest_sum = np.zeros(SENSED_DIM, np.float64)
+        self._rest_mean = np.zeros(SENSED_DIM, np.float64)
         if self._fam_stream is not None:
             self._fam_stream.reset()
 
@@ -405,10 +406,11 @@ class StreamingEstimator:
         shift = self._fam_stream.push(y) if self._fam_stream is not None else None  # zeroes on its own
         rest = self.model.config.zero_rest
         if rest:  # the model's causal sensor zeroing (percept.model.zero_at_rest), sample by sample
-            if self._steps < rest:
+            if self._steps < rest:  # the rest mean so far; fixed after the rest
                 self._rest_sum += y[:SENSED_DIM]
+                self._rest_mean = self._rest_sum / (self._steps + 1)
             y = y.copy()
-            y[:SENSED_DIM] = (y[:SENSED_DIM] - self._rest_sum / min(self._steps + 1, rest)).astype(np.float32)
+            y[:SENSED_DIM] = y[:SENSED_DIM] - self._rest_mean  # in float64, stored as float32
         # The recurrent product W_hh h of the chunk that ends now was taken at its first sample,
         # so the push that completes a chunk is left with the gates and the heads.
         if self._stack is not None:
