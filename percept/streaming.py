@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import bisect
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -321,23 +322,23 @@ def _interp_one(x: float, knots: list[float], values: list[float]) -> float:
     return values[i - 1] * (1.0 - w) + values[i] * w
 
 
-def _mixture_np(mu: np.ndarray, log_var: np.ndarray, logits: np.ndarray, log_scale: float):
+def _mixture_moments(mu, log_var, logits) -> tuple[float, float, list[float]]:
     """:func:`percept.ensemble.mixture` for one chunk (members on axis 0), in plain floats.
 
-    Returns (mean, log variance, log shape probabilities as a list); a handful of members
-    and shapes, where NumPy's per-call cost would outweigh the arithmetic.
+    Returns (mean, variance before the ensemble's scale, shape probabilities); a handful of
+    members and shapes, where NumPy's per-call cost would outweigh the arithmetic.
     """
     mus = [float(x) for x in mu]
     n = len(mus)
     m = sum(mus) / n
-    var = (sum(math.exp(float(v)) for v in log_var) + sum((x - m) ** 2 for x in mus)) / n
+    var = (sum([math.exp(float(v)) for v in log_var]) + sum([(x - m) ** 2 for x in mus])) / n
     p = None
-    for row in logits.tolist():
+    for row in logits.tolist() if isinstance(logits, np.ndarray) else logits:
         top = max(row)
         e = [math.exp(v - top) for v in row]
         total = sum(e) * n
         p = [v / total for v in e] if p is None else [a + v / total for a, v in zip(p, e, strict=True)]
-    return m, math.log(var) + log_scale, [math.log(x) if x > 0.0 else -math.inf for x in p]
+    return m, var, p
 
 
 class StreamingEstimator:
@@ -366,7 +367,8 @@ class StreamingEstimator:
         self._numpy = [_NumpyStep(m) for m in members] if numpy_ok else None
         self._stack = _NumpyStack(self._numpy) if numpy_ok and _NumpyStack.fits(self._numpy) else None
         self._log_scale = float(model.log_var_scale) if self._ensemble else 0.0
-        self._knots = model.mean_correction_np() if self._ensemble else None  # the mixture's h(mu)
+        knots = model.mean_correction_np() if self._ensemble else None  # the mixture's h(mu)
+        self._knots = None if knots is None else tuple(a.tolist() for a in knots)  # as lists, for _interp_one
         self.reset()
 
     @classmethod
@@ -433,8 +435,8 @@ class StreamingEstimator:
         if self._stack is not None:
             mu, log_var, logits, h, c = self._stack.finish(self._acc, *self._state, self._chunks)
             self._state = (h, c)
-            mu, log_var, log_p = _mixture_np(mu, log_var, logits, self._log_scale)
-            return self._emit(mu, log_var + self._correction(mu), log_p, shift_read)
+            mu, var, probs = _mixture_moments(mu, log_var, logits)
+            return self._emit_moments(mu, var * math.exp(self._log_scale + self._correction(mu)), probs, shift_read)
         if self._numpy is not None:
             outs = []
             for i, (step, acc) in enumerate(zip(self._numpy, self._acc, strict=True)):
@@ -442,8 +444,8 @@ class StreamingEstimator:
                 self._state[i] = (h, c)
                 outs.append((float(mu), float(log_var), np.asarray(logits, float)))
             if self._ensemble:
-                mu, log_var, log_p = _mixture_np(*(np.array(x) for x in zip(*outs, strict=True)), self._log_scale)
-                return self._emit(mu, log_var + self._correction(mu), log_p, shift_read)
+                mu, var, probs = _mixture_moments(*zip(*outs, strict=True))
+                return self._emit_moments(mu, var * math.exp(self._log_scale + self._correction(mu)), probs, shift_read)
             mu, log_var, logits = outs[0]
             return self._emit(mu, log_var, logits.tolist(), shift_read)
         x = self._buffer.reshape(-1)
@@ -464,9 +466,18 @@ class StreamingEstimator:
         self._chunks += 1
         return _belief_one(mu, log_var, logits, self._steps * self.dt, index, shift, self.familiarity, read)
 
+    def _emit_moments(
+        self, mu: float, var: float, probs: list[float], shift_read: tuple[float, float | None] | None
+    ) -> ChunkBelief:
+        """:meth:`_emit` of a belief given by its variance and shape probabilities (a mixture's)."""
+        shift, read = shift_read if shift_read is not None else (None, None)
+        index = self._chunks
+        self._chunks += 1
+        return _belief_of(mu, var, probs, self._steps * self.dt, index, shift, self.familiarity, read)
+
     def _correction(self, mu: float) -> float:
         """The ensemble's log-variance term at its mean (0 without knots)."""
-        return 0.0 if self._knots is None else float(np.interp(mu, *self._knots))
+        return 0.0 if self._knots is None else _interp_one(mu, *self._knots)
 
     def run(self, obs: np.ndarray) -> list[ChunkBelief]:
         """Stream a whole (T, 33) episode from a fresh state; a last partial chunk is dropped."""
@@ -525,19 +536,32 @@ def _belief_one(
     read: float | None = None,
 ) -> ChunkBelief:
     """:func:`_beliefs` of one chunk in plain floats (the streaming path; the same numbers)."""
-    var = math.exp(log_var)
     top = max(logits)
     e = [math.exp(v - top) for v in logits]
     total = sum(e)
-    probs = tuple(v / total for v in e)
+    return _belief_of(mu, math.exp(log_var), [v / total for v in e], time, index, shift, familiarity, read)
+
+
+def _belief_of(
+    mu: float,
+    var: float,
+    probs: Sequence[float],
+    time: float,
+    index: int,
+    shift: float | None = None,
+    familiarity: Familiarity | None = None,
+    read: float | None = None,
+) -> ChunkBelief:
+    """:func:`_belief_one` given the variance and the shape probabilities."""
     if familiarity is not None:
         mu, var, probs = familiarity.apply_one(mu, var, probs, shift, read)
-    if not (math.isfinite(mu) and math.isfinite(var) and var > 0 and all(math.isfinite(p) for p in probs)):
+    probs = tuple([float(p) for p in probs])
+    if not (math.isfinite(mu) and math.isfinite(var) and var > 0 and math.isfinite(sum(probs))):
         raise FloatingPointError(
             f"estimator produced a non-finite belief at chunk {index}: mu={mu}, var={var}, probs={probs}"
         )
-    ent = -sum(p * math.log(max(p, 1e-300)) for p in probs) / math.log(len(probs))
-    return ChunkBelief(index, float(time), float(mu), float(var), tuple(float(p) for p in probs), ent, shift)
+    ent = -sum([p * math.log(max(p, 1e-300)) for p in probs]) / math.log(len(probs))
+    return ChunkBelief(index, float(time), float(mu), float(var), probs, ent, shift)
 
 
 def _beliefs(

@@ -1,4 +1,5 @@
 import json
+import math
 
 import numpy as np
 import pytest
@@ -9,7 +10,7 @@ from hypothesis import strategies as st
 from percept.checkpoint import load_checkpoint, save_checkpoint
 from percept.ensemble import Ensemble, mixture
 from percept.model import Estimator, EstimatorConfig
-from percept.streaming import StreamingEstimator, _interp_one, _mixture_np, batch_beliefs, shape_entropy
+from percept.streaming import StreamingEstimator, _interp_one, _mixture_moments, batch_beliefs, shape_entropy
 
 
 @pytest.fixture(params=[1, 5], ids=["paper-input", "pooled-input"])
@@ -185,10 +186,11 @@ def test_one_float_interpolation_is_np_interp(x, seed, on_knot):
 def test_the_streamed_mixture_is_the_ensembles():
     rng = np.random.default_rng(3)
     mu, log_var, logits = rng.normal(50, 20, 3), rng.normal(3, 1, 3), rng.normal(0, 2, (3, 3))
-    m, lv, lp = _mixture_np(mu, log_var, logits, 0.25)
+    m, var, p = _mixture_moments(mu, log_var, logits)
     want = mixture(*(torch.from_numpy(a) for a in (mu, log_var, logits)), 0.25)
-    assert m == pytest.approx(float(want[0])) and lv == pytest.approx(float(want[1]))
-    np.testing.assert_allclose(lp, want[2].numpy(), rtol=1e-10)
+    assert m == pytest.approx(float(want[0])) and math.log(var) + 0.25 == pytest.approx(float(want[1]))
+    np.testing.assert_allclose(p, np.exp(want[2].numpy()), rtol=1e-10)
+    assert sum(p) == pytest.approx(1.0, abs=1e-12)
 
 
 def test_stacked_members_with_their_own_calibrations_stream_as_the_batch_pass():
