@@ -460,16 +460,16 @@ class StreamingEstimator:
     def _emit(
         self, mu: float, log_var: float, logits: list[float], shift_read: tuple[float, float | None] | None
     ) -> ChunkBelief:
-        """The belief of the chunk just completed (:func:`_belief_one`), and on to the next chunk."""
-        shift, read = shift_read if shift_read is not None else (None, None)
-        index = self._chunks
-        self._chunks += 1
-        return _belief_one(mu, log_var, logits, self._steps * self.dt, index, shift, self.familiarity, read)
+        """:meth:`_emit_moments` of a belief given by its log variance and shape logits (one network's)."""
+        top = max(logits)
+        e = [math.exp(v - top) for v in logits]
+        total = sum(e)
+        return self._emit_moments(mu, math.exp(log_var), [v / total for v in e], shift_read)
 
     def _emit_moments(
         self, mu: float, var: float, probs: list[float], shift_read: tuple[float, float | None] | None
     ) -> ChunkBelief:
-        """:meth:`_emit` of a belief given by its variance and shape probabilities (a mixture's)."""
+        """The belief of the chunk just completed (:func:`_belief_of`), and on to the next chunk."""
         shift, read = shift_read if shift_read is not None else (None, None)
         index = self._chunks
         self._chunks += 1
@@ -525,23 +525,6 @@ def batch_beliefs(
     ]
 
 
-def _belief_one(
-    mu: float,
-    log_var: float,
-    logits: list[float],
-    time: float,
-    index: int,
-    shift: float | None = None,
-    familiarity: Familiarity | None = None,
-    read: float | None = None,
-) -> ChunkBelief:
-    """:func:`_beliefs` of one chunk in plain floats (the streaming path; the same numbers)."""
-    top = max(logits)
-    e = [math.exp(v - top) for v in logits]
-    total = sum(e)
-    return _belief_of(mu, math.exp(log_var), [v / total for v in e], time, index, shift, familiarity, read)
-
-
 def _belief_of(
     mu: float,
     var: float,
@@ -552,7 +535,7 @@ def _belief_of(
     familiarity: Familiarity | None = None,
     read: float | None = None,
 ) -> ChunkBelief:
-    """:func:`_belief_one` given the variance and the shape probabilities."""
+    """One chunk's belief in plain floats with the epistemic term (streaming; the numbers of :func:`_beliefs`)."""
     if familiarity is not None:
         mu, var, probs = familiarity.apply_one(mu, var, probs, shift, read)
     probs = tuple([float(p) for p in probs])
