@@ -603,7 +603,7 @@ class FamiliarityStream:
                 d = x - self._prev
                 self._diff2 += d * d
                 self._ndiff += 1
-            self._prev = x
+            self._prev = x.copy()  # not a view of the caller's buffer, which may be refilled
         if fam.zero_rest:
             if self._steps < fam.zero_rest:  # the rest mean so far; fixed after the rest
                 self._rest += x

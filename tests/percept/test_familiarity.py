@@ -351,6 +351,16 @@ def test_streamed_scores_are_the_batch_scores_for_any_neighbours_candidates_and_
         np.testing.assert_allclose(got, fam.scores(obs[e : e + 1])[0], rtol=1e-9, atol=1e-6)
 
 
+def test_a_stream_fed_from_one_refilled_float64_buffer_scores_as_batch(fam):
+    obs = _episodes(1, 12, noise=0.003).astype(np.float64)
+    stream, buffer, got = fam.stream(), np.empty(33), []
+    for y in obs[0]:
+        buffer[:] = y  # a driver that reuses its sample buffer
+        if (s := stream.push(buffer)) is not None:
+            got.append(s)
+    np.testing.assert_allclose(got, fam.scores(obs)[0], rtol=1e-9, atol=1e-6)
+
+
 def test_the_stream_takes_both_paths_to_the_nearest_and_refuses_too_few_candidates(fam):
     obs = np.concatenate([_episodes(4, 9, noise=0.002), _episodes(4, 10, bump=0.2, noise=0.03)])
     batch = fam.scores(obs)
