@@ -203,24 +203,11 @@ class SizeReading:
         read = np.take_along_axis(reads, r[None], axis=0)[0]
         return self.excess(read) / np.sqrt(spread2), read
 
-    def z_one(self, chunk_means: np.ndarray, noise: np.ndarray) -> float:
-        """The size score after the chunks seen so far: (l + 1, 22) chunk means and the (2,) noise variances."""
-        return self.z_read_one(chunk_means, noise)[0]
-
-    def z_read_one(self, chunk_means: np.ndarray, noise: np.ndarray) -> tuple[float, float]:
-        """(size score, read scale) after the chunks seen so far (:meth:`z_one`)."""
-        lo_ = len(chunk_means) - 1
-        spread2 = self.sd[:, lo_] ** 2 + self.gain[:, lo_] @ noise
-        r = int(spread2.argmin())
-        w = self.weights[r, lo_, : lo_ + 1]
-        read = float(np.vdot(w, chunk_means[:, : w.shape[1]])) + float(self.bias[r, lo_])
-        lo, hi = self.trained
-        return (max(lo - read, 0.0) + max(read - hi, 0.0)) / math.sqrt(float(spread2[r])), read
-
     def choice_per_chunk(self, noise: np.ndarray) -> tuple[list[int], list[float]]:
-        """At (2,) noise variances: per chunk the read-out :meth:`z_read_one` picks and its spread^2.
+        """At (2,) noise variances: per chunk the read-out :meth:`choose` picks and its spread^2.
 
-        For a stream, which reads the same noise level at every chunk after the rest.
+        For a stream, which reads the same noise level at every chunk after the rest; with
+        :meth:`partial_reads` and :meth:`complete_read` it gives :meth:`z` chunk by chunk.
         """
         spread2 = self.sd**2 + self.gain @ np.asarray(noise, dtype=np.float64)  # (R, L)
         r = spread2.argmin(0)

@@ -260,17 +260,12 @@ class _StackedHeads:
     def __init__(self, steps: list[_NumpyStep]) -> None:
         first = steps[0]
         self.config, self.max_chunks = first.config, first.max_chunks
-        self.offsets = np.stack([s.log_var_offset for s in steps])  # (M, max_chunks)
-        self.mean_knots = first.mean_knots
-        self.mean_shift = None if first.mean_knots is None else np.stack([s.mean_shift for s in steps])
-        self.knots = first.knots
-        self.knot_values = None if first.knots is None else np.stack([s.knot_values for s in steps])
-        # plain lists for the per-member float arithmetic of __call__
-        self._offsets = self.offsets.tolist()
-        self._mean_knots = None if self.mean_knots is None else np.asarray(self.mean_knots, float).tolist()
-        self._mean_shift = None if self.mean_shift is None else self.mean_shift.tolist()
-        self._knots = None if self.knots is None else np.asarray(self.knots, float).tolist()
-        self._knot_values = None if self.knot_values is None else self.knot_values.tolist()
+        # plain lists, for the per-member float arithmetic of __call__
+        self._offsets = [s.log_var_offset.tolist() for s in steps]  # (M, max_chunks)
+        self._mean_knots = None if first.mean_knots is None else first.mean_knots.tolist()
+        self._mean_shift = None if first.mean_knots is None else [s.mean_shift.tolist() for s in steps]
+        self._knots = None if first.knots is None else first.knots.tolist()
+        self._knot_values = None if first.knots is None else [s.knot_values.tolist() for s in steps]
 
     @classmethod
     def of(cls, steps: list[_NumpyStep]) -> _StackedHeads | None:
@@ -322,8 +317,10 @@ def _interp_one(x: float, knots: list[float], values: list[float]) -> float:
     return values[i - 1] * (1.0 - w) + values[i] * w
 
 
-def _mixture_moments(mu, log_var, logits) -> tuple[float, float, list[float]]:
-    """:func:`percept.ensemble.mixture` for one chunk (members on axis 0), in plain floats.
+def _mixture_moments(
+    mu: Sequence[float], log_var: Sequence[float], logits: Sequence[Sequence[float]]
+) -> tuple[float, float, list[float]]:
+    """:func:`percept.ensemble.mixture` for one chunk (one entry per member), in plain floats.
 
     Returns (mean, variance before the ensemble's scale, shape probabilities); a handful of
     members and shapes, where NumPy's per-call cost would outweigh the arithmetic.
@@ -333,7 +330,7 @@ def _mixture_moments(mu, log_var, logits) -> tuple[float, float, list[float]]:
     m = sum(mus) / n
     var = (sum([math.exp(float(v)) for v in log_var]) + sum([(x - m) ** 2 for x in mus])) / n
     p = None
-    for row in logits.tolist() if isinstance(logits, np.ndarray) else logits:
+    for row in logits:
         top = max(row)
         e = [math.exp(v - top) for v in row]
         total = sum(e) * n
@@ -435,19 +432,19 @@ class StreamingEstimator:
         if self._stack is not None:
             mu, log_var, logits, h, c = self._stack.finish(self._acc, *self._state, self._chunks)
             self._state = (h, c)
-            mu, var, probs = _mixture_moments(mu, log_var, logits)
+            mu, var, probs = _mixture_moments(mu, log_var, logits.tolist())
             return self._emit_moments(mu, var * math.exp(self._log_scale + self._correction(mu)), probs, shift_read)
         if self._numpy is not None:
             outs = []
             for i, (step, acc) in enumerate(zip(self._numpy, self._acc, strict=True)):
                 mu, log_var, logits, h, c = step.finish(acc, *self._state[i], self._chunks)
                 self._state[i] = (h, c)
-                outs.append((float(mu), float(log_var), np.asarray(logits, float)))
+                outs.append((float(mu), float(log_var), np.asarray(logits, float).tolist()))
             if self._ensemble:
                 mu, var, probs = _mixture_moments(*zip(*outs, strict=True))
                 return self._emit_moments(mu, var * math.exp(self._log_scale + self._correction(mu)), probs, shift_read)
             mu, log_var, logits = outs[0]
-            return self._emit(mu, log_var, logits.tolist(), shift_read)
+            return self._emit(mu, log_var, logits, shift_read)
         x = self._buffer.reshape(-1)
         with torch.no_grad():
             out = self.model(

@@ -186,7 +186,7 @@ def test_one_float_interpolation_is_np_interp(x, seed, on_knot):
 def test_the_streamed_mixture_is_the_ensembles():
     rng = np.random.default_rng(3)
     mu, log_var, logits = rng.normal(50, 20, 3), rng.normal(3, 1, 3), rng.normal(0, 2, (3, 3))
-    m, var, p = _mixture_moments(mu, log_var, logits)
+    m, var, p = _mixture_moments(mu.tolist(), log_var.tolist(), logits.tolist())
     want = mixture(*(torch.from_numpy(a) for a in (mu, log_var, logits)), 0.25)
     assert m == pytest.approx(float(want[0])) and math.log(var) + 0.25 == pytest.approx(float(want[1]))
     np.testing.assert_allclose(p, np.exp(want[2].numpy()), rtol=1e-10)
