@@ -99,7 +99,7 @@ def test_equal_cost_without_reach_says_so(result, pair):
 
 
 def test_cli_writes_the_report(tmp_path):
-    paths = []
+    paths, banks = [], []
     for name, bank in (
         ("val_t", _bank(None, 1, 0.6, 0.08)),
         ("val_s", _bank("stair", 2, 0.0, 0.08)),
@@ -107,6 +107,7 @@ def test_cli_writes_the_report(tmp_path):
         ("test_s", _bank("stair", 4, 0.0, 0.08)),
     ):
         paths.append(bank.save(tmp_path / f"{name}.npz"))
+        banks.append(bank)
     out = tmp_path / "out"
     code = main(
         ["active", "--val", f"{paths[0]},{paths[1]}", "--test", f"{paths[2]},{paths[3]}", "--bootstrap", "20"]
@@ -116,6 +117,13 @@ def test_cli_writes_the_report(tmp_path):
     data = json.loads((out / "active.json").read_text())
     assert data["profiles"] == ["table1", "stair"]
     assert data["window"] == 1.8
+    # the opening's validation cost per candidate, the tolerance it was chosen with, and the choice itself
+    costs = data["opening_validation_costs"]
+    assert list(costs) == ["own choice", "table1", "stair"]
+    assert data["opening_tolerance"] == pytest.approx(1.0 / banks[0].n_objects)  # c_fail / validation objects
+    chosen = costs["own choice" if data["opening"] is None else data["opening"]]
+    assert all(chosen <= c + data["opening_tolerance"] for c in costs.values())
+    assert "validation expected cost per opening" in (out / "README.md").read_text()
     assert (out / "active_curves.png").stat().st_size > 0
     assert (out / "active_first_probe.png").stat().st_size > 0
 
