@@ -66,11 +66,13 @@ class _NumpyStep:
     safe: channels that never vary in training, the commands, have std floored at 1e-6 and
     the folded float32 products cancel catastrophically.)
 
-    The input product W_ih x, whose 6.7 MB matrix makes a chunk step memory-bound, can also
-    be accumulated sample by sample (:meth:`accumulate`, one 33-column block per sample as it
-    arrives), and the recurrent product W_hh h of the previous state taken when the chunk's
-    first sample arrives (:meth:`start`), so the step that completes a chunk is left with the
-    gates and the heads alone: the same arithmetic, spread over the 50 ms the chunk spans.
+    The input product W_ih x can also be accumulated as the samples arrive (:meth:`accumulate`),
+    and the recurrent product W_hh h of the previous state taken when the chunk's first sample
+    arrives (:meth:`start`), so the step that completes a chunk is left with the last sample's
+    product, the gates and the heads: the same arithmetic, spread over the 50 ms the chunk
+    spans. The normalised samples of a pooling group are summed first and enter through one
+    (4H, 33) block per group (``pool`` times fewer products, and a 0.67 MB matrix per member
+    instead of the 6.7 MB of one block per sample, which had streamed through the caches).
     """
 
     def __init__(self, model: Estimator) -> None:
@@ -98,10 +100,10 @@ class _NumpyStep:
         self.hidden, self.time_rows = cfg.hidden, cfg.normalisation == "time"
         self.max_chunks = cfg.max_chunks
         self.obs_dim = cfg.obs_dim
-        # W_ih as one contiguous (4H, 33) block per sample slot of a chunk
-        self.w_ih_blocks = np.ascontiguousarray(
-            self.w_ih.reshape(-1, cfg.chunk, cfg.obs_dim).transpose(1, 0, 2), dtype=np.float32
-        )
+        # W_ih as one contiguous (4H, 33) block per pooling group of a chunk, the group's 1 / pool folded in
+        self.pool, self.chunk = cfg.pool, cfg.chunk
+        groups = self.w_ih.reshape(-1, cfg.chunk // cfg.pool, cfg.pool, cfg.obs_dim)[:, :, 0]
+        self.w_ih_blocks = np.ascontiguousarray(groups.transpose(1, 0, 2), dtype=np.float32)
         self.inv_std_sample = self.inv_std[: cfg.obs_dim].copy()
         self.logistic = _Logistic()
 
@@ -110,11 +112,18 @@ class _NumpyStep:
             raise ValueError(f"chunk {index} is past the {self.max_chunks} chunks of the training episodes")
         return index if self.time_rows else 0
 
-    def accumulate(self, acc: np.ndarray, y: np.ndarray, slot: int, index: int) -> None:
-        """Add sample ``slot`` of chunk ``index`` to the input product ``acc`` (4H,) in place."""
+    def accumulate(self, acc: np.ndarray, group: np.ndarray, y: np.ndarray, slot: int, index: int) -> None:
+        """Add sample ``slot`` of chunk ``index`` to the input product ``acc`` (4H,) in place.
+
+        ``group`` (33,) holds the normalised samples of the pooling group so far; see
+        :func:`_flushes` for when they enter ``acc``.
+        """
         d = self.obs_dim
         mean = self.mean[self._row(index), slot * d : (slot + 1) * d]
-        acc += self.w_ih_blocks[slot] @ ((y - mean) * self.inv_std_sample)
+        group += (y - mean) * self.inv_std_sample
+        if _flushes(slot, self.pool, self.chunk):
+            acc += self.w_ih_blocks[slot // self.pool] @ group
+            group[:] = 0.0
 
     def start(self, acc: np.ndarray, h: np.ndarray) -> None:
         """Begin a chunk's input product with the recurrent term: ``acc = W_hh h + b``."""
@@ -143,6 +152,16 @@ class _NumpyStep:
         if self.knots is not None:
             log_var = log_var + np.interp(mu, self.knots, self.knot_values)
         return mu, log_var, out[2:]
+
+
+def _flushes(slot: int, pool: int, chunk: int) -> bool:
+    """Whether the pooling group's summed samples enter the input product after sample ``slot``.
+
+    At each group's end, and also one sample before the chunk's end: the last group's block is
+    then read into the cache just before the push that completes the chunk, which is left with
+    the last sample's product alone.
+    """
+    return (slot + 1) % pool == 0 or slot == chunk - 2
 
 
 def _lstm_gates(g: np.ndarray, c: np.ndarray, n: int, logistic: _Logistic) -> tuple[np.ndarray, np.ndarray]:
@@ -210,7 +229,8 @@ class _NumpyStack:
         self.steps = steps
         self.hidden = steps[0].hidden
         self.obs_dim = steps[0].obs_dim
-        self.w_ih_blocks = np.ascontiguousarray(np.stack([s.w_ih_blocks for s in steps], 1))  # (K, M, 4H, 33)
+        self.pool, self.chunk = steps[0].pool, steps[0].chunk
+        self.w_ih_blocks = np.ascontiguousarray(np.stack([s.w_ih_blocks for s in steps], 1))  # (K / pool, M, 4H, 33)
         self.mean = np.stack([s.mean for s in steps])  # (M, rows, 33 K)
         self.inv_std_sample = np.stack([s.inv_std_sample for s in steps])  # (M, 33)
         self.w_hh = np.stack([s.w_hh for s in steps])  # (M, 4H, H)
@@ -228,16 +248,22 @@ class _NumpyStack:
             s.hidden == first.hidden
             and s.w_ih_blocks.shape == first.w_ih_blocks.shape
             and s.mean.shape == first.mean.shape
+            and s.pool == first.pool
             and s.time_rows == first.time_rows
             for s in steps
         )
 
-    def accumulate(self, acc: np.ndarray, y: np.ndarray, slot: int, index: int) -> None:
-        """Add sample ``slot`` of chunk ``index`` to every member's input product ``acc`` (M, 4H)."""
+    def accumulate(self, acc: np.ndarray, group: np.ndarray, y: np.ndarray, slot: int, index: int) -> None:
+        """Add sample ``slot`` of chunk ``index`` to every member's input product ``acc`` (M, 4H).
+
+        ``group`` (M, 33) holds each member's normalised samples of the pooling group so far.
+        """
         d = self.obs_dim
         row = self.steps[0]._row(index)
-        yn = (y[None, :] - self.mean[:, row, slot * d : (slot + 1) * d]) * self.inv_std_sample
-        acc += np.matmul(self.w_ih_blocks[slot], yn[:, :, None])[:, :, 0]
+        group += (y[None, :] - self.mean[:, row, slot * d : (slot + 1) * d]) * self.inv_std_sample
+        if _flushes(slot, self.pool, self.chunk):
+            acc += np.matmul(self.w_ih_blocks[slot // self.pool], group[:, :, None])[:, :, 0]
+            group[:] = 0.0
 
     def start(self, acc: np.ndarray, h: np.ndarray) -> None:
         """Begin every member's input product with its recurrent term, W_hh h + b."""
@@ -387,9 +413,11 @@ class StreamingEstimator:
             m, n = len(self._numpy), self._stack.hidden
             self._state = (np.zeros((m, n), np.float32), np.zeros((m, n), np.float32))
             self._acc = np.zeros((m, 4 * n), np.float32)
+            self._group = np.zeros((m, self._stack.obs_dim), np.float32)
         elif self._numpy is not None:
             self._state = [(np.zeros(s.hidden, np.float32),) * 2 for s in self._numpy]
             self._acc = [np.zeros(4 * s.hidden, np.float32) for s in self._numpy]
+            self._group = [np.zeros(s.obs_dim, np.float32) for s in self._numpy]
         self._steps = 0
         self._chunks = 0
         self._rest_sum = np.zeros(SENSED_DIM, np.float64)
@@ -415,12 +443,12 @@ class StreamingEstimator:
         if self._stack is not None:
             if self._filled == 0:
                 self._stack.start(self._acc, self._state[0])
-            self._stack.accumulate(self._acc, y, self._filled, self._chunks)
+            self._stack.accumulate(self._acc, self._group, y, self._filled, self._chunks)
         elif self._numpy is not None:
             for i, (step, acc) in enumerate(zip(self._numpy, self._acc, strict=True)):
                 if self._filled == 0:
                     step.start(acc, self._state[i][0])
-                step.accumulate(acc, y, self._filled, self._chunks)
+                step.accumulate(acc, self._group[i], y, self._filled, self._chunks)
         else:
             self._buffer[self._filled] = y
         self._filled += 1

@@ -121,10 +121,10 @@ def test_accumulated_input_product_equals_the_one_shot_step(model):
     x = _episode(steps=model.config.chunk)
     h = np.random.default_rng(1).normal(size=model.config.hidden).astype(np.float32) * 0.1
     c = np.random.default_rng(2).normal(size=model.config.hidden).astype(np.float32) * 0.1
-    acc = np.zeros(4 * model.config.hidden, np.float32)
+    acc, group = np.zeros(4 * model.config.hidden, np.float32), np.zeros(model.config.obs_dim, np.float32)
     step.start(acc, h)  # the recurrent term first, at the chunk's first sample
     for slot, y in enumerate(x):
-        step.accumulate(acc, y, slot, 2)
+        step.accumulate(acc, group, y, slot, 2)
     streamed, whole = step.finish(acc, h, c, 2), step(x.reshape(-1), h, c, 2)
     for a, b in zip(streamed, whole, strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5)
