@@ -139,7 +139,7 @@ class _NumpyStep:
         return self._cell(self.w_ih @ xn + self.w_hh @ h + self.bias, c, index)
 
     def _cell(self, g: np.ndarray, c: np.ndarray, index: int):
-        h, c = _lstm_gates(g, c, self.hidden, self.logistic)
+        h, c = _lstm_gates(g.reshape(4, self.hidden), c, self.logistic)
         mu, log_var, logits = self.heads(self.w_out @ h + self.b_out, index)
         return mu, log_var, logits, h, c
 
@@ -164,33 +164,31 @@ def _flushes(slot: int, pool: int, chunk: int) -> bool:
     return (slot + 1) % pool == 0 or slot == chunk - 2
 
 
-def _lstm_gates(g: np.ndarray, c: np.ndarray, n: int, logistic: _Logistic) -> tuple[np.ndarray, np.ndarray]:
-    """New (h, c) from the gate pre-activations g (..., 4 n) in torch's i, f, g, o order.
+def _lstm_gates(g: np.ndarray, c: np.ndarray, logistic: _Logistic) -> tuple[np.ndarray, np.ndarray]:
+    """New (h, c) from the gate pre-activations g (4, *c.shape), gate-major in torch's i, f, g, o order.
 
-    The cell input's pre-activation comes doubled (:class:`_NumpyStep` doubles its rows of the
-    weights), so every nonlinearity is one logistic: ``tanh(x) = 2 sigmoid(2 x) - 1``. ``g`` is
-    overwritten (its callers' scratch).
+    Gate-major, each gate's pre-activations are one contiguous block (a single step's (4H,)
+    reshaped to (4, H); a stack's (4, M, H)). The cell input's comes doubled
+    (:class:`_NumpyStep` doubles its rows of the weights), so the four gates are one logistic:
+    ``tanh(x) = 2 sigmoid(2 x) - 1``. ``g`` is overwritten (its callers' scratch).
     """
     logistic(g)
-    i, f_, o = (g[..., a * n : (a + 1) * n] for a in (0, 1, 3))
-    cell_in = g[..., 2 * n : 3 * n]
+    i, f_, cell_in, o = g
     cell_in *= 2.0
     cell_in -= 1.0  # tanh of the cell input
     c = f_ * c
     c += i * cell_in
     t = logistic.scratch(c.shape)
-    np.multiply(c, 2.0, out=t)
-    logistic(t)
-    t *= 2.0
-    t -= 1.0  # tanh(c)
+    np.copyto(t, c)
+    logistic.tanh(t)
     return o * t, c
 
 
 class _Logistic:
-    """The logistic in place on float32 NumPy buffers, by torch through a tensor view made once per buffer.
+    """The logistic (and tanh) in place on float32 NumPy buffers, by torch through a tensor view made once per buffer.
 
-    Torch's vectorised float32 sigmoid is several times faster here than NumPy's tanh and
-    exp, and making a tensor view costs as much as the sigmoid itself where the push that
+    Torch's vectorised float32 sigmoid and tanh are several times faster here than NumPy's
+    tanh and exp, and making a tensor view costs as much as the sigmoid itself where the push that
     completes a chunk waits on it; so views of the buffers that recur (an estimator's
     accumulators, its scratch) are kept, with their arrays, so an address never outlives them.
     One per step or stack: not shared between estimators (or threads).
@@ -203,12 +201,20 @@ class _Logistic:
         self._scratch: dict[tuple[int, ...], np.ndarray] = {}
 
     def __call__(self, a: np.ndarray) -> None:
+        """The logistic in place on ``a`` (float32)."""
+        torch.sigmoid_(self._view(a))  # saturates to 0 or 1, never overflows
+
+    def tanh(self, a: np.ndarray) -> None:
+        """The hyperbolic tangent in place on ``a`` (float32), as :meth:`__call__`."""
+        torch.tanh_(self._view(a))
+
+    def _view(self, a: np.ndarray) -> torch.Tensor:
         entry = self._views.get(id(a))
         if entry is None or entry[0] is not a:
             if len(self._views) >= self._KEEP:
                 self._views.clear()
             entry = self._views[id(a)] = (a, torch.from_numpy(a))
-        torch.sigmoid_(entry[1])  # saturates to 0 or 1, never overflows
+        return entry[1]
 
     def scratch(self, shape: tuple[int, ...]) -> np.ndarray:
         """A float32 buffer of ``shape``, the same one at every call (overwritten by the next)."""
@@ -222,19 +228,34 @@ class _NumpyStack:
     """The chunk steps of an ensemble's members at once: each matrix product batched over members.
 
     The same arithmetic as one :class:`_NumpyStep` per member, with one call per product
-    instead of one per member (members must share their hidden size and chunking).
+    instead of one per member (members must share their hidden size and chunking). The gate
+    pre-activations are kept gate-major, (4, M, H), so each gate of every member is one
+    contiguous block for the cell's arithmetic. Members that share their input normalisation
+    (an ensemble trained on one data set) share each normalised sample too, and their input
+    weights are one (33, 4 M H) block per pooling group: one product per group for all.
     """
 
     def __init__(self, steps: list[_NumpyStep]) -> None:
         self.steps = steps
-        self.hidden = steps[0].hidden
-        self.obs_dim = steps[0].obs_dim
+        m, n, d = len(steps), steps[0].hidden, steps[0].obs_dim
+        self.members, self.hidden, self.obs_dim = m, n, d
         self.pool, self.chunk = steps[0].pool, steps[0].chunk
-        self.w_ih_blocks = np.ascontiguousarray(np.stack([s.w_ih_blocks for s in steps], 1))  # (K / pool, M, 4H, 33)
-        self.mean = np.stack([s.mean for s in steps])  # (M, rows, 33 K)
-        self.inv_std_sample = np.stack([s.inv_std_sample for s in steps])  # (M, 33)
+        first = steps[0]
+        self.shared = all(
+            np.array_equal(s.mean, first.mean) and np.array_equal(s.inv_std_sample, first.inv_std_sample) for s in steps
+        )
+        blocks = np.stack([s.w_ih_blocks for s in steps], 1)  # (K / pool, M, 4H, 33)
+        groups = len(blocks)
+        if self.shared:  # (K / pool, 33, 4 M H), columns gate-major: x @ W is the (4, M, H) increment
+            gate_major = blocks.reshape(groups, m, 4, n, d).transpose(0, 4, 2, 1, 3)
+            self.w_ih_blocks = np.ascontiguousarray(gate_major.reshape(groups, d, 4 * m * n))
+            self.mean, self.inv_std_sample = first.mean, first.inv_std_sample  # (rows, 33 K), (33,)
+        else:
+            self.w_ih_blocks = np.ascontiguousarray(blocks)
+            self.mean = np.stack([s.mean for s in steps])  # (M, rows, 33 K)
+            self.inv_std_sample = np.stack([s.inv_std_sample for s in steps])  # (M, 33)
         self.w_hh = np.stack([s.w_hh for s in steps])  # (M, 4H, H)
-        self.bias = np.stack([s.bias for s in steps])  # (M, 4H)
+        self.bias = np.ascontiguousarray(_gate_major(np.stack([s.bias for s in steps]), n))  # (4, M, H)
         self.w_out = np.stack([s.w_out for s in steps])  # (M, 5, H)
         self.b_out = np.stack([s.b_out for s in steps])  # (M, 5)
         self._heads = _StackedHeads.of(steps)
@@ -248,36 +269,53 @@ class _NumpyStack:
             s.hidden == first.hidden
             and s.w_ih_blocks.shape == first.w_ih_blocks.shape
             and s.mean.shape == first.mean.shape
-            and s.pool == first.pool
             and s.time_rows == first.time_rows
+            and s.pool == first.pool
             for s in steps
         )
 
-    def accumulate(self, acc: np.ndarray, group: np.ndarray, y: np.ndarray, slot: int, index: int) -> None:
-        """Add sample ``slot`` of chunk ``index`` to every member's input product ``acc`` (M, 4H).
+    def buffers(self) -> tuple[np.ndarray, np.ndarray]:
+        """Zeroed (input product (4, M, H), pooling group's normalised samples) for one stream."""
+        group = (self.obs_dim,) if self.shared else (self.members, self.obs_dim)
+        return np.zeros((4, self.members, self.hidden), np.float32), np.zeros(group, np.float32)
 
-        ``group`` (M, 33) holds each member's normalised samples of the pooling group so far.
+    def accumulate(self, acc: np.ndarray, group: np.ndarray, y: np.ndarray, slot: int, index: int) -> None:
+        """Add sample ``slot`` of chunk ``index`` to every member's input product ``acc`` (4, M, H).
+
+        ``group`` holds the normalised samples of the pooling group so far ((33,) shared, else
+        (M, 33)); see :func:`_flushes` for when they enter ``acc``.
         """
         d = self.obs_dim
         row = self.steps[0]._row(index)
+        if self.shared:
+            group += (y - self.mean[row, slot * d : (slot + 1) * d]) * self.inv_std_sample
+            if _flushes(slot, self.pool, self.chunk):
+                acc.reshape(-1)[:] += group @ self.w_ih_blocks[slot // self.pool]
+                group[:] = 0.0
+            return
         group += (y[None, :] - self.mean[:, row, slot * d : (slot + 1) * d]) * self.inv_std_sample
         if _flushes(slot, self.pool, self.chunk):
-            acc += np.matmul(self.w_ih_blocks[slot // self.pool], group[:, :, None])[:, :, 0]
+            acc += _gate_major(np.matmul(self.w_ih_blocks[slot // self.pool], group[:, :, None])[:, :, 0], self.hidden)
             group[:] = 0.0
 
     def start(self, acc: np.ndarray, h: np.ndarray) -> None:
         """Begin every member's input product with its recurrent term, W_hh h + b."""
-        acc[:] = np.matmul(self.w_hh, h[:, :, None])[:, :, 0] + self.bias
+        np.add(_gate_major(np.matmul(self.w_hh, h[:, :, None])[:, :, 0], self.hidden), self.bias, out=acc)
 
     def finish(self, acc: np.ndarray, h: np.ndarray, c: np.ndarray, index: int):
         """Every member's chunk step: (mu (M,), log_var (M,), logits (M, C), h, c); ``h`` unused."""
-        h, c = _lstm_gates(acc, c, self.hidden, self.logistic)
+        h, c = _lstm_gates(acc, c, self.logistic)
         out = np.matmul(self.w_out, h[:, :, None])[:, :, 0] + self.b_out
         if self._heads is not None:
             return (*self._heads(out, index), h, c)
         heads = [s.heads(o, index) for s, o in zip(self.steps, out, strict=True)]
         mu, log_var, logits = (np.array(x) for x in zip(*heads, strict=True))
         return mu, log_var, logits, h, c
+
+
+def _gate_major(a: np.ndarray, n: int) -> np.ndarray:
+    """Members' gate rows (M, 4 n) as the stack's gate-major (4, M, n) (a strided view)."""
+    return a.reshape(len(a), 4, n).transpose(1, 0, 2)
 
 
 class _StackedHeads:
@@ -412,8 +450,7 @@ class StreamingEstimator:
         if self._stack is not None:
             m, n = len(self._numpy), self._stack.hidden
             self._state = (np.zeros((m, n), np.float32), np.zeros((m, n), np.float32))
-            self._acc = np.zeros((m, 4 * n), np.float32)
-            self._group = np.zeros((m, self._stack.obs_dim), np.float32)
+            self._acc, self._group = self._stack.buffers()
         elif self._numpy is not None:
             self._state = [(np.zeros(s.hidden, np.float32),) * 2 for s in self._numpy]
             self._acc = [np.zeros(4 * s.hidden, np.float32) for s in self._numpy]

@@ -115,12 +115,18 @@ def test_the_scale_makes_mean_z2_one_and_refuses_bad_input():
         fit_variance_factor(mu[:3], var, k)
 
 
-def test_members_of_one_size_stream_as_one_stack_equal_to_the_batch_pass():
-    ens = Ensemble.of([_member(1, pool=5), _member(2, pool=5), _member(3, pool=5)])
+@pytest.mark.parametrize("shared", [False, True])
+def test_members_of_one_size_stream_as_one_stack_equal_to_the_batch_pass(shared):
+    members = [_member(1, pool=5), _member(2, pool=5), _member(3, pool=5)]
+    if shared:  # one normalisation, as members trained on one data set: one product for all
+        for m in members[1:]:
+            m.set_normalisation(members[0].obs_mean, members[0].obs_std)
+    ens = Ensemble.of(members)
     ens.log_var_scale.fill_(np.log(1.3))
     obs = _obs(n=1, seed=4)[0]
     stream = StreamingEstimator(ens)
     assert stream._stack is not None  # one batched product per step instead of one per member
+    assert stream._stack.shared == shared
     streamed, batch = stream.run(obs), batch_beliefs(ens, obs[None])[0]
     for s, b in zip(streamed, batch, strict=True):
         assert s.stiffness_mean == pytest.approx(b.stiffness_mean, rel=1e-5)
