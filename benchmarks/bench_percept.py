@@ -8,7 +8,7 @@
 - training throughput: sequences (episodes of 44 chunks) per second of a full optimiser
   step at batch 64, on all threads.
 
-    python benchmarks/bench_percept.py [--model models/standard] [--hidden 256]
+    python benchmarks/bench_percept.py [--model models/standard] [--hidden 256] [--rounds 5]
 """
 
 from __future__ import annotations
@@ -46,14 +46,13 @@ def streaming_latency(
 
     The input product is accumulated as samples arrive, so the chunk-completing push (the
     latency from a chunk's last sample to its belief) is the figure against the goal; the
-    whole chunk's work (its 50 pushes together) is the load on the 50 ms it spans. The raw
-    torch module step on one chunk is given for reference.
+    whole chunk's work (its 50 pushes together) is the load on the 50 ms it spans.
     """
     torch.set_num_threads(1)
     threadpool_limits(1)  # NumPy's BLAS too
     est = StreamingEstimator(model, familiarity=familiarity)
     k = model.config.chunk
-    obs = np.random.default_rng(0).normal(size=(chunks * k, 33)).astype(np.float32)
+    obs = _observations(model, chunks)
     completing, others, whole = [], [], []
     for _ in range(episodes):
         est.reset()
@@ -69,18 +68,36 @@ def streaming_latency(
                 spent = 0.0
             else:
                 others.append(dt)
+    med = statistics.median
+    return {"completing": med(completing), "other": med(others), "chunk": med(whole)}
+
+
+def reference_steps(model: Estimator) -> dict[str, float]:
+    """Median seconds of one chunk step done at once: NumPy's (W_ih x when the chunk completes), raw torch's."""
+    torch.set_num_threads(1)
+    threadpool_limits(1)
+    est = StreamingEstimator(model)
+    k = model.config.chunk
+    obs = _observations(model, 1)
     one_shot = float("nan")
-    if est._numpy is not None:  # the same step with W_ih x done at once, when the chunk completes (every member)
+    if est._numpy is not None:  # every member
         hs = [np.zeros(step.hidden, np.float32) for step in est._numpy]
         one_shot = _median_time(
             lambda: [step(obs[:k].reshape(-1), h, h, 0) for step, h in zip(est._numpy, hs, strict=True)], 500
         )
     x = torch.from_numpy(obs[:k].reshape(1, 1, -1))
-    state = None
     with torch.no_grad():
-        raw = _median_time(lambda: model(x, state, start=0), 500)
-    med = statistics.median
-    return {"completing": med(completing), "other": med(others), "chunk": med(whole), "one_shot": one_shot, "raw": raw}
+        raw = _median_time(lambda: model(x, None, start=0), 500)
+    return {"one_shot": one_shot, "raw": raw}
+
+
+def _observations(model: Estimator, chunks: int) -> np.ndarray:
+    return np.random.default_rng(0).normal(size=(chunks * model.config.chunk, 33)).astype(np.float32)
+
+
+def _median_rounds(rounds: list[dict[str, float]]) -> dict[str, float]:
+    """Each figure's median over rounds of :func:`streaming_latency`."""
+    return {key: statistics.median(r[key] for r in rounds) for key in rounds[0]}
 
 
 def training_rate(config: EstimatorConfig, batch: int = 64, steps: int = 8) -> float:
@@ -106,6 +123,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--model", type=Path, default=Path("models/standard"))
     p.add_argument("--hidden", type=int, default=None, help="time a fresh model of this size instead")
+    p.add_argument("--rounds", type=int, default=5, help="rounds of the streaming figures (median over rounds)")
     args = p.parse_args()
     threads = torch.get_num_threads()
     if args.hidden is None and (args.model / "weights.pt").exists():
@@ -118,11 +136,22 @@ def main() -> None:
     # an ensemble's members train one at a time: the rate is one member's
     rate = training_rate(model.config.members[0] if isinstance(model, Ensemble) else model.config)
     torch.set_num_threads(threads)
-    lat = streaming_latency(model)
     fam = Familiarity.load(args.model) if args.hidden is None else None
-    lat_fam = streaming_latency(model, familiarity=fam) if fam is not None else None
+    # Rounds alternate the pushes with and without the familiarity, so a phase of the
+    # machine's load falls on both; each figure is the median of the rounds' medians.
+    rounds = []
+    for _ in range(args.rounds):
+        rounds.append((streaming_latency(model, episodes=4), None))
+        if fam is not None:
+            rounds[-1] = (rounds[-1][0], streaming_latency(model, episodes=4, familiarity=fam))
+    lat = _median_rounds([r[0] for r in rounds]) | reference_steps(model)
+    lat_fam = _median_rounds([r[1] for r in rounds]) if fam is not None else None
+    spread = lambda key, i: [r[i][key] * 1e3 for r in rounds]  # noqa: E731
     print(f"{label}: {n_params / 1e6:.2f} M parameters, chunk K={model.config.chunk}, torch {torch.__version__}")
-    print(f"  streaming, chunk-completing push (batch 1)  {lat['completing'] * 1e3:7.3f} ms   (goal <= 0.3 ms)")
+    print(
+        f"  streaming, chunk-completing push (batch 1)  {lat['completing'] * 1e3:7.3f} ms   (goal <= 0.3 ms;"
+        f" rounds {min(spread('completing', 0)):.3f}-{max(spread('completing', 0)):.3f})"
+    )
     print(f"  streaming, any other push                   {lat['other'] * 1e6:7.1f} us")
     print(
         f"  streaming, one whole chunk ({model.config.chunk} pushes)       {lat['chunk'] * 1e3:7.3f} ms"
@@ -137,6 +166,7 @@ def main() -> None:
         print(
             f"  with the familiarity ({len(fam.reference)} references):"
             f" chunk-completing push {lat_fam['completing'] * 1e3:.3f} ms"
+            f" (rounds {min(spread('completing', 1)):.3f}-{max(spread('completing', 1)):.3f})"
             f" ({lat_fam['completing'] / lat['completing']:.2f}x), other push {lat_fam['other'] * 1e6:.1f} us"
             f" ({lat_fam['other'] / lat['other']:.2f}x), whole chunk {lat_fam['chunk'] * 1e3:.3f} ms"
         )

@@ -458,23 +458,22 @@ class StreamingEstimator:
         self._steps = 0
         self._chunks = 0
         self._rest_sum = np.zeros(SENSED_DIM, np.float64)
-        self._rest_mean = np.zeros(SENSED_DIM, np.float64)
+        self._rest_mean = np.zeros(self.model.config.obs_dim, np.float64)  # 0 on the commands, never zeroed
         if self._fam_stream is not None:
             self._fam_stream.reset()
 
     def push(self, y: np.ndarray) -> ChunkBelief | None:
         """Add one (33,) observation; return the new belief if it completes a chunk."""
         y = np.asarray(y, dtype=np.float32)
-        if y.shape != (self.model.config.obs_dim,) or not np.isfinite(y).all():
-            y = _check_obs(y.reshape(1, -1), self.model.config.obs_dim)[0]  # raises with the reason
+        if y.shape != (self.model.config.obs_dim,) or not math.isfinite(y.sum()):  # the sum: one call, not two
+            y = _check_obs(y.reshape(1, -1), self.model.config.obs_dim)[0]  # raises with the reason (if any)
         shift = self._fam_stream.push(y) if self._fam_stream is not None else None  # zeroes on its own
         rest = self.model.config.zero_rest
         if rest:  # the model's causal sensor zeroing (percept.model.zero_at_rest), sample by sample
             if self._steps < rest:  # the rest mean so far; fixed after the rest
                 self._rest_sum += y[:SENSED_DIM]
-                self._rest_mean = self._rest_sum / (self._steps + 1)
-            y = y.copy()
-            y[:SENSED_DIM] = y[:SENSED_DIM] - self._rest_mean  # in float64, stored as float32
+                self._rest_mean[:SENSED_DIM] = self._rest_sum / (self._steps + 1)
+            y = (y - self._rest_mean).astype(np.float32)  # in float64, stored as float32
         # The recurrent product W_hh h of the chunk that ends now was taken at its first sample,
         # so the push that completes a chunk is left with the gates and the heads.
         if self._stack is not None:

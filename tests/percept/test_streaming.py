@@ -61,6 +61,12 @@ def test_bad_observations_are_refused(model):
     bad[12, 4] = np.nan
     with pytest.raises(ValueError, match="step 12, channel 4"):
         est.run(bad)
+    est.reset()
+    with pytest.raises(ValueError, match=r"channel 30 is inf"):
+        est.push(np.where(np.arange(33) == 30, np.inf, 0.0))
+    large = np.full(33, 3e38, np.float32)  # finite, though its float32 sum overflows: taken, not refused
+    with np.errstate(over="ignore", invalid="ignore"):  # the network's own products overflow on it
+        assert est.push(large) is None and est._steps == 1
     with pytest.raises(ValueError, match="variance head"):
         StreamingEstimator(Estimator(EstimatorConfig(chunk=10, hidden=16, max_chunks=6, variance_head=False)))
     with pytest.raises(ValueError, match="past the 6 chunks"):
