@@ -562,6 +562,14 @@ class FamiliarityStream:
         self._typical = np.asarray(fam.typical, dtype=float).tolist()
         self._ref_norm_max = np.sqrt(fam._ref_norm2.max(1)).tolist()  # (L,) max |r| per chunk
         self.candidates = min(candidates, len(fam.reference))
+        # The size read-out's channels within the score's, if they are: then its reading's
+        # last-sample term is one more row of the candidates' product (see _prepare).
+        self._size_cols: slice | None = None
+        if fam.size is not None:
+            size_cols = fam.size.channels(np.arange(SENSED_DIM))
+            if np.isin(size_cols, np.arange(SENSED_DIM)[self._channels]).all():
+                first = self._channels.start or 0
+                self._size_cols = slice(int(size_cols[0]) - first, int(size_cols[-1]) + 1 - first)
         self.reset()
 
     def reset(self) -> None:
@@ -578,10 +586,11 @@ class FamiliarityStream:
         self._filled = 0
         self._steps = 0
         self._chunk = 0
+        self._done: int | None = None  # a completed chunk whose mean is stored, and sum cleared, at the next push
         self._d2 = np.zeros(len(self.fam.reference))  # prefix distances less the running offset
         self._offset = 0.0  # the chunks' summed |z|^2, common to every reference
         self._predicted: np.ndarray | None = None  # the chunk's last sample as predicted one push early
-        self._near: tuple[np.ndarray, np.ndarray, float] | None = None  # candidates' rows and d2, the others' least d2
+        self._near: _Candidates | None = None  # set apart one push before a chunk completes
         self._pending: tuple[int, np.ndarray] | None = None  # (chunk, residual) not yet applied to every reference
         self.exact_by_candidates = 0  # chunks completed from the candidates alone
         self.exact_by_all = 0  # chunks whose bound did not hold: every distance corrected at once
@@ -597,6 +606,11 @@ class FamiliarityStream:
             lo_done, e = self._pending
             self._d2 -= fam._ref_blocks[lo_done] @ e
             self._pending = None
+        if self._done is not None:
+            if fam.size is not None:
+                np.multiply(self._sum, 1.0 / fam.chunk, out=self._means[self._done])
+            self._sum[:] = 0.0
+            self._done = None
         x = np.asarray(y, dtype=np.float64)[:SENSED_DIM]
         if self._steps < fam.config.noise_rest:
             if self._prev is not None:
@@ -625,9 +639,16 @@ class FamiliarityStream:
             self._near = None
         e = (x - self._predicted)[self._channels] * self._cross[lo]  # the last sample's residual term
         self._predicted = None
-        nearest = self._nearest(lo, e)
-        z = self._sum[self._channels] * self._to_z[lo]
-        self._offset += float(z @ z)
+        ee = float(e @ e)
+        near, self._near = self._near, None
+        read = None
+        if near is None:
+            nearest = self._nearest_of_all(lo, e)
+            z = self._sum[self._channels] * self._to_z[lo]
+            z2 = float(z @ z)
+        else:
+            nearest, z2, read = self._nearest(lo, e, ee, near)
+        self._offset += z2
         noise = self._noise
         if fam.config.noise_rest:
             if self._ndiff != self._noise_from:  # samples at rest came in: the noise level moved
@@ -639,50 +660,91 @@ class FamiliarityStream:
             self._noise_d2 += float(noise[0]) * coef[0] + float(noise[1]) * coef[1]
         score = math.sqrt(max(nearest + self._offset - self._noise_d2, 0.0) / self._typical[lo])
         if fam.size is not None:
-            mean = np.multiply(self._sum, 1.0 / fam.chunk, out=self._means[lo])
             if self._size_choice is None:
                 self._size_choice = fam.size.choice_per_chunk(noise)
             if fam.chunk == 1:  # no early push
                 self._size_partial = fam.size.partial_reads(self._means, lo).tolist()
             r, spread2 = self._size_choice[0][lo], self._size_choice[1][lo]
-            self.read = fam.size.complete_read(self._size_partial[r], r, lo, mean)
+            if read is None or near.read_out != r:  # not predicted, or by another read-out
+                read = fam.size.complete_read(self._size_partial[r], r, lo, self._sum * (1.0 / fam.chunk))
+            self.read = read
             score = max(score, fam.size.excess_one(self.read) / math.sqrt(spread2) / fam.size_unit)
-        self._sum[:] = 0.0
+        self._done = lo
         self._filled = 0
         self._chunk += 1
         return score
 
     def _prepare(self, lo: int, x: np.ndarray) -> None:
-        """One push before chunk ``lo`` completes: every distance with the last sample predicted as ``x``."""
+        """One push before chunk ``lo`` completes: every distance with the last sample predicted as ``x``.
+
+        The chunk's scaled mean z and the size reading are predicted too. Their last-sample
+        terms are linear in the residual ``e`` as the distances' are (``z = z' + e / 2``, as
+        the cross factor is twice z's scale), so they are two more rows of the candidates'
+        product when the chunk completes.
+        """
         fam = self.fam
         self._predicted = x.copy()
         self._d2 += fam._ref_norm2[lo]
-        self._d2 -= fam._ref_blocks[lo] @ ((self._sum + x)[self._channels] * self._cross[lo])
+        chunk_sum = (self._sum + x)[self._channels]
+        self._d2 -= fam._ref_blocks[lo] @ (chunk_sum * self._cross[lo])
         k = self.candidates
         if k < len(self._d2):
             order = np.argpartition(self._d2, k)
             index, gap = order[:k], float(self._d2[order[k]])  # the nearest other reference's distance
         else:
             index, gap = np.arange(len(self._d2)), math.inf
-        self._near = (np.ascontiguousarray(fam._ref_blocks[lo][index]), self._d2[index], gap)
+        rows = np.zeros((len(index) + 2, self._cross.shape[1]))
+        np.take(fam._ref_blocks[lo], index, axis=0, out=rows[:-2])
+        z = rows[-2] = chunk_sum * self._to_z[lo]
+        read, read_out = None, -1
         if fam.size is not None:
             self._size_partial = fam.size.partial_reads(self._means, lo).tolist()
+            if self._size_choice is not None and self._size_cols is not None:
+                read_out = self._size_choice[0][lo]
+                mean = (self._sum + x) * (1.0 / fam.chunk)
+                read = fam.size.complete_read(self._size_partial[read_out], read_out, lo, mean)
+                cols = self._size_cols
+                rows[-1, cols] = fam.size.weights[read_out, lo, lo] / (fam.chunk * self._cross[lo][cols])
+        self._near = _Candidates(rows, self._d2[index], gap, float(z @ z), read, read_out)
 
-    def _nearest(self, lo: int, e: np.ndarray) -> float:
-        """Mean of the ``neighbours`` least prefix distances once the residual term ``e`` is taken (less the offset)."""
+    def _nearest(self, lo: int, e: np.ndarray, ee: float, near: _Candidates) -> tuple[float, float, float | None]:
+        """(mean of the ``neighbours`` least prefix distances less the offset, |z|^2, size reading) given ``e``."""
         n = self.fam.config.neighbours
-        if self._near is not None:
-            rows, d2, gap = self._near
-            self._near = None
-            exact = d2 - rows @ e
-            least = np.partition(exact, n - 1)[:n]
-            if gap - math.sqrt(float(e @ e)) * self._ref_norm_max[lo] >= float(least.max()):
-                self._pending = (lo, e)  # every distance's correction, at the next push
-                self.exact_by_candidates += 1
-                return float(least.sum()) / n
+        corr = near.rows @ e
+        z_term, read_term = corr[-2:].tolist()
+        z2 = near.z2 + z_term + 0.25 * ee
+        read = None if near.read is None else near.read + read_term
+        least = np.sort(near.d2 - corr[:-2])[:n].tolist()
+        if near.gap - math.sqrt(ee) * self._ref_norm_max[lo] >= least[-1]:
+            self._pending = (lo, e)  # every distance's correction, at the next push
+            self.exact_by_candidates += 1
+            return sum(least) / n, z2, read
+        return self._nearest_of_all(lo, e), z2, read
+
+    def _nearest_of_all(self, lo: int, e: np.ndarray) -> float:
+        """Every distance corrected for ``e`` now: the mean of the ``neighbours`` least (less the offset)."""
+        n = self.fam.config.neighbours
         self._d2 -= self.fam._ref_blocks[lo] @ e
         self.exact_by_all += 1
         return float(np.partition(self._d2, n - 1)[:n].sum()) / n
+
+
+@dataclass(frozen=True)
+class _Candidates:
+    """What :meth:`FamiliarityStream._prepare` sets apart for the push that completes a chunk.
+
+    ``rows``: the candidate references' rows, then the predicted z and the size read-out's
+    last-sample row (zeros without one); ``d2``: the candidates' predicted distances; ``gap``:
+    the nearest other reference's; ``z2``: the predicted |z|^2; ``read``: the predicted size
+    reading by read-out ``read_out`` (None, -1 where none is predicted).
+    """
+
+    rows: np.ndarray
+    d2: np.ndarray
+    gap: float
+    z2: float
+    read: float | None
+    read_out: int
 
 
 def epistemic_belief(

@@ -197,3 +197,31 @@ def test_the_size_unit_makes_a_deviation_at_the_normal_98th_percentile_count_lik
     spread = np.abs(rng.normal(0, 3.0, (500, 3)))  # one size: familiar objects read about it
     z98 = np.percentile(spread[:, -1], 98)
     assert z98 > norm.ppf(0.98) and _size_unit((knn, spread)) == pytest.approx(z98 / knn98)
+
+
+@pytest.mark.parametrize("features", ["sensors", "q_dot"])  # the read-out's channels (q) within the score's, or not
+def test_a_stream_whose_noise_jumps_at_a_chunks_last_sample_switches_read_out_as_batch(reading, features):
+    # The read-out is chosen by the rest noise read so far: a jump in a chunk's last sample
+    # inside the noise window moves the choice after the stream predicted the reading with the
+    # one before.
+    sr, _ = reading
+    train, _, _ = _grasps(80, 6, scale_range=(1.0, 1.0))
+    held, _, _ = _grasps(40, 7, scale_range=(1.0, 1.0))
+    window = 4 * CHUNK  # the noise is read over the first four chunks
+    config = FamiliarityConfig(features=features, neighbours=3, noise_rest=window)
+    fam = Familiarity.fit(train, held, chunk=CHUNK, zero_rest=0, prior=PRIOR, config=config).with_size(sr, 0.5)
+    episode, _, _ = _grasps(1, 9)
+    episode[0, window - 1, :22] += 0.3  # the last sample of chunk 3
+    noise = rest_noise_var(episode, CHUNK, window)[0]
+    before, after = sr.choice_per_chunk(noise[2])[0][3], sr.choice_per_chunk(noise[3])[0][3]
+    assert before != after  # chunk 3's read-out, at the noise read one push early and at its end
+    stream = fam.stream()
+    assert (stream._size_cols is None) == (features == "q_dot")  # q_dot's stream reads the size at the end
+    got, reads = [], []
+    for y in episode[0]:
+        if (s := stream.push(y)) is not None:
+            got.append(s)
+            reads.append(stream.read)
+    want, want_read = fam.scores_and_reads(episode)
+    np.testing.assert_allclose(reads, want_read[0], rtol=1e-9)
+    np.testing.assert_allclose(got, want[0], rtol=1e-9, atol=1e-9)
