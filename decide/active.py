@@ -274,19 +274,24 @@ class ActivePlanner:
         self._c = np.array(correlation.matrix)
         self._lam0 = 0.0 if prior is None else 1.0 / prior.stiffness_var
         self._before_any: dict[Belief, ActiveAction] = {}  # the first choice: one per prior, not per object
+        if prior is not None and opening is None:
+            # Worked out here, once, so the loop's first decision does not wait on the prior's
+            # wide quadrature (about a millisecond: every profile's nodes).
+            self._before_any[prior] = self._decide(prior, ())
 
     def reset(self) -> None:
         """Nothing per object to forget (the first choice depends on the prior only, and is kept)."""
 
     def clear_memo(self) -> None:
-        """Forget the remembered first choices (benchmarks time the planner working it out)."""
+        """Forget the remembered first choices (benchmarks time the planner working one out)."""
         self._before_any.clear()
 
     def decide(self, belief: Belief, grasps: Grasps = ()) -> ActiveAction:
         """Probe with the profile of the largest net saving if it is > 0, else grip or abstain (the cheaper).
 
         Before any grasp the belief is the prior, the same for every object: that answer is
-        worked out once and remembered.
+        worked out once, when the planner is built (for another belief with no grasps, at its
+        first call), and remembered.
         """
         _check_belief(belief)
         grasps = _checked_grasps(grasps, self.correlation)

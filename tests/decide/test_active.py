@@ -675,15 +675,21 @@ def test_an_opening_profile_makes_the_first_grasp_and_only_that():
         ActivePlanner(errors, corr, PRIOR, opening="tap")
 
 
-def test_the_first_choice_is_worked_out_once_per_prior():
+def test_the_first_choice_is_worked_out_once_per_prior_when_the_planner_is_built():
     errors = flat_model({"table1": 100.0, "slow": 10.0})
     corr = ProfileCorrelation(("table1", "slow"), ((0.3, 0.1), (0.1, 0.2)))
     planner = ActivePlanner(errors, corr, PRIOR)
+    assert list(planner._before_any) == [PRIOR]  # worked out at construction
     calls = []
     real = planner._decide
     planner._decide = lambda b, g: calls.append(1) or real(b, g)
     first = planner.decide(PRIOR, ())
     planner.reset()
-    assert planner.decide(PRIOR, ()) == first and len(calls) == 1  # remembered across objects
+    assert planner.decide(PRIOR, ()) == first and calls == []  # remembered across objects
     planner.clear_memo()
-    assert planner.decide(PRIOR, ()) == first and len(calls) == 2
+    assert planner.decide(PRIOR, ()) == first and len(calls) == 1
+    other = Belief(80.0, 2500.0, PRIOR.shape_probs)  # another belief before any grasp: at its first call
+    planner.decide(other, ())
+    planner.decide(other, ())
+    assert len(calls) == 2
+    assert ActivePlanner(errors, corr, PRIOR, opening="slow")._before_any == {}  # nothing to work out
