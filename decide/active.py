@@ -27,8 +27,10 @@ equally precise grasps of one profile. The next posterior mean is then distribut
     saving_q = stop - E_m[min(c_fail (1 - P*(m, s'^2)), c_abstain)]
 
 with ``stop = min(c_fail (1 - P*(mu, s^2)), c_abstain)`` the cost of ending now (without the
-hand-over, ``c_abstain`` drops out). The planner probes with the profile of the largest
-``saving_q - cost_q`` if that is > 0, else ends by the cheaper of grip and hand-over. So a
+hand-over, ``c_abstain`` drops out). Before any grasp the expectation is also over the shape,
+which the grasp reveals: ``sum_s p_s E_m[...]`` with ``P*`` of shape s alone (``reveal_shape``).
+The planner probes with the profile of the largest ``saving_q - cost_q`` if that is > 0, else
+ends by the cheaper of grip and hand-over. So a
 profile is chosen for what it is expected to add to the grasps already made: a second grasp
 of a profile that shares the first one's bias (a large ``C[p, p]``) is worth less than a
 grasp of a profile whose error is nearly independent, even if that one is noisier.
@@ -216,6 +218,11 @@ class ActivePlanner:
             so the first choice is one number to tune on validation objects; and a one-step
             preposterior is myopic there: it values a cheap first touch without counting the
             decisive grasp that must follow it on the objects it cannot settle.
+        reveal_shape: Whether, before any grasp, the preposterior takes the next grasp to
+            reveal the shape (default True): the cost of ending after it is averaged over
+            the shape probabilities with the shape known, as every profile's estimator names
+            the shape of (nearly) every grasp. After a grasp the belief's shape probabilities
+            already carry that, and they are used as they are.
     """
 
     name = "active"
@@ -235,6 +242,7 @@ class ActivePlanner:
         abstain: bool = True,
         max_shift: float | None = None,
         opening: str | None = None,
+        reveal_shape: bool = True,
     ) -> None:
         if not isinstance(errors, ProfileErrorModel):
             raise TypeError(f"errors must be a ProfileErrorModel, got {type(errors).__name__}")
@@ -244,6 +252,9 @@ class ActivePlanner:
             raise TypeError(f"prior must be a Belief or None, got {type(prior).__name__}")
         if not isinstance(abstain, bool):
             raise ValueError(f"abstain must be True or False, got {abstain!r}")
+        if not isinstance(reveal_shape, bool):
+            raise ValueError(f"reveal_shape must be True or False, got {reveal_shape!r}")
+        self.reveal_shape = reveal_shape
         self.errors, self.correlation, self.prior = errors, correlation, prior
         self.profiles = tuple(errors.profiles if profiles is None else profiles)
         if not self.profiles:
@@ -328,15 +339,28 @@ class ActivePlanner:
         c_fail = self.costs.c_fail
         c_abstain = self.costs.c_abstain if self.abstain else math.inf
         stop = min(c_fail * (1.0 - p_now), c_abstain)
+        # Before any grasp, the next one reveals the shape (reveal_shape): the end's cost is
+        # averaged over the shapes, each known.
+        if self.reveal_shape and not grasps:
+            n_shapes = len(belief.shape_probs)
+            ends = [
+                (q, Belief(belief.stiffness_mean, belief.stiffness_var, tuple(float(j == s) for j in range(n_shapes))))
+                for s, q in enumerate(belief.shape_probs)
+                if q > 0.0
+            ]
+        else:
+            ends = [(1.0, belief)]
         out = {}
         for p in self.profiles:
             sd, var_post = self.preposterior(belief, grasps, p)
             saving = 0.0
             if sd > 0.0:
-                after = _node_success(belief, sd, var_post, self.grip, self._nodes)
-                expected = math.fsum(
-                    w * min(c_fail * (1.0 - s), c_abstain) for s, w in zip(after, self._weights, strict=True)
-                )
+                expected = 0.0
+                for q, end in ends:
+                    after = _node_success(end, sd, var_post, self.grip, self._nodes)
+                    expected += q * math.fsum(
+                        w * min(c_fail * (1.0 - s), c_abstain) for s, w in zip(after, self._weights, strict=True)
+                    )
                 saving = stop - expected
             out[p] = saving - self.probe_costs[p]
         return out
@@ -383,7 +407,8 @@ class ActivePlanner:
     def __repr__(self) -> str:
         return (
             f"ActivePlanner(profiles={list(self.profiles)}, costs={self.costs}, max_probes={self.max_probes}, "
-            f"abstain={self.abstain}, max_shift={self.max_shift}, opening={self.opening!r})"
+            f"abstain={self.abstain}, max_shift={self.max_shift}, opening={self.opening!r},"
+            f" reveal_shape={self.reveal_shape})"
         )
 
 

@@ -693,3 +693,30 @@ def test_the_first_choice_is_worked_out_once_per_prior_when_the_planner_is_built
     planner.decide(other, ())
     assert len(calls) == 2
     assert ActivePlanner(errors, corr, PRIOR, opening="slow")._before_any == {}  # nothing to work out
+
+
+def test_before_any_grasp_the_preposterior_counts_the_shape_a_grasp_reveals():
+    # At W = 1.5 the shapes' holding forces lie too far apart for one depth to hold every shape:
+    # scored with the prior's shape probabilities even an exact grasp looks worthless, and the
+    # planner would hand over untouched; a grasp names the shape, and then it pays.
+    errors = flat_model({"table1": 4.0})
+    corr = ProfileCorrelation(("table1",), ((0.2,),))
+    grip, costs = GripConfig(window=1.5), CostConfig()
+    blind = ActivePlanner(errors, corr, PRIOR, costs, grip, reveal_shape=False)
+    seeing = ActivePlanner(errors, corr, PRIOR, costs, grip)
+    assert blind.decide(PRIOR) == Abstain() and seeing.decide(PRIOR) == Probe("table1")
+    # the saving is the shape probabilities' average of the savings with each shape known
+    lean = Belief(99.0, 3332.0, (0.5, 0.3, 0.2))
+    stop = min(costs.c_fail * (1.0 - grip_rule(lean, grip).p_success), costs.c_abstain)
+    ends = 0.0
+    for s, p in enumerate(lean.shape_probs):
+        known = Belief(lean.stiffness_mean, lean.stiffness_var, tuple(float(j == s) for j in range(3)))
+        stop_s = min(costs.c_fail * (1.0 - grip_rule(known, grip).p_success), costs.c_abstain)
+        ends += p * (stop_s - (seeing.net_savings(known)["table1"] + costs.c_probe))
+    assert seeing.net_savings(lean)["table1"] == pytest.approx(stop - ends - costs.c_probe, rel=1e-12)
+    # after a grasp the belief's own shape probabilities are used, with or without the flag
+    after = Belief(60.0, 300.0, (0.6, 0.3, 0.1))
+    grasps = (("table1", Belief(60.0, 320.0, (0.6, 0.3, 0.1))),)
+    assert seeing.net_savings(after, grasps) == blind.net_savings(after, grasps)
+    with pytest.raises(ValueError, match="reveal_shape must be True or False"):
+        ActivePlanner(errors, corr, PRIOR, reveal_shape=1)
