@@ -545,7 +545,9 @@ class FamiliarityStream:
     nearest other reference less ``|e| max |r|``, they are the nearest of all; otherwise
     every distance is corrected now. The remaining references' correction waits for the next
     push. The chunk's squared feature norm, the same for every reference, is kept as one
-    running offset. Every path gives the same numbers as :meth:`Familiarity.scores`.
+    running offset; it and the size reading are predicted one push early as well, their
+    last-sample terms two more rows of the candidates' product. Every path gives the same
+    numbers as :meth:`Familiarity.scores` (to rounding).
     """
 
     def __init__(self, fam: Familiarity, candidates: int = CANDIDATES) -> None:

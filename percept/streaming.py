@@ -290,7 +290,8 @@ class _NumpyStack:
         if self.shared:
             group += (y - self.mean[row, slot * d : (slot + 1) * d]) * self.inv_std_sample
             if _flushes(slot, self.pool, self.chunk):
-                acc.reshape(-1)[:] += group @ self.w_ih_blocks[slot // self.pool]
+                flat = acc.reshape(-1)  # a view: acc is contiguous
+                flat += group @ self.w_ih_blocks[slot // self.pool]
                 group[:] = 0.0
             return
         group += (y[None, :] - self.mean[:, row, slot * d : (slot + 1) * d]) * self.inv_std_sample
@@ -474,8 +475,9 @@ class StreamingEstimator:
                 self._rest_sum += y[:SENSED_DIM]
                 self._rest_mean[:SENSED_DIM] = self._rest_sum / (self._steps + 1)
             y = (y - self._rest_mean).astype(np.float32)  # in float64, stored as float32
-        # The recurrent product W_hh h of the chunk that ends now was taken at its first sample,
-        # so the push that completes a chunk is left with the gates and the heads.
+        # The recurrent product W_hh h of the chunk that ends now was taken at its first sample
+        # and its input product as the samples came, so the push that completes a chunk is left
+        # with the last sample's product, the gates and the heads.
         if self._stack is not None:
             if self._filled == 0:
                 self._stack.start(self._acc, self._state[0])
