@@ -100,6 +100,12 @@ def _median_rounds(rounds: list[dict[str, float]]) -> dict[str, float]:
     return {key: statistics.median(r[key] for r in rounds) for key in rounds[0]}
 
 
+def _range_ms(rounds: list[dict[str, float]], key: str) -> str:
+    """The rounds' least and largest ``key``, in ms."""
+    values = [r[key] * 1e3 for r in rounds]
+    return f"{min(values):.3f}-{max(values):.3f}"
+
+
 def training_rate(config: EstimatorConfig, batch: int = 64, steps: int = 8) -> float:
     """Sequences per second of forward + backward + Adam at ``batch``, all threads."""
     torch.set_num_threads(torch.get_num_threads())
@@ -139,18 +145,17 @@ def main() -> None:
     fam = Familiarity.load(args.model) if args.hidden is None else None
     # Rounds alternate the pushes with and without the familiarity, so a phase of the
     # machine's load falls on both; each figure is the median of the rounds' medians.
-    rounds = []
+    plain, with_fam = [], []
     for _ in range(args.rounds):
-        rounds.append((streaming_latency(model, episodes=4), None))
+        plain.append(streaming_latency(model, episodes=4))
         if fam is not None:
-            rounds[-1] = (rounds[-1][0], streaming_latency(model, episodes=4, familiarity=fam))
-    lat = _median_rounds([r[0] for r in rounds]) | reference_steps(model)
-    lat_fam = _median_rounds([r[1] for r in rounds]) if fam is not None else None
-    spread = lambda key, i: [r[i][key] * 1e3 for r in rounds]  # noqa: E731
+            with_fam.append(streaming_latency(model, episodes=4, familiarity=fam))
+    lat = _median_rounds(plain) | reference_steps(model)
+    lat_fam = _median_rounds(with_fam) if fam is not None else None
     print(f"{label}: {n_params / 1e6:.2f} M parameters, chunk K={model.config.chunk}, torch {torch.__version__}")
     print(
         f"  streaming, chunk-completing push (batch 1)  {lat['completing'] * 1e3:7.3f} ms   (goal <= 0.3 ms;"
-        f" rounds {min(spread('completing', 0)):.3f}-{max(spread('completing', 0)):.3f})"
+        f" rounds {_range_ms(plain, 'completing')})"
     )
     print(f"  streaming, any other push                   {lat['other'] * 1e6:7.1f} us")
     print(
@@ -166,7 +171,7 @@ def main() -> None:
         print(
             f"  with the familiarity ({len(fam.reference)} references):"
             f" chunk-completing push {lat_fam['completing'] * 1e3:.3f} ms"
-            f" (rounds {min(spread('completing', 1)):.3f}-{max(spread('completing', 1)):.3f})"
+            f" (rounds {_range_ms(with_fam, 'completing')})"
             f" ({lat_fam['completing'] / lat['completing']:.2f}x), other push {lat_fam['other'] * 1e6:.1f} us"
             f" ({lat_fam['other'] / lat['other']:.2f}x), whole chunk {lat_fam['chunk'] * 1e3:.3f} ms"
         )
