@@ -46,8 +46,8 @@ from sim.constants import CHANNELS, EPISODE_STEPS, OBS_DELAY_STEPS, OBS_DIM, SHA
 from sim.episode import EpisodeSpec, UnstableEpisodeError, noisy_observation, run_episodes
 from sim.files import DataFileError, archive_intact, read_npz, temp_path
 from sim.objects import DEFAULT_OBJECT_MODEL, size_label
-from sim.profiles import TABLE1, CommandProfile
-from sim.progress import EPISODES_PER_S_PER_WORKER, announce, simulation_seconds
+from sim.profiles import TABLE1, CommandProfile, get_profile
+from sim.progress import EPISODES_PER_S_PER_WORKER, RATE_STEPS, announce, simulation_seconds
 from sim.splits import DEFAULT_SEED, SplitDef, get_split, split_episodes
 
 if TYPE_CHECKING:  # sim.backends imports Ray only when a Ray backend is opened
@@ -357,14 +357,16 @@ def _announce(
     """Say what is about to be simulated and for how long, if that is long: every command's one place."""
     w = min(workers or os.cpu_count() or 1, os.cpu_count() or 1) if backend is None else backend.cpus
     where = f"{w} worker threads" if backend is None else backend.describe()
+    steps = get_profile(profile).steps
+    rate = EPISODES_PER_S_PER_WORKER * w * RATE_STEPS / steps
     announce(
         f"simulating {n_sim} episodes of split {name!r}"
         + (f" (re-grasp {probe})" if probe else "")
         + ("" if profile == TABLE1.name else f" with probe profile {profile!r}")
         + (f" ({n - n_sim} of its {n} already on disk)" if n_sim < n else "")
         + f" into {out_path}",
-        simulation_seconds(n_sim, workers) if backend is None else n_sim / (EPISODES_PER_S_PER_WORKER * w),
-        f"{EPISODES_PER_S_PER_WORKER * w:.1f} episodes/s with {where}, the rate measured on 2 cores",
+        simulation_seconds(n_sim, workers, steps) if backend is None else n_sim / rate,
+        f"{rate:.1f} episodes/s of {steps} steps with {where}, the rate measured on 2 cores",
         "Interrupting keeps the finished shards and the next run resumes from them; `grasp-belief generate"
         f" --split {name}{'' if profile == TABLE1.name else f' --profile {profile}'}` makes it ahead of time,"
         " and --limit N, where a command has it, uses the first N only.",

@@ -224,7 +224,26 @@ QUICKSTAIR = CommandProfile(
     summary="stair's two presses held 0.45 s each, 1.3 s in all: 0.59 of Table 1's time",
 )
 
-PROFILES: dict[str, CommandProfile] = {p.name: p for p in (TABLE1, STAIR, SQUEEZE, PRESS, QUICKSTAIR)}
+# Tap (docs/profiles.md): stair's two levels held 0.2 s each, 0.8 s in all. The grip window is
+# a ratio (decide.outcome), so a grasp only needs k to within the window's factor, and the
+# stiff half reads well after a short settling: the screen found 0.2 s holds reading k above
+# 30 N/m better than Table 1 at 0.36 of its time, and the soft end worse. It is the cheap
+# first touch of a planner that keeps the longer presses for the objects it finds soft.
+TAP_STEP, TAP_END = 0.6, 0.8  # s: the step up and the end; each level is held 0.2 s
+TAP = CommandProfile(
+    name="tap",
+    phases=(
+        Phase(0.0, 0.2, "hold", {}),
+        Phase(0.2, 0.4, "hold", _PRETOUCH),
+        Phase(0.4, TAP_STEP, "hold", _scaled(_CLOSING, STAIR_LOW)),
+        Phase(TAP_STEP, TAP_END, "hold", _scaled(_CLOSING, STAIR_HIGH)),
+    ),
+    steps=round(TAP_END / TIMESTEP),
+    sense=(0.4, TAP_END),
+    summary="stair's two presses held 0.2 s each, 0.8 s in all: 0.36 of Table 1's time, for the stiff half",
+)
+
+PROFILES: dict[str, CommandProfile] = {p.name: p for p in (TABLE1, STAIR, SQUEEZE, PRESS, QUICKSTAIR, TAP)}
 
 
 def get_profile(name: str) -> CommandProfile:
@@ -235,4 +254,4 @@ def get_profile(name: str) -> CommandProfile:
         raise ValueError(f"unknown profile {name!r}; expected one of {sorted(PROFILES)}") from None
 
 
-__all__ = ["CommandProfile", "Phase", "PRESS", "PROFILES", "QUICKSTAIR", "SQUEEZE", "STAIR", "TABLE1", "get_profile"]
+__all__ = ["CommandProfile", "Phase", "PRESS", "PROFILES", "QUICKSTAIR", "SQUEEZE", "STAIR", "TABLE1", "TAP", "get_profile"]

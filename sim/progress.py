@@ -18,7 +18,11 @@ EPISODES_PER_S_PER_WORKER = 1.2
 """Simulated episodes per second and worker thread: about 2.4 episodes/s with the default two
 workers on the project's 2-core development machine, measured over whole splits
 (``grasp-belief generate``, Table 1 profile, 2.2 s episodes). Idle cores go faster, busy ones
-slower; a faster machine with more cores divides the estimate further."""
+slower; a faster machine with more cores divides the estimate further. An episode's time
+grows with its steps (the 0.8 s `tap` profile ran at about 7 episodes/s)."""
+
+RATE_STEPS = 2200
+"""Steps of the episodes the rate above was measured on (Table 1's 2.2 s at 1 ms)."""
 
 TRAIN_S_PER_EPISODE_EPOCH = 5.0e-3
 """Seconds of training per training episode and epoch on CPU: ``models/standard`` took 2,187 s
@@ -26,10 +30,10 @@ for 415 epochs of its 1,050 training episodes (plus validation) on 2 CPU cores
 (``train.elapsed_s`` in its ``config.json``). A GPU is much faster."""
 
 
-def simulation_seconds(episodes: int, workers: int | None = None) -> float:
-    """Expected seconds to simulate ``episodes`` with ``workers`` threads (default: every core)."""
+def simulation_seconds(episodes: int, workers: int | None = None, steps: int = RATE_STEPS) -> float:
+    """Expected seconds to simulate ``episodes`` of ``steps`` steps with ``workers`` threads (default: every core)."""
     workers = min(workers or os.cpu_count() or 1, os.cpu_count() or 1)
-    return episodes / (EPISODES_PER_S_PER_WORKER * max(1, workers))
+    return episodes * (steps / RATE_STEPS) / (EPISODES_PER_S_PER_WORKER * max(1, workers))
 
 
 def minutes(seconds: float) -> str:

@@ -37,7 +37,7 @@ def test_bad_profiles_are_refused():
 def test_the_registry_holds_table1_and_the_stair_probe():
     from sim.profiles import PROFILES, SQUEEZE, SQUEEZE_LEVEL, SQUEEZE_TOP, STAIR, STAIR_HIGH, STAIR_LOW
 
-    assert list(PROFILES) == ["table1", "stair", "squeeze", "press", "quickstair"] and PROFILES["stair"] is STAIR
+    assert list(PROFILES) == ["table1", "stair", "squeeze", "press", "quickstair", "tap"] and PROFILES["stair"] is STAIR
     assert all(get_profile(name).name == name for name in PROFILES)
     cmd = STAIR.commands()
     j1 = FLEXION_JOINTS.index("ffj1")
@@ -74,6 +74,18 @@ def test_the_quick_stair_holds_stairs_two_levels_for_half_as_long():
     np.testing.assert_array_equal(cmd[:850], STAIR.commands()[:850])  # the same until its step up
     np.testing.assert_allclose(cmd[400:850, j1], STAIR_LOW * 0.84)
     np.testing.assert_allclose(cmd[850:, j1], STAIR_HIGH * 0.84)
+
+
+def test_the_tap_holds_stairs_two_levels_for_0_2_s_each():
+    from sim.profiles import QUICKSTAIR, STAIR_HIGH, STAIR_LOW, TAP
+
+    cmd, j1 = TAP.commands(), FLEXION_JOINTS.index("ffj1")
+    # 0.8 s in all: a tap costs 0.8 / 2.2 of a Table 1 probe.
+    assert TAP.steps == 800 and TAP.duration == pytest.approx(0.8) and TAP.sense_window == (0.4, 0.8)
+    np.testing.assert_array_equal(cmd[:600], QUICKSTAIR.commands()[:600])  # the same until its step up
+    np.testing.assert_allclose(cmd[400:600, j1], STAIR_LOW * 0.84)
+    np.testing.assert_allclose(cmd[600:, j1], STAIR_HIGH * 0.84)
+    assert TAP.fingerprint() != QUICKSTAIR.fingerprint()
 
 
 def test_a_profile_without_a_sense_window_reads_the_whole_episode():

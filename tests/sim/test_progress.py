@@ -4,11 +4,13 @@ import pytest
 
 import sim.dataset
 import sim.progress
+from sim.profiles import get_profile
 from sim.progress import announce, simulation_seconds
 
 
 def test_only_long_work_is_announced_with_its_estimate(capsys):
     assert simulation_seconds(4500, 2) == pytest.approx(4500 / 2.4)  # the full split on 2 cores
+    assert simulation_seconds(4500, 2, steps=1100) == pytest.approx(4500 / 4.8)  # episodes half as long
     assert announce("simulating 4500 episodes", simulation_seconds(4500, 2), "measured", "skip it so") is True
     assert capsys.readouterr().err == "simulating 4500 episodes: about 31 min (measured). skip it so\n"
     assert announce("simulating 6 episodes", simulation_seconds(6, 2), "measured") is False
@@ -29,7 +31,11 @@ def test_generate_announces_what_it_will_simulate_before_simulating(tmp_path, mo
         sim.dataset.load_split("standard", tmp_path, 40, generate_missing=True, workers=2)
     err = capsys.readouterr().err
     assert f"simulating 40 episodes of split 'standard' into {tmp_path / 'standard.first40.npz'}: about 17 s" in err
-    assert "2.4 episodes/s with 2 worker threads" in err and "grasp-belief generate --split standard" in err
+    assert "2.4 episodes/s of 2200 steps with 2 worker threads" in err and "grasp-belief generate --split standard" in err
+    with pytest.raises(_Stop):  # a 0.8 s profile's episodes take 0.8 / 2.2 of the time
+        sim.dataset.load_split("standard", tmp_path, 40, generate_missing=True, workers=2, profile=get_profile("tap"))
+    err = capsys.readouterr().err
+    assert "about 6 s (6.6 episodes/s of 800 steps with 2 worker threads" in err and "--profile tap" in err
     with pytest.raises(_Stop):  # quiet callers stay quiet
         sim.dataset.generate("standard", data_dir=tmp_path, limit=40, workers=2, progress=False)
     assert capsys.readouterr().err == ""
