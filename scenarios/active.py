@@ -58,20 +58,24 @@ from sim.profiles import get_profile
 SOFT_K = 4.0
 """N/m: the soft end whose drops the comparison counts apart (iid's k = 3 objects; val_log's 2 and 4)."""
 
-ACTIVE_PROBE_PRICES = EXPECTED_COST_PROBE_PRICES
-"""The decision probe prices ``active``'s curve is traced over (as expected-cost's)."""
+ACTIVE_PROBE_PRICES = (0.00005, 0.0001, *EXPECTED_COST_PROBE_PRICES, 0.2, 0.5, 1.0)
+"""The decision probe prices ``active``'s curve is traced over: expected-cost's, and beyond both
+ends, so that the curve reaches every single-profile operating point it is read at (with the
+0.8 s ``tap`` a tap-only policy costs less than ``active`` at expected-cost's dearest price)."""
 
 BOOTSTRAP = 1000
 OWN_CHOICE = "own choice"
 """The key of ``active``'s unforced opening in a report's ``opening_validation_costs``."""
 
-DEFAULT_TEST_BANKS = ("iid_standard", "iid_stair", "iid_quickstair")
+DEFAULT_TEST_BANKS = ("iid_standard", "iid_stair", "iid_quickstair", "iid_tap")
 """The shipped banks ``grasp-belief active`` compares on: iid's objects grasped with Table 1's
-probe (read by ``models/standard``), with ``stair`` (``models/stair``) and with the 1.3 s
-``quickstair`` (``models/quickstair``). ``press`` (``iid_press``, ``models/press``) reads less
-than ``quickstair`` in every band at the same duration, so it is left out by default."""
-DEFAULT_VAL_BANKS = ("val_log_standard", "val_log_stair", "val_log_quickstair")
-"""The validation banks of the same two estimators: error model, correlation, thresholds' tuning."""
+probe (read by ``models/standard``), with ``stair`` (``models/stair``), with the 1.3 s
+``quickstair`` (``models/quickstair``) and with the 0.8 s ``tap`` (``models/tap``; it joined
+by a rule read on validation, docs/experiments/2026-12-17-active-probing.md). ``press``
+(``iid_press``, ``models/press``) reads less than ``quickstair`` in every band at the same
+duration, so it is left out by default."""
+DEFAULT_VAL_BANKS = ("val_log_standard", "val_log_stair", "val_log_quickstair", "val_log_tap")
+"""The validation banks of the same estimators: error model, correlation, thresholds' tuning."""
 
 
 @dataclass

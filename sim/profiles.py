@@ -254,4 +254,15 @@ def get_profile(name: str) -> CommandProfile:
         raise ValueError(f"unknown profile {name!r}; expected one of {sorted(PROFILES)}") from None
 
 
-__all__ = ["CommandProfile", "Phase", "PRESS", "PROFILES", "QUICKSTAIR", "SQUEEZE", "STAIR", "TABLE1", "TAP", "get_profile"]
+__all__ = [
+    "CommandProfile",
+    "Phase",
+    "PRESS",
+    "PROFILES",
+    "QUICKSTAIR",
+    "SQUEEZE",
+    "STAIR",
+    "TABLE1",
+    "TAP",
+    "get_profile",
+]

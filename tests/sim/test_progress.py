@@ -31,7 +31,9 @@ def test_generate_announces_what_it_will_simulate_before_simulating(tmp_path, mo
         sim.dataset.load_split("standard", tmp_path, 40, generate_missing=True, workers=2)
     err = capsys.readouterr().err
     assert f"simulating 40 episodes of split 'standard' into {tmp_path / 'standard.first40.npz'}: about 17 s" in err
-    assert "2.4 episodes/s of 2200 steps with 2 worker threads" in err and "grasp-belief generate --split standard" in err
+    assert (
+        "2.4 episodes/s of 2200 steps with 2 worker threads" in err and "grasp-belief generate --split standard" in err
+    )
     with pytest.raises(_Stop):  # a 0.8 s profile's episodes take 0.8 / 2.2 of the time
         sim.dataset.load_split("standard", tmp_path, 40, generate_missing=True, workers=2, profile=get_profile("tap"))
     err = capsys.readouterr().err
