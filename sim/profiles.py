@@ -161,16 +161,30 @@ def _scaled(levels: dict[str, float], factor: float) -> dict[str, float]:
 # q between two held levels, against the change commanded, is set by k and not by where the
 # contact began: stepping the command and holding each level reads that difference.
 STAIR_LOW, STAIR_HIGH = 0.7, 1.2  # x Table 1's closing amplitude A_j
-STAIR = CommandProfile(
-    name="stair",
-    phases=(
-        Phase(0.0, 0.2, "hold", {}),
-        Phase(0.2, 0.4, "hold", _PRETOUCH),
-        Phase(0.4, 1.3, "hold", _scaled(_CLOSING, STAIR_LOW)),
-        Phase(1.3, 2.2, "hold", _scaled(_CLOSING, STAIR_HIGH)),
-    ),
-    sense=(0.4, 2.2),
-    summary="two held presses (0.7 A, then 1.2 A of Table 1's amplitude): their difference reads k, not the contact",
+PRESS_START = 0.4  # s: the first press, after 0.2 s of rest and 0.2 s of pre-touch (where Table 1 closes)
+
+
+def _two_presses(name: str, step: float, end: float, summary: str) -> CommandProfile:
+    """Rest, Table 1's pre-touch, STAIR_LOW x A_j from PRESS_START, STAIR_HIGH x A_j from ``step`` to ``end`` (s)."""
+    return CommandProfile(
+        name=name,
+        phases=(
+            Phase(0.0, 0.2, "hold", {}),
+            Phase(0.2, PRESS_START, "hold", _PRETOUCH),
+            Phase(PRESS_START, step, "hold", _scaled(_CLOSING, STAIR_LOW)),
+            Phase(step, end, "hold", _scaled(_CLOSING, STAIR_HIGH)),
+        ),
+        steps=round(end / TIMESTEP),
+        sense=(PRESS_START, end),
+        summary=summary,
+    )
+
+
+STAIR = _two_presses(
+    "stair",
+    1.3,
+    2.2,
+    "two held presses (0.7 A, then 1.2 A of Table 1's amplitude): their difference reads k, not the contact",
 )
 
 # Deep press and hold (docs/profiles.md). Against a stiff object the finger stops near the
@@ -211,17 +225,11 @@ PRESS = CommandProfile(
 # close enough to steady after 0.45 s for it to read k as well as the 0.9 s holds do above
 # 5 N/m, at 0.59 of the time.
 QUICKSTAIR_STEP = 0.85  # s: the step up, halfway through the pressing interval
-QUICKSTAIR = CommandProfile(
-    name="quickstair",
-    phases=(
-        Phase(0.0, 0.2, "hold", {}),
-        Phase(0.2, 0.4, "hold", _PRETOUCH),
-        Phase(0.4, QUICKSTAIR_STEP, "hold", _scaled(_CLOSING, STAIR_LOW)),
-        Phase(QUICKSTAIR_STEP, PRESS_END, "hold", _scaled(_CLOSING, STAIR_HIGH)),
-    ),
-    steps=round(PRESS_END / TIMESTEP),
-    sense=(0.4, PRESS_END),
-    summary="stair's two presses held 0.45 s each, 1.3 s in all: 0.59 of Table 1's time",
+QUICKSTAIR = _two_presses(
+    "quickstair",
+    QUICKSTAIR_STEP,
+    PRESS_END,
+    "stair's two presses held 0.45 s each, 1.3 s in all: 0.59 of Table 1's time",
 )
 
 # Tap (docs/profiles.md): stair's two levels held 0.2 s each, 0.8 s in all. The grip window is
@@ -230,17 +238,11 @@ QUICKSTAIR = CommandProfile(
 # 30 N/m better than Table 1 at 0.36 of its time, and the soft end worse. It is the cheap
 # first touch of a planner that keeps the longer presses for the objects it finds soft.
 TAP_STEP, TAP_END = 0.6, 0.8  # s: the step up and the end; each level is held 0.2 s
-TAP = CommandProfile(
-    name="tap",
-    phases=(
-        Phase(0.0, 0.2, "hold", {}),
-        Phase(0.2, 0.4, "hold", _PRETOUCH),
-        Phase(0.4, TAP_STEP, "hold", _scaled(_CLOSING, STAIR_LOW)),
-        Phase(TAP_STEP, TAP_END, "hold", _scaled(_CLOSING, STAIR_HIGH)),
-    ),
-    steps=round(TAP_END / TIMESTEP),
-    sense=(0.4, TAP_END),
-    summary="stair's two presses held 0.2 s each, 0.8 s in all: 0.36 of Table 1's time, for the stiff half",
+TAP = _two_presses(
+    "tap",
+    TAP_STEP,
+    TAP_END,
+    "stair's two presses held 0.2 s each, 0.8 s in all: 0.36 of Table 1's time, for the stiff half",
 )
 
 PROFILES: dict[str, CommandProfile] = {p.name: p for p in (TABLE1, STAIR, SQUEEZE, PRESS, QUICKSTAIR, TAP)}
