@@ -64,6 +64,8 @@ ends, so that the curve reaches every single-profile operating point it is read 
 0.8 s ``tap`` a tap-only policy costs less than ``active`` at expected-cost's dearest price)."""
 
 BOOTSTRAP = 1000
+COST_TICKS = (0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 5.0)
+"""Mean probe costs labelled on the curves' log axis (Table 1 probes)."""
 OWN_CHOICE = "own choice"
 """The key of ``active``'s unforced opening in a report's ``opening_validation_costs``."""
 
@@ -512,25 +514,32 @@ def plot(result: dict, out_dir: Path) -> list[Path]:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     paths = []
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    colour = {p: f"C{i}" for i, p in enumerate(result["profiles"])}  # one colour per profile, a dash per family
     for name, c in result["curves"].items():
         if name.endswith("(tuned)"):
             continue
-        style = "k-o" if name == "active" else ("--" if name.startswith("threshold") else ":")
+        family, _, profile = name.partition("@")
+        style = {"color": "k", "marker": "o"} if name == "active" else {"color": colour.get(profile)}
+        style["linestyle"] = "-" if name == "active" else ("--" if family == "threshold" else ":")
         order = np.argsort(c["mean_cost"])
         x = np.array(c["mean_cost"])[order]
-        axes[0].plot(x, np.array(c["failure"])[order], style, label=name, ms=3)
-        axes[1].plot(x, np.array(c["soft_drops"])[order], style, label=name, ms=3)
+        axes[0].plot(x, np.array(c["failure"])[order], label=name, ms=3, **style)
+        axes[1].plot(x, np.array(c["soft_drops"])[order], label=name, ms=3, **style)
     for row in result["equal_cost"]:
         axes[0].plot(row["mean_cost"], row["failure"], "rx")
         axes[1].plot(row["mean_cost"], row["soft_drops"], "rx")
     axes[0].set_ylabel("failure rate (no hand-over)")
     axes[1].set_ylabel(f"drops of objects with k <= {SOFT_K:g} N/m")
     for ax in axes:
-        ax.set_xlabel("mean probe cost (Table 1 probes)")
-        ax.grid(alpha=0.3)
+        ax.set_xscale("log")  # the curves span a 0.8 s tap per object to five 2.2 s probes
+        ax.set_xticks(COST_TICKS, [f"{t:g}" for t in COST_TICKS])
+        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+        ax.set_xlabel("mean probe cost (Table 1 probes, log scale)")
+        ax.grid(alpha=0.3, which="both")
     axes[0].legend(fontsize=7)
     fig.tight_layout()
     paths.append(save_figure_atomic(fig, out_dir / "active_curves.png", format="png", dpi=120))
