@@ -46,7 +46,7 @@ from sim.constants import CHANNELS, EPISODE_STEPS, OBS_DELAY_STEPS, OBS_DIM, SHA
 from sim.episode import EpisodeSpec, UnstableEpisodeError, noisy_observation, run_episodes
 from sim.files import DataFileError, archive_intact, read_npz, temp_path
 from sim.objects import DEFAULT_OBJECT_MODEL, size_label
-from sim.profiles import TABLE1, CommandProfile, get_profile
+from sim.profiles import TABLE1, CommandProfile
 from sim.progress import EPISODES_PER_S_PER_WORKER, RATE_STEPS, announce, simulation_seconds
 from sim.splits import DEFAULT_SEED, SplitDef, get_split, split_episodes
 
@@ -284,7 +284,7 @@ def generate(
     inner_row = {} if inner is None else {int(seed): row for row, seed in enumerate(inner.seed)}
     if progress and clean is None:
         n_sim = sum(specs[i].seed not in inner_row for a, b in todo for i in range(a, b))
-        _announce(split.name, probe, out_path, n_sim, n, workers, backend, profile.name)
+        _announce(split.name, probe, out_path, n_sim, n, workers, backend, profile)
     bar = tqdm(
         total=n,
         initial=n - sum(b - a for a, b in todo),
@@ -352,12 +352,12 @@ def _announce(
     n: int,
     workers: int | None,
     backend: ShardRunner | None = None,
-    profile: str = TABLE1.name,
+    command: CommandProfile = TABLE1,
 ) -> None:
     """Say what is about to be simulated and for how long, if that is long: every command's one place."""
     w = min(workers or os.cpu_count() or 1, os.cpu_count() or 1) if backend is None else backend.cpus
     where = f"{w} worker threads" if backend is None else backend.describe()
-    steps = get_profile(profile).steps
+    profile, steps = command.name, command.steps
     rate = EPISODES_PER_S_PER_WORKER * w * RATE_STEPS / steps
     announce(
         f"simulating {n_sim} episodes of split {name!r}"

@@ -4,7 +4,7 @@ import pytest
 
 import sim.dataset
 import sim.progress
-from sim.profiles import get_profile
+from sim.profiles import CommandProfile, Phase, get_profile
 from sim.progress import announce, simulation_seconds
 
 
@@ -38,6 +38,10 @@ def test_generate_announces_what_it_will_simulate_before_simulating(tmp_path, mo
         sim.dataset.load_split("standard", tmp_path, 40, generate_missing=True, workers=2, profile=get_profile("tap"))
     err = capsys.readouterr().err
     assert "about 6 s (6.6 episodes/s of 800 steps with 2 worker threads" in err and "--profile tap" in err
+    unregistered = CommandProfile("probe", (Phase(0.0, 0.5, "hold", {}),), steps=550)  # a user's, not in PROFILES
+    with pytest.raises(_Stop):
+        sim.dataset.load_split("standard", tmp_path, 40, generate_missing=True, workers=2, profile=unregistered)
+    assert "9.6 episodes/s of 550 steps" in capsys.readouterr().err
     with pytest.raises(_Stop):  # quiet callers stay quiet
         sim.dataset.generate("standard", data_dir=tmp_path, limit=40, workers=2, progress=False)
     assert capsys.readouterr().err == ""
