@@ -44,6 +44,19 @@ VAL_STIFFNESS = (2.0, *(float(k) for k in range(19, 198, 32)), 196.0)  # 2, 19, 
 # (read at 3 N/m on every grasp): a threshold tuned there sees a flat failure curve. Here 4 and
 # 7.5 N/m sit between.
 VAL_LOG_STIFFNESS = (2.0, 4.0, 7.5, 14.5, 27.5, 52.5, 102.0, 196.0)
+# Test objects for the decision layer beyond the paper: iid-like (normal size, new poses,
+# the training range) but one pose of each of 70 stiffnesses spaced evenly in log k (the
+# midpoints of 70 equal steps of log k over STIFFNESS_RANGE, 1.04 to 190 N/m), so every
+# object is its own class: iid's soft end is three classes whose ten poses share a bias
+# (docs/experiments/2026-12-22-active-soft-classes.md). 21 values are at or below 5 N/m.
+IID_LOG_COUNT = 70
+IID_LOG_STIFFNESS = tuple(
+    round(float(k), 4)
+    for k in np.exp(
+        np.log(STIFFNESS_RANGE[0])
+        + (np.arange(IID_LOG_COUNT) + 0.5) / IID_LOG_COUNT * np.log(STIFFNESS_RANGE[1] / STIFFNESS_RANGE[0])
+    )
+)
 POSES_PER_OBJECT = 10  # Sec. 2.4: 10 random positions/orientations
 
 # Sensor-noise variances, eqs. 14-17 (variance, not standard deviation).
@@ -186,6 +199,8 @@ SPLITS: dict[str, SplitDef] = {
         # Beyond the paper: the authors' scripts drew one offset per episode; here one per
         # episode and DoF, with the large-noise variance.
         SplitDef("offset_noise", "iid", "test", ("normal",), TEST_STIFFNESS, noise=Noise("offset", OFFSET_VAR)),
+        # Beyond the paper: iid-like objects with many soft classes, for the decision layer.
+        SplitDef("iid_log", "iid_log", "test", ("normal",), IID_LOG_STIFFNESS, poses=1),
         # Beyond the paper: a world of objects between and beyond its sizes (docs/shift.md). Every
         # object is a random k in the paper's training range and a continuous scale.
         SplitDef("world", "world", "train", poses=5, objects=RandomObjects(300, scale=(WORLD_SCALE,))),
@@ -217,7 +232,8 @@ SPLITS: dict[str, SplitDef] = {
     )
 }
 TEST_SPLITS = tuple(n for n, s in SPLITS.items() if s.role == "test")
-PAPER_TEST_SPLITS = tuple(n for n in TEST_SPLITS if SPLITS[n].objects is None)  # the paper's grids (+ offsets)
+# The paper's grids (Sec. 3.1), plus the offsets on its iid objects.
+PAPER_TEST_SPLITS = ("iid", "bigger", "smaller", "small_noise", "large_noise", "offset_noise")
 WORLD_TEST_SPLITS = tuple(n for n in TEST_SPLITS if SPLITS[n].objects is not None)  # random objects
 # The split that the decision layer's rho and planner thresholds are tuned on (docs/decisions.md, tuning).
 TUNING_SPLIT = "val_log"

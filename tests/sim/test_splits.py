@@ -7,6 +7,8 @@ from sim.constants import SCALE_RANGE, SHAPES, SIZE_SCALE, STIFFNESS_RANGE
 from sim.episode import Noise
 from sim.splits import (
     BEYOND_SCALE,
+    IID_LOG_STIFFNESS,
+    PAPER_TEST_SPLITS,
     SPLITS,
     TEST_SPLITS,
     TEST_STIFFNESS,
@@ -34,6 +36,28 @@ def test_registry_holds_every_split_of_the_paper_with_its_size():
         assert sizes[name] == 210
     assert TRAIN_STIFFNESS[0] == 1 and TRAIN_STIFFNESS[-1] == 197 and len(TRAIN_STIFFNESS) == 50
     assert TEST_STIFFNESS == (3, 35, 67, 99, 131, 163, 195)
+
+
+def test_paper_test_splits_are_the_papers_grids_at_its_sizes():
+    for name in PAPER_TEST_SPLITS:
+        split = get_split(name)
+        assert split.role == "test" and split.objects is None and split.poses == 10
+        assert split.stiffness == TEST_STIFFNESS
+    assert set(PAPER_TEST_SPLITS) < set(TEST_SPLITS) and "iid_log" not in PAPER_TEST_SPLITS
+
+
+def test_iid_log_objects_are_one_pose_of_each_log_spaced_stiffness_on_no_other_grid():
+    split = get_split("iid_log")
+    assert split.role == "test" and split.sizes == ("normal",) and split.poses == 1
+    assert split.n_episodes == 210 and len(set(IID_LOG_STIFFNESS)) == 70
+    lo, hi = STIFFNESS_RANGE
+    assert lo < min(IID_LOG_STIFFNESS) and max(IID_LOG_STIFFNESS) < hi
+    steps = np.diff(np.log(IID_LOG_STIFFNESS))
+    np.testing.assert_allclose(steps, np.log(hi / lo) / 70, rtol=1e-3)  # even in log k
+    assert sum(k <= 5.0 for k in IID_LOG_STIFFNESS) == 21
+    others = {k for n, s in SPLITS.items() if n != "iid_log" for k in s.stiffness}
+    assert others.isdisjoint(IID_LOG_STIFFNESS)
+    assert split.family not in {get_split(n).family for n in SPLITS if n != "iid_log"}
 
 
 def test_val_objects_are_training_distribution_but_on_no_grid():
