@@ -26,6 +26,7 @@ object: it is tuned on the validation banks (:func:`tune_opening`), as the thres
 
 from __future__ import annotations
 
+import bisect
 import json
 import math
 from collections.abc import Mapping, Sequence
@@ -64,6 +65,11 @@ ends, so that the curve reaches every single-profile operating point it is read 
 0.8 s ``tap`` a tap-only policy costs less than ``active`` at expected-cost's dearest price)."""
 
 BOOTSTRAP = 1000
+MAX_K_ROWS = 12
+"""Objects of at most this many distinct k are reported per k; more (iid_log's 70) per band of K_BANDS."""
+K_BANDS = (2.0, 3.0, 4.0, 5.0, 10.0, 30.0, 110.0)
+"""N/m: band edges of the per-class report, fine at the soft end where the probe choice differs
+(5, 30 and 110 are the profile screen's bands, docs/profiles.md)."""
 COST_TICKS = (0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 5.0)
 """Mean probe costs labelled on the curves' log axis (Table 1 probes)."""
 OWN_CHOICE = "own choice"
@@ -297,13 +303,32 @@ def _nearest(curve: Curve, at: float) -> int:
     return int(np.argmin(np.abs(curve.point()[0] - at)))
 
 
+def k_class(k: float, distinct: int) -> tuple[float, str]:
+    """The row object of stiffness ``k`` is reported in: its own k on a small grid, else its band of K_BANDS.
+
+    Returns a sort key and the row's label; ``distinct`` is the number of distinct k of the objects.
+    """
+    if distinct <= MAX_K_ROWS:
+        return k, f"{k:g}"
+    i = bisect.bisect_right(K_BANDS, k)
+    if i == 0:
+        return 0.0, f"< {K_BANDS[0]:g}"
+    if i == len(K_BANDS):
+        return K_BANDS[-1], f">= {K_BANDS[-1]:g}"
+    return K_BANDS[i - 1], f"{K_BANDS[i - 1]:g}-{K_BANDS[i]:g}"
+
+
 def first_decisions(results: Sequence[ActiveResult], source: ProfileBanks) -> dict:
-    """Per true k: share of each profile among all grasps, and of each first decision after the opening grasp."""
+    """Per true k: share of each profile among all grasps, and of each first decision after the opening grasp.
+
+    On more than MAX_K_ROWS distinct k the rows are bands of k (:func:`k_class`).
+    """
     out: dict[str, dict] = {}
-    by_k: dict[float, list[ActiveResult]] = {}
+    by_k: dict[tuple[float, str], list[ActiveResult]] = {}
+    distinct = len({source.truth(r.obj).stiffness for r in results})
     for r in results:
-        by_k.setdefault(source.truth(r.obj).stiffness, []).append(r)
-    for k, rs in sorted(by_k.items()):
+        by_k.setdefault(k_class(source.truth(r.obj).stiffness, distinct), []).append(r)
+    for (_, label), rs in sorted(by_k.items()):
         grasps = [p for r in rs for p in r.profiles]
         second = []
         for r in rs:
@@ -314,7 +339,7 @@ def first_decisions(results: Sequence[ActiveResult], source: ProfileBanks) -> di
             else:
                 second.append("grip")
         choices = [*source.profiles, "grip", "abstain"]
-        out[f"{k:g}"] = {
+        out[label] = {
             "objects": len(rs),
             "opening": {p: sum(r.profiles[:1] == (p,) for r in rs) / len(rs) for p in source.profiles},
             "grasp_share": {p: grasps.count(p) / max(len(grasps), 1) for p in source.profiles},

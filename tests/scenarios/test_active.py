@@ -8,17 +8,29 @@ import numpy as np
 import pytest
 
 from decide import ProbeBank
-from scenarios.active import SOFT_K, compare_active, equal_cost, format_report, profile_banks
+from scenarios.active import (
+    K_BANDS,
+    MAX_K_ROWS,
+    SOFT_K,
+    compare_active,
+    equal_cost,
+    first_decisions,
+    format_report,
+    k_class,
+    profile_banks,
+)
 from scenarios.cli import main
 
 PRIOR = {"k_mean": 60.0, "k_var": 1800.0, "shape_probs": [1 / 3, 1 / 3, 1 / 3]}
 KS = (3.0, 30.0, 100.0)
 
 
-def _bank(profile: str | None, seed: int, soft_bias: float, rel_sd: float, n_per_k: int = 20) -> ProbeBank:
-    """Banks of the same objects (k in KS, shapes in turn); ``soft_bias``: soft objects read that much too stiff."""
+def _bank(
+    profile: str | None, seed: int, soft_bias: float, rel_sd: float, n_per_k: int = 20, ks: tuple[float, ...] = KS
+) -> ProbeBank:
+    """Banks of the same objects (k in ``ks``, shapes in turn); ``soft_bias``: soft objects read that much too stiff."""
     rng = np.random.default_rng(seed)
-    k = np.repeat(KS, n_per_k)
+    k = np.repeat(ks, n_per_k)
     shape = np.tile(np.arange(3), len(k) // 3 + 1)[: len(k)].astype(np.int8)
     grasps = 5
     bias = np.where(k <= SOFT_K, soft_bias, 0.0)[:, None] + 0.05 * rng.standard_normal((len(k), 1))
@@ -74,6 +86,35 @@ def test_first_decisions_cover_every_object(result, pair):
     assert total == test.n_objects
     for d in result["first_decisions"].values():
         assert sum(d["after_opening"].values()) == pytest.approx(1.0)
+
+
+def test_many_distinct_k_are_reported_in_bands_and_a_small_grid_per_k():
+    assert k_class(3.0, MAX_K_ROWS) == (3.0, "3")
+    many = MAX_K_ROWS + 1
+    assert k_class(1.04, many) == (0.0, f"< {K_BANDS[0]:g}")
+    assert k_class(K_BANDS[0], many)[1] == f"{K_BANDS[0]:g}-{K_BANDS[1]:g}"  # a band holds its lower edge
+    assert k_class(190.0, many) == (K_BANDS[-1], f">= {K_BANDS[-1]:g}")
+    keys = [k_class(k, many)[0] for k in np.geomspace(1.0, 197.0, 40)]
+    assert keys == sorted(keys) and len(set(keys)) == len(K_BANDS) + 1
+
+
+def test_first_decisions_of_many_stiffnesses_fall_into_bands_that_hold_every_object():
+    from decide import Outcome
+    from decide.active import ActiveResult
+
+    ks = tuple(float(k) for k in np.geomspace(1.1, 190.0, MAX_K_ROWS + 3))
+    banks = [_bank(p, seed, 0.0, 0.08, n_per_k=3, ks=ks) for seed, p in enumerate((None, "stair"))]
+    source = profile_banks(banks)
+    results = [
+        ActiveResult(i, 2, 0.01, Outcome.SUCCESS, 0.1, profiles=("stair", "table1" if i % 2 else "stair"))
+        for i in range(source.n_objects)
+    ]
+    fd = first_decisions(results, source)
+    assert list(fd) == [label for _, label in sorted({k_class(k, len(ks)) for k in ks})]
+    assert len(fd) < len(ks) and sum(d["objects"] for d in fd.values()) == source.n_objects
+    for d in fd.values():
+        assert d["opening"]["stair"] == 1.0
+        assert d["after_opening"]["stair"] + d["after_opening"]["table1"] == pytest.approx(1.0)
 
 
 def test_report_names_the_comparisons(result):
