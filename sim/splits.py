@@ -57,6 +57,26 @@ IID_LOG_STIFFNESS = tuple(
         + (np.arange(IID_LOG_COUNT) + 0.5) / IID_LOG_COUNT * np.log(STIFFNESS_RANGE[1] / STIFFNESS_RANGE[0])
     )
 )
+# A second draw of the same design, for confirming what is chosen on val_dense after iid_log
+# was read: one pose of each of 70 stiffnesses at the quarter points of iid_log's steps (1.01
+# to 186 N/m; 22 at or below 5), its own seed family, none on another grid.
+IID_LOG_B_STIFFNESS = tuple(
+    round(float(k), 4)
+    for k in np.exp(
+        np.log(STIFFNESS_RANGE[0])
+        + (np.arange(IID_LOG_COUNT) + 0.25) / IID_LOG_COUNT * np.log(STIFFNESS_RANGE[1] / STIFFNESS_RANGE[0])
+    )
+)
+# Their validation counterpart (never a test split): one pose of each of 80 stiffnesses, the
+# midpoints of 80 equal steps of log k (1.03 to 191 N/m; 24 at or below 5), none on another grid.
+VAL_DENSE_COUNT = 80
+VAL_DENSE_STIFFNESS = tuple(
+    round(float(k), 4)
+    for k in np.exp(
+        np.log(STIFFNESS_RANGE[0])
+        + (np.arange(VAL_DENSE_COUNT) + 0.5) / VAL_DENSE_COUNT * np.log(STIFFNESS_RANGE[1] / STIFFNESS_RANGE[0])
+    )
+)
 POSES_PER_OBJECT = 10  # Sec. 2.4: 10 random positions/orientations
 
 # Sensor-noise variances, eqs. 14-17 (variance, not standard deviation).
@@ -191,6 +211,7 @@ SPLITS: dict[str, SplitDef] = {
         SplitDef("full", "full", "train", ("normal", "big", "small"), TRAIN_STIFFNESS, contains="standard"),
         SplitDef("val", "val", "val", ("normal",), VAL_STIFFNESS),
         SplitDef("val_log", "val_log", "val", ("normal",), VAL_LOG_STIFFNESS),
+        SplitDef("val_dense", "val_dense", "val", ("normal",), VAL_DENSE_STIFFNESS, poses=1),
         SplitDef("iid", "iid", "test", ("normal",), TEST_STIFFNESS),
         SplitDef("bigger", "bigger", "test", ("big",), TEST_STIFFNESS),
         SplitDef("smaller", "smaller", "test", ("small",), TEST_STIFFNESS),
@@ -201,6 +222,7 @@ SPLITS: dict[str, SplitDef] = {
         SplitDef("offset_noise", "iid", "test", ("normal",), TEST_STIFFNESS, noise=Noise("offset", OFFSET_VAR)),
         # Beyond the paper: iid-like objects with many soft classes, for the decision layer.
         SplitDef("iid_log", "iid_log", "test", ("normal",), IID_LOG_STIFFNESS, poses=1),
+        SplitDef("iid_log_b", "iid_log_b", "test", ("normal",), IID_LOG_B_STIFFNESS, poses=1),
         # Beyond the paper: a world of objects between and beyond its sizes (docs/shift.md). Every
         # object is a random k in the paper's training range and a continuous scale.
         SplitDef("world", "world", "train", poses=5, objects=RandomObjects(300, scale=(WORLD_SCALE,))),

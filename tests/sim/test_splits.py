@@ -7,6 +7,7 @@ from sim.constants import SCALE_RANGE, SHAPES, SIZE_SCALE, STIFFNESS_RANGE
 from sim.episode import Noise
 from sim.splits import (
     BEYOND_SCALE,
+    IID_LOG_B_STIFFNESS,
     IID_LOG_STIFFNESS,
     PAPER_TEST_SPLITS,
     SPLITS,
@@ -14,6 +15,7 @@ from sim.splits import (
     TEST_STIFFNESS,
     TRAIN_STIFFNESS,
     TUNING_SPLIT,
+    VAL_DENSE_STIFFNESS,
     VAL_LOG_STIFFNESS,
     VAL_STIFFNESS,
     WORLD_SCALE,
@@ -43,7 +45,8 @@ def test_paper_test_splits_are_the_papers_grids_at_its_sizes():
         split = get_split(name)
         assert split.role == "test" and split.objects is None and split.poses == 10
         assert split.stiffness == TEST_STIFFNESS
-    assert set(PAPER_TEST_SPLITS) < set(TEST_SPLITS) and "iid_log" not in PAPER_TEST_SPLITS
+    assert set(PAPER_TEST_SPLITS) < set(TEST_SPLITS)
+    assert not {"iid_log", "iid_log_b"} & set(PAPER_TEST_SPLITS)
 
 
 def test_iid_log_objects_are_one_pose_of_each_log_spaced_stiffness_on_no_other_grid():
@@ -58,6 +61,33 @@ def test_iid_log_objects_are_one_pose_of_each_log_spaced_stiffness_on_no_other_g
     others = {k for n, s in SPLITS.items() if n != "iid_log" for k in s.stiffness}
     assert others.isdisjoint(IID_LOG_STIFFNESS)
     assert split.family not in {get_split(n).family for n in SPLITS if n != "iid_log"}
+
+
+def test_iid_log_b_is_a_second_draw_of_iid_logs_design_on_no_other_grid():
+    split = get_split("iid_log_b")
+    assert split.role == "test" and split.sizes == ("normal",) and split.poses == 1 and split.n_episodes == 210
+    lo, hi = STIFFNESS_RANGE
+    step = np.log(hi / lo) / 70
+    np.testing.assert_allclose(np.diff(np.log(IID_LOG_B_STIFFNESS)), step, rtol=1e-3)
+    # a quarter step below each of iid_log's
+    np.testing.assert_allclose(np.log(IID_LOG_STIFFNESS) - np.log(IID_LOG_B_STIFFNESS), step / 4, rtol=1e-2)
+    assert sum(k <= 5.0 for k in IID_LOG_B_STIFFNESS) == 22
+    others = {k for n, s in SPLITS.items() if n != "iid_log_b" for k in s.stiffness}
+    assert others.isdisjoint(IID_LOG_B_STIFFNESS)
+    assert split.family not in {get_split(n).family for n in SPLITS if n != "iid_log_b"}
+
+
+def test_val_dense_is_iid_logs_validation_counterpart_on_no_other_grid():
+    split = get_split("val_dense")
+    assert split.role == "val" and split.sizes == ("normal",) and split.poses == 1
+    assert split.n_episodes == 240 and len(set(VAL_DENSE_STIFFNESS)) == 80
+    lo, hi = STIFFNESS_RANGE
+    steps = np.diff(np.log(VAL_DENSE_STIFFNESS))
+    np.testing.assert_allclose(steps, np.log(hi / lo) / 80, rtol=1e-3)
+    assert sum(k <= 5.0 for k in VAL_DENSE_STIFFNESS) == 24
+    others = {k for n, s in SPLITS.items() if n != "val_dense" for k in s.stiffness}
+    assert others.isdisjoint(VAL_DENSE_STIFFNESS)
+    assert split.family not in {get_split(n).family for n in SPLITS if n != "val_dense"}
 
 
 def test_val_objects_are_training_distribution_but_on_no_grid():
