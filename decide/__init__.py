@@ -15,6 +15,7 @@ from decide.active import (
 )
 from decide.bank import BANK_SCHEMA, ProbeBank, estimate_rho
 from decide.beliefs import PROB_SUM_TOL, SHAPES, TYPICAL_SHIFT, Belief, shape_index
+from decide.calibration import CALIBRATION_BINS, ReadingCalibration
 from decide.closed_loop import (
     FusedPrefixes,
     ObjectResult,
@@ -74,6 +75,8 @@ __all__ = [
     "Probe",
     "ProfileBanks",
     "ProfileErrorModel",
+    "CALIBRATION_BINS",
+    "ReadingCalibration",
     "SingleProfile",
     "run_active_object",
     "run_active_policy",

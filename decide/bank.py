@@ -157,6 +157,52 @@ class ProbeBank:
             None if self.shift is None else float(self.shift[obj, probe]),
         )
 
+    def objects(self, index: np.ndarray | list[int]) -> ProbeBank:
+        """A bank of the objects ``index`` (every grasp of each), in that order; the same metadata."""
+        idx = np.asarray(index, dtype=np.int64)
+        if idx.ndim != 1 or np.any((idx < 0) | (idx >= self.n_objects)):
+            raise IndexError(f"object indices must be a 1-d array in 0..{self.n_objects - 1}, got {index!r}")
+        return replace(
+            self,
+            stiffness=self.stiffness[idx],
+            shape=self.shape[idx],
+            mean=self.mean[idx],
+            var=self.var[idx],
+            probs=self.probs[idx],
+            seed=self.seed[idx],
+            shift=None if self.shift is None else self.shift[idx],
+        )
+
+    @classmethod
+    def concatenate(cls, banks: list[ProbeBank]) -> ProbeBank:
+        """The objects of every bank, in order: banks of one estimator (its profile and prior), as many grasps each.
+
+        The metadata is the first bank's (its stored ``rho`` too), with ``split`` joining every
+        bank's and ``objects`` counting them all. Shift scores are kept only if every bank has them.
+
+        Raises:
+            ValueError: For no banks, or banks of different grasps per object, profile or prior.
+        """
+        banks = list(banks)
+        if not banks:
+            raise ValueError("concatenating banks needs at least one bank")
+        first = banks[0]
+        for i, b in enumerate(banks[1:], 1):
+            if b.probes != first.probes:
+                raise ValueError(f"bank {i} holds {b.probes} grasps per object, bank 0 holds {first.probes}")
+            for key in ("profile", "prior"):
+                if b.metadata.get(key) != first.metadata.get(key):
+                    raise ValueError(
+                        f"bank {i}'s {key} {b.metadata.get(key)!r} differs from bank 0's {first.metadata.get(key)!r}:"
+                        " only banks of one estimator are concatenated"
+                    )
+        arrays = {n: np.concatenate([getattr(b, n) for b in banks]) for n in _ARRAYS}
+        shifts = [b.shift for b in banks]
+        shift = None if any(s is None for s in shifts) else np.concatenate(shifts)
+        splits = "+".join(str(b.metadata.get("split", "?")) for b in banks)
+        meta = {**first.metadata, "split": splits, "objects": int(len(arrays["stiffness"]))}
+        return cls(**arrays, metadata=meta, shift=shift)
+
     def with_metadata(self, **updates: object) -> ProbeBank:
         """A copy with metadata entries added or replaced."""
         return replace(self, metadata={**self.metadata, **updates})

@@ -1,0 +1,120 @@
+"""Reading calibration: a profile's beliefs corrected against their own reading, fitted on banks."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from decide import Belief, ProbeBank, ReadingCalibration
+
+PRIOR = {"k_mean": 60.0, "k_var": 1800.0, "shape_probs": [1 / 3, 1 / 3, 1 / 3]}
+
+
+def _bank(seed: int, soft_factor: float, rel_sd: float, sd_claimed: float, n: int = 400, grasps: int = 3) -> ProbeBank:
+    """Log-uniform k in 1..200; objects below 5 N/m read ``soft_factor`` times too stiff; claimed sd ``sd_claimed * k``."""
+    rng = np.random.default_rng(seed)
+    k = np.exp(rng.uniform(0.0, math.log(200.0), n))
+    factor = np.where(k < 5.0, soft_factor, 1.0)[:, None]
+    mean = k[:, None] * factor * np.exp(rel_sd * rng.standard_normal((n, grasps)))
+    var = (sd_claimed * mean) ** 2
+    probs = np.full((n, grasps, 3), 1 / 3)
+    seed_arr = np.zeros((n, grasps), dtype=np.uint64)
+    meta = {"prior": PRIOR, "profile": "tap", "split": f"synthetic{seed}"}
+    return ProbeBank(k, (np.arange(n) % 3).astype(np.int8), mean, var, probs, seed_arr, meta)
+
+
+@pytest.fixture(scope="module")
+def fitted():
+    return ReadingCalibration.fit({"tap": _bank(0, 1.8, 0.1, 0.1)})
+
+
+def test_a_soft_bias_is_taken_out_and_a_calibrated_bank_reads_closer(fitted):
+    held = _bank(1, 1.8, 0.1, 0.1)
+    out = fitted.bank("tap", held)
+    soft = held.stiffness < 4.0
+    before = np.abs(np.log(held.mean[soft]) - np.log(held.stiffness[soft, None])).mean()
+    after = np.abs(np.log(out.mean[soft]) - np.log(out.stiffness[soft, None])).mean()
+    assert before > math.log(1.6) and after < 0.5 * before
+    stiff = held.stiffness > 20.0  # read right: left nearly as it is
+    np.testing.assert_allclose(out.mean[stiff], held.mean[stiff], rtol=0.1)
+    assert out.metadata["reading_calibration"] is True
+
+
+def test_an_unbiased_but_wide_reading_stays_unbiased_given_k():
+    # a posterior correction (E[log k | reading]) would move the lowest readings up: they come
+    # from stiffer objects on average. The likelihood's inverse leaves an unbiased profile be.
+    fit = ReadingCalibration.fit({"tap": _bank(5, 1.0, 0.6, 0.6, n=2000)})
+    held = _bank(6, 1.0, 0.6, 0.6, n=2000)
+    out = fit.bank("tap", held)
+    for lo, hi in ((1.0, 3.0), (3.0, 10.0), (10.0, 60.0)):
+        m = (held.stiffness >= lo) & (held.stiffness < hi)
+        err = np.log(out.mean[m]) - np.log(out.stiffness[m, None])
+        assert abs(err.mean()) < 0.12, (lo, hi, err.mean())
+
+
+def test_variance_only_widens_and_z2_of_the_calibrated_bank_is_about_one(fitted):
+    held = _bank(2, 1.8, 0.2, 0.1)  # claimed 10 %, true scatter 20 %
+    out = ReadingCalibration.fit({"tap": _bank(3, 1.8, 0.2, 0.1)}).bank("tap", held)
+    assert np.all(out.var / held.var * (held.mean / out.mean) ** 2 >= 1.0 - 1e-9)
+    z2 = ((out.mean - out.stiffness[:, None]) ** 2 / out.var).mean()
+    z2_raw = ((held.mean - held.stiffness[:, None]) ** 2 / held.var).mean()
+    assert z2_raw > 3.0 and 0.6 < z2 < 1.6
+
+
+def test_a_belief_is_calibrated_as_its_bank_grasp(fitted):
+    held = _bank(4, 1.8, 0.1, 0.1, n=20)
+    out = fitted.bank("tap", held)
+    for i in range(0, 20, 5):
+        b = fitted.belief("tap", held.belief(i, 1))
+        assert b.stiffness_mean == pytest.approx(out.mean[i, 1], rel=1e-12)
+        assert b.stiffness_var == pytest.approx(out.var[i, 1], rel=1e-12)
+        assert b.shape_probs == held.belief(i, 1).shape_probs
+
+
+@settings(max_examples=60, deadline=None)
+@given(a=st.floats(-5.0, 400.0), b=st.floats(-5.0, 400.0))
+def test_calibrated_readings_keep_their_order(fitted, a, b):
+    lo, hi = sorted((a, b))
+    if lo == 0.0 or hi == 0.0:
+        return
+    cal_lo = fitted.belief("tap", Belief(lo, 4.0, (1 / 3, 1 / 3, 1 / 3))).stiffness_mean
+    cal_hi = fitted.belief("tap", Belief(hi, 4.0, (1 / 3, 1 / 3, 1 / 3))).stiffness_mean
+    assert cal_lo <= cal_hi + 1e-9 and math.isfinite(cal_lo) and math.isfinite(cal_hi)
+
+
+def test_round_trip_and_bad_input(fitted):
+    again = ReadingCalibration.from_dict(fitted.to_dict())
+    assert again.to_dict() == fitted.to_dict()
+    with pytest.raises(ValueError, match="no profile 'stair'"):
+        fitted.belief("stair", Belief(3.0, 1.0, (1 / 3, 1 / 3, 1 / 3)))
+    with pytest.raises(ValueError, match="bins=0"):
+        ReadingCalibration.fit({"tap": _bank(0, 1.0, 0.1, 0.1)}, bins=0)
+    bad = fitted.to_dict()
+    bad["var_log_scale"][0][0] = -0.5
+    with pytest.raises(ValueError, match="variance scale must be >= 1"):
+        ReadingCalibration.from_dict(bad)
+    bad = fitted.to_dict()
+    bad["log_k"][0] = bad["log_k"][0][::-1]
+    with pytest.raises(ValueError, match="strictly increasing"):
+        ReadingCalibration.from_dict(bad)
+    with pytest.raises(ValueError, match="expected a mapping"):
+        ReadingCalibration.from_dict({"profiles": ["tap"]})
+
+
+def test_concatenated_banks_hold_every_object_and_refuse_another_estimator():
+    a, b = _bank(0, 1.0, 0.1, 0.1, n=30), _bank(1, 1.0, 0.1, 0.1, n=12)
+    both = ProbeBank.concatenate([a, b])
+    assert both.n_objects == 42 and both.metadata["objects"] == 42
+    assert both.metadata["split"] == "synthetic0+synthetic1"
+    np.testing.assert_array_equal(both.mean[30:], b.mean)
+    np.testing.assert_array_equal(both.objects([31, 0]).stiffness, [b.stiffness[1], a.stiffness[0]])
+    with pytest.raises(ValueError, match="profile"):
+        ProbeBank.concatenate([a, b.with_metadata(profile="stair")])
+    with pytest.raises(ValueError, match="grasps per object"):
+        ProbeBank.concatenate([a, _bank(2, 1.0, 0.1, 0.1, n=5, grasps=2)])
+    with pytest.raises(IndexError, match="object indices"):
+        a.objects([30])
