@@ -44,6 +44,7 @@ from decide import (
     ProbeBank,
     ProfileBanks,
     ProfileErrorModel,
+    ReadingCalibration,
     SingleProfile,
     estimate_profile_correlation,
     make_planner,
@@ -82,8 +83,20 @@ probe (read by ``models/standard``), with ``stair`` (``models/stair``), with the
 by a rule read on validation, docs/experiments/2026-12-17-active-probing.md). ``press``
 (``iid_press``, ``models/press``) reads less than ``quickstair`` in every band at the same
 duration, so it is left out by default."""
-DEFAULT_VAL_BANKS = ("val_log_standard", "val_log_stair", "val_log_quickstair", "val_log_tap")
-"""The validation banks of the same estimators: error model, correlation, thresholds' tuning."""
+DEFAULT_VAL_BANKS = (
+    "val_log_standard",
+    "val_log_stair",
+    "val_log_quickstair",
+    "val_log_tap",
+    "val_dense_standard",
+    "val_dense_stair",
+    "val_dense_quickstair",
+    "val_dense_tap",
+)
+"""The validation banks of the same estimators (the banks of one profile taken together):
+reading calibration, error model, correlation, opening and thresholds' tuning. ``val_dense``
+(80 log-spaced stiffnesses, 24 at or below 5 N/m) joined ``val_log``'s eight by a rule read on
+validation, docs/experiments/2026-12-22-active-soft-classes.md."""
 
 
 @dataclass
@@ -102,13 +115,45 @@ class Curve:
         return self.cost[:, idx].mean(1), self.failed[:, idx].mean(1), self.soft_drop[:, idx].mean(1)
 
 
-def profile_banks(paths: Sequence[Path | str | ProbeBank], val: ProfileBanks | None = None) -> ProfileBanks:
-    """Banks of one split, one per profile; correlation estimated on them (``val`` None) or taken from ``val``."""
-    banks = [p if isinstance(p, ProbeBank) else ProbeBank.load(Path(p)) for p in paths]
-    named = {bank_profile(b): b for b in banks}
+def profile_banks(
+    paths: Sequence[Path | str | ProbeBank],
+    val: ProfileBanks | None = None,
+    calibration: ReadingCalibration | None = None,
+) -> ProfileBanks:
+    """Banks of one split's objects per profile (several banks of one profile: their objects together).
+
+    Each grasp is calibrated by ``calibration`` (None: as read); the correlation is estimated
+    on the (calibrated) banks (``val`` None) or taken from ``val``.
+    """
+    named = banks_by_profile(paths)
+    if calibration is not None:
+        named = {p: calibration.bank(p, b) for p, b in named.items()}
     correlation = estimate_profile_correlation(named) if val is None else val.correlation
     durations = {name: get_profile(name).duration for name in named}
-    return ProfileBanks(banks, correlation=correlation, durations=durations)
+    return ProfileBanks(list(named.values()), correlation=correlation, durations=durations)
+
+
+def banks_by_profile(paths: Sequence[Path | str | ProbeBank]) -> dict[str, ProbeBank]:
+    """Load the banks and join those of one profile (:meth:`decide.ProbeBank.concatenate`), in first-seen order."""
+    grouped: dict[str, list[ProbeBank]] = {}
+    for p in paths:
+        bank = p if isinstance(p, ProbeBank) else ProbeBank.load(Path(p))
+        grouped.setdefault(bank_profile(bank), []).append(bank)
+    return {name: bs[0] if len(bs) == 1 else ProbeBank.concatenate(bs) for name, bs in grouped.items()}
+
+
+def sources(
+    test: Sequence[Path | str | ProbeBank], val: Sequence[Path | str | ProbeBank], calibrate: bool = True
+) -> tuple[ProfileBanks, ProfileBanks, ReadingCalibration | None]:
+    """The comparison's test and validation sources, and the reading calibration (None if not ``calibrate``).
+
+    The calibration is fitted on ``val`` and applied to both; the correlation is estimated on
+    the calibrated validation banks.
+    """
+    raw = banks_by_profile(val)
+    calibration = ReadingCalibration.fit(raw) if calibrate else None
+    val_source = profile_banks(list(raw.values()), calibration=calibration)
+    return profile_banks(test, val_source, calibration), val_source, calibration
 
 
 def _probe_cost(results: Sequence[ActiveResult], source: ProfileBanks, costs: CostConfig) -> np.ndarray:
@@ -356,8 +401,12 @@ def compare_active(
     grip: GripConfig | None = None,
     costs: CostConfig | None = None,
     n_boot: int = BOOTSTRAP,
+    calibration: ReadingCalibration | None = None,
 ) -> dict:
-    """The whole comparison (module docstring); ``val`` fits the error model and tunes the thresholds."""
+    """The whole comparison (module docstring); ``val`` fits the error model and tunes the thresholds.
+
+    ``calibration`` is recorded in the result only: the sources come calibrated (:func:`sources`).
+    """
     grip = grip or GripConfig()
     costs = costs or CostConfig()
     if test.profiles != val.profiles:
@@ -403,6 +452,7 @@ def compare_active(
         "max_probes": test.max_probes,
         "correlation": test.correlation.to_dict(),
         "error_model": errors.to_dict(),
+        "reading_calibration": None if calibration is None else calibration.to_dict(),
         "tuned_thresholds": {p: {"min_success": t[0], "max_probes": t[1]} for p, t in tuned.items()},
         "opening": opening,
         "opening_validation_costs": {OWN_CHOICE if o is None else o: c for o, c in val_costs.items()},
@@ -450,6 +500,14 @@ def _shares(shares: Mapping[str, float]) -> str:
     return ", ".join(f"{name} {_pct(v)}" for name, v in shares.items() if v > 0)
 
 
+def _calibration(result: dict) -> str:
+    if result.get("reading_calibration") is None:
+        return "Every grasp as its estimator reads it. "
+    return (
+        "Every grasp calibrated against its own reading (`decide.ReadingCalibration`, fitted on the validation banks). "
+    )
+
+
 def _pct(x: float) -> str:
     return f"{100 * x:.1f} %"
 
@@ -460,8 +518,9 @@ def format_report(result: dict, test_name: str, val_name: str) -> str:
         "# Active probing: choosing the probe profile, against single-profile policies",
         "",
         f"Objects of `{test_name}` ({result['objects']}), each grasped by every profile at the same poses"
-        f" ({', '.join(result['profiles'])}; at most {result['max_probes']} grasps). Error model, correlation"
-        f" matrix and the thresholds' tuning from `{val_name}` (never the test split). Costs: c_probe"
+        f" ({', '.join(result['profiles'])}; at most {result['max_probes']} grasps). {_calibration(result)}"
+        f"Error model, correlation matrix and the thresholds' tuning from `{val_name}` (never the test split)."
+        " Costs: c_probe"
         f" {result['costs']['c_probe']:g} per 2.2 s probe, c_fail {result['costs']['c_fail']:g}, c_abstain"
         f" {result['costs']['c_abstain']:g}; grip window W = {result['window']:g}. `active`'s first grasp,"
         " tuned on the validation banks:"

@@ -515,15 +515,16 @@ def _cmd_profiles(args: argparse.Namespace) -> int:
 def _cmd_active(args: argparse.Namespace) -> int:
     from decide import GripConfig
     from decide.env import BANKS_DIR
-    from scenarios.active import compare_active, format_report, profile_banks, write_report
+    from scenarios.active import compare_active, format_report, sources, write_report
     from scenarios.closed_loop import resolve_bank
 
     _positive(args.bootstrap, "--bootstrap")
     val_paths = [resolve_bank(n, BANKS_DIR) for n in args.val.split(",")]
     test_paths = [resolve_bank(n, BANKS_DIR) for n in args.test.split(",")]
-    val = profile_banks(val_paths)
-    test = profile_banks(test_paths, val)
-    result = compare_active(test, val, grip=GripConfig(window=args.window), n_boot=args.bootstrap)
+    test, val, calibration = sources(test_paths, val_paths, calibrate=args.calibration == "reading")
+    result = compare_active(
+        test, val, grip=GripConfig(window=args.window), n_boot=args.bootstrap, calibration=calibration
+    )
     test_name, val_name = (",".join(p.stem for p in paths) for paths in (test_paths, val_paths))
     print(format_report(result, test_name, val_name))
     for path in write_report(result, args.out, test_name, val_name):
@@ -1072,8 +1073,15 @@ def _add_active_parser(sub: argparse._SubParsersAction) -> None:
         "--val",
         default=",".join(DEFAULT_VAL_BANKS),
         metavar="BANK,...",
-        help="validation banks of the same profiles: error model, correlation matrix, threshold tuning"
-        " (default: %(default)s)",
+        help="validation banks of the same profiles (several of one profile are taken together): reading"
+        " calibration, error model, correlation matrix, opening, threshold tuning (default: %(default)s)",
+    )
+    p.add_argument(
+        "--calibration",
+        choices=("reading", "none"),
+        default="reading",
+        help="calibrate every grasp's belief against its own reading, fitted on the validation banks"
+        " (decide.ReadingCalibration), or take it as read (default: %(default)s)",
     )
     p.add_argument(
         "--bootstrap",

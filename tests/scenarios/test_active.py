@@ -18,6 +18,7 @@ from scenarios.active import (
     format_report,
     k_class,
     profile_banks,
+    sources,
 )
 from scenarios.cli import main
 
@@ -167,6 +168,10 @@ def test_cli_writes_the_report(tmp_path):
     assert "validation expected cost per opening" in (out / "README.md").read_text()
     assert (out / "active_curves.png").stat().st_size > 0
     assert (out / "active_first_probe.png").stat().st_size > 0
+    assert data["reading_calibration"]["profiles"] == ["table1", "stair"]  # calibrated by default
+    args = ["active", "--val", f"{paths[0]},{paths[1]}", "--test", f"{paths[2]},{paths[3]}", "--bootstrap", "5"]
+    assert main([*args, "--calibration", "none", "--out", str(tmp_path / "raw")]) == 0
+    assert json.loads((tmp_path / "raw" / "active.json").read_text())["reading_calibration"] is None
 
 
 def test_cli_names_an_unknown_bank(tmp_path, capsys):
@@ -198,3 +203,22 @@ def test_the_opening_is_the_cheapest_on_validation(pair):
     assert tune_opening(val, errors, grip, costs, tolerance=10.0) is None
     with pytest.raises(ValueError, match="tolerance"):
         tune_opening(val, errors, grip, costs, tolerance=-1.0)
+
+
+def test_sources_join_banks_of_one_profile_and_calibrate_both_sides():
+    vals = [_bank(None, 1, 0.6, 0.08), _bank("stair", 2, 0.0, 0.08), _bank(None, 5, 0.6, 0.08, n_per_k=10)]
+    vals.append(_bank("stair", 6, 0.0, 0.08, n_per_k=10))
+    tests = [_bank(None, 3, 0.6, 0.08), _bank("stair", 4, 0.0, 0.08)]
+    test, val, calibration = sources(tests, vals)
+    assert val.n_objects == 90 and test.n_objects == 60 and calibration.profiles == ("table1", "stair")
+    soft = np.array([test.truth(i).stiffness <= SOFT_K for i in range(test.n_objects)])
+    read = np.array([tests[0].mean[i, 0] for i in range(test.n_objects)])
+    calibrated = np.array([test.probe(i, "table1", 0).stiffness_mean for i in range(test.n_objects)])
+    # table1 reads the soft objects 60 % too stiff; calibrated, the bias is mostly gone
+    assert np.mean(read[soft]) > 1.5 * 3.0 and abs(np.mean(calibrated[soft]) / 3.0 - 1.0) < 0.25
+    assert test.correlation == val.correlation
+    raw_test, raw_val, none = sources(tests, vals, calibrate=False)
+    assert none is None and raw_test.probe(0, "table1", 0).stiffness_mean == pytest.approx(read[0])
+    result = compare_active(test, val, n_boot=20, calibration=calibration)
+    assert result["reading_calibration"]["profiles"] == ["table1", "stair"]
+    assert "calibrated against its own reading" in format_report(result, "t", "v")
