@@ -67,14 +67,18 @@ def _whole(src, val, orders, fast: bool = True, **kwargs) -> float:
 def bench_active(test_names: str, val_names: str) -> None:
     """Microseconds per ``active`` decision on real beliefs of every profile (memos cleared every pass)."""
     from decide.env import BANKS_DIR
-    from scenarios.active import active_planner, profile_banks
+    from scenarios.active import active_planner, banks_by_profile, sources
     from scenarios.closed_loop import resolve_bank
 
-    val = profile_banks([resolve_bank(n, BANKS_DIR) for n in val_names.split(",")])
-    test = profile_banks([resolve_bank(n, BANKS_DIR) for n in test_names.split(",")], val)
+    test_paths = [resolve_bank(n, BANKS_DIR) for n in test_names.split(",")]
+    test, val, calibration = sources(test_paths, [resolve_bank(n, BANKS_DIR) for n in val_names.split(",")])
     errors = ProfileErrorModel.fit(val)
     costs, profiles = CostConfig(), test.profiles
-    print(f"active: {test.n_objects} objects, profiles {list(profiles)}")
+    print(f"active: {test.n_objects} objects, profiles {list(profiles)}, reading-calibrated as shipped")
+    raw = banks_by_profile(test_paths)
+    grasps = [(p, raw[p].belief(i, 0)) for p in profiles for i in range(raw[p].n_objects)]
+    calibrate = per_call_us(lambda g: calibration.belief(*g), grasps)
+    print(f"  reading calibration of one grasp's belief {calibrate:8.1f} us")
     for abstain in (False, True):
         planner = active_planner(test, errors, costs.c_probe, costs, GripConfig(), abstain)
         cases = {0: [(test.prior, ())]}
