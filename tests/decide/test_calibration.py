@@ -15,7 +15,7 @@ PRIOR = {"k_mean": 60.0, "k_var": 1800.0, "shape_probs": [1 / 3, 1 / 3, 1 / 3]}
 
 
 def _bank(seed: int, soft_factor: float, rel_sd: float, sd_claimed: float, n: int = 400, grasps: int = 3) -> ProbeBank:
-    """Log-uniform k in 1..200; objects below 5 N/m read ``soft_factor`` times too stiff; claimed sd ``sd_claimed * k``."""
+    """Log-uniform k in 1..200; below 5 N/m read ``soft_factor`` times too stiff; claimed sd ``sd_claimed`` x mean."""
     rng = np.random.default_rng(seed)
     k = np.exp(rng.uniform(0.0, math.log(200.0), n))
     factor = np.where(k < 5.0, soft_factor, 1.0)[:, None]
