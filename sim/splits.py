@@ -44,39 +44,30 @@ VAL_STIFFNESS = (2.0, *(float(k) for k in range(19, 198, 32)), 196.0)  # 2, 19, 
 # (read at 3 N/m on every grasp): a threshold tuned there sees a flat failure curve. Here 4 and
 # 7.5 N/m sit between.
 VAL_LOG_STIFFNESS = (2.0, 4.0, 7.5, 14.5, 27.5, 52.5, 102.0, 196.0)
+
+
+def log_grid(count: int, at: float = 0.5) -> tuple[float, ...]:
+    """``count`` stiffnesses even in log k over STIFFNESS_RANGE: point ``at`` (0-1) of each of ``count`` equal steps."""
+    lo, hi = STIFFNESS_RANGE
+    steps = (np.arange(count) + at) / count
+    return tuple(round(float(k), 4) for k in np.exp(np.log(lo) + steps * np.log(hi / lo)))
+
+
 # Test objects for the decision layer beyond the paper: iid-like (normal size, new poses,
 # the training range) but one pose of each of 70 stiffnesses spaced evenly in log k (the
 # midpoints of 70 equal steps of log k over STIFFNESS_RANGE, 1.04 to 190 N/m), so every
 # object is its own class: iid's soft end is three classes whose ten poses share a bias
 # (docs/experiments/2026-12-22-active-soft-classes.md). 21 values are at or below 5 N/m.
 IID_LOG_COUNT = 70
-IID_LOG_STIFFNESS = tuple(
-    round(float(k), 4)
-    for k in np.exp(
-        np.log(STIFFNESS_RANGE[0])
-        + (np.arange(IID_LOG_COUNT) + 0.5) / IID_LOG_COUNT * np.log(STIFFNESS_RANGE[1] / STIFFNESS_RANGE[0])
-    )
-)
+IID_LOG_STIFFNESS = log_grid(IID_LOG_COUNT)
 # A second draw of the same design, for confirming what is chosen on val_dense after iid_log
-# was read: one pose of each of 70 stiffnesses at the quarter points of iid_log's steps (1.01
+# was read: one pose of each of 70 stiffnesses at the quarter points of iid_log's steps (1.02
 # to 186 N/m; 22 at or below 5), its own seed family, none on another grid.
-IID_LOG_B_STIFFNESS = tuple(
-    round(float(k), 4)
-    for k in np.exp(
-        np.log(STIFFNESS_RANGE[0])
-        + (np.arange(IID_LOG_COUNT) + 0.25) / IID_LOG_COUNT * np.log(STIFFNESS_RANGE[1] / STIFFNESS_RANGE[0])
-    )
-)
+IID_LOG_B_STIFFNESS = log_grid(IID_LOG_COUNT, at=0.25)
 # Their validation counterpart (never a test split): one pose of each of 80 stiffnesses, the
 # midpoints of 80 equal steps of log k (1.03 to 191 N/m; 24 at or below 5), none on another grid.
 VAL_DENSE_COUNT = 80
-VAL_DENSE_STIFFNESS = tuple(
-    round(float(k), 4)
-    for k in np.exp(
-        np.log(STIFFNESS_RANGE[0])
-        + (np.arange(VAL_DENSE_COUNT) + 0.5) / VAL_DENSE_COUNT * np.log(STIFFNESS_RANGE[1] / STIFFNESS_RANGE[0])
-    )
-)
+VAL_DENSE_STIFFNESS = log_grid(VAL_DENSE_COUNT)
 POSES_PER_OBJECT = 10  # Sec. 2.4: 10 random positions/orientations
 
 # Sensor-noise variances, eqs. 14-17 (variance, not standard deviation).

@@ -17,7 +17,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from active_dense_choice import load, paired, subset
+from active_dense_choice import load, paired
 
 import decide.active as active_module
 from decide import (
@@ -39,7 +39,7 @@ def banded(banks: dict) -> list:
     k = next(iter(banks.values())).stiffness
     bands = np.array([bisect.bisect_right(BAND_EDGES, v) for v in k])
     return [
-        estimate_profile_correlation({bank_profile(b): subset(b, np.flatnonzero(bands == i)) for b in banks.values()})
+        estimate_profile_correlation({bank_profile(b): b.objects(np.flatnonzero(bands == i)) for b in banks.values()})
         for i in range(len(BAND_EDGES) + 1)
     ]
 

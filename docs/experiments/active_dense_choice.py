@@ -131,28 +131,6 @@ def load(split: str, profiles=PROFILES) -> dict[str, ProbeBank]:
     return {p: ProbeBank.load(BANKS / f"{split}_{p}.npz") for p in profiles}
 
 
-def subset(bank: ProbeBank, idx: np.ndarray) -> ProbeBank:
-    """The bank's objects ``idx`` (every grasp of each)."""
-    return replace(
-        bank,
-        stiffness=bank.stiffness[idx],
-        shape=bank.shape[idx],
-        mean=bank.mean[idx],
-        var=bank.var[idx],
-        probs=bank.probs[idx],
-        seed=bank.seed[idx],
-        shift=None if bank.shift is None else bank.shift[idx],
-    )
-
-
-def concat(a: ProbeBank, b: ProbeBank) -> ProbeBank:
-    """The objects of ``a`` then ``b`` (same grasps per object; ``a``'s metadata)."""
-    cat = {n: np.concatenate([getattr(a, n), getattr(b, n)]) for n in ("stiffness", "shape", "mean", "var", "probs")}
-    seed = np.concatenate([a.seed, b.seed])
-    shift = None if a.shift is None or b.shift is None else np.concatenate([a.shift, b.shift])
-    return replace(a, seed=seed, shift=shift, **cat)
-
-
 def folds(bank: ProbeBank) -> list[np.ndarray]:
     """Object indices of the two folds: alternate distinct stiffnesses."""
     distinct = np.unique(bank.stiffness)
@@ -222,9 +200,9 @@ def main(out: str | None = None) -> dict:
     parts = folds(dense[PROFILES[0]])
     candidates = {
         "A: val_log (shipped)": lambda f: {p: val_log[p] for p in PROFILES},
-        "B: val_dense's other fold": lambda f: {p: subset(dense[p], parts[1 - f]) for p in PROFILES},
+        "B: val_dense's other fold": lambda f: {p: dense[p].objects(parts[1 - f]) for p in PROFILES},
         "C: val_log and val_dense's other fold": lambda f: {
-            p: concat(val_log[p], subset(dense[p], parts[1 - f])) for p in PROFILES
+            p: ProbeBank.concatenate([val_log[p], dense[p].objects(parts[1 - f])]) for p in PROFILES
         },
     }
     candidates["D: A, reading-calibrated"] = candidates["A: val_log (shipped)"]
@@ -239,7 +217,7 @@ def main(out: str | None = None) -> dict:
         pieces = []
         for f in (0, 1):
             fitting = make(f)
-            held_banks = {p: subset(dense[p], parts[f]) for p in PROFILES}
+            held_banks = {p: dense[p].objects(parts[f]) for p in PROFILES}
             if "mean-" in name:
                 shift = MeanCalibration(fitting)
                 fitting = {p: shift.apply(p, b) for p, b in fitting.items()}

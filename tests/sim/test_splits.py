@@ -49,45 +49,29 @@ def test_paper_test_splits_are_the_papers_grids_at_its_sizes():
     assert not {"iid_log", "iid_log_b"} & set(PAPER_TEST_SPLITS)
 
 
-def test_iid_log_objects_are_one_pose_of_each_log_spaced_stiffness_on_no_other_grid():
-    split = get_split("iid_log")
-    assert split.role == "test" and split.sizes == ("normal",) and split.poses == 1
-    assert split.n_episodes == 210 and len(set(IID_LOG_STIFFNESS)) == 70
+@pytest.mark.parametrize(
+    ("name", "role", "count", "soft"),
+    [("iid_log", "test", 70, 21), ("iid_log_b", "test", 70, 22), ("val_dense", "val", 80, 24)],
+)
+def test_log_grid_splits_are_one_pose_of_each_log_spaced_stiffness_on_no_other_grid(name, role, count, soft):
+    split = get_split(name)
+    assert split.role == role and split.sizes == ("normal",) and split.poses == 1
+    assert split.n_episodes == 3 * count and len(set(split.stiffness)) == count
     lo, hi = STIFFNESS_RANGE
-    assert lo < min(IID_LOG_STIFFNESS) and max(IID_LOG_STIFFNESS) < hi
-    steps = np.diff(np.log(IID_LOG_STIFFNESS))
-    np.testing.assert_allclose(steps, np.log(hi / lo) / 70, rtol=1e-3)  # even in log k
-    assert sum(k <= 5.0 for k in IID_LOG_STIFFNESS) == 21
-    others = {k for n, s in SPLITS.items() if n != "iid_log" for k in s.stiffness}
-    assert others.isdisjoint(IID_LOG_STIFFNESS)
-    assert split.family not in {get_split(n).family for n in SPLITS if n != "iid_log"}
+    assert lo < min(split.stiffness) and max(split.stiffness) < hi
+    np.testing.assert_allclose(np.diff(np.log(split.stiffness)), np.log(hi / lo) / count, rtol=1e-3)  # even in log k
+    assert sum(k <= 5.0 for k in split.stiffness) == soft
+    others = {k for n, s in SPLITS.items() if n != name for k in s.stiffness}
+    assert others.isdisjoint(split.stiffness)
+    assert split.family not in {get_split(n).family for n in SPLITS if n != name}
 
 
-def test_iid_log_b_is_a_second_draw_of_iid_logs_design_on_no_other_grid():
-    split = get_split("iid_log_b")
-    assert split.role == "test" and split.sizes == ("normal",) and split.poses == 1 and split.n_episodes == 210
-    lo, hi = STIFFNESS_RANGE
-    step = np.log(hi / lo) / 70
-    np.testing.assert_allclose(np.diff(np.log(IID_LOG_B_STIFFNESS)), step, rtol=1e-3)
-    # a quarter step below each of iid_log's
+def test_iid_log_b_sits_a_quarter_step_below_iid_log():
+    step = np.log(STIFFNESS_RANGE[1] / STIFFNESS_RANGE[0]) / 70
     np.testing.assert_allclose(np.log(IID_LOG_STIFFNESS) - np.log(IID_LOG_B_STIFFNESS), step / 4, rtol=1e-2)
-    assert sum(k <= 5.0 for k in IID_LOG_B_STIFFNESS) == 22
-    others = {k for n, s in SPLITS.items() if n != "iid_log_b" for k in s.stiffness}
-    assert others.isdisjoint(IID_LOG_B_STIFFNESS)
-    assert split.family not in {get_split(n).family for n in SPLITS if n != "iid_log_b"}
-
-
-def test_val_dense_is_iid_logs_validation_counterpart_on_no_other_grid():
-    split = get_split("val_dense")
-    assert split.role == "val" and split.sizes == ("normal",) and split.poses == 1
-    assert split.n_episodes == 240 and len(set(VAL_DENSE_STIFFNESS)) == 80
-    lo, hi = STIFFNESS_RANGE
-    steps = np.diff(np.log(VAL_DENSE_STIFFNESS))
-    np.testing.assert_allclose(steps, np.log(hi / lo) / 80, rtol=1e-3)
-    assert sum(k <= 5.0 for k in VAL_DENSE_STIFFNESS) == 24
-    others = {k for n, s in SPLITS.items() if n != "val_dense" for k in s.stiffness}
-    assert others.isdisjoint(VAL_DENSE_STIFFNESS)
-    assert split.family not in {get_split(n).family for n in SPLITS if n != "val_dense"}
+    assert (
+        get_split("iid_log").stiffness == IID_LOG_STIFFNESS and get_split("val_dense").stiffness == VAL_DENSE_STIFFNESS
+    )
 
 
 def test_val_objects_are_training_distribution_but_on_no_grid():
