@@ -21,7 +21,9 @@ What it reports (failure and drop rates with 95 % bootstrap intervals over objec
   first decision after the opening grasp (grip, hand-over or a profile), against true k (PNG).
 
 ``active``'s first grasp is the one choice it makes on the prior alone, the same for every
-object: it is tuned on the validation banks (:func:`tune_opening`), as the thresholds are.
+object: it is tuned on the validation banks (:func:`tune_opening`), as the thresholds are, and
+along the curve at each decision price (:func:`openings_by_price`), so that the curve reaches
+the cheap single-profile points too.
 """
 
 from __future__ import annotations
@@ -256,10 +258,43 @@ def _run(planner, source: ProfileBanks, grip: GripConfig, costs: CostConfig) -> 
     return run_active_policy(planner, source, grip=grip, costs=costs, max_probes=source.max_probes)
 
 
+def openings_by_price(
+    val: ProfileBanks,
+    errors: ProfileErrorModel,
+    grip: GripConfig,
+    costs: CostConfig,
+    measured: dict[str | None, float] | None = None,
+) -> list[str | None]:
+    """``active``'s opening tuned on ``val`` at each price of ACTIVE_PROBE_PRICES (:func:`tune_opening` there).
+
+    ``measured``: the opening costs at ``costs.c_probe`` already worked out (reused at that price).
+    """
+    out = []
+    for c in ACTIVE_PROBE_PRICES:
+        priced = replace(costs, c_probe=c)
+        known = measured if measured is not None and c == costs.c_probe else None
+        out.append(tune_opening(val, errors, grip, priced, tolerance=costs.c_fail / val.n_objects, measured=known))
+    return out
+
+
 def curves(
-    source: ProfileBanks, errors: ProfileErrorModel, grip: GripConfig, costs: CostConfig, opening: str | None = None
+    source: ProfileBanks,
+    errors: ProfileErrorModel,
+    grip: GripConfig,
+    costs: CostConfig,
+    opening: str | None | Sequence[str | None] = None,
 ) -> dict[str, Curve]:
-    """Every family's curve on ``source`` (threshold@p, expected-cost@p per profile; active)."""
+    """Every family's curve on ``source`` (threshold@p, expected-cost@p per profile; active).
+
+    ``opening``: ``active``'s first grasp at every price, or one per price of ACTIVE_PROBE_PRICES
+    (:func:`openings_by_price`).
+    """
+    if opening is None or isinstance(opening, str):
+        per_price = [opening] * len(ACTIVE_PROBE_PRICES)
+    else:
+        per_price = list(opening)
+        if len(per_price) != len(ACTIVE_PROBE_PRICES):
+            raise ValueError(f"give one opening per price of {ACTIVE_PROBE_PRICES}, got {len(per_price)}")
     out = {}
     for p in source.profiles:
         runs = [
@@ -272,8 +307,8 @@ def curves(
         ]
         out[f"expected-cost@{p}"] = _curve(f"expected-cost@{p}", EXPECTED_COST_PROBE_PRICES, runs, source, costs)
     runs = [
-        _run(active_planner(source, errors, c, costs, grip, False, opening), source, grip, costs)
-        for c in ACTIVE_PROBE_PRICES
+        _run(active_planner(source, errors, c, costs, grip, False, o), source, grip, costs)
+        for c, o in zip(ACTIVE_PROBE_PRICES, per_price, strict=True)
     ]
     out["active"] = _curve("active", ACTIVE_PROBE_PRICES, runs, source, costs)
     return out
@@ -418,7 +453,8 @@ def compare_active(
         tuned[p] = tune_threshold(BankSource(val.bank(p), rho=rho), grip, costs, "cost")
     val_costs = opening_costs(val, errors, grip, costs)
     opening = tune_opening(val, errors, grip, costs, measured=val_costs)
-    test_curves = curves(test, errors, grip, costs, opening)
+    curve_openings = openings_by_price(val, errors, grip, costs, measured=val_costs)
+    test_curves = curves(test, errors, grip, costs, curve_openings)
     points = {}
     for p in test.profiles:
         min_success, max_probes = tuned[p]
@@ -457,6 +493,10 @@ def compare_active(
         "opening": opening,
         "opening_validation_costs": {OWN_CHOICE if o is None else o: c for o, c in val_costs.items()},
         "opening_tolerance": costs.c_fail / val.n_objects,
+        "curve_openings": [
+            {"c_probe": c, "opening": OWN_CHOICE if o is None else o}
+            for c, o in zip(ACTIVE_PROBE_PRICES, curve_openings, strict=True)
+        ],
         "costs": {"c_probe": costs.c_probe, "c_fail": costs.c_fail, "c_abstain": costs.c_abstain},
         "window": grip.window,
         "curves": {
@@ -496,6 +536,17 @@ def _opening_costs(result: dict) -> str:
     )
 
 
+def _curve_openings(result: dict) -> str:
+    """Runs of equal openings along the curve's prices, e.g. ``own choice at 5e-05-0.01, quickstair at 0.02-0.1``."""
+    runs: list[list] = []
+    for entry in result.get("curve_openings", []):
+        if runs and runs[-1][0] == entry["opening"]:
+            runs[-1][2] = entry["c_probe"]
+        else:
+            runs.append([entry["opening"], entry["c_probe"], entry["c_probe"]])
+    return ", ".join(f"{o} at {lo:g}" + ("" if lo == hi else f"-{hi:g}") for o, lo, hi in runs)
+
+
 def _shares(shares: Mapping[str, float]) -> str:
     return ", ".join(f"{name} {_pct(v)}" for name, v in shares.items() if v > 0)
 
@@ -524,7 +575,8 @@ def format_report(result: dict, test_name: str, val_name: str) -> str:
         f" {result['costs']['c_probe']:g} per 2.2 s probe, c_fail {result['costs']['c_fail']:g}, c_abstain"
         f" {result['costs']['c_abstain']:g}; grip window W = {result['window']:g}. `active`'s first grasp,"
         " tuned on the validation banks:"
-        f" {_opening(result['opening'])} ({_opening_costs(result)}). 95 % bootstrap intervals over objects.",
+        f" {_opening(result['opening'])} ({_opening_costs(result)}). Along its curve the opening is tuned the"
+        f" same way at each decision price: {_curve_openings(result)}. 95 % bootstrap intervals over objects.",
         "",
         "## At equal mean probe cost (no hand-over)",
         "",

@@ -222,3 +222,22 @@ def test_sources_join_banks_of_one_profile_and_calibrate_both_sides():
     result = compare_active(test, val, n_boot=20, calibration=calibration)
     assert result["reading_calibration"]["profiles"] == ["table1", "stair"]
     assert "calibrated against its own reading" in format_report(result, "t", "v")
+
+
+def test_the_curve_takes_the_opening_tuned_at_each_of_its_prices(result, pair):
+    from dataclasses import replace
+
+    from decide import CostConfig, GripConfig, ProfileErrorModel
+    from scenarios.active import ACTIVE_PROBE_PRICES, curves, tune_opening
+
+    test, val = pair
+    entries = result["curve_openings"]
+    assert [e["c_probe"] for e in entries] == list(ACTIVE_PROBE_PRICES)
+    named = {e["c_probe"]: (None if e["opening"] == "own choice" else e["opening"]) for e in entries}
+    assert named[result["costs"]["c_probe"]] == result["opening"]  # the operating point's own tuning
+    errors, grip, costs = ProfileErrorModel.fit(val), GripConfig(), CostConfig()
+    for c in (ACTIVE_PROBE_PRICES[0], ACTIVE_PROBE_PRICES[-1]):
+        assert named[c] == tune_opening(val, errors, grip, replace(costs, c_probe=c))
+    assert "Along its curve the opening is tuned" in format_report(result, "t", "v")
+    with pytest.raises(ValueError, match="one opening per price"):
+        curves(test, errors, grip, costs, ["tap"])
