@@ -64,6 +64,9 @@ IID_LOG_STIFFNESS = log_grid(IID_LOG_COUNT)
 # was read: one pose of each of 70 stiffnesses at the quarter points of iid_log's steps (1.02
 # to 186 N/m; 22 at or below 5), its own seed family, none on another grid.
 IID_LOG_B_STIFFNESS = log_grid(IID_LOG_COUNT, at=0.25)
+# A third draw, held out for confirming the next choice made on validation banks (unread when
+# defined): the three-quarter points of iid_log's steps (1.06 to 193 N/m; 21 at or below 5).
+IID_LOG_C_STIFFNESS = log_grid(IID_LOG_COUNT, at=0.75)
 # Their validation counterpart (never a test split): one pose of each of 80 stiffnesses, the
 # midpoints of 80 equal steps of log k (1.03 to 191 N/m; 24 at or below 5), none on another grid.
 VAL_DENSE_COUNT = 80
@@ -214,6 +217,7 @@ SPLITS: dict[str, SplitDef] = {
         # Beyond the paper: iid-like objects with many soft classes, for the decision layer.
         SplitDef("iid_log", "iid_log", "test", ("normal",), IID_LOG_STIFFNESS, poses=1),
         SplitDef("iid_log_b", "iid_log_b", "test", ("normal",), IID_LOG_B_STIFFNESS, poses=1),
+        SplitDef("iid_log_c", "iid_log_c", "test", ("normal",), IID_LOG_C_STIFFNESS, poses=1),
         # Beyond the paper: a world of objects between and beyond its sizes (docs/shift.md). Every
         # object is a random k in the paper's training range and a continuous scale.
         SplitDef("world", "world", "train", poses=5, objects=RandomObjects(300, scale=(WORLD_SCALE,))),

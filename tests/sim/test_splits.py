@@ -8,6 +8,7 @@ from sim.episode import Noise
 from sim.splits import (
     BEYOND_SCALE,
     IID_LOG_B_STIFFNESS,
+    IID_LOG_C_STIFFNESS,
     IID_LOG_STIFFNESS,
     PAPER_TEST_SPLITS,
     SPLITS,
@@ -46,12 +47,17 @@ def test_paper_test_splits_are_the_papers_grids_at_its_sizes():
         assert split.role == "test" and split.objects is None and split.poses == 10
         assert split.stiffness == TEST_STIFFNESS
     assert set(PAPER_TEST_SPLITS) < set(TEST_SPLITS)
-    assert not {"iid_log", "iid_log_b"} & set(PAPER_TEST_SPLITS)
+    assert not {"iid_log", "iid_log_b", "iid_log_c"} & set(PAPER_TEST_SPLITS)
 
 
 @pytest.mark.parametrize(
     ("name", "role", "count", "soft"),
-    [("iid_log", "test", 70, 21), ("iid_log_b", "test", 70, 22), ("val_dense", "val", 80, 24)],
+    [
+        ("iid_log", "test", 70, 21),
+        ("iid_log_b", "test", 70, 22),
+        ("iid_log_c", "test", 70, 21),
+        ("val_dense", "val", 80, 24),
+    ],
 )
 def test_log_grid_splits_are_one_pose_of_each_log_spaced_stiffness_on_no_other_grid(name, role, count, soft):
     split = get_split(name)
@@ -66,9 +72,10 @@ def test_log_grid_splits_are_one_pose_of_each_log_spaced_stiffness_on_no_other_g
     assert split.family not in {get_split(n).family for n in SPLITS if n != name}
 
 
-def test_iid_log_b_sits_a_quarter_step_below_iid_log():
+def test_iid_log_b_and_c_sit_a_quarter_step_below_and_above_iid_log():
     step = np.log(STIFFNESS_RANGE[1] / STIFFNESS_RANGE[0]) / 70
     np.testing.assert_allclose(np.log(IID_LOG_STIFFNESS) - np.log(IID_LOG_B_STIFFNESS), step / 4, rtol=1e-2)
+    np.testing.assert_allclose(np.log(IID_LOG_C_STIFFNESS) - np.log(IID_LOG_STIFFNESS), step / 4, rtol=1e-2)
     assert (
         get_split("iid_log").stiffness == IID_LOG_STIFFNESS and get_split("val_dense").stiffness == VAL_DENSE_STIFFNESS
     )
