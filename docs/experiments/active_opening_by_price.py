@@ -73,18 +73,17 @@ def main(out: str | None = None) -> dict:
             rows = equal_cost({**test_curves, "active": variant}, points, 200)
             fold["rows"][label] = rows
             x, fail, _ = variant.point()
-            print(
-                f"fold {f} {label:8s} curve", sorted(zip([round(v, 2) for v in x], [round(100 * v, 1) for v in fail]))
-            )
+            curve = sorted((round(float(c), 2), round(100 * float(v), 1)) for c, v in zip(x, fail, strict=True))
+            print(f"fold {f} {label:8s} curve", curve)
             for row in rows:
                 a = row.get("active_minus_policy")
-                read = (
-                    "out of reach"
-                    if a is None
-                    else f"{100 * a['failure']:+.1f} pp [{100 * a['failure_interval'][0]:+.1f}, {100 * a['failure_interval'][1]:+.1f}]"
-                )
+                if a is None:
+                    read = "out of reach"
+                else:
+                    lo, hi = (100 * v for v in a["failure_interval"])
+                    read = f"{100 * a['failure']:+.1f} pp [{lo:+.1f}, {hi:+.1f}]"
                 print(
-                    f"   {row['policy']:26s} cost {row['mean_cost']:.2f} fail {100 * row['failure']:4.1f} % -> active {read}"
+                    f"   {row['policy']:26s} cost {row['mean_cost']:.2f} fail {100 * row['failure']:4.1f} % -> {read}"
                 )
         print(f"fold {f} openings by price:", openings)
         result["folds"].append(fold)
