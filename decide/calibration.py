@@ -67,7 +67,7 @@ class ReadingCalibration:
 
     def __post_init__(self) -> None:
         names = checked_profile_names(self.profiles)
-        curves = {}
+        curves: dict[tuple[str, str], _Curve] = {}
         for field_knots, field_values in (("log_k", "log_reading"), ("var_knots", "var_log_scale")):
             rows_k, rows_v = getattr(self, field_knots), getattr(self, field_values)
             if len(rows_k) != len(names) or len(rows_v) != len(names):
@@ -84,7 +84,10 @@ class ReadingCalibration:
                     raise ValueError(f"{name!r}: a variance scale must be >= 1 (log >= 0), got {v.tolist()}")
                 curves[(field_values, name)] = _Curve(k, v)
         object.__setattr__(self, "profiles", names)
-        object.__setattr__(self, "_curves", curves)
+        # built once: the per-grasp calls only look them up
+        inverses = {n: _Inverse(curves[("log_reading", n)].knots, curves[("log_reading", n)].values) for n in names}
+        object.__setattr__(self, "_inverses", inverses)
+        object.__setattr__(self, "_scales", {n: curves[("var_log_scale", n)] for n in names})
 
     @classmethod
     def fit(cls, banks: Mapping[str, ProbeBank], bins: int = CALIBRATION_BINS) -> ReadingCalibration:
@@ -130,8 +133,7 @@ class ReadingCalibration:
 
     def _curves_of(self, profile: str) -> tuple[_Inverse, _Curve]:
         try:
-            f = self._curves[("log_reading", profile)]
-            return _Inverse(f.knots, f.values), self._curves[("var_log_scale", profile)]
+            return self._inverses[profile], self._scales[profile]
         except KeyError:
             raise ValueError(
                 f"the reading calibration has no profile {profile!r}; it was fitted on {list(self.profiles)}"
@@ -164,19 +166,15 @@ _TINY_READING = 1e-12  # N/m: far below any knot, so a reading <= 0 takes the lo
 
 
 def _bins(x: np.ndarray, bins: int) -> tuple[np.ndarray, list[np.ndarray]]:
-    """Quantile bins of ``x``: each non-empty bin's mean and its members (knots strictly increasing)."""
+    """Quantile bins of ``x``: each non-empty bin's mean and its members.
+
+    Equal values share a bin and every bin's values lie below the next bin's, so the means
+    are strictly increasing (repeated stiffnesses, as on a grid, leave some bins empty).
+    """
     edges = np.quantile(x, np.linspace(0.0, 1.0, bins + 1))
     index = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, bins - 1)
     groups = [index == b for b in range(bins) if np.any(index == b)]
-    knots = np.array([x[g].mean() for g in groups])
-    keep = np.concatenate([[True], np.diff(knots) > 0])  # tied bins (repeated readings) merge
-    merged: list[np.ndarray] = []
-    for g, first in zip(groups, keep, strict=True):
-        if first:
-            merged.append(g.copy())
-        else:
-            merged[-1] |= g
-    return np.array([x[g].mean() for g in merged]), merged
+    return np.array([x[g].mean() for g in groups]), groups
 
 
 @dataclass(frozen=True)

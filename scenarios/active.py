@@ -273,7 +273,7 @@ def openings_by_price(
     for c in ACTIVE_PROBE_PRICES:
         priced = replace(costs, c_probe=c)
         known = measured if measured is not None and c == costs.c_probe else None
-        out.append(tune_opening(val, errors, grip, priced, tolerance=costs.c_fail / val.n_objects, measured=known))
+        out.append(tune_opening(val, errors, grip, priced, measured=known))
     return out
 
 

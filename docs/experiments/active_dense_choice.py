@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from decide import CostConfig, GripConfig, ProbeBank, ProfileBanks, ProfileErrorModel
+from decide import CostConfig, GripConfig, ProbeBank, ProfileBanks, ProfileErrorModel, ReadingCalibration
 from scenarios.active import (
     _run,
     active_planner,
@@ -43,7 +43,7 @@ BOOT = 1000
 CAL_BINS = 8  # reading calibration: quantile bins of the log of a grasp's own mean
 
 
-class ReadingCalibration:
+class VarianceCalibration:
     """Per profile: a variance scale against the log of the grasp's own mean (>= 1; rule D/E)."""
 
     def __init__(self, banks: dict[str, ProbeBank]) -> None:
@@ -92,38 +92,6 @@ class MeanCalibration:
     def to_dict(self) -> dict:
         """Plain data: per profile, the knots (log of the mean) and the offsets."""
         return {p: {"log_mean": self.knots[p].tolist(), "offset": self.offset[p].tolist()} for p in self.knots}
-
-
-class LikelihoodCalibration:
-    """Per profile: a grasp's mean mapped through the inverse of its bias given true k (rule L)."""
-
-    def __init__(self, banks: dict[str, ProbeBank]) -> None:
-        self.knots, self.f = {}, {}
-        for p, b in banks.items():
-            log_k = np.broadcast_to(np.log(b.stiffness)[:, None], b.mean.shape).ravel()
-            y = np.log(b.mean).ravel()
-            edges = np.quantile(log_k, np.linspace(0.0, 1.0, CAL_BINS + 1))
-            index = np.clip(np.searchsorted(edges, log_k, side="right") - 1, 0, CAL_BINS - 1)
-            groups = [index == i for i in range(CAL_BINS) if np.any(index == i)]
-            knots = np.array([log_k[g].mean() for g in groups])
-            f = knots + np.array([(y[g] - log_k[g]).mean() for g in groups])
-            for i in range(1, len(f)):  # increasing: running maximum, ties broken by 1e-6
-                f[i] = max(f[i], f[i - 1] + 1e-6)
-            self.knots[p], self.f[p] = knots, f
-
-    def apply(self, p: str, bank: ProbeBank) -> ProbeBank:
-        """``bank`` with every grasp's log mean mapped by f^-1 (end offsets beyond), its variance by the ratio."""
-        y = np.log(bank.mean)
-        knots, f = self.knots[p], self.f[p]
-        x = np.interp(y, f, knots)
-        x = np.where(y < f[0], y + (knots[0] - f[0]), x)
-        x = np.where(y > f[-1], y + (knots[-1] - f[-1]), x)
-        ratio = np.exp(x - y)
-        return replace(bank, mean=bank.mean * ratio, var=bank.var * ratio**2)
-
-    def to_dict(self) -> dict:
-        """Plain data: per profile, the knots (true log k) and f at them."""
-        return {p: {"log_k": self.knots[p].tolist(), "f": self.f[p].tolist()} for p in self.knots}
 
 
 def load(split: str, profiles=PROFILES) -> dict[str, ProbeBank]:
@@ -223,13 +191,13 @@ def main(out: str | None = None) -> dict:
                 fitting = {p: shift.apply(p, b) for p, b in fitting.items()}
                 held_banks = {p: shift.apply(p, b) for p, b in held_banks.items()}
                 result.setdefault("mean_calibrations", {}).setdefault(name, []).append(shift.to_dict())
-            if "likelihood-" in name:
-                inverse = LikelihoodCalibration(fitting)
-                fitting = {p: inverse.apply(p, b) for p, b in fitting.items()}
-                held_banks = {p: inverse.apply(p, b) for p, b in held_banks.items()}
-                result.setdefault("likelihood_calibrations", {}).setdefault(name, []).append(inverse.to_dict())
-            if "calibrated" in name:
-                cal = ReadingCalibration(fitting)
+            if "likelihood-" in name:  # L is decide.ReadingCalibration as shipped, its variance step included
+                shipped = ReadingCalibration.fit(fitting)
+                fitting = {p: shipped.bank(p, b) for p, b in fitting.items()}
+                held_banks = {p: shipped.bank(p, b) for p, b in held_banks.items()}
+                result.setdefault("likelihood_calibrations", {}).setdefault(name, []).append(shipped.to_dict())
+            elif "calibrated" in name:
+                cal = VarianceCalibration(fitting)
                 fitting = {p: cal.apply(p, b) for p, b in fitting.items()}
                 held_banks = {p: cal.apply(p, b) for p, b in held_banks.items()}
                 result.setdefault("calibrations", {}).setdefault(name, []).append(cal.to_dict())

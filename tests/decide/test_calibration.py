@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -91,6 +92,9 @@ def test_round_trip_and_bad_input(fitted):
     assert again.to_dict() == fitted.to_dict()
     with pytest.raises(ValueError, match="no profile 'stair'"):
         fitted.belief("stair", Belief(3.0, 1.0, (1 / 3, 1 / 3, 1 / 3)))
+    off_scale = _bank(0, 1.0, 0.1, 0.1, n=5)
+    with pytest.raises(ValueError, match="grasps of mean > 0"):
+        ReadingCalibration.fit({"tap": replace(off_scale, mean=-off_scale.mean)})
     with pytest.raises(ValueError, match="bins=0"):
         ReadingCalibration.fit({"tap": _bank(0, 1.0, 0.1, 0.1)}, bins=0)
     bad = fitted.to_dict()
