@@ -67,6 +67,9 @@ IID_LOG_B_STIFFNESS = log_grid(IID_LOG_COUNT, at=0.25)
 # A third draw, held out for confirming the next choice made on validation banks (unread when
 # defined): the three-quarter points of iid_log's steps (1.06 to 193 N/m; 21 at or below 5).
 IID_LOG_C_STIFFNESS = log_grid(IID_LOG_COUNT, at=0.75)
+# A fourth draw, held out (unread when defined) for confirming a choice made after iid_log_c was
+# read: the five-eighths points of iid_log's steps (1.05 to 192 N/m; 21 at or below 5).
+IID_LOG_D_STIFFNESS = log_grid(IID_LOG_COUNT, at=0.625)
 # Their validation counterpart (never a test split): one pose of each of 80 stiffnesses, the
 # midpoints of 80 equal steps of log k (1.03 to 191 N/m; 24 at or below 5), none on another grid.
 VAL_DENSE_COUNT = 80
@@ -218,6 +221,7 @@ SPLITS: dict[str, SplitDef] = {
         SplitDef("iid_log", "iid_log", "test", ("normal",), IID_LOG_STIFFNESS, poses=1),
         SplitDef("iid_log_b", "iid_log_b", "test", ("normal",), IID_LOG_B_STIFFNESS, poses=1),
         SplitDef("iid_log_c", "iid_log_c", "test", ("normal",), IID_LOG_C_STIFFNESS, poses=1),
+        SplitDef("iid_log_d", "iid_log_d", "test", ("normal",), IID_LOG_D_STIFFNESS, poses=1),
         # Beyond the paper: a world of objects between and beyond its sizes (docs/shift.md). Every
         # object is a random k in the paper's training range and a continuous scale.
         SplitDef("world", "world", "train", poses=5, objects=RandomObjects(300, scale=(WORLD_SCALE,))),

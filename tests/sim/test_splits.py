@@ -47,7 +47,7 @@ def test_paper_test_splits_are_the_papers_grids_at_its_sizes():
         assert split.role == "test" and split.objects is None and split.poses == 10
         assert split.stiffness == TEST_STIFFNESS
     assert set(PAPER_TEST_SPLITS) < set(TEST_SPLITS)
-    assert not {"iid_log", "iid_log_b", "iid_log_c"} & set(PAPER_TEST_SPLITS)
+    assert not {"iid_log", "iid_log_b", "iid_log_c", "iid_log_d"} & set(PAPER_TEST_SPLITS)
 
 
 @pytest.mark.parametrize(
@@ -56,6 +56,7 @@ def test_paper_test_splits_are_the_papers_grids_at_its_sizes():
         ("iid_log", "test", 70, 21),
         ("iid_log_b", "test", 70, 22),
         ("iid_log_c", "test", 70, 21),
+        ("iid_log_d", "test", 70, 21),
         ("val_dense", "val", 80, 24),
     ],
 )
