@@ -212,6 +212,18 @@ class _GraspsMade:
         return belief
 
 
+def model_label(model_dir: Path | str) -> str:
+    """How a bank names its model: relative to the working directory where it lies below it, else as given.
+
+    A bank built from ``models/tap`` in a checkout says ``models/tap`` whichever way the path was
+    spelled, so a shipped bank names no machine's folders (its fingerprint identifies the weights).
+    """
+    path = Path(model_dir)
+    here = Path.cwd().resolve()
+    full = path.resolve()
+    return full.relative_to(here).as_posix() if full.is_relative_to(here) else str(path)
+
+
 def build_bank(
     split: str,
     model_dir: Path,
@@ -271,7 +283,7 @@ def build_bank(
         shift=np.stack(shifts, 1) if shifts else None,
         metadata={
             "split": split,
-            "model": str(model_dir),
+            "model": model_label(model_dir),
             "model_fingerprint": model_fingerprint(model_dir),
             "probes": probes,
             "prior": meta["prior"],

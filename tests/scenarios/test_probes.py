@@ -1,11 +1,13 @@
+from pathlib import Path
+
 import gymnasium as gym
 import pytest
 
 import decide
 from decide import BankSource, ProbeBank
-from decide.env import DEFAULT_BANK, DEFAULT_MODEL_NAME, DEFAULT_VAL_BANK
+from decide.env import BANKS_DIR, DEFAULT_BANK, DEFAULT_MODEL_NAME, DEFAULT_VAL_BANK
 from scenarios.cli import main
-from scenarios.probes import LiveSource, build_bank, model_fingerprint
+from scenarios.probes import LiveSource, build_bank, model_fingerprint, model_label
 from sim.splits import TUNING_SPLIT
 from tests.percept.test_shipped_model import MODEL
 
@@ -39,6 +41,21 @@ def test_shipped_banks_match_the_shipped_model():
         bank = ProbeBank.load(path)
         assert bank.shift is not None and bank.metadata["epistemic"] and (bank.shift > 0).all()
     assert ProbeBank.load(DEFAULT_VAL_BANK).metadata["split"] == TUNING_SPLIT
+
+
+def test_a_bank_names_its_model_from_the_working_directory_however_the_path_was_spelled(tmp_path, monkeypatch):
+    (tmp_path / "models" / "tap").mkdir(parents=True)
+    monkeypatch.chdir(tmp_path)
+    assert model_label(tmp_path / "models" / "tap") == "models/tap" == model_label("models/tap")
+    assert model_label("./models/../models/tap") == "models/tap"
+    elsewhere = tmp_path.parent / "their_models" / "m"
+    assert model_label(elsewhere) == str(elsewhere)  # outside the checkout: as given
+
+
+def test_shipped_banks_name_no_machines_folders():
+    named = {path.name: ProbeBank.load(path).metadata.get("model") for path in sorted(BANKS_DIR.glob("*.npz"))}
+    assert len(named) > 10
+    assert not {n: m for n, m in named.items() if m is None or Path(m).is_absolute()}
 
 
 def test_the_environment_defaults_to_the_shipped_bank():
