@@ -24,6 +24,7 @@ import numpy as np
 
 from percept.defaults import AUG_LOG10_SIGMA
 from percept.reference import ReferenceEstimator, features, noisy_features
+from scenarios.probes import model_label
 from sim.dataset import load_split
 from sim.episode import Noise, add_noise
 from sim.files import save_figure_atomic, write_text_atomic
@@ -120,7 +121,7 @@ def measure_profile(
         bands[reading] = _band_stats(rel, k_rd, objects, seed)
         mae[reading] = float(np.abs(k_hat - k_rd).mean())
     return ProfileSignal(
-        name, profile.duration, len(train), len(read), per_k, bands, mae, None if model is None else str(model)
+        name, profile.duration, len(train), len(read), per_k, bands, mae, None if model is None else model_label(model)
     )
 
 
