@@ -223,6 +223,14 @@ class ActivePlanner:
             the shape probabilities with the shape known, as every profile's estimator names
             the shape of (nearly) every grasp. After a grasp the belief's shape probabilities
             already carry that, and they are used as they are.
+        horizon: The most grasps of one profile a probe's plan looks ahead; None (default):
+            ``max_probes``, any plan the budget allows; 1: the one-step preposterior. A profile
+            is worth the best of its plans of 1 to h more grasps (no more than ``max_probes``
+            leaves), each valued as one grasp is (:meth:`preposterior` with ``count``) less
+            that many probes' cost: the value of information is not concave in the grasps
+            bought, so one grasp can be worth less than its price where two or three are
+            worth more (the KG(*) policy of Frazier and Powell, 2010). A plan that beats
+            ending now is a policy that does, so probing on it is never worse by the model.
     """
 
     name = "active"
@@ -243,6 +251,7 @@ class ActivePlanner:
         max_shift: float | None = None,
         opening: str | None = None,
         reveal_shape: bool = True,
+        horizon: int | None = None,
     ) -> None:
         if not isinstance(errors, ProfileErrorModel):
             raise TypeError(f"errors must be a ProfileErrorModel, got {type(errors).__name__}")
@@ -270,6 +279,7 @@ class ActivePlanner:
         self.abstain = abstain
         self.max_shift = _check_max_shift(max_shift)
         self.max_probes = _check_count(max_probes, "max_probes")
+        self.horizon = self.max_probes if horizon is None else _check_count(horizon, "horizon")
         if durations is None:
             self.probe_costs = {p: self.costs.c_probe for p in self.profiles}
         else:
@@ -333,7 +343,7 @@ class ActivePlanner:
         return stop if best is None else Probe(best)
 
     def net_savings(self, belief: Belief, grasps: Grasps = (), p_now: float | None = None) -> dict[str, float]:
-        """Per profile: the expected drop in the cost of ending from one more grasp of it, minus its cost."""
+        """Per profile: the expected drop in the cost of ending from its best plan (``horizon``), less its cost."""
         if p_now is None:
             p_now = grip_rule(belief, self.grip).p_success
         c_fail = self.costs.c_fail
@@ -350,47 +360,77 @@ class ActivePlanner:
             ]
         else:
             ends = [(1.0, belief)]
+        longest = max(1, min(self.horizon, self.max_probes - len(grasps)))
         out = {}
         for p in self.profiles:
-            sd, var_post = self.preposterior(belief, grasps, p)
-            saving = 0.0
-            if sd > 0.0:
-                expected = 0.0
-                for q, end in ends:
-                    after = _node_success(end, sd, var_post, self.grip, self._nodes)
-                    expected += q * math.fsum(
-                        w * min(c_fail * (1.0 - s), c_abstain) for s, w in zip(after, self._weights, strict=True)
-                    )
-                saving = stop - expected
-            out[p] = saving - self.probe_costs[p]
+            terms = self._plan_terms(belief, grasps, p)
+            best = -math.inf
+            for count in range(1, longest + 1):
+                sd, var_post = (0.0, belief.stiffness_var) if terms is None else self._after(belief, terms, count)
+                saving = 0.0
+                if sd > 0.0:
+                    expected = 0.0
+                    for q, end in ends:
+                        after = _node_success(end, sd, var_post, self.grip, self._nodes)
+                        expected += q * math.fsum(
+                            w * min(c_fail * (1.0 - s), c_abstain) for s, w in zip(after, self._weights, strict=True)
+                        )
+                    saving = stop - expected
+                best = max(best, saving - count * self.probe_costs[p])
+            out[p] = best
         return out
 
-    def preposterior(self, belief: Belief, grasps: Grasps, profile: str) -> tuple[float, float]:
-        """The model of a next ``profile`` grasp: spread of the next fused mean, and the next variance.
+    def preposterior(self, belief: Belief, grasps: Grasps, profile: str, count: int = 1) -> tuple[float, float]:
+        """The model of ``count`` more ``profile`` grasps: spread of the next fused mean, and the next variance.
 
         Returns:
             ``(sd, var)`` as :meth:`decide.ExpectedCostPlanner.preposterior`: ``(0, current
-            variance)`` for a grasp expected to add nothing.
+            variance)`` for grasps expected to add nothing.
         """
-        var = belief.stiffness_var
+        terms = self._plan_terms(belief, grasps, profile)
+        if terms is None:
+            return 0.0, belief.stiffness_var
+        return self._after(belief, terms, _check_count(count, "count"))
+
+    def _plan_terms(self, belief: Belief, grasps: Grasps, profile: str) -> tuple[float, float, float, float] | None:
+        """What the fused precision's gain from more ``profile`` grasps depends on, or None if they add nothing.
+
+        ``(g, t, s, rho)``: a grasp's likelihood precision g, ``t = r^T R^-1 a`` and ``s = r^T
+        R^-1 r`` of the grasps kept (NaN: none kept), and the profile's own correlation. n more grasps, each
+        correlated rho with the others, gain (Schur complement of R extended by them)
+        ``(sqrt(g) - t)^2 n / ((1 - rho) + n (rho - s))``, the module docstring's at n = 1.
+        """
         lam0 = self._lam0
         gain = self.expected_precision(profile, belief) - lam0
         if gain <= 0.0:
-            return 0.0, var
+            return None
+        q = self.correlation.index(profile)
         kept = [(p, 1.0 / b.stiffness_var - lam0) for p, b in grasps]
         kept = [(p, g) for p, g in kept if g > 0.0]
         if not kept:
-            d_lambda = gain
+            return gain, math.nan, math.nan, float(self._c[q, q])
+        rows = [self.correlation.index(p) for p, _ in kept]
+        r_mat = self._c[np.ix_(rows, rows)]
+        np.fill_diagonal(r_mat, 1.0)
+        r = self._c[rows, q]
+        a = np.sqrt([g for _, g in kept])
+        solved = np.linalg.solve(r_mat, np.column_stack([a, r]))
+        return gain, float(r @ solved[:, 0]), float(r @ solved[:, 1]), float(self._c[q, q])
+
+    @staticmethod
+    def _after(belief: Belief, terms: tuple[float, float, float, float], count: int) -> tuple[float, float]:
+        gain, t, s, rho = terms
+        var = belief.stiffness_var
+        if math.isnan(t):  # no grasp kept: n grasps correlated rho
+            den = 1.0 + (count - 1) * rho
+            if den <= 0.0:  # a correlation no n grasps can have: count them as adding nothing
+                return 0.0, var
+            d_lambda = gain * count / den
         else:
-            rows = [self.correlation.index(p) for p, _ in kept]
-            r_mat = self._c[np.ix_(rows, rows)]
-            np.fill_diagonal(r_mat, 1.0)
-            r = self._c[rows, self.correlation.index(profile)]
-            a = np.sqrt([g for _, g in kept])
-            solved = np.linalg.solve(r_mat, np.column_stack([a, r]))
-            num = math.sqrt(gain) - float(r @ solved[:, 0])
-            den = 1.0 - float(r @ solved[:, 1])
-            if den <= 0.0:  # the new grasp's error is (numerically) one the grasps made already carry
+            num = math.sqrt(gain) - t
+            # One grasp: the module docstring's form as it stands (the same bits as ever).
+            den = 1.0 - s if count == 1 else ((1.0 - rho) + count * (rho - s)) / count
+            if den <= 0.0:  # the new grasps' error is (numerically) one the grasps made already carry
                 return 0.0, var
             d_lambda = num * num / den
         var_post = 1.0 / (1.0 / var + d_lambda)
@@ -408,7 +448,7 @@ class ActivePlanner:
         return (
             f"ActivePlanner(profiles={list(self.profiles)}, costs={self.costs}, max_probes={self.max_probes}, "
             f"abstain={self.abstain}, max_shift={self.max_shift}, opening={self.opening!r},"
-            f" reveal_shape={self.reveal_shape})"
+            f" reveal_shape={self.reveal_shape}, horizon={self.horizon})"
         )
 
 

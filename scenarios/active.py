@@ -201,8 +201,13 @@ def active_planner(
     grip: GripConfig,
     abstain: bool,
     opening: str | None = None,
+    horizon: int | None = None,
 ) -> ActivePlanner:
-    """``active`` over every profile of ``source``, deciding with probe price ``price`` (per Table 1 probe)."""
+    """``active`` over every profile of ``source``, deciding with probe price ``price`` (per Table 1 probe).
+
+    ``horizon``: the most grasps of one profile a plan looks ahead (None: the source's
+    ``max_probes``, as shipped; 1: the one-step preposterior; :class:`decide.ActivePlanner`).
+    """
     priced = CostConfig(c_probe=price, c_fail=costs.c_fail, c_abstain=costs.c_abstain)
     durations = {p: source.duration(p) for p in source.profiles}
     return ActivePlanner(
@@ -215,16 +220,17 @@ def active_planner(
         max_probes=source.max_probes,
         abstain=abstain,
         opening=opening,
+        horizon=horizon,
     )
 
 
 def opening_costs(
-    val: ProfileBanks, errors: ProfileErrorModel, grip: GripConfig, costs: CostConfig
+    val: ProfileBanks, errors: ProfileErrorModel, grip: GripConfig, costs: CostConfig, horizon: int | None = None
 ) -> dict[str | None, float]:
     """``active``'s mean expected cost on ``val`` with each opening (None: its own choice), with the hand-over."""
     out = {}
     for opening in (None, *val.profiles):
-        res = _run(active_planner(val, errors, costs.c_probe, costs, grip, True, opening), val, grip, costs)
+        res = _run(active_planner(val, errors, costs.c_probe, costs, grip, True, opening, horizon), val, grip, costs)
         out[opening] = float(np.mean([r.cost for r in res]))
     return out
 
@@ -236,6 +242,7 @@ def tune_opening(
     costs: CostConfig,
     tolerance: float | None = None,
     measured: dict[str | None, float] | None = None,
+    horizon: int | None = None,
 ) -> str | None:
     """The first grasp's profile that gives ``active`` the lowest expected cost on ``val`` (None: its own choice).
 
@@ -248,7 +255,7 @@ def tune_opening(
     if not (math.isfinite(tol) and tol >= 0.0):
         raise ValueError(f"tolerance={tolerance!r} must be a finite cost >= 0")
     best, best_cost = None, math.inf
-    for opening, cost in (measured or opening_costs(val, errors, grip, costs)).items():
+    for opening, cost in (measured or opening_costs(val, errors, grip, costs, horizon)).items():
         if cost < best_cost - tol or best_cost == math.inf:
             best, best_cost = opening, cost
     return best
@@ -264,6 +271,7 @@ def openings_by_price(
     grip: GripConfig,
     costs: CostConfig,
     measured: dict[str | None, float] | None = None,
+    horizon: int | None = None,
 ) -> list[str | None]:
     """``active``'s opening tuned on ``val`` at each price of ACTIVE_PROBE_PRICES (:func:`tune_opening` there).
 
@@ -273,7 +281,7 @@ def openings_by_price(
     for c in ACTIVE_PROBE_PRICES:
         priced = replace(costs, c_probe=c)
         known = measured if measured is not None and c == costs.c_probe else None
-        out.append(tune_opening(val, errors, grip, priced, measured=known))
+        out.append(tune_opening(val, errors, grip, priced, measured=known, horizon=horizon))
     return out
 
 
@@ -283,6 +291,7 @@ def curves(
     grip: GripConfig,
     costs: CostConfig,
     opening: str | None | Sequence[str | None] = None,
+    horizon: int | None = None,
 ) -> dict[str, Curve]:
     """Every family's curve on ``source`` (threshold@p, expected-cost@p per profile; active).
 
@@ -307,7 +316,7 @@ def curves(
         ]
         out[f"expected-cost@{p}"] = _curve(f"expected-cost@{p}", EXPECTED_COST_PROBE_PRICES, runs, source, costs)
     runs = [
-        _run(active_planner(source, errors, c, costs, grip, False, o), source, grip, costs)
+        _run(active_planner(source, errors, c, costs, grip, False, o, horizon), source, grip, costs)
         for c, o in zip(ACTIVE_PROBE_PRICES, per_price, strict=True)
     ]
     out["active"] = _curve("active", ACTIVE_PROBE_PRICES, runs, source, costs)
@@ -437,8 +446,11 @@ def compare_active(
     costs: CostConfig | None = None,
     n_boot: int = BOOTSTRAP,
     calibration: ReadingCalibration | None = None,
+    horizon: int | None = None,
 ) -> dict:
     """The whole comparison (module docstring); ``val`` fits the error model and tunes the thresholds.
+
+    ``horizon``: ``active``'s look-ahead (:func:`active_planner`; None: the banks' ``max_probes``).
 
     ``calibration`` is recorded in the result only: the sources come calibrated (:func:`sources`).
     """
@@ -451,10 +463,10 @@ def compare_active(
     for p in val.profiles:
         rho = val.correlation.rho(p, p)
         tuned[p] = tune_threshold(BankSource(val.bank(p), rho=rho), grip, costs, "cost")
-    val_costs = opening_costs(val, errors, grip, costs)
+    val_costs = opening_costs(val, errors, grip, costs, horizon)
     opening = tune_opening(val, errors, grip, costs, measured=val_costs)
-    curve_openings = openings_by_price(val, errors, grip, costs, measured=val_costs)
-    test_curves = curves(test, errors, grip, costs, curve_openings)
+    curve_openings = openings_by_price(val, errors, grip, costs, measured=val_costs, horizon=horizon)
+    test_curves = curves(test, errors, grip, costs, curve_openings, horizon)
     points = {}
     for p in test.profiles:
         min_success, max_probes = tuned[p]
@@ -471,7 +483,7 @@ def compare_active(
         )
     rows = equal_cost(test_curves, points, n_boot)
     with_abstain = {}
-    planner = active_planner(test, errors, costs.c_probe, costs, grip, True, opening)
+    planner = active_planner(test, errors, costs.c_probe, costs, grip, True, opening, horizon)
     runs = {"active": _run(planner, test, grip, costs)}
     for p in test.profiles:
         runs[f"expected-cost@{p}"] = _run(
@@ -481,7 +493,7 @@ def compare_active(
         with_abstain[name] = summarise(res, n_boot)
         if name != "active":
             with_abstain[name]["active_minus_this_cost"] = _paired(runs["active"], res, n_boot)
-    default = _run(active_planner(test, errors, costs.c_probe, costs, grip, False, opening), test, grip, costs)
+    default = _run(active_planner(test, errors, costs.c_probe, costs, grip, False, opening, horizon), test, grip, costs)
     return {
         "profiles": list(test.profiles),
         "objects": test.n_objects,
@@ -491,6 +503,7 @@ def compare_active(
         "reading_calibration": None if calibration is None else calibration.to_dict(),
         "tuned_thresholds": {p: {"min_success": t[0], "max_probes": t[1]} for p, t in tuned.items()},
         "opening": opening,
+        "horizon": planner.horizon,
         "opening_validation_costs": {OWN_CHOICE if o is None else o: c for o, c in val_costs.items()},
         "opening_tolerance": costs.c_fail / val.n_objects,
         "curve_openings": [
@@ -573,7 +586,8 @@ def format_report(result: dict, test_name: str, val_name: str) -> str:
         f"Error model, correlation matrix and the thresholds' tuning from `{val_name}` (never the test split)."
         " Costs: c_probe"
         f" {result['costs']['c_probe']:g} per 2.2 s probe, c_fail {result['costs']['c_fail']:g}, c_abstain"
-        f" {result['costs']['c_abstain']:g}; grip window W = {result['window']:g}. `active`'s first grasp,"
+        f" {result['costs']['c_abstain']:g}; grip window W = {result['window']:g}. `active` values each"
+        f" profile by its best plan of up to {result['horizon']} more grasps of it. Its first grasp,"
         " tuned on the validation banks:"
         f" {_opening(result['opening'])} ({_opening_costs(result)}). Along its curve the opening is tuned the"
         f" same way at each decision price: {_curve_openings(result)}. 95 % bootstrap intervals over objects.",

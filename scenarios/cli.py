@@ -523,7 +523,12 @@ def _cmd_active(args: argparse.Namespace) -> int:
     test_paths = [resolve_bank(n, BANKS_DIR) for n in args.test.split(",")]
     test, val, calibration = sources(test_paths, val_paths, calibrate=args.calibration == "reading")
     result = compare_active(
-        test, val, grip=GripConfig(window=args.window), n_boot=args.bootstrap, calibration=calibration
+        test,
+        val,
+        grip=GripConfig(window=args.window),
+        n_boot=args.bootstrap,
+        calibration=calibration,
+        horizon=args.horizon,
     )
     test_name, val_name = (",".join(p.stem for p in paths) for paths in (test_paths, val_paths))
     print(format_report(result, test_name, val_name))
@@ -1082,6 +1087,13 @@ def _add_active_parser(sub: argparse._SubParsersAction) -> None:
         default="reading",
         help="calibrate every grasp's belief against its own reading, fitted on the validation banks"
         " (decide.ReadingCalibration), or take it as read (default: %(default)s)",
+    )
+    p.add_argument(
+        "--horizon",
+        type=positive_int,
+        default=None,
+        help="the most grasps of one profile active's plans look ahead: 1 is the one-step preposterior"
+        " (default: the banks' grasps per object, any plan the budget allows)",
     )
     p.add_argument(
         "--bootstrap",

@@ -88,7 +88,7 @@ def main(out: str | None = None) -> dict:
         print("band", i, np.round(np.array(c.matrix), 3).tolist())
 
     def make(kind: str):
-        base = active_planner(held, errors, costs.c_probe, costs, grip, True)
+        base = active_planner(held, errors, costs.c_probe, costs, grip, True, horizon=1)
         if kind == "A":
             return base
         return BandedActive(

@@ -118,9 +118,9 @@ def paired(a: np.ndarray, b: np.ndarray) -> dict:
 def run_candidate(fit: ProfileBanks, held: ProfileBanks, grip: GripConfig, costs: CostConfig) -> dict:
     """Per held-out object: the cost of ``active`` fitted on ``fit``, and of expected-cost per profile."""
     errors = ProfileErrorModel.fit(fit)
-    opening = tune_opening(fit, errors, grip, costs)
+    opening = tune_opening(fit, errors, grip, costs, horizon=1)
     out = {"opening": opening}
-    res = _run(active_planner(held, errors, costs.c_probe, costs, grip, True, opening), held, grip, costs)
+    res = _run(active_planner(held, errors, costs.c_probe, costs, grip, True, opening, horizon=1), held, grip, costs)
     out["active"] = np.array([r.cost for r in res])
     out["active_failed"] = np.array([r.outcome.failed for r in res])
     out["active_probes"] = np.array([r.probes for r in res])
@@ -139,7 +139,7 @@ def main(out: str | None = None) -> dict:
     # 1. the diagnostic
     shipped = profile_banks(list(val_log.values()))
     stand_in = profile_banks(list(dense.values()), val=shipped)
-    diag = compare_active(stand_in, shipped, grip=grip, costs=costs)
+    diag = compare_active(stand_in, shipped, grip=grip, costs=costs, horizon=1)
     result["diagnostic"] = {
         "opening": diag["opening"],
         "equal_cost": diag["equal_cost"],

@@ -48,15 +48,17 @@ def main(out: str | None = None) -> dict:
         fit = profile_banks(list(raw.values()), calibration=cal)
         held = profile_banks([dense[p].objects(parts[f]) for p in PROFILES], val=fit, calibration=cal)
         errors = ProfileErrorModel.fit(fit)
-        shipped = tune_opening(fit, errors, grip, costs)
-        test_curves = curves(held, errors, grip, costs, shipped)
+        shipped = tune_opening(fit, errors, grip, costs, horizon=1)
+        test_curves = curves(held, errors, grip, costs, shipped, horizon=1)
         openings = []
         runs = []
         for c in ACTIVE_PROBE_PRICES:
             priced = CostConfig(c_probe=c, c_fail=costs.c_fail, c_abstain=costs.c_abstain)
-            opening = tune_opening(fit, errors, grip, priced)
+            opening = tune_opening(fit, errors, grip, priced, horizon=1)
             openings.append(opening)
-            runs.append(_run(active_planner(held, errors, c, costs, grip, False, opening), held, grip, costs))
+            runs.append(
+                _run(active_planner(held, errors, c, costs, grip, False, opening, horizon=1), held, grip, costs)
+            )
         by_price = _curve("active", ACTIVE_PROBE_PRICES, runs, held, costs)
         points = {}
         for p in held.profiles:

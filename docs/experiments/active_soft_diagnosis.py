@@ -53,7 +53,9 @@ def main() -> None:
     held = profile_banks(list(dense.values()), val=fit)
     errors = ProfileErrorModel.fit(fit)
     k = np.array([held.truth(i).stiffness for i in range(held.n_objects)])
-    runs = {"active": _run(active_planner(held, errors, costs.c_probe, costs, grip, True), held, grip, costs)}
+    runs = {
+        "active": _run(active_planner(held, errors, costs.c_probe, costs, grip, True, horizon=1), held, grip, costs)
+    }
     for p in held.profiles:
         runs[f"expected-cost@{p}"] = _run(
             expected_cost_planner(held, p, costs.c_probe, costs, grip, True), held, grip, costs

@@ -45,6 +45,7 @@ from decide.active import (
     run_active_policy,
 )
 from decide.env import ActiveRegraspEnv
+from decide.planners import DEFAULT_MAX_PROBES
 
 from .strategies import beliefs
 
@@ -220,6 +221,37 @@ def test_the_preposterior_variance_is_the_fused_variance_after_that_grasp(corr, 
     assert sd == pytest.approx(math.sqrt(max(now.stiffness_var - var_post, 0.0)), rel=1e-6, abs=1e-9)
 
 
+@settings(max_examples=80, deadline=None)
+@given(
+    corr=correlations(NAMES),
+    made=st.lists(st.tuples(st.sampled_from(NAMES), st.floats(math.log(1.0), math.log(1e4))), max_size=3),
+    mse=st.tuples(*[st.floats(math.log(1.0), math.log(1e4))] * 3),
+    profile=st.sampled_from(NAMES),
+    count=st.integers(1, 4),
+    with_prior=st.booleans(),
+)
+def test_the_preposterior_of_n_grasps_is_the_fused_variance_after_them(corr, made, mse, profile, count, with_prior):
+    # The plan's closed form (Schur complement of the correlation extended by n grasps of one
+    # profile) against fuse_profiles once n grasps reporting the model's error have been made.
+    prior = PRIOR if with_prior else None
+    if prior is None and not made:
+        made = [("a", 0.0)]
+    grasps = [(p, Belief(40.0 + 10 * i, math.exp(lv), (0.5, 0.3, 0.2))) for i, (p, lv) in enumerate(made)]
+    model = flat_model({p: math.exp(v) for p, v in zip(NAMES, mse, strict=True)})
+    now = fuse_profiles(grasps, prior, correlation=corr) if grasps else prior
+    planner = ActivePlanner(model, corr, prior, horizon=4)
+    sd, var_post = planner.preposterior(now, grasps, profile, count)
+    more = [(profile, Belief(70.0 + i, model.variance(profile, 70.0), (0.5, 0.3, 0.2))) for i in range(count)]
+    after = fuse_profiles([*grasps, *more], prior, correlation=corr)
+    if sd == 0.0:  # the grasps add nothing the model can see (no sharper than the prior, or carried already)
+        assert var_post == now.stiffness_var and after.stiffness_var >= now.stiffness_var * (1 - 1e-6)
+        return
+    assert var_post == pytest.approx(after.stiffness_var, rel=1e-7)
+    assert sd == pytest.approx(math.sqrt(max(now.stiffness_var - var_post, 0.0)), rel=1e-6, abs=1e-9)
+    if count == 1:
+        assert (sd, var_post) == planner.preposterior(now, grasps, profile)
+
+
 def test_a_grasp_no_sharper_than_the_prior_adds_nothing():
     corr = ProfileCorrelation.single("table1", 0.3)
     planner = ActivePlanner(flat_model({"table1": 2 * PRIOR.stiffness_var}), corr, PRIOR)
@@ -310,15 +342,40 @@ def test_equally_correlated_it_picks_the_more_precise_profile_first(order, matri
 
 
 def test_durations_price_each_profile():
-    planner = _planner(durations={"coarse": 1.1, "fine": 4.4})
+    planner = _planner(durations={"coarse": 1.1, "fine": 4.4}, horizon=1)  # one grasp: its price is the plan's
     assert planner.probe_costs == pytest.approx({"coarse": 0.025, "fine": 0.1})
     slow = planner.net_savings(PRIOR, ())
-    plain = _planner().net_savings(PRIOR, ())
+    plain = _planner(horizon=1).net_savings(PRIOR, ())
     assert slow["fine"] == pytest.approx(plain["fine"] - 0.05) and slow["coarse"] == pytest.approx(
         plain["coarse"] + 0.025
     )
     with pytest.raises(ValueError, match=r"durations lack profiles \['fine'\]"):
         _planner(durations={"coarse": 2.2})
+
+
+@settings(max_examples=40, deadline=None)
+@given(belief=beliefs(mean=(1.0, 250.0), var=(1.0, 1e4)), grasps=GRASPED, horizon=st.integers(2, 5))
+def test_a_longer_horizon_values_every_profile_at_least_as_much_and_one_is_the_one_step(belief, grasps, horizon):
+    one, far = _planner(horizon=1).net_savings(belief, grasps), _planner(horizon=horizon).net_savings(belief, grasps)
+    assert _planner(horizon=DEFAULT_MAX_PROBES).net_savings(belief, grasps) == _planner().net_savings(belief, grasps)
+    for p in one:
+        assert far[p] >= one[p]
+    if len(grasps) >= DEFAULT_MAX_PROBES - 1:  # the budget leaves one grasp: nothing further to plan
+        assert far == one
+
+
+def test_where_one_grasp_is_not_worth_its_price_but_a_few_are_the_horizon_probes():
+    corr = ProfileCorrelation.single("x", 0.0)
+    model = flat_model({"x": 800.0})
+    belief = Belief(30.0, 800.0, (1.0, 0.0, 0.0))  # one grasp of its own precision made
+    costs = CostConfig(c_probe=0.015)
+    one = ActivePlanner(model, corr, None, costs, horizon=1)
+    far = ActivePlanner(model, corr, None, costs, horizon=3)
+    grasps = [("x", belief)]
+    assert one.net_savings(belief, grasps)["x"] < 0.0 < far.net_savings(belief, grasps)["x"]
+    assert one.decide(belief, grasps) == Abstain() and far.decide(belief, grasps) == Probe("x")
+    # A budget of two grasps leaves one: the horizon cannot see past it.
+    assert ActivePlanner(model, corr, None, costs, horizon=3, max_probes=2).decide(belief, grasps) == Abstain()
 
 
 def test_planner_arguments_are_checked():
@@ -333,6 +390,10 @@ def test_planner_arguments_are_checked():
         ActivePlanner(PRECISION, ProfileCorrelation.single("coarse", 0.3), PRIOR)
     with pytest.raises(ValueError, match="abstain"):
         ActivePlanner(PRECISION, corr, PRIOR, abstain=1)
+    with pytest.raises(ValueError, match="horizon"):
+        ActivePlanner(PRECISION, corr, PRIOR, horizon=0)
+    with pytest.raises(ValueError, match="count"):
+        _planner().preposterior(PRIOR, (), "fine", 0)
     with pytest.raises(TypeError, match=r"grasps\[0\]"):
         _planner().decide(PRIOR, [PRIOR])
 
@@ -590,7 +651,14 @@ def test_an_episodes_return_is_minus_the_loops_cost(max_probes):
         durations=DURATIONS,
     )
     costs = CostConfig(c_probe=0.01, c_fail=1.0, c_abstain=0.25)
-    planner = ActivePlanner(ProfileErrorModel.fit(hard), hard.correlation, hard.prior, costs=costs, durations=DURATIONS)
+    planner = ActivePlanner(
+        ProfileErrorModel.fit(hard),
+        hard.correlation,
+        hard.prior,
+        costs=costs,
+        durations=DURATIONS,
+        max_probes=max_probes,
+    )
     env = gym.make(decide.ENV_ID_ACTIVE, source=hard, costs=costs, max_probes=max_probes)
     seen = []
     for obj in range(12):
