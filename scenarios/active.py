@@ -35,6 +35,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 
 from decide import (
@@ -54,8 +55,9 @@ from decide import (
     summarise,
 )
 from decide.active import ActiveResult
+from decide.env import BANKS_DIR, ENV_ID_ACTIVE
 from decide.profile_sources import bank_profile
-from scenarios.closed_loop import EXPECTED_COST_PROBE_PRICES, THRESHOLD_SWEEP, tune_threshold
+from scenarios.closed_loop import EXPECTED_COST_PROBE_PRICES, THRESHOLD_SWEEP, resolve_bank, tune_threshold
 from sim.files import save_figure_atomic, write_text_atomic
 from sim.profiles import get_profile
 
@@ -156,6 +158,19 @@ def sources(
     calibration = ReadingCalibration.fit(raw) if calibrate else None
     val_source = profile_banks(list(raw.values()), calibration=calibration)
     return profile_banks(test, val_source, calibration), val_source, calibration
+
+
+def shipped_env(
+    test: Sequence[str] = DEFAULT_TEST_BANKS, val: Sequence[str] = DEFAULT_VAL_BANKS, **kwargs: object
+) -> gym.Env:
+    """``grasp_belief/ActiveRegrasp-v0`` on shipped banks, calibrated as ``grasp-belief active`` is.
+
+    ``test``, ``val``: shipped bank names or files, one test bank per profile (:func:`sources`:
+    the reading calibration and the correlation come from ``val``). ``kwargs`` go to the env
+    (``costs``, ``grip``, ``max_probes``).
+    """
+    source, _, _ = sources([resolve_bank(n, BANKS_DIR) for n in test], [resolve_bank(n, BANKS_DIR) for n in val])
+    return gym.make(ENV_ID_ACTIVE, source=source, **kwargs)
 
 
 def _probe_cost(results: Sequence[ActiveResult], source: ProfileBanks, costs: CostConfig) -> np.ndarray:
@@ -572,6 +587,13 @@ def _calibration(result: dict) -> str:
     )
 
 
+def _horizon(result: dict) -> str:
+    h = result["horizon"]
+    if h == 1:
+        return "`active` values each profile by one more grasp of it (the one-step preposterior)."
+    return f"`active` values each profile by its best plan of up to {h} more grasps of it."
+
+
 def _pct(x: float) -> str:
     return f"{100 * x:.1f} %"
 
@@ -586,8 +608,7 @@ def format_report(result: dict, test_name: str, val_name: str) -> str:
         f"Error model, correlation matrix and the thresholds' tuning from `{val_name}` (never the test split)."
         " Costs: c_probe"
         f" {result['costs']['c_probe']:g} per 2.2 s probe, c_fail {result['costs']['c_fail']:g}, c_abstain"
-        f" {result['costs']['c_abstain']:g}; grip window W = {result['window']:g}. `active` values each"
-        f" profile by its best plan of up to {result['horizon']} more grasps of it. Its first grasp,"
+        f" {result['costs']['c_abstain']:g}; grip window W = {result['window']:g}. {_horizon(result)} Its first grasp,"
         " tuned on the validation banks:"
         f" {_opening(result['opening'])} ({_opening_costs(result)}). Along its curve the opening is tuned the"
         f" same way at each decision price: {_curve_openings(result)}. 95 % bootstrap intervals over objects.",

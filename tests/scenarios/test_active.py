@@ -8,7 +8,10 @@ import numpy as np
 import pytest
 
 from decide import ProbeBank
+from decide.env import BANKS_DIR
 from scenarios.active import (
+    DEFAULT_TEST_BANKS,
+    DEFAULT_VAL_BANKS,
     K_BANDS,
     MAX_K_ROWS,
     SOFT_K,
@@ -18,6 +21,7 @@ from scenarios.active import (
     format_report,
     k_class,
     profile_banks,
+    shipped_env,
     sources,
 )
 from scenarios.cli import main
@@ -241,3 +245,27 @@ def test_the_curve_takes_the_opening_tuned_at_each_of_its_prices(result, pair):
     assert "Along its curve the opening is tuned" in format_report(result, "t", "v")
     with pytest.raises(ValueError, match="one opening per price"):
         curves(test, errors, grip, costs, ["tap"])
+
+
+def test_the_comparison_records_the_look_ahead_it_ran_and_one_step_is_the_planners_own(pair, result):
+    test, val = pair
+    assert result["horizon"] == test.max_probes == 5
+    assert "best plan of up to 5 more grasps" in format_report(result, "t", "v")
+    one = compare_active(test, val, n_boot=20, horizon=1)
+    assert one["horizon"] == 1 and "one more grasp of it (the one-step" in format_report(one, "t", "v")
+    with pytest.raises(ValueError, match="horizon"):
+        compare_active(test, val, n_boot=20, horizon=0)
+
+
+def test_the_shipped_env_is_the_comparisons_calibrated_source():
+    env = shipped_env(max_probes=3)
+    source = env.unwrapped.source
+    assert source.profiles == ("table1", "stair", "quickstair", "tap") and env.unwrapped.max_probes == 3
+    want, _, _ = sources(
+        [BANKS_DIR / f"{n}.npz" for n in DEFAULT_TEST_BANKS], [BANKS_DIR / f"{n}.npz" for n in DEFAULT_VAL_BANKS]
+    )
+    raw = ProbeBank.load(BANKS_DIR / "iid_tap.npz").belief(7, 1)
+    assert source.probe(7, "tap", 1) == want.probe(7, "tap", 1) != raw
+    assert source.correlation == want.correlation
+    obs, _ = env.reset(seed=0)
+    assert env.observation_space.contains(obs)
