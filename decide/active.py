@@ -7,8 +7,8 @@ profile), :class:`decide.Grip` or :class:`decide.Abstain`. Beliefs of mixed prof
 :func:`decide.fuse_profiles` with the source's correlation matrix; a grasp costs
 :meth:`decide.CostConfig.probe_cost` of its profile's duration.
 
-:class:`ActivePlanner` (``active``) is :class:`decide.ExpectedCostPlanner`'s one-step
-preposterior with one candidate per profile. For profile q, the next grasp's likelihood
+:class:`ActivePlanner` (``active``) is :class:`decide.ExpectedCostPlanner`'s preposterior
+with one candidate per profile, looking ahead over plans of n grasps of it. For profile q, the next grasp's likelihood
 precision ``g_q = 1 / v_q - 1 / v_0`` comes from ``v_q``, the mean squared error of one q
 grasp's stiffness mean on validation objects of that stiffness (:class:`ProfileErrorModel`:
 the error, not the variance the estimator reports, so a profile that reads some objects
@@ -29,8 +29,17 @@ equally precise grasps of one profile. The next posterior mean is then distribut
 with ``stop = min(c_fail (1 - P*(mu, s^2)), c_abstain)`` the cost of ending now (without the
 hand-over, ``c_abstain`` drops out). Before any grasp the expectation is also over the shape,
 which the grasp reveals: ``sum_s p_s E_m[...]`` with ``P*`` of shape s alone (``reveal_shape``).
-The planner probes with the profile of the largest ``saving_q - cost_q`` if that is > 0, else
-ends by the cheaper of grip and hand-over. So a
+A plan of n more grasps of q, each correlated ``C[q, q]`` with the others, gains::
+
+    dLambda_q(n) = (sqrt(g_q) - t)^2 n / ((1 - C[q, q]) + n (C[q, q] - s))
+
+with ``t = r^T R^-1 a`` and ``s = r^T R^-1 r`` as above (at n = 1, ``dLambda_q``), and
+``saving_q(n)`` follows from it the same way. A profile is worth ``max_n saving_q(n) - n
+cost_q`` over n = 1 to ``horizon`` (by default as many grasps as the budget leaves): the value
+of information is not concave in the grasps bought, so a profile whose one grasp is not worth
+its price may be worth a few (KG(*), Frazier and Powell 2010). The planner probes with the
+profile of the largest such net saving if that is > 0, else ends by the cheaper of grip and
+hand-over (``horizon=1``: the one-step planner). So a
 profile is chosen for what it is expected to add to the grasps already made: a second grasp
 of a profile that shares the first one's bias (a large ``C[p, p]``) is worth less than a
 grasp of a profile whose error is nearly independent, even if that one is noisier.
