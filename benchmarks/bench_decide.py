@@ -10,7 +10,8 @@ tuning on val_log, sweeps, the hand-over's tuning and its c_abstain sweep, boots
 bank, once per object and over every order of its grasps (the CLI's default), beside the same
 comparison without the hand-over (the policies and report of before); and microseconds per
 ``active`` decision (before the first grasp, after one and after two grasps of mixed
-profiles) on the shipped banks of every probe profile; the first choice is worked out when
+profiles) on the shipped banks of every probe profile, with its look-ahead as shipped and,
+beside it, the one-step planner (``horizon=1``); the first choice is worked out when
 the planner is built (timed apart: building a planner, and working a choice out for a new
 prior), so the loop's first decision reads it. ``--plain`` also times
 the whole comparison with the plain loop instead of the fast replays
@@ -79,8 +80,8 @@ def bench_active(test_names: str, val_names: str) -> None:
     grasps = [(p, raw[p].belief(i, 0)) for p in profiles for i in range(raw[p].n_objects)]
     calibrate = per_call_us(lambda g: calibration.belief(*g), grasps)
     print(f"  reading calibration of one grasp's belief {calibrate:8.1f} us")
-    for abstain in (False, True):
-        planner = active_planner(test, errors, costs.c_probe, costs, GripConfig(), abstain)
+    for horizon, abstain in ((None, False), (None, True), (1, True)):
+        planner = active_planner(test, errors, costs.c_probe, costs, GripConfig(), abstain, horizon=horizon)
         cases = {0: [(test.prior, ())]}
         for n in (1, 2):
             cases[n] = []
@@ -97,10 +98,13 @@ def bench_active(test_names: str, val_names: str) -> None:
         times = {n: per_call_us(fresh, items) for n, items in cases.items() if n}
         worked_out = per_call_us(fresh, cases[0])
         built = per_call_us(
-            lambda _, ab=abstain: active_planner(test, errors, costs.c_probe, costs, GripConfig(), ab), [None]
+            lambda _, ab=abstain, h=horizon: active_planner(
+                test, errors, costs.c_probe, costs, GripConfig(), ab, horizon=h
+            ),
+            [None],
         )
         first = per_call_us(lambda c, pl=planner: pl.decide(*c), cases[0] * 100)
-        label = "with the hand-over" if abstain else "no hand-over"
+        label = ("with the hand-over" if abstain else "no hand-over") + (", one-step" if horizon == 1 else "")
         print(
             f"  active decision ({label}): before any grasp {first:8.1f} us, after 1 grasp {times[1]:8.1f} us,"
             f" after 2 (mixed profiles) {times[2]:8.1f} us   (goal <= 1000 us);"
