@@ -202,37 +202,14 @@ NAMES = ("a", "b", "c")
     made=st.lists(st.tuples(st.sampled_from(NAMES), st.floats(math.log(1.0), math.log(1e4))), max_size=4),
     mse=st.tuples(*[st.floats(math.log(1.0), math.log(1e4))] * 3),
     profile=st.sampled_from(NAMES),
-    with_prior=st.booleans(),
-)
-def test_the_preposterior_variance_is_the_fused_variance_after_that_grasp(corr, made, mse, profile, with_prior):
-    # Mixed profiles, any correlation, grasps of any precision (some no sharper than the prior): the
-    # variance the planner expects after one more grasp is what fuse_profiles gives once a grasp
-    # reporting the model's error has been made.
-    prior = PRIOR if with_prior else None
-    if prior is None and not made:
-        made = [("a", 0.0)]
-    grasps = [(p, Belief(40.0 + 10 * i, math.exp(lv), (0.5, 0.3, 0.2))) for i, (p, lv) in enumerate(made)]
-    model = flat_model({p: math.exp(v) for p, v in zip(NAMES, mse, strict=True)})
-    now = fuse_profiles(grasps, prior, correlation=corr) if grasps else prior
-    sd, var_post = ActivePlanner(model, corr, prior).preposterior(now, grasps, profile)
-    nxt = (profile, Belief(70.0, model.variance(profile, 70.0), (0.5, 0.3, 0.2)))
-    after = fuse_profiles([*grasps, nxt], prior, correlation=corr)
-    assert var_post == pytest.approx(after.stiffness_var, rel=1e-9)
-    assert sd == pytest.approx(math.sqrt(max(now.stiffness_var - var_post, 0.0)), rel=1e-6, abs=1e-9)
-
-
-@settings(max_examples=80, deadline=None)
-@given(
-    corr=correlations(NAMES),
-    made=st.lists(st.tuples(st.sampled_from(NAMES), st.floats(math.log(1.0), math.log(1e4))), max_size=3),
-    mse=st.tuples(*[st.floats(math.log(1.0), math.log(1e4))] * 3),
-    profile=st.sampled_from(NAMES),
     count=st.integers(1, 4),
     with_prior=st.booleans(),
 )
 def test_the_preposterior_of_n_grasps_is_the_fused_variance_after_them(corr, made, mse, profile, count, with_prior):
-    # The plan's closed form (Schur complement of the correlation extended by n grasps of one
-    # profile) against fuse_profiles once n grasps reporting the model's error have been made.
+    # Mixed profiles, any correlation, grasps of any precision (some no sharper than the prior):
+    # the variance the planner expects after n more grasps of one profile (the Schur complement
+    # of the correlation extended by them; n = 1, the next grasp) is what fuse_profiles gives
+    # once n grasps reporting the model's error have been made.
     prior = PRIOR if with_prior else None
     if prior is None and not made:
         made = [("a", 0.0)]
@@ -243,9 +220,6 @@ def test_the_preposterior_of_n_grasps_is_the_fused_variance_after_them(corr, mad
     sd, var_post = planner.preposterior(now, grasps, profile, count)
     more = [(profile, Belief(70.0 + i, model.variance(profile, 70.0), (0.5, 0.3, 0.2))) for i in range(count)]
     after = fuse_profiles([*grasps, *more], prior, correlation=corr)
-    if sd == 0.0:  # the grasps add nothing the model can see (no sharper than the prior, or carried already)
-        assert var_post == now.stiffness_var and after.stiffness_var >= now.stiffness_var * (1 - 1e-6)
-        return
     assert var_post == pytest.approx(after.stiffness_var, rel=1e-7)
     assert sd == pytest.approx(math.sqrt(max(now.stiffness_var - var_post, 0.0)), rel=1e-6, abs=1e-9)
     if count == 1:
