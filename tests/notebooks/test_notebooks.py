@@ -10,8 +10,12 @@ from nbclient import NotebookClient
 NOTEBOOKS = sorted((Path(__file__).resolve().parents[2] / "notebooks").glob("*.ipynb"))
 
 
-def test_both_notebooks_are_there():
-    assert [p.name for p in NOTEBOOKS] == ["01_estimate_fuse_decide.ipynb", "02_compare_policies.ipynb"]
+def test_the_notebooks_are_there():
+    assert [p.name for p in NOTEBOOKS] == [
+        "01_estimate_fuse_decide.ipynb",
+        "02_compare_policies.ipynb",
+        "03_active_probing.ipynb",
+    ]
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
@@ -32,5 +36,7 @@ def test_notebook_runs_top_to_bottom(path, monkeypatch):
     text = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.outputs)
     if path.stem.startswith("01"):
         assert "fused, rho = 0" in text and "grip depth" in text
-    else:
+    elif path.stem.startswith("02"):
         assert "threshold" in text and "coverage rho=0" in text
+    else:
+        assert "grasp 1 with" in text and "expected-cost@quickstair" in text and "outcome" in text
