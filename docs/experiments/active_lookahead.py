@@ -1,6 +1,8 @@
 """The sixth rule of 2026-12-22-active-soft-classes.md: ``active`` looking further than one grasp.
 
-Usage: python docs/experiments/active_lookahead.py [OUT_JSON]
+Usage: python docs/experiments/active_lookahead.py [OUT_JSON] [WINDOW]
+
+(WINDOW: the grip window W, default 2.25, the rule's; 1.5 is a diagnostic run after it.)
 
 On ``val_dense`` cross-fitted as in the first rule, with the shipped fitting (L: ``val_log`` and
 the other fold, reading-calibrated): the whole comparison (``scenarios.active.compare_active``)
@@ -46,9 +48,9 @@ def _restricted(held, errors, profile: str, price: float, costs: CostConfig, gri
     )
 
 
-def main(out: str | None = None) -> dict:
+def main(out: str | None = None, window: str = "2.25") -> dict:
     """Run the rule's comparison per fold; print and return it."""
-    grip, costs = GripConfig(), CostConfig()
+    grip, costs = GripConfig(window=float(window)), CostConfig()
     val_log, dense = load("val_log"), load("val_dense")
     parts = folds(dense[PROFILES[0]])
     result: dict = {"horizons": list(HORIZONS), "candidate": CANDIDATE, "folds": []}
