@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from decide import CostConfig, GripConfig, ProbeBank, ProfileBanks, ProfileErrorModel, ReadingCalibration
+from decide.profile_sources import bank_profile
 from scenarios.active import (
     _run,
     active_planner,
@@ -104,6 +105,21 @@ def folds(bank: ProbeBank) -> list[np.ndarray]:
     distinct = np.unique(bank.stiffness)
     rank = np.searchsorted(distinct, bank.stiffness)
     return [np.flatnonzero(rank % 2 == f) for f in (0, 1)]
+
+
+def cross_fit(val_log: dict, dense: dict, parts: list[np.ndarray], f: int):
+    """Fold ``f`` with the shipped fitting (L): calibration, fitting and held-out sources, error model.
+
+    Fitted on ``val_log`` and the other fold of ``val_dense``, reading-calibrated; the held-out
+    fold takes the fitting banks' correlation and calibration.
+    """
+    raw = {
+        bank_profile(val_log[p]): ProbeBank.concatenate([val_log[p], dense[p].objects(parts[1 - f])]) for p in PROFILES
+    }
+    cal = ReadingCalibration.fit(raw)
+    fit = profile_banks(list(raw.values()), calibration=cal)
+    held = profile_banks([dense[p].objects(parts[f]) for p in PROFILES], val=fit, calibration=cal)
+    return cal, fit, held, ProfileErrorModel.fit(fit)
 
 
 def paired(a: np.ndarray, b: np.ndarray) -> dict:

@@ -21,11 +21,10 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from active_dense_choice import PROFILES, folds, load, paired
+from active_dense_choice import PROFILES, cross_fit, folds, load, paired
 
 import scenarios.active as sa
-from decide import ActivePlanner, CostConfig, GripConfig, ProbeBank, ProfileErrorModel, ReadingCalibration
-from decide.profile_sources import bank_profile
+from decide import ActivePlanner, CostConfig, GripConfig
 
 HORIZONS = (1, 2, 5)  # 1: shipped; 5: candidate M (max_probes); 2: a diagnostic
 CANDIDATE = 5
@@ -57,14 +56,7 @@ def main(out: str | None = None, window: str = "2.25") -> dict:
     op_costs: dict[int, list[np.ndarray]] = {h: [] for h in HORIZONS}
     gaps: dict[int, list[float]] = {h: [] for h in HORIZONS}
     for f in (0, 1):
-        raw = {
-            bank_profile(val_log[p]): ProbeBank.concatenate([val_log[p], dense[p].objects(parts[1 - f])])
-            for p in PROFILES
-        }
-        cal = ReadingCalibration.fit(raw)
-        fit = sa.profile_banks(list(raw.values()), calibration=cal)
-        held = sa.profile_banks([dense[p].objects(parts[f]) for p in PROFILES], val=fit, calibration=cal)
-        errors = ProfileErrorModel.fit(fit)
+        cal, fit, held, errors = cross_fit(val_log, dense, parts, f)
         fold: dict = {"objects": held.n_objects, "variants": {}}
         best = None
         for h in HORIZONS:

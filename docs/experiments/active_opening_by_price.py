@@ -15,10 +15,9 @@ import json
 import sys
 from pathlib import Path
 
-from active_dense_choice import PROFILES, folds, load
+from active_dense_choice import PROFILES, cross_fit, folds, load
 
-from decide import BankSource, CostConfig, GripConfig, ProbeBank, ProfileErrorModel, ReadingCalibration
-from decide.profile_sources import bank_profile
+from decide import BankSource, CostConfig, GripConfig
 from scenarios.active import (
     ACTIVE_PROBE_PRICES,
     _curve,
@@ -26,7 +25,6 @@ from scenarios.active import (
     active_planner,
     curves,
     equal_cost,
-    profile_banks,
     threshold_planner,
     tune_opening,
 )
@@ -40,14 +38,7 @@ def main(out: str | None = None) -> dict:
     parts = folds(dense[PROFILES[0]])
     result: dict = {"prices": list(ACTIVE_PROBE_PRICES), "folds": []}
     for f in (0, 1):
-        raw = {
-            bank_profile(val_log[p]): ProbeBank.concatenate([val_log[p], dense[p].objects(parts[1 - f])])
-            for p in PROFILES
-        }
-        cal = ReadingCalibration.fit(raw)
-        fit = profile_banks(list(raw.values()), calibration=cal)
-        held = profile_banks([dense[p].objects(parts[f]) for p in PROFILES], val=fit, calibration=cal)
-        errors = ProfileErrorModel.fit(fit)
+        cal, fit, held, errors = cross_fit(val_log, dense, parts, f)
         shipped = tune_opening(fit, errors, grip, costs, horizon=1)
         test_curves = curves(held, errors, grip, costs, shipped, horizon=1)
         openings = []

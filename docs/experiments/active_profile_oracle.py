@@ -24,11 +24,10 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from active_dense_choice import PROFILES, folds, load, paired
+from active_dense_choice import PROFILES, cross_fit, folds, load, paired
 
 import scenarios.active as sa
-from decide import CostConfig, GripConfig, ProbeBank, ProfileErrorModel, ReadingCalibration
-from decide.profile_sources import bank_profile
+from decide import CostConfig, GripConfig
 
 
 def _band(k: float) -> int:
@@ -52,14 +51,7 @@ def main(out: str | None = None) -> dict:
     per: dict[str, list[np.ndarray]] = {}
     result: dict = {"bands": list(sa.K_BANDS), "folds": []}
     for f in (0, 1):
-        raw = {
-            bank_profile(val_log[p]): ProbeBank.concatenate([val_log[p], dense[p].objects(parts[1 - f])])
-            for p in PROFILES
-        }
-        cal = ReadingCalibration.fit(raw)
-        fit = sa.profile_banks(list(raw.values()), calibration=cal)
-        held = sa.profile_banks([dense[p].objects(parts[f]) for p in PROFILES], val=fit, calibration=cal)
-        errors = ProfileErrorModel.fit(fit)
+        cal, fit, held, errors = cross_fit(val_log, dense, parts, f)
         band_fit = np.array([_band(fit.truth(i).stiffness) for i in range(fit.n_objects)])
         band_held = np.array([_band(held.truth(i).stiffness) for i in range(held.n_objects)])
         single_fit, single = {}, {}
