@@ -8,12 +8,12 @@ profile), :class:`decide.Grip` or :class:`decide.Abstain`. Beliefs of mixed prof
 :meth:`decide.CostConfig.probe_cost` of its profile's duration.
 
 :class:`ActivePlanner` (``active``) is :class:`decide.ExpectedCostPlanner`'s preposterior
-with one candidate per profile, looking ahead over plans of n grasps of it. For profile q, the next grasp's likelihood
-precision ``g_q = 1 / v_q - 1 / v_0`` comes from ``v_q``, the mean squared error of one q
-grasp's stiffness mean on validation objects of that stiffness (:class:`ProfileErrorModel`:
-the error, not the variance the estimator reports, so a profile that reads some objects
-confidently wrong is worth what it is), its precision averaged over the current belief's
-stiffness. Its error correlates with the grasps made so far by the correlation matrix C, so
+with one candidate per profile, looking ahead over plans of n grasps of it. For profile q,
+the next grasp's likelihood precision ``g_q = 1 / v_q - 1 / v_0`` comes from ``v_q``, the
+mean squared error of one q grasp's stiffness mean on validation objects of that stiffness
+(:class:`ProfileErrorModel`: the error, not the variance the estimator reports, so a profile
+that reads some objects confidently wrong is worth what it is), its precision averaged over
+the current belief's stiffness. Its error correlates with the grasps made so far by the correlation matrix C, so
 under generalised least squares (R the correlation of the kept grasps, ``r_i = C[p_i, q]``,
 ``a_i = sqrt(g_i)``) the fused precision gains (Schur complement of R extended by the new
 grasp)::
@@ -373,9 +373,12 @@ class ActivePlanner:
         out = {}
         for p in self.profiles:
             terms = self._plan_terms(belief, grasps, p)
+            if terms is None:  # its grasps add nothing: no plan saves, the shortest costs least
+                out[p] = -self.probe_costs[p]
+                continue
             best = -math.inf
             for count in range(1, longest + 1):
-                sd, var_post = (0.0, belief.stiffness_var) if terms is None else self._after(belief, terms, count)
+                sd, var_post = self._after(belief, terms, count)
                 saving = 0.0
                 if sd > 0.0:
                     expected = 0.0
@@ -405,9 +408,9 @@ class ActivePlanner:
         """What the fused precision's gain from more ``profile`` grasps depends on, or None if they add nothing.
 
         ``(g, t, s, rho)``: a grasp's likelihood precision g, ``t = r^T R^-1 a`` and ``s = r^T
-        R^-1 r`` of the grasps kept (NaN: none kept), and the profile's own correlation. n more grasps, each
-        correlated rho with the others, gain (Schur complement of R extended by them)
-        ``(sqrt(g) - t)^2 n / ((1 - rho) + n (rho - s))``, the module docstring's at n = 1.
+        R^-1 r`` of the grasps kept (NaN: none kept), and the profile's own correlation. n more
+        grasps, each correlated rho with the others, gain (Schur complement of R extended by
+        them) ``(sqrt(g) - t)^2 n / ((1 - rho) + n (rho - s))``, the module docstring's at n = 1.
         """
         lam0 = self._lam0
         gain = self.expected_precision(profile, belief) - lam0

@@ -176,6 +176,11 @@ def test_cli_writes_the_report(tmp_path):
     args = ["active", "--val", f"{paths[0]},{paths[1]}", "--test", f"{paths[2]},{paths[3]}", "--bootstrap", "5"]
     assert main([*args, "--calibration", "none", "--out", str(tmp_path / "raw")]) == 0
     assert json.loads((tmp_path / "raw" / "active.json").read_text())["reading_calibration"] is None
+    assert data["horizon"] == 5  # the banks' grasps per object by default
+    assert main([*args, "--horizon", "1", "--out", str(tmp_path / "one")]) == 0
+    assert json.loads((tmp_path / "one" / "active.json").read_text())["horizon"] == 1
+    with pytest.raises(SystemExit):
+        main([*args, "--horizon", "0", "--out", str(tmp_path / "zero")])
 
 
 def test_cli_names_an_unknown_bank(tmp_path, capsys):
