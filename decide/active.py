@@ -15,8 +15,8 @@ mean squared error of one q grasp's stiffness mean on validation objects of that
 that reads some objects confidently wrong is worth what it is), its precision averaged over
 the current belief's stiffness. Its error correlates with the grasps made so far by the
 correlation matrix C, so under generalised least squares (R the correlation of the kept
-grasps, ``r_i = C[p_i, q]``, ``a_i = sqrt(g_i)``) the fused precision gains (Schur complement of R extended by the new
-grasp)::
+grasps, ``r_i = C[p_i, q]``, ``a_i = sqrt(g_i)``) the fused precision gains (Schur
+complement of R extended by the new grasp)::
 
     dLambda_q = (sqrt(g_q) - r^T R^-1 a)^2 / (1 - r^T R^-1 r)
 
