@@ -14,8 +14,11 @@ so that corrected grasps still fuse as independent readings of one k:
    the fitting objects' distribution of k into every grasp fused and moves readings that are
    unbiased given k.
 2. Variance: on the mapped grasps, in quantile bins of their log mean, the bin's mean
-   ``z^2 = (mean - k)^2 / var``, floored at 1 (it only widens), interpolated linearly in the
-   log mean between the bins' mean logs and held beyond; the variance is multiplied by it.
+   ``z^2 = (mean - k)^2 / var`` (the scale that minimises the bin's Gaussian NLL), interpolated
+   linearly in the log mean between the bins' mean logs and held beyond; the variance is
+   multiplied by it: a profile whose estimator reports a belief wider than its error (every
+   default profile's, below 3 N/m) is narrowed to it. ``two_sided=False`` floors the scale at
+   1, so that it only widens.
 
 Shape probabilities and shift scores pass unchanged. A reading <= 0 (an estimator far off its
 scale can report one) takes the lowest knot's factors; fitting uses the grasps of mean > 0.
@@ -56,7 +59,8 @@ class ReadingCalibration:
         log_k, log_reading: Per profile, the knots (true log k, increasing) and ``f`` at them,
             the mean log of a grasp's mean (increasing).
         var_knots, var_log_scale: Per profile, the knots (log of the mapped mean) and the
-            log of the variance scale (>= 0) at them.
+            log of the variance scale at them (>= 0 unless ``two_sided``).
+        two_sided: Whether the variance scale may narrow a grasp (below 1) as well as widen it.
     """
 
     profiles: tuple[str, ...]
@@ -64,9 +68,12 @@ class ReadingCalibration:
     log_reading: tuple[tuple[float, ...], ...]
     var_knots: tuple[tuple[float, ...], ...]
     var_log_scale: tuple[tuple[float, ...], ...]
+    two_sided: bool = True
 
     def __post_init__(self) -> None:
         names = checked_profile_names(self.profiles)
+        if not isinstance(self.two_sided, bool):
+            raise ValueError(f"two_sided must be a bool, got {self.two_sided!r}")
         curves: dict[tuple[str, str], _Curve] = {}
         for field_knots, field_values in (("log_k", "log_reading"), ("var_knots", "var_log_scale")):
             rows_k, rows_v = getattr(self, field_knots), getattr(self, field_values)
@@ -80,8 +87,8 @@ class ReadingCalibration:
                     raise ValueError(f"{name!r}: knots must be finite and strictly increasing, values finite")
                 if field_values == "log_reading" and np.any(np.diff(v) <= 0):
                     raise ValueError(f"{name!r}: log_reading must be strictly increasing (invertible): {v.tolist()}")
-                if field_values == "var_log_scale" and np.any(v < 0):
-                    raise ValueError(f"{name!r}: a variance scale must be >= 1 (log >= 0), got {v.tolist()}")
+                if field_values == "var_log_scale" and not self.two_sided and np.any(v < 0):
+                    raise ValueError(f"{name!r}: a one-sided variance scale must be >= 1 (log >= 0), got {v.tolist()}")
                 curves[(field_values, name)] = _Curve(k, v)
         object.__setattr__(self, "profiles", names)
         # built once: the per-grasp calls only look them up
@@ -90,8 +97,10 @@ class ReadingCalibration:
         object.__setattr__(self, "_scales", {n: curves[("var_log_scale", n)] for n in names})
 
     @classmethod
-    def fit(cls, banks: Mapping[str, ProbeBank], bins: int = CALIBRATION_BINS) -> ReadingCalibration:
-        """Fit on validation banks, one per profile (module docstring)."""
+    def fit(
+        cls, banks: Mapping[str, ProbeBank], bins: int = CALIBRATION_BINS, *, two_sided: bool = True
+    ) -> ReadingCalibration:
+        """Fit on validation banks, one per profile (module docstring; ``two_sided``: the scale may narrow)."""
         if isinstance(bins, bool) or not isinstance(bins, int) or bins < 1:
             raise ValueError(f"bins={bins!r} must be an integer >= 1")
         if not banks:
@@ -111,10 +120,11 @@ class ReadingCalibration:
             xs = np.log(mapped.mean.ravel()[positive])
             z2 = ((mapped.mean - mapped.stiffness[:, None]) ** 2 / mapped.var).ravel()[positive]
             v_knots, v_groups = _bins(xs, bins)
-            scale = np.log(np.maximum(1.0, [z2[g].mean() for g in v_groups]))
+            mean_z2 = np.array([z2[g].mean() for g in v_groups])
+            scale = np.log(mean_z2 if two_sided else np.maximum(1.0, mean_z2))
             for key, row in zip(rows, (knots, f, v_knots, scale), strict=True):
                 rows[key].append(tuple(float(v) for v in row))
-        return cls(tuple(banks), **{k: tuple(v) for k, v in rows.items()})
+        return cls(tuple(banks), **{k: tuple(v) for k, v in rows.items()}, two_sided=two_sided)
 
     def belief(self, profile: str, belief: Belief) -> Belief:
         """One grasp's belief of ``profile``, calibrated."""
@@ -144,14 +154,20 @@ class ReadingCalibration:
         return {
             "profiles": list(self.profiles),
             **{k: [list(r) for r in getattr(self, k)] for k in _ROWS},
+            "two_sided": self.two_sided,
         }
 
     @classmethod
     def from_dict(cls, data: Mapping) -> ReadingCalibration:
-        """The inverse of :meth:`to_dict` (every value checked)."""
-        if not isinstance(data, Mapping) or set(data) != {"profiles", *_ROWS}:
-            raise ValueError(f"expected a mapping with 'profiles' and {list(_ROWS)}, got keys {sorted(data)!r}")
-        return cls(tuple(data["profiles"]), **{k: tuple(tuple(r) for r in data[k]) for k in _ROWS})
+        """The inverse of :meth:`to_dict` (every value checked; without ``two_sided``, one-sided)."""
+        keys = {"profiles", *_ROWS}
+        if not isinstance(data, Mapping) or not keys <= set(data) <= keys | {"two_sided"}:
+            raise ValueError(
+                f"expected a mapping with 'profiles', {list(_ROWS)} and optionally 'two_sided', got keys"
+                f" {sorted(data) if isinstance(data, Mapping) else type(data).__name__!r}"
+            )
+        rows = {k: tuple(tuple(r) for r in data[k]) for k in _ROWS}
+        return cls(tuple(data["profiles"]), **rows, two_sided=data.get("two_sided", False))
 
 
 _ROWS = ("log_k", "log_reading", "var_knots", "var_log_scale")

@@ -147,15 +147,19 @@ def banks_by_profile(paths: Sequence[Path | str | ProbeBank]) -> dict[str, Probe
 
 
 def sources(
-    test: Sequence[Path | str | ProbeBank], val: Sequence[Path | str | ProbeBank], calibrate: bool = True
+    test: Sequence[Path | str | ProbeBank],
+    val: Sequence[Path | str | ProbeBank],
+    calibrate: bool = True,
+    two_sided: bool = True,
 ) -> tuple[ProfileBanks, ProfileBanks, ReadingCalibration | None]:
     """The comparison's test and validation sources, and the reading calibration (None if not ``calibrate``).
 
-    The calibration is fitted on ``val`` and applied to both; the correlation is estimated on
-    the calibrated validation banks.
+    The calibration is fitted on ``val`` and applied to both (``two_sided``: its variance step
+    narrows as well as widens, as shipped; False: it only widens); the correlation is estimated
+    on the calibrated validation banks.
     """
     raw = banks_by_profile(val)
-    calibration = ReadingCalibration.fit(raw) if calibrate else None
+    calibration = ReadingCalibration.fit(raw, two_sided=two_sided) if calibrate else None
     val_source = profile_banks(list(raw.values()), calibration=calibration)
     return profile_banks(test, val_source, calibration), val_source, calibration
 
@@ -582,8 +586,11 @@ def _shares(shares: Mapping[str, float]) -> str:
 def _calibration(result: dict) -> str:
     if result.get("reading_calibration") is None:
         return "Every grasp as its estimator reads it. "
+    calibration = result["reading_calibration"]
+    sides = "widened or narrowed" if calibration.get("two_sided", False) else "only widened"
     return (
-        "Every grasp calibrated against its own reading (`decide.ReadingCalibration`, fitted on the validation banks). "
+        "Every grasp calibrated against its own reading (`decide.ReadingCalibration`, fitted on the validation"
+        f" banks; its variance {sides}). "
     )
 
 

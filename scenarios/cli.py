@@ -521,7 +521,9 @@ def _cmd_active(args: argparse.Namespace) -> int:
     _positive(args.bootstrap, "--bootstrap")
     val_paths = [resolve_bank(n, BANKS_DIR) for n in args.val.split(",")]
     test_paths = [resolve_bank(n, BANKS_DIR) for n in args.test.split(",")]
-    test, val, calibration = sources(test_paths, val_paths, calibrate=args.calibration == "reading")
+    test, val, calibration = sources(
+        test_paths, val_paths, calibrate=args.calibration != "none", two_sided=args.calibration == "reading"
+    )
     result = compare_active(
         test,
         val,
@@ -1083,10 +1085,11 @@ def _add_active_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--calibration",
-        choices=("reading", "none"),
+        choices=("reading", "widen", "none"),
         default="reading",
         help="calibrate every grasp's belief against its own reading, fitted on the validation banks"
-        " (decide.ReadingCalibration), or take it as read (default: %(default)s)",
+        " (decide.ReadingCalibration: its variance narrowed or widened; 'widen': only widened), or take it"
+        " as read (default: %(default)s)",
     )
     p.add_argument(
         "--horizon",

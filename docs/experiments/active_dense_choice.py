@@ -107,16 +107,18 @@ def folds(bank: ProbeBank) -> list[np.ndarray]:
     return [np.flatnonzero(rank % 2 == f) for f in (0, 1)]
 
 
-def cross_fit(val_log: dict, dense: dict, parts: list[np.ndarray], f: int):
-    """Fold ``f`` with the shipped fitting (L): calibration, fitting and held-out sources, error model.
+def cross_fit(val_log: dict, dense: dict, parts: list[np.ndarray], f: int, two_sided: bool = False):
+    """Fold ``f`` with the fitting L: calibration, fitting and held-out sources, error model.
 
-    Fitted on ``val_log`` and the other fold of ``val_dense``, reading-calibrated; the held-out
-    fold takes the fitting banks' correlation and calibration.
+    Fitted on ``val_log`` and the other fold of ``val_dense``, reading-calibrated with the
+    variance step only widening (L, what the rules up to the sixth fitted; ``two_sided``: it
+    narrows too, the seventh rule's N, shipped since); the held-out fold takes the fitting
+    banks' correlation and calibration.
     """
     raw = {
         bank_profile(val_log[p]): ProbeBank.concatenate([val_log[p], dense[p].objects(parts[1 - f])]) for p in PROFILES
     }
-    cal = ReadingCalibration.fit(raw)
+    cal = ReadingCalibration.fit(raw, two_sided=two_sided)
     fit = profile_banks(list(raw.values()), calibration=cal)
     held = profile_banks([dense[p].objects(parts[f]) for p in PROFILES], val=fit, calibration=cal)
     return cal, fit, held, ProfileErrorModel.fit(fit)
@@ -208,7 +210,7 @@ def main(out: str | None = None) -> dict:
                 held_banks = {p: shift.apply(p, b) for p, b in held_banks.items()}
                 result.setdefault("mean_calibrations", {}).setdefault(name, []).append(shift.to_dict())
             if "likelihood-" in name:  # L is decide.ReadingCalibration as shipped, its variance step included
-                shipped = ReadingCalibration.fit(fitting)
+                shipped = ReadingCalibration.fit(fitting, two_sided=False)
                 fitting = {p: shipped.bank(p, b) for p, b in fitting.items()}
                 held_banks = {p: shipped.bank(p, b) for p, b in held_banks.items()}
                 result.setdefault("likelihood_calibrations", {}).setdefault(name, []).append(shipped.to_dict())

@@ -57,13 +57,25 @@ def test_an_unbiased_but_wide_reading_stays_unbiased_given_k():
         assert abs(err.mean()) < 0.12, (lo, hi, err.mean())
 
 
-def test_variance_only_widens_and_z2_of_the_calibrated_bank_is_about_one(fitted):
+def test_one_sided_variance_only_widens_and_z2_of_the_calibrated_bank_is_about_one(fitted):
     held = _bank(2, 1.8, 0.2, 0.1)  # claimed 10 %, true scatter 20 %
-    out = ReadingCalibration.fit({"tap": _bank(3, 1.8, 0.2, 0.1)}).bank("tap", held)
+    out = ReadingCalibration.fit({"tap": _bank(3, 1.8, 0.2, 0.1)}, two_sided=False).bank("tap", held)
     assert np.all(out.var / held.var * (held.mean / out.mean) ** 2 >= 1.0 - 1e-9)
     z2 = ((out.mean - out.stiffness[:, None]) ** 2 / out.var).mean()
     z2_raw = ((held.mean - held.stiffness[:, None]) ** 2 / held.var).mean()
     assert z2_raw > 3.0 and 0.6 < z2 < 1.6
+
+
+def test_two_sided_narrows_an_over_wide_reading_to_z2_about_one_and_one_sided_leaves_it():
+    held = _bank(7, 1.0, 0.1, 0.4)  # claimed 40 %, true scatter 10 %: z^2 about 1/16
+    fitting = {"tap": _bank(8, 1.0, 0.1, 0.4)}
+    z2 = {}
+    for two_sided in (False, True):
+        cal = ReadingCalibration.fit(fitting, two_sided=two_sided)
+        assert cal.two_sided is two_sided and ReadingCalibration.from_dict(cal.to_dict()) == cal
+        out = cal.bank("tap", held)
+        z2[two_sided] = ((out.mean - out.stiffness[:, None]) ** 2 / out.var).mean()
+    assert z2[False] < 0.15 and 0.6 < z2[True] < 1.6
 
 
 def test_a_belief_is_calibrated_as_its_bank_grasp(fitted):
@@ -97,10 +109,18 @@ def test_round_trip_and_bad_input(fitted):
         ReadingCalibration.fit({"tap": replace(off_scale, mean=-off_scale.mean)})
     with pytest.raises(ValueError, match="bins=0"):
         ReadingCalibration.fit({"tap": _bank(0, 1.0, 0.1, 0.1)}, bins=0)
-    bad = fitted.to_dict()
+    bad = fitted.to_dict() | {"two_sided": False}
     bad["var_log_scale"][0][0] = -0.5
-    with pytest.raises(ValueError, match="variance scale must be >= 1"):
+    with pytest.raises(ValueError, match="one-sided variance scale must be >= 1"):
         ReadingCalibration.from_dict(bad)
+    assert ReadingCalibration.from_dict(bad | {"two_sided": True}).two_sided  # a narrowing scale is its to hold
+    with pytest.raises(ValueError, match="two_sided must be a bool"):
+        ReadingCalibration.from_dict(fitted.to_dict() | {"two_sided": "yes"})
+    with pytest.raises(ValueError, match="optionally 'two_sided'"):
+        ReadingCalibration.from_dict(fitted.to_dict() | {"widen": True})
+    one_sided = ReadingCalibration.fit({"tap": _bank(0, 1.8, 0.1, 0.1)}, two_sided=False)
+    legacy = {k: v for k, v in one_sided.to_dict().items() if k != "two_sided"}  # written before two_sided
+    assert ReadingCalibration.from_dict(legacy) == one_sided
     bad = fitted.to_dict()
     bad["log_k"][0] = bad["log_k"][0][::-1]
     with pytest.raises(ValueError, match="strictly increasing"):

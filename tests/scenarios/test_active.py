@@ -176,6 +176,11 @@ def test_cli_writes_the_report(tmp_path):
     args = ["active", "--val", f"{paths[0]},{paths[1]}", "--test", f"{paths[2]},{paths[3]}", "--bootstrap", "5"]
     assert main([*args, "--calibration", "none", "--out", str(tmp_path / "raw")]) == 0
     assert json.loads((tmp_path / "raw" / "active.json").read_text())["reading_calibration"] is None
+    assert data["reading_calibration"]["two_sided"] is True and "widened or narrowed" in (out / "README.md").read_text()
+    assert main([*args, "--calibration", "widen", "--out", str(tmp_path / "widen")]) == 0
+    widen = json.loads((tmp_path / "widen" / "active.json").read_text())["reading_calibration"]
+    assert widen["two_sided"] is False and min(min(r) for r in widen["var_log_scale"]) >= 0.0
+    assert "only widened" in (tmp_path / "widen" / "README.md").read_text()
     assert data["horizon"] == 5  # the banks' grasps per object by default
     assert main([*args, "--horizon", "1", "--out", str(tmp_path / "one")]) == 0
     assert json.loads((tmp_path / "one" / "active.json").read_text())["horizon"] == 1
