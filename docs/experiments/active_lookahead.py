@@ -4,7 +4,7 @@ Usage: python docs/experiments/active_lookahead.py [OUT_JSON] [WINDOW]
 
 (WINDOW: the grip window W, default 2.25, the rule's; 1.5 is a diagnostic run after it.)
 
-On ``val_dense`` cross-fitted as in the first rule, with the shipped fitting (L: ``val_log`` and
+On ``val_dense`` cross-fitted as in the first rule, with the fitting L (shipped when it ran: ``val_log`` and
 the other fold, reading-calibrated): the whole comparison (``scenarios.active.compare_active``)
 on each held-out fold with the one-step ``active`` (h = 1, shipped) and with plans of up to h
 grasps of one profile (``decide.ActivePlanner(horizon=h)``; M is h = 5, h = 2 a diagnostic).

@@ -2,7 +2,7 @@
 
 Usage: python docs/experiments/active_opening_by_price.py [OUT_JSON]
 
-On ``val_dense`` cross-fitted as in the first rule, with the shipped fitting (L: ``val_log`` and
+On ``val_dense`` cross-fitted as in the first rule, with the fitting L (shipped when it ran: ``val_log`` and
 the other fold, reading-calibrated): ``active``'s curve with the opening tuned once at c_probe
 (as shipped) and with the opening tuned at each price of the curve, both read at each single
 profile's operating points on the held-out fold (``scenarios.active.equal_cost``). Validation

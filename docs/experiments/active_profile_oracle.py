@@ -3,7 +3,7 @@
 Usage: python docs/experiments/active_profile_oracle.py [OUT_JSON]
 
 A diagnostic that decides nothing, on validation objects only: ``val_dense`` cross-fitted as in
-the first rule, with the shipped fitting (L). On each held-out fold, with the hand-over at
+the first rule, with the fitting L (shipped when it ran). On each held-out fold, with the hand-over at
 c_probe, the expected cost per object of expected-cost with each single profile, of ``active``
 as shipped, and of two policies that know what no planner can:
 

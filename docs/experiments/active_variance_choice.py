@@ -2,7 +2,7 @@
 
 Usage: python docs/experiments/active_variance_choice.py [OUT_JSON]
 
-On ``val_dense`` cross-fitted as in the first rule, with the shipped fitting (L: ``val_log`` and
+On ``val_dense`` cross-fitted as in the first rule, with the fitting L (shipped until this rule: ``val_log`` and
 the other fold, reading-calibrated, the variance step floored at 1) and with N (the same, the
 variance step two-sided): the whole comparison (``scenarios.active.compare_active``, the shipped
 look-ahead) on each held-out fold. Per candidate, over both folds' 240 objects: ``active``'s
