@@ -142,3 +142,27 @@ def test_concatenated_banks_hold_every_object_and_refuse_another_estimator():
         ProbeBank.concatenate([a, _bank(2, 1.0, 0.1, 0.1, n=5, grasps=2)])
     with pytest.raises(IndexError, match="object indices"):
         a.objects([30])
+
+
+def test_on_the_shipped_validation_banks_held_out_two_sided_reads_closer_to_its_error_than_one_sided():
+    # fitted on val_log and half of val_dense's stiffnesses, read on the other half's grasps
+    from decide.env import BANKS_DIR
+    from decide.profile_sources import bank_profile
+
+    models = ("standard", "stair", "quickstair", "tap")
+    val_log = {m: ProbeBank.load(BANKS_DIR / f"val_log_{m}.npz") for m in models}
+    dense = {m: ProbeBank.load(BANKS_DIR / f"val_dense_{m}.npz") for m in models}
+    rank = np.searchsorted(np.unique(dense["standard"].stiffness), dense["standard"].stiffness)
+    fit_part, held_part = np.flatnonzero(rank % 2 == 1), np.flatnonzero(rank % 2 == 0)
+    raw = {bank_profile(val_log[m]): ProbeBank.concatenate([val_log[m], dense[m].objects(fit_part)]) for m in models}
+    nll = {}
+    for two_sided in (False, True):
+        cal = ReadingCalibration.fit(raw, two_sided=two_sided)
+        for m in models:
+            held = cal.bank(bank_profile(dense[m]), dense[m].objects(held_part))
+            z2 = (held.mean - held.stiffness[:, None]) ** 2 / held.var
+            nll[two_sided, m] = float(np.mean(0.5 * np.log(2 * np.pi * held.var) + 0.5 * z2))
+            if two_sided:
+                assert 0.8 < z2.mean() < 1.2, (m, z2.mean())
+    assert all(nll[True, m] <= nll[False, m] for m in models), nll
+    assert nll[True, "stair"] < nll[False, "stair"] - 0.05  # the widest soft beliefs gain the most
