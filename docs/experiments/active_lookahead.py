@@ -1,8 +1,10 @@
 """The sixth rule of 2026-12-22-active-soft-classes.md: ``active`` looking further than one grasp.
 
-Usage: python docs/experiments/active_lookahead.py [OUT_JSON] [WINDOW]
+Usage: python docs/experiments/active_lookahead.py [OUT_JSON] [WINDOW] [CALIBRATION]
 
-(WINDOW: the grip window W, default 2.25, the rule's; 1.5 is a diagnostic run after it.)
+(WINDOW: the grip window W, default 2.25, the rule's; 1.5 is a diagnostic run after it.
+CALIBRATION: L, default, the one-sided reading calibration the sixth rule ran with; N, the
+two-sided one, for the eighth rule.)
 
 On ``val_dense`` cross-fitted as in the first rule, with the fitting L (shipped when it ran: ``val_log`` and
 the other fold, reading-calibrated): the whole comparison (``scenarios.active.compare_active``)
@@ -47,8 +49,10 @@ def _restricted(held, errors, profile: str, price: float, costs: CostConfig, gri
     )
 
 
-def main(out: str | None = None, window: str = "2.25") -> dict:
+def main(out: str | None = None, window: str = "2.25", calibration: str = "L") -> dict:
     """Run the rule's comparison per fold; print and return it."""
+    if calibration not in ("L", "N"):
+        raise ValueError(f"calibration must be L or N, got {calibration!r}")
     grip, costs = GripConfig(window=float(window)), CostConfig()
     val_log, dense = load("val_log"), load("val_dense")
     parts = folds(dense[PROFILES[0]])
@@ -56,7 +60,7 @@ def main(out: str | None = None, window: str = "2.25") -> dict:
     op_costs: dict[int, list[np.ndarray]] = {h: [] for h in HORIZONS}
     gaps: dict[int, list[float]] = {h: [] for h in HORIZONS}
     for f in (0, 1):
-        cal, fit, held, errors = cross_fit(val_log, dense, parts, f)
+        cal, fit, held, errors = cross_fit(val_log, dense, parts, f, two_sided=calibration == "N")
         fold: dict = {"objects": held.n_objects, "variants": {}}
         best = None
         for h in HORIZONS:
@@ -131,6 +135,16 @@ def main(out: str | None = None, window: str = "2.25") -> dict:
     )
     summary["chosen"] = bool(chosen)
     print("M chosen by the rule:", chosen)
+    if calibration == "N":  # the eighth rule: the sixth rule's measures with the roles swapped
+        gap = m["gap_minus_one_step"]
+        gap = None if gap is None else -gap  # one-step's mean gap minus M's
+        dearer = -m["minus_one_step"]["value"]  # one-step's cost with the hand-over minus M's
+        summary["one_step_minus_m"] = {"gap": gap, "cost_with_abstain": dearer}
+        summary["one_step_replaces_m"] = bool(
+            gap is not None
+            and ((gap < -tol and dearer <= costs.c_fail * tol) or (dearer < -costs.c_fail * tol and gap <= tol))
+        )
+        print("one-step minus M:", summary["one_step_minus_m"], "-> replaces M:", summary["one_step_replaces_m"])
     result["summary"] = summary
     if out:
         Path(out).write_text(json.dumps(result, indent=1, default=float) + "\n")
