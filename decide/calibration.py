@@ -13,15 +13,21 @@ so that corrected grasps still fuse as independent readings of one k:
    spread is kept). Not ``E[log k | reading]``: that is a posterior correction, which carries
    the fitting objects' distribution of k into every grasp fused and moves readings that are
    unbiased given k.
-2. Variance: on the mapped grasps, in quantile bins of their log mean, the bin's mean
-   ``z^2 = (mean - k)^2 / var`` (the scale that minimises the bin's Gaussian NLL), interpolated
-   linearly in the log mean between the bins' mean logs and held beyond; the variance is
-   multiplied by it: a profile whose estimator reports a belief wider than its error (every
-   default profile's, below 3 N/m) is narrowed to it. ``two_sided=False`` floors the scale at
-   1, so that it only widens.
+2. Variance: on the mapped grasps, in quantile bins of their log mean, the variance becomes
+   ``s mean^(2 (1 - b)) var^b``: ``b`` says how much of the estimator's own variance is kept
+   (1: all of it, scaled; 0: none, a relative variance set by the reading alone), ``s`` is the
+   bin's mean z^2 of that form (the scale that minimises its Gaussian NLL), and ``b`` is the
+   one of :data:`VAR_EXPONENTS` of lowest NLL over the bin's grasps (the first, on a tie). Both
+   are interpolated linearly in the log mean between the bins' mean logs and held beyond.
+   Below 3 N/m the estimators' reported spread says little about a grasp's error (too narrow
+   where it is small, too wide where it is large), and their beliefs are wider than their
+   errors: there the reading sets more of the variance, and the scale narrows it.
+   ``exponents=(1.0,)`` keeps the reported variance, scaled by the bin's mean z^2;
+   ``two_sided=False`` also floors that scale at 1, so that it only widens.
 
 Shape probabilities and shift scores pass unchanged. A reading <= 0 (an estimator far off its
-scale can report one) takes the lowest knot's factors; fitting uses the grasps of mean > 0.
+scale can report one) takes the lowest knot's factors and keeps its reported variance (b = 1);
+fitting uses the grasps of mean > 0.
 """
 
 from __future__ import annotations
@@ -38,6 +44,9 @@ from decide.profile_fusion import checked_profile_names
 
 CALIBRATION_BINS = 8
 """Quantile bins of log k and of the log of a grasp's mean (val_log's eight stiffnesses)."""
+VAR_EXPONENTS = (0.0, 0.25, 0.5, 0.75, 1.0)
+"""The shares ``b`` of the reported variance a variance bin may keep (the ninth rule of
+docs/experiments/2026-12-22-active-soft-classes.md)."""
 _TIE = 1e-6  # the smallest step of f between knots: it stays invertible
 
 
@@ -59,8 +68,11 @@ class ReadingCalibration:
         log_k, log_reading: Per profile, the knots (true log k, increasing) and ``f`` at them,
             the mean log of a grasp's mean (increasing).
         var_knots, var_log_scale: Per profile, the knots (log of the mapped mean) and the
-            log of the variance scale at them (>= 0 unless ``two_sided``).
+            log of the variance scale ``s`` at them (>= 0 unless ``two_sided``).
         two_sided: Whether the variance scale may narrow a grasp (below 1) as well as widen it.
+        var_exponent: Per profile, the share ``b`` of the reported variance kept at each
+            variance knot, in [0, 1]; None: 1 at every knot (the reported variance, scaled).
+            Below 1 only if ``two_sided``.
     """
 
     profiles: tuple[str, ...]
@@ -69,11 +81,17 @@ class ReadingCalibration:
     var_knots: tuple[tuple[float, ...], ...]
     var_log_scale: tuple[tuple[float, ...], ...]
     two_sided: bool = True
+    var_exponent: tuple[tuple[float, ...], ...] | None = None
 
     def __post_init__(self) -> None:
         names = checked_profile_names(self.profiles)
         if not isinstance(self.two_sided, bool):
             raise ValueError(f"two_sided must be a bool, got {self.two_sided!r}")
+        exponents = self.var_exponent
+        if exponents is None:
+            exponents = tuple((1.0,) * len(k) for k in self.var_knots)
+        if len(exponents) != len(names):
+            raise ValueError(f"var_exponent needs one row per profile ({len(names)}), got {len(exponents)}")
         curves: dict[tuple[str, str], _Curve] = {}
         for field_knots, field_values in (("log_k", "log_reading"), ("var_knots", "var_log_scale")):
             rows_k, rows_v = getattr(self, field_knots), getattr(self, field_values)
@@ -90,7 +108,19 @@ class ReadingCalibration:
                 if field_values == "var_log_scale" and not self.two_sided and np.any(v < 0):
                     raise ValueError(f"{name!r}: a one-sided variance scale must be >= 1 (log >= 0), got {v.tolist()}")
                 curves[(field_values, name)] = _Curve(k, v)
+        expo: dict[str, _Curve] = {}
+        for name, row in zip(names, exponents, strict=True):
+            b = np.asarray(row, dtype=float)
+            knots = curves[("var_log_scale", name)].knots
+            if b.shape != knots.shape or not np.all((b >= 0.0) & (b <= 1.0)):
+                raise ValueError(f"{name!r}: var_exponent must be one share in [0, 1] per variance knot, got {row!r}")
+            if not self.two_sided and np.any(b != 1.0):
+                raise ValueError(f"{name!r}: a one-sided calibration keeps the reported variance (b = 1), got {row!r}")
+            expo[name] = _Curve(knots, b)
+        if self.var_exponent is not None:
+            object.__setattr__(self, "var_exponent", tuple(tuple(float(v) for v in r) for r in exponents))
         object.__setattr__(self, "profiles", names)
+        object.__setattr__(self, "_exponents", expo)
         # built once: the per-grasp calls only look them up
         inverses = {n: _Inverse(curves[("log_reading", n)].knots, curves[("log_reading", n)].values) for n in names}
         object.__setattr__(self, "_inverses", inverses)
@@ -98,14 +128,30 @@ class ReadingCalibration:
 
     @classmethod
     def fit(
-        cls, banks: Mapping[str, ProbeBank], bins: int = CALIBRATION_BINS, *, two_sided: bool = True
+        cls,
+        banks: Mapping[str, ProbeBank],
+        bins: int = CALIBRATION_BINS,
+        *,
+        two_sided: bool = True,
+        exponents: tuple[float, ...] | None = None,
     ) -> ReadingCalibration:
-        """Fit on validation banks, one per profile (module docstring; ``two_sided``: the scale may narrow)."""
+        """Fit on validation banks, one per profile (module docstring).
+
+        ``two_sided``: the scale may narrow; ``exponents``: the shares of the reported variance
+        a bin may keep (None: :data:`VAR_EXPONENTS` if ``two_sided``, else ``(1.0,)``).
+        """
         if isinstance(bins, bool) or not isinstance(bins, int) or bins < 1:
             raise ValueError(f"bins={bins!r} must be an integer >= 1")
+        if exponents is None:
+            exponents = VAR_EXPONENTS if two_sided else (1.0,)
+        exponents = tuple(float(b) for b in exponents)
+        if not exponents or not all(0.0 <= b <= 1.0 for b in exponents):
+            raise ValueError(f"exponents must be shares in [0, 1], at least one, got {exponents!r}")
+        if not two_sided and exponents != (1.0,):
+            raise ValueError(f"a one-sided calibration keeps the reported variance: exponents (1.0,), got {exponents!r}")
         if not banks:
             raise ValueError("fitting a reading calibration needs at least one bank")
-        rows = {"log_k": [], "log_reading": [], "var_knots": [], "var_log_scale": []}
+        rows = {"log_k": [], "log_reading": [], "var_knots": [], "var_log_scale": [], "var_exponent": []}
         for name, bank in banks.items():
             positive = (bank.mean > 0).ravel()  # a reading <= 0 has no log: held at the lowest knot when applied
             if positive.sum() < 2:
@@ -117,33 +163,47 @@ class ReadingCalibration:
             for i in range(1, len(f)):
                 f[i] = max(f[i], f[i - 1] + _TIE)
             mapped = _bank_map(bank, _Inverse(knots, f))
-            xs = np.log(mapped.mean.ravel()[positive])
-            z2 = ((mapped.mean - mapped.stiffness[:, None]) ** 2 / mapped.var).ravel()[positive]
-            v_knots, v_groups = _bins(xs, bins)
-            mean_z2 = np.array([z2[g].mean() for g in v_groups])
-            scale = np.log(mean_z2 if two_sided else np.maximum(1.0, mean_z2))
-            for key, row in zip(rows, (knots, f, v_knots, scale), strict=True):
-                rows[key].append(tuple(float(v) for v in row))
+            m = mapped.mean.ravel()[positive]
+            v = mapped.var.ravel()[positive]
+            k = np.broadcast_to(mapped.stiffness[:, None], mapped.mean.shape).ravel()[positive]
+            v_knots, v_groups = _bins(np.log(m), bins)
+            scale, share = [], []
+            for g in v_groups:
+                best = None
+                for b in exponents:
+                    base = v[g] if b == 1.0 else m[g] ** (2.0 * (1.0 - b)) * v[g] ** b
+                    z2 = (m[g] - k[g]) ** 2 / base
+                    s = float(z2.mean())
+                    nll = float(np.mean(0.5 * np.log(2.0 * math.pi * s * base) + 0.5 * z2 / s))
+                    if best is None or nll < best[0]:
+                        best = (nll, b, s)
+                share.append(best[1])
+                scale.append(math.log(best[2] if two_sided else max(1.0, best[2])))
+            for key, row in zip(rows, (knots, f, v_knots, scale, share), strict=True):
+                rows[key].append(tuple(float(x) for x in row))
         return cls(tuple(banks), **{k: tuple(v) for k, v in rows.items()}, two_sided=two_sided)
 
     def belief(self, profile: str, belief: Belief) -> Belief:
         """One grasp's belief of ``profile``, calibrated."""
-        inverse, var_c = self._curves_of(profile)
+        inverse, var_c, share = self._curves_of(profile)
         shift = math.exp(float(inverse.log_ratio(_log_reading(np.array(belief.stiffness_mean)))))
         mean = belief.stiffness_mean * shift
-        var = belief.stiffness_var * shift * shift * math.exp(float(var_c(_log_reading(np.array(mean)))))
+        var = belief.stiffness_var * shift * shift
+        x = _log_reading(np.array(mean))
+        var = float(_varied(np.array(mean), np.array(var), float(share(x)), math.exp(float(var_c(x)))))
         return Belief(mean, var, belief.shape_probs, belief.shift)
 
     def bank(self, profile: str, bank: ProbeBank) -> ProbeBank:
         """Every grasp of ``bank`` (read by ``profile``'s estimator), calibrated; metadata records it."""
-        inverse, var_c = self._curves_of(profile)
+        inverse, var_c, share = self._curves_of(profile)
         shifted = _bank_map(bank, inverse)
-        scaled = replace(shifted, var=shifted.var * np.exp(var_c(_log_reading(shifted.mean))))
-        return scaled.with_metadata(reading_calibration=True)
+        x = _log_reading(shifted.mean)
+        var = _varied(shifted.mean, shifted.var, share(x), np.exp(var_c(x)))
+        return replace(shifted, var=var).with_metadata(reading_calibration=True)
 
-    def _curves_of(self, profile: str) -> tuple[_Inverse, _Curve]:
+    def _curves_of(self, profile: str) -> tuple[_Inverse, _Curve, _Curve]:
         try:
-            return self._inverses[profile], self._scales[profile]
+            return self._inverses[profile], self._scales[profile], self._exponents[profile]
         except KeyError:
             raise ValueError(
                 f"the reading calibration has no profile {profile!r}; it was fitted on {list(self.profiles)}"
@@ -151,26 +211,49 @@ class ReadingCalibration:
 
     def to_dict(self) -> dict:
         """Plain data (JSON)."""
-        return {
-            "profiles": list(self.profiles),
-            **{k: [list(r) for r in getattr(self, k)] for k in _ROWS},
-            "two_sided": self.two_sided,
-        }
+        out = {"profiles": list(self.profiles), **{k: [list(r) for r in getattr(self, k)] for k in _ROWS}}
+        out["two_sided"] = self.two_sided
+        if self.var_exponent is not None:
+            out["var_exponent"] = [list(r) for r in self.var_exponent]
+        return out
 
     @classmethod
     def from_dict(cls, data: Mapping) -> ReadingCalibration:
-        """The inverse of :meth:`to_dict` (every value checked; without ``two_sided``, one-sided)."""
+        """The inverse of :meth:`to_dict` (every value checked).
+
+        Without ``two_sided``, one-sided; without ``var_exponent``, the reported variance kept (as
+        written before either existed).
+        """
         keys = {"profiles", *_ROWS}
-        if not isinstance(data, Mapping) or not keys <= set(data) <= keys | {"two_sided"}:
+        optional = {"two_sided", "var_exponent"}
+        if not isinstance(data, Mapping) or not keys <= set(data) <= keys | optional:
             raise ValueError(
-                f"expected a mapping with 'profiles', {list(_ROWS)} and optionally 'two_sided', got keys"
+                f"expected a mapping with 'profiles', {list(_ROWS)} and optionally {sorted(optional)}, got keys"
                 f" {sorted(data) if isinstance(data, Mapping) else type(data).__name__!r}"
             )
         rows = {k: tuple(tuple(r) for r in data[k]) for k in _ROWS}
-        return cls(tuple(data["profiles"]), **rows, two_sided=data.get("two_sided", False))
+        exponent = data.get("var_exponent")
+        exponent = None if exponent is None else tuple(tuple(r) for r in exponent)
+        return cls(tuple(data["profiles"]), **rows, two_sided=data.get("two_sided", False), var_exponent=exponent)
 
 
 _ROWS = ("log_k", "log_reading", "var_knots", "var_log_scale")
+
+
+_SPREAD_FLOOR = 0.01  # N/m: far below every knot; a lower reading's relative spread is taken there (no underflow)
+
+
+def _varied(mean: np.ndarray, var: np.ndarray, share: np.ndarray | float, scale: np.ndarray | float) -> np.ndarray:
+    """``scale mean^(2 (1 - b)) var^b`` with ``b = share``; a mean <= 0 keeps its variance (b = 1).
+
+    Where the product would not be a finite variance > 0 (readings far off any scale), the
+    reported variance is kept, scaled.
+    """
+    b = np.where(mean > 0, share, 1.0)
+    with np.errstate(over="ignore", under="ignore", invalid="ignore"):
+        mixed = scale * np.maximum(mean, _SPREAD_FLOOR) ** (2.0 * (1.0 - b)) * var**b
+    keep = (b == 1.0) | ~np.isfinite(mixed) | (mixed <= 0.0)
+    return np.where(keep, scale * var, mixed)
 
 
 def _log_reading(mean: np.ndarray) -> np.ndarray:

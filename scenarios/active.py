@@ -151,15 +151,17 @@ def sources(
     val: Sequence[Path | str | ProbeBank],
     calibrate: bool = True,
     two_sided: bool = True,
+    exponents: tuple[float, ...] | None = None,
 ) -> tuple[ProfileBanks, ProfileBanks, ReadingCalibration | None]:
     """The comparison's test and validation sources, and the reading calibration (None if not ``calibrate``).
 
-    The calibration is fitted on ``val`` and applied to both (``two_sided``: its variance step
-    narrows as well as widens, as shipped; False: it only widens); the correlation is estimated
-    on the calibrated validation banks.
+    The calibration is fitted on ``val`` and applied to both (``two_sided`` and ``exponents``
+    go to :meth:`decide.ReadingCalibration.fit`: by default the shipped one, its variance set
+    partly by the reading and narrowed or widened); the correlation is estimated on the
+    calibrated validation banks.
     """
     raw = banks_by_profile(val)
-    calibration = ReadingCalibration.fit(raw, two_sided=two_sided) if calibrate else None
+    calibration = ReadingCalibration.fit(raw, two_sided=two_sided, exponents=exponents) if calibrate else None
     val_source = profile_banks(list(raw.values()), calibration=calibration)
     return profile_banks(test, val_source, calibration), val_source, calibration
 
@@ -587,7 +589,13 @@ def _calibration(result: dict) -> str:
     if result.get("reading_calibration") is None:
         return "Every grasp as its estimator reads it. "
     calibration = result["reading_calibration"]
-    sides = "widened or narrowed" if calibration.get("two_sided", False) else "only widened"
+    shares = [b for row in calibration.get("var_exponent") or [] for b in row]
+    if any(b < 1.0 for b in shares):
+        sides = "set partly by the reading where the estimator's own spread says less, then narrowed or widened"
+    elif calibration.get("two_sided", False):
+        sides = "narrowed or widened"
+    else:
+        sides = "only widened"
     return (
         "Every grasp calibrated against its own reading (`decide.ReadingCalibration`, fitted on the validation"
         f" banks; its variance {sides}). "

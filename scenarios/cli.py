@@ -522,7 +522,11 @@ def _cmd_active(args: argparse.Namespace) -> int:
     val_paths = [resolve_bank(n, BANKS_DIR) for n in args.val.split(",")]
     test_paths = [resolve_bank(n, BANKS_DIR) for n in args.test.split(",")]
     test, val, calibration = sources(
-        test_paths, val_paths, calibrate=args.calibration != "none", two_sided=args.calibration == "reading"
+        test_paths,
+        val_paths,
+        calibrate=args.calibration != "none",
+        two_sided=args.calibration != "widen",
+        exponents=(1.0,) if args.calibration in ("scale", "widen") else None,
     )
     result = compare_active(
         test,
@@ -1085,11 +1089,12 @@ def _add_active_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--calibration",
-        choices=("reading", "widen", "none"),
+        choices=("reading", "scale", "widen", "none"),
         default="reading",
         help="calibrate every grasp's belief against its own reading, fitted on the validation banks"
-        " (decide.ReadingCalibration: its variance narrowed or widened; 'widen': only widened), or take it"
-        " as read (default: %(default)s)",
+        " (decide.ReadingCalibration: its variance set partly by the reading, then narrowed or widened;"
+        " 'scale': the estimator's variance kept and scaled either way; 'widen': kept and only widened),"
+        " or take it as read (default: %(default)s)",
     )
     p.add_argument(
         "--horizon",

@@ -116,7 +116,7 @@ def test_round_trip_and_bad_input(fitted):
     assert ReadingCalibration.from_dict(bad | {"two_sided": True}).two_sided  # a narrowing scale is its to hold
     with pytest.raises(ValueError, match="two_sided must be a bool"):
         ReadingCalibration.from_dict(fitted.to_dict() | {"two_sided": "yes"})
-    with pytest.raises(ValueError, match="optionally 'two_sided'"):
+    with pytest.raises(ValueError, match="optionally \\['two_sided', 'var_exponent'\\]"):
         ReadingCalibration.from_dict(fitted.to_dict() | {"widen": True})
     one_sided = ReadingCalibration.fit({"tap": _bank(0, 1.8, 0.1, 0.1)}, two_sided=False)
     legacy = {k: v for k, v in one_sided.to_dict().items() if k != "two_sided"}  # written before two_sided
@@ -166,3 +166,53 @@ def test_on_the_shipped_validation_banks_held_out_two_sided_reads_closer_to_its_
                 assert 0.8 < z2.mean() < 1.2, (m, z2.mean())
     assert all(nll[True, m] <= nll[False, m] for m in models), nll
     assert nll[True, "stair"] < nll[False, "stair"] - 0.05  # the widest soft beliefs gain the most
+
+
+def _anti_informative_bank(seed: int, n: int = 600) -> ProbeBank:
+    """Errors of 15 % whatever the estimator claims; the claimed sd is drawn from 5 % to 80 % at random."""
+    bank = _bank(seed, 1.0, 0.15, 0.1, n=n)
+    rng = np.random.default_rng(seed + 100)
+    return replace(bank, var=(bank.mean * np.exp(rng.uniform(math.log(0.05), math.log(0.8), bank.mean.shape))) ** 2)
+
+
+def test_where_the_reported_spread_says_nothing_the_reading_sets_the_variance_and_held_out_nll_drops():
+    fitting, held = {"tap": _anti_informative_bank(11)}, _anti_informative_bank(12)
+    shared = ReadingCalibration.fit(fitting)
+    scaled = ReadingCalibration.fit(fitting, exponents=(1.0,))
+    assert max(shared.var_exponent[0]) <= 0.25 and set(scaled.var_exponent[0]) == {1.0}
+
+    def nll(cal: ReadingCalibration) -> float:
+        out = cal.bank("tap", held)
+        z2 = (out.mean - out.stiffness[:, None]) ** 2 / out.var
+        return float(np.mean(0.5 * np.log(2 * math.pi * out.var) + 0.5 * z2))
+
+    assert nll(shared) < nll(scaled) - 0.2
+    again = ReadingCalibration.from_dict(shared.to_dict())
+    assert again == shared and again.var_exponent == shared.var_exponent
+    b = held.belief(3, 1)
+    np.testing.assert_allclose(shared.belief("tap", b).stiffness_var, shared.bank("tap", held).var[3, 1], rtol=1e-12)
+
+
+def test_variance_shares_are_checked():
+    fitting = {"tap": _anti_informative_bank(11, n=60)}
+    with pytest.raises(ValueError, match="exponents must be shares in \\[0, 1\\]"):
+        ReadingCalibration.fit(fitting, exponents=(0.5, 1.5))
+    with pytest.raises(ValueError, match="one-sided calibration keeps the reported variance"):
+        ReadingCalibration.fit(fitting, two_sided=False, exponents=(0.5, 1.0))
+    data = ReadingCalibration.fit(fitting).to_dict()
+    bad = data | {"var_exponent": [[2.0] * len(data["var_knots"][0])]}
+    with pytest.raises(ValueError, match="one share in \\[0, 1\\] per variance knot"):
+        ReadingCalibration.from_dict(bad)
+    with pytest.raises(ValueError, match="one share in \\[0, 1\\] per variance knot"):
+        ReadingCalibration.from_dict(data | {"var_exponent": [[0.5]]})
+    one_sided = ReadingCalibration.fit(fitting, two_sided=False).to_dict()
+    with pytest.raises(ValueError, match="keeps the reported variance \\(b = 1\\)"):
+        ReadingCalibration.from_dict(one_sided | {"var_exponent": [[0.0] * len(one_sided["var_knots"][0])]})
+
+
+@settings(max_examples=60, deadline=None)
+@given(mean=st.floats(-5.0, 1e4), var=st.floats(1e-8, 1e8))
+def test_a_calibrated_variance_is_finite_and_positive_for_any_reading(mean, var):
+    cal = ReadingCalibration.fit({"tap": _anti_informative_bank(11, n=60)})
+    out = cal.belief("tap", Belief(mean, var, (1 / 3, 1 / 3, 1 / 3)))
+    assert math.isfinite(out.stiffness_var) and out.stiffness_var > 0.0

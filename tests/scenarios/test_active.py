@@ -176,7 +176,10 @@ def test_cli_writes_the_report(tmp_path):
     args = ["active", "--val", f"{paths[0]},{paths[1]}", "--test", f"{paths[2]},{paths[3]}", "--bootstrap", "5"]
     assert main([*args, "--calibration", "none", "--out", str(tmp_path / "raw")]) == 0
     assert json.loads((tmp_path / "raw" / "active.json").read_text())["reading_calibration"] is None
-    assert data["reading_calibration"]["two_sided"] is True and "widened or narrowed" in (out / "README.md").read_text()
+    assert data["reading_calibration"]["two_sided"] is True and "narrowed or widened" in (out / "README.md").read_text()
+    assert main([*args, "--calibration", "scale", "--out", str(tmp_path / "scale")]) == 0
+    scale = json.loads((tmp_path / "scale" / "active.json").read_text())["reading_calibration"]
+    assert scale["two_sided"] is True and {b for row in scale["var_exponent"] for b in row} == {1.0}
     assert main([*args, "--calibration", "widen", "--out", str(tmp_path / "widen")]) == 0
     widen = json.loads((tmp_path / "widen" / "active.json").read_text())["reading_calibration"]
     assert widen["two_sided"] is False and min(min(r) for r in widen["var_log_scale"]) >= 0.0
