@@ -148,7 +148,9 @@ class ReadingCalibration:
         if not exponents or not all(0.0 <= b <= 1.0 for b in exponents):
             raise ValueError(f"exponents must be shares in [0, 1], at least one, got {exponents!r}")
         if not two_sided and exponents != (1.0,):
-            raise ValueError(f"a one-sided calibration keeps the reported variance: exponents (1.0,), got {exponents!r}")
+            raise ValueError(
+                f"a one-sided calibration keeps the reported variance: exponents (1.0,), got {exponents!r}"
+            )
         if not banks:
             raise ValueError("fitting a reading calibration needs at least one bank")
         rows = {"log_k": [], "log_reading": [], "var_knots": [], "var_log_scale": [], "var_exponent": []}
