@@ -1,15 +1,16 @@
-"""The five ``iid_log`` draws taken together, with the hand-over (2026-12-22-active-soft-classes.md).
+"""The six ``iid_log`` draws taken together, with the hand-over (2026-12-22-active-soft-classes.md).
 
-Usage: python docs/experiments/active_five_draws.py [OUT_JSON]
+Usage: python docs/experiments/active_draws_pooled.py [OUT_JSON]
 
 A report that decides nothing: every draw was read before (``iid_log`` to ``iid_log_d`` for
-earlier choices, ``iid_log_e`` for the seventh rule's confirmation). On each draw, as
-``grasp-belief active`` runs them with the shipped fitting (validation banks ``val_log`` and
-``val_dense``; opening tuned on them), the expected cost per object with the hand-over at
-c_probe of ``active`` and of expected-cost with each single profile, with the reading
-calibration two-sided (N, shipped) and one-sided (L). Over the 1,050 objects: each policy's
-mean, and ``active``'s paired difference to each single profile (95 % bootstrap over objects,
-resampled within each draw).
+earlier choices, ``iid_log_e`` and ``iid_log_f`` for the seventh and ninth rules'
+confirmations). On each draw, as
+``grasp-belief active`` runs them (validation banks ``val_log`` and ``val_dense``; opening
+tuned on them), the expected cost per object with the hand-over at c_probe of ``active`` and
+of expected-cost with each single profile, with each reading calibration: O (shipped: each
+variance bin keeps a share of the reported variance), N (the reported variance scaled either
+way) and L (only widened). Over the 1,260 objects: each policy's mean, and ``active``'s paired
+difference to each single profile (95 % bootstrap over objects, resampled within each draw).
 """
 
 from __future__ import annotations
@@ -24,24 +25,29 @@ import scenarios.active as sa
 from decide import CostConfig, GripConfig, ProfileErrorModel
 from decide.env import BANKS_DIR
 
-DRAWS = ("iid_log", "iid_log_b", "iid_log_c", "iid_log_d", "iid_log_e")
+DRAWS = ("iid_log", "iid_log_b", "iid_log_c", "iid_log_d", "iid_log_e", "iid_log_f")
 MODELS = ("standard", "stair", "quickstair", "tap")
 BOOT = 2000
 
 
-def _costs(two_sided: bool, grip: GripConfig, costs: CostConfig) -> dict[str, list[np.ndarray]]:
+CALIBRATIONS = {"O": (True, None), "N": (True, (1.0,)), "L": (False, None)}  # name: two_sided, exponents
+
+
+def _costs(name: str, grip: GripConfig, costs: CostConfig) -> dict[str, list[np.ndarray]]:
     val = [BANKS_DIR / f"{n}.npz" for n in sa.DEFAULT_VAL_BANKS]
     out: dict[str, list[np.ndarray]] = {}
     for draw in DRAWS:
-        test, fit, _ = sa.sources([BANKS_DIR / f"{draw}_{m}.npz" for m in MODELS], val, two_sided=two_sided)
+        two_sided, exponents = CALIBRATIONS[name]
+        paths = [BANKS_DIR / f"{draw}_{m}.npz" for m in MODELS]
+        test, fit, _ = sa.sources(paths, val, two_sided=two_sided, exponents=exponents)
         errors = ProfileErrorModel.fit(fit)
         opening = sa.tune_opening(fit, errors, grip, costs)
         planners = {"active": sa.active_planner(test, errors, costs.c_probe, costs, grip, True, opening)}
         for p in test.profiles:
             planners[f"expected-cost@{p}"] = sa.expected_cost_planner(test, p, costs.c_probe, costs, grip, True)
-        for name, planner in planners.items():
-            out.setdefault(name, []).append(np.array([r.cost for r in sa._run(planner, test, grip, costs)]))
-        print(f"{draw} two_sided={two_sided}: " + ", ".join(f"{n} {c[-1].mean():.4f}" for n, c in out.items()))
+        for policy, planner in planners.items():
+            out.setdefault(policy, []).append(np.array([r.cost for r in sa._run(planner, test, grip, costs)]))
+        print(f"{draw} {name}: " + ", ".join(f"{n} {c[-1].mean():.4f}" for n, c in out.items()))
     return out
 
 
@@ -58,7 +64,7 @@ def main(out: str | None = None) -> dict:
     """Both calibrations on the five draws; print and return the pooled figures."""
     grip, costs = GripConfig(), CostConfig()
     result: dict = {"draws": list(DRAWS)}
-    runs = {"N": _costs(True, grip, costs), "L": _costs(False, grip, costs)}
+    runs = {name: _costs(name, grip, costs) for name in CALIBRATIONS}
     for name, per in runs.items():
         result[name] = {
             "per_draw": {p: [float(c.mean()) for c in cs] for p, cs in per.items()},
@@ -68,8 +74,9 @@ def main(out: str | None = None) -> dict:
         print(name, {p: round(v, 4) for p, v in result[name]["mean_cost"].items()})
         for p, d in result[name]["active_minus"].items():
             print(f"   active minus {p}: {d['value']:+.4f} [{d['lo']:+.4f}, {d['hi']:+.4f}]")
-    result["active_N_minus_L"] = _paired(runs["N"]["active"], runs["L"]["active"])
-    print("active N minus L:", result["active_N_minus_L"])
+    for a, b in (("O", "N"), ("N", "L"), ("O", "L")):
+        result[f"active_{a}_minus_{b}"] = _paired(runs[a]["active"], runs[b]["active"])
+        print(f"active {a} minus {b}:", result[f"active_{a}_minus_{b}"])
     if out:
         Path(out).write_text(json.dumps(result, indent=1) + "\n")
     return result
