@@ -192,8 +192,15 @@ class ReadingCalibration:
         mean = belief.stiffness_mean * shift
         var = belief.stiffness_var * shift * shift
         x = _log_reading(np.array(mean))
-        var = float(_varied(np.array(mean), np.array(var), float(share(x)), math.exp(float(var_c(x)))))
-        return Belief(mean, var, belief.shape_probs, belief.shift)
+        b, scale = float(share(x)), math.exp(float(var_c(x)))
+        kept = scale * var
+        if b != 1.0 and mean > 0.0:  # _varied, for one grasp
+            try:
+                mixed = scale * max(mean, _SPREAD_FLOOR) ** (2.0 * (1.0 - b)) * var**b
+            except OverflowError:
+                mixed = math.inf
+            kept = mixed if math.isfinite(mixed) and mixed > 0.0 else kept
+        return Belief(mean, kept, belief.shape_probs, belief.shift)
 
     def bank(self, profile: str, bank: ProbeBank) -> ProbeBank:
         """Every grasp of ``bank`` (read by ``profile``'s estimator), calibrated; metadata records it."""
