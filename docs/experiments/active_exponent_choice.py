@@ -4,9 +4,11 @@ Usage: python docs/experiments/active_exponent_choice.py [OUT_JSON]
 
 On ``val_dense`` cross-fitted as in the first rule (fitting on ``val_log`` and the other fold),
 ``active`` (the shipped look-ahead) with the hand-over on each held-out fold, its grasps
-calibrated by N (``decide.ReadingCalibration``, two-sided, shipped) or by O (N's mean step; in
-each of its variance bins the variance ``s * mean^(2 (1 - b)) * var^b`` with the b of lowest
-Gaussian NLL among ``EXPONENTS`` and s that form's mean z^2). Over both folds' 240 objects:
+calibrated by N (``decide.ReadingCalibration.fit(exponents=(1.0,))``, shipped when it ran: the
+reported variance scaled by each bin's mean z^2) or by O (N's mean step; in each of its
+variance bins the variance ``s * mean^(2 (1 - b)) * var^b`` with the b of lowest Gaussian NLL
+among ``VAR_EXPONENTS`` and s that form's mean z^2). O ran first as a class of this script;
+it is ``decide.ReadingCalibration.fit`` since, and gives the same variances to the bit. Over both folds' 240 objects:
 ``active``'s expected cost per object (paired O minus N), each single profile's, and the
 held-out grasps' Gaussian NLL per profile. The rule: O replaces N if ``active`` costs less by
 more than c_fail / 240. Validation only; no test split is read.
@@ -14,65 +16,16 @@ more than c_fail / 240. Validation only; no test split is read.
 
 from __future__ import annotations
 
-import json
 import math
 import sys
-from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
-from active_dense_choice import PROFILES, folds, load, paired
+from active_dense_choice import PROFILES, dump, folds, load, paired
 
 import scenarios.active as sa
 from decide import CostConfig, GripConfig, ProbeBank, ProfileErrorModel, ReadingCalibration
-from decide.calibration import CALIBRATION_BINS, _bank_map, _bins, _log_reading
+from decide.calibration import VAR_EXPONENTS
 from decide.profile_sources import bank_profile
-
-EXPONENTS = (0.0, 0.25, 0.5, 0.75, 1.0)
-
-
-class ExponentCalibration:
-    """Candidate O: N's mean step, then per bin of the mapped log mean ``s * mean^(2 (1 - b)) * var^b``."""
-
-    def __init__(self, banks: dict[str, ProbeBank], bins: int = CALIBRATION_BINS) -> None:
-        self.reading = ReadingCalibration.fit(banks, bins)  # its mean step is N's
-        self.knots, self.b, self.log_s = {}, {}, {}
-        for p, bank in banks.items():
-            mapped = _bank_map(bank, self.reading._inverses[p])
-            positive = (bank.mean > 0).ravel()
-            m = mapped.mean.ravel()[positive]
-            v = mapped.var.ravel()[positive]
-            k = np.broadcast_to(mapped.stiffness[:, None], mapped.mean.shape).ravel()[positive]
-            knots, groups = _bins(np.log(m), bins)
-            bs, ls = [], []
-            for g in groups:
-                best = None
-                for b in EXPONENTS:
-                    base = m[g] ** (2 * (1 - b)) * v[g] ** b
-                    z2 = (m[g] - k[g]) ** 2 / base
-                    s = float(z2.mean())
-                    nll = float(np.mean(0.5 * np.log(2 * math.pi * s * base) + 0.5 * z2 / s))
-                    if best is None or nll < best[0]:
-                        best = (nll, b, math.log(s))
-                bs.append(best[1])
-                ls.append(best[2])
-            self.knots[p], self.b[p], self.log_s[p] = knots, np.array(bs), np.array(ls)
-
-    def bank(self, p: str, bank: ProbeBank) -> ProbeBank:
-        """``bank`` (profile ``p``) calibrated by O."""
-        mapped = _bank_map(bank, self.reading._inverses[p])
-        x = _log_reading(mapped.mean)
-        b = np.interp(x, self.knots[p], self.b[p])
-        s = np.exp(np.interp(x, self.knots[p], self.log_s[p]))
-        m = np.maximum(np.abs(mapped.mean), 1e-12)
-        return replace(mapped, var=s * m ** (2 * (1 - b)) * mapped.var**b).with_metadata(reading_calibration=True)
-
-    def to_dict(self) -> dict:
-        """Plain data: per profile the knots (log of the mapped mean), b and s."""
-        return {
-            p: {"log_mean": self.knots[p].tolist(), "b": self.b[p].tolist(), "s": np.exp(self.log_s[p]).tolist()}
-            for p in self.knots
-        }
 
 
 def _nll(bank: ProbeBank) -> float:
@@ -86,7 +39,7 @@ def main(out: str | None = None) -> dict:
     val_log, dense = load("val_log"), load("val_dense")
     parts = folds(dense[PROFILES[0]])
     per: dict[str, dict[str, list[np.ndarray]]] = {"N": {}, "O": {}}
-    result: dict = {"exponents": list(EXPONENTS), "folds": []}
+    result: dict = {"exponents": list(VAR_EXPONENTS), "folds": []}
     for f in (0, 1):
         raw = {
             bank_profile(val_log[p]): ProbeBank.concatenate([val_log[p], dense[p].objects(parts[1 - f])])
@@ -94,7 +47,8 @@ def main(out: str | None = None) -> dict:
         }
         held_raw = [dense[p].objects(parts[f]) for p in PROFILES]
         fold: dict = {}
-        for name, cal in (("N", ReadingCalibration.fit(raw)), ("O", ExponentCalibration(raw))):
+        candidates = (("N", ReadingCalibration.fit(raw, exponents=(1.0,))), ("O", ReadingCalibration.fit(raw)))
+        for name, cal in candidates:
             fit = sa.profile_banks(list(raw.values()), calibration=cal)
             held = sa.profile_banks(held_raw, val=fit, calibration=cal)
             errors = ProfileErrorModel.fit(fit)
@@ -131,8 +85,7 @@ def main(out: str | None = None) -> dict:
     for k, v in summary.items():
         print(k, v)
     result["summary"] = summary
-    if out:
-        Path(out).write_text(json.dumps(result, indent=1, default=float) + "\n")
+    dump(out, result)
     return result
 
 

@@ -18,12 +18,10 @@ Validation only; no test split is read.
 
 from __future__ import annotations
 
-import json
 import sys
-from pathlib import Path
 
 import numpy as np
-from active_dense_choice import PROFILES, cross_fit, folds, load, paired
+from active_dense_choice import PROFILES, cross_fit, dump, folds, load, paired
 
 import scenarios.active as sa
 from decide import ActivePlanner, CostConfig, GripConfig
@@ -146,8 +144,7 @@ def main(out: str | None = None, window: str = "2.25", calibration: str = "L") -
         )
         print("one-step minus M:", summary["one_step_minus_m"], "-> replaces M:", summary["one_step_replaces_m"])
     result["summary"] = summary
-    if out:
-        Path(out).write_text(json.dumps(result, indent=1, default=float) + "\n")
+    dump(out, result)
     return result
 
 

@@ -15,12 +15,10 @@ is read.
 
 from __future__ import annotations
 
-import json
 import sys
-from pathlib import Path
 
 import numpy as np
-from active_dense_choice import PROFILES, cross_fit, folds, load, paired
+from active_dense_choice import PROFILES, cross_fit, dump, folds, load, paired
 
 import scenarios.active as sa
 from decide import CostConfig, GripConfig
@@ -101,8 +99,7 @@ def main(out: str | None = None) -> dict:
     for k, v in summary.items():
         print(k, v)
     result["summary"] = summary
-    if out:
-        Path(out).write_text(json.dumps(result, indent=1, default=float) + "\n")
+    dump(out, result)
     return result
 
 
