@@ -192,15 +192,8 @@ class ReadingCalibration:
         mean = belief.stiffness_mean * shift
         var = belief.stiffness_var * shift * shift
         x = _log_reading(np.array(mean))
-        b, scale = float(share(x)), math.exp(float(var_c(x)))
-        kept = scale * var
-        if b != 1.0 and mean > 0.0:  # _varied, for one grasp
-            try:
-                mixed = scale * max(mean, _SPREAD_FLOOR) ** (2.0 * (1.0 - b)) * var**b
-            except OverflowError:
-                mixed = math.inf
-            kept = mixed if math.isfinite(mixed) and mixed > 0.0 else kept
-        return Belief(mean, kept, belief.shape_probs, belief.shift)
+        var = _varied_one(mean, var, float(share(x)), math.exp(float(var_c(x))))
+        return Belief(mean, var, belief.shape_probs, belief.shift)
 
     def bank(self, profile: str, bank: ProbeBank) -> ProbeBank:
         """Every grasp of ``bank`` (read by ``profile``'s estimator), calibrated; metadata records it."""
@@ -263,6 +256,18 @@ def _varied(mean: np.ndarray, var: np.ndarray, share: np.ndarray | float, scale:
         mixed = scale * np.maximum(mean, _SPREAD_FLOOR) ** (2.0 * (1.0 - b)) * var**b
     keep = (b == 1.0) | ~np.isfinite(mixed) | (mixed <= 0.0)
     return np.where(keep, scale * var, mixed)
+
+
+def _varied_one(mean: float, var: float, b: float, scale: float) -> float:
+    """:func:`_varied` for one grasp, in plain floats (a grasp's calibration is on the loop's path)."""
+    kept = scale * var
+    if b == 1.0 or mean <= 0.0:
+        return kept
+    try:
+        mixed = scale * max(mean, _SPREAD_FLOOR) ** (2.0 * (1.0 - b)) * var**b
+    except OverflowError:
+        return kept
+    return mixed if math.isfinite(mixed) and mixed > 0.0 else kept
 
 
 def _log_reading(mean: np.ndarray) -> np.ndarray:

@@ -189,8 +189,11 @@ def test_where_the_reported_spread_says_nothing_the_reading_sets_the_variance_an
     assert nll(shared) < nll(scaled) - 0.2
     again = ReadingCalibration.from_dict(shared.to_dict())
     assert again == shared and again.var_exponent == shared.var_exponent
-    b = held.belief(3, 1)
-    np.testing.assert_allclose(shared.belief("tap", b).stiffness_var, shared.bank("tap", held).var[3, 1], rtol=1e-12)
+    out = shared.bank("tap", held)  # one grasp's plain-float path gives its bank's variance
+    for i in range(0, held.n_objects, 7):
+        for j in range(held.mean.shape[1]):
+            var = shared.belief("tap", held.belief(i, j)).stiffness_var
+            np.testing.assert_allclose(var, out.var[i, j], rtol=1e-12)
 
 
 def test_variance_shares_are_checked():
