@@ -76,6 +76,9 @@ IID_LOG_E_STIFFNESS = log_grid(IID_LOG_COUNT, at=0.375)
 # A sixth draw, held out (unread when defined) for confirming a choice made after iid_log_e was
 # read: the seven-eighths points of iid_log's steps (1.07 to 195 N/m; 21 at or below 5).
 IID_LOG_F_STIFFNESS = log_grid(IID_LOG_COUNT, at=0.875)
+# A seventh draw, held out (unread when defined) for confirming a choice made after iid_log_f was
+# read: the one-eighth points of iid_log's steps (1.01 to 184 N/m; 22 at or below 5).
+IID_LOG_G_STIFFNESS = log_grid(IID_LOG_COUNT, at=0.125)
 # Their validation counterpart (never a test split): one pose of each of 80 stiffnesses, the
 # midpoints of 80 equal steps of log k (1.03 to 191 N/m; 24 at or below 5), none on another grid.
 VAL_DENSE_COUNT = 80
@@ -230,6 +233,7 @@ SPLITS: dict[str, SplitDef] = {
         SplitDef("iid_log_d", "iid_log_d", "test", ("normal",), IID_LOG_D_STIFFNESS, poses=1),
         SplitDef("iid_log_e", "iid_log_e", "test", ("normal",), IID_LOG_E_STIFFNESS, poses=1),
         SplitDef("iid_log_f", "iid_log_f", "test", ("normal",), IID_LOG_F_STIFFNESS, poses=1),
+        SplitDef("iid_log_g", "iid_log_g", "test", ("normal",), IID_LOG_G_STIFFNESS, poses=1),
         # Beyond the paper: a world of objects between and beyond its sizes (docs/shift.md). Every
         # object is a random k in the paper's training range and a continuous scale.
         SplitDef("world", "world", "train", poses=5, objects=RandomObjects(300, scale=(WORLD_SCALE,))),
