@@ -63,6 +63,7 @@ from decide.planners import (
 from decide.profile_fusion import ProfileCorrelation, estimate_profile_correlation, fuse_profiles
 from decide.profile_sources import DEFAULT_PROFILE, ProfileBanks
 from decide.sources import BankSource, MixedSource, ObjectTruth, ProbeOrders, ProbeSource
+from decide.success_calibration import SuccessCalibration
 
 register()  # grasp_belief/Regrasp-v0, -v1 and ActiveRegrasp-v0 are available as soon as decide is imported
 
@@ -78,6 +79,7 @@ __all__ = [
     "CALIBRATION_BINS",
     "ReadingCalibration",
     "SingleProfile",
+    "SuccessCalibration",
     "run_active_object",
     "run_active_policy",
     "ABSTAIN_COST_SWEEP",

@@ -77,6 +77,7 @@ from decide.planners import (
 )
 from decide.profile_fusion import ProfileCorrelation, checked_profile_names, fuse_profiles
 from decide.profile_sources import ProfileBanks
+from decide.success_calibration import SuccessCalibration, leading_profile, profile_gains
 
 MAX_KNOTS = 16
 """Most stiffness knots of a :class:`ProfileErrorModel`: a split with more distinct k values
@@ -240,6 +241,12 @@ class ActivePlanner:
             bought, so one grasp can be worth less than its price where two or three are
             worth more (the KG(*) policy of Frazier and Powell, 2010). A plan that beats
             ending now is a policy that does, so probing on it is never worse by the model.
+        success: How often a grip the grip rule claims holds does hold, per profile
+            (:class:`decide.SuccessCalibration`, fitted on validation banks); None (default):
+            the claim as it is. With it, the cost of gripping now is that of the claim mapped
+            by the belief's leading profile, and a plan's cost of ending that of the claims
+            mapped by the profile leading after it (:func:`decide.success_calibration.leading_profile`).
+            Before any grasp the prior's claim is used as it is.
     """
 
     name = "active"
@@ -261,6 +268,7 @@ class ActivePlanner:
         opening: str | None = None,
         reveal_shape: bool = True,
         horizon: int | None = None,
+        success: SuccessCalibration | None = None,
     ) -> None:
         if not isinstance(errors, ProfileErrorModel):
             raise TypeError(f"errors must be a ProfileErrorModel, got {type(errors).__name__}")
@@ -272,7 +280,10 @@ class ActivePlanner:
             raise ValueError(f"abstain must be True or False, got {abstain!r}")
         if not isinstance(reveal_shape, bool):
             raise ValueError(f"reveal_shape must be True or False, got {reveal_shape!r}")
+        if success is not None and not isinstance(success, SuccessCalibration):
+            raise TypeError(f"success must be a SuccessCalibration or None, got {type(success).__name__}")
         self.reveal_shape = reveal_shape
+        self.success = success
         self.errors, self.correlation, self.prior = errors, correlation, prior
         self.profiles = tuple(errors.profiles if profiles is None else profiles)
         if not self.profiles:
@@ -280,6 +291,8 @@ class ActivePlanner:
         for p in self.profiles:
             errors._row(p)
             correlation.index(p)
+            if success is not None:
+                success._row(p)
         if opening is not None and opening not in self.profiles:
             raise ValueError(f"opening profile {opening!r} is not one of the planner's profiles {list(self.profiles)}")
         self.opening = opening
@@ -340,7 +353,8 @@ class ActivePlanner:
         if n and _too_unfamiliar(belief, self.max_shift):
             return Abstain()
         choice = grip_rule(belief, self.grip)
-        grip_cost = self.costs.c_fail * (1.0 - choice.p_success)
+        gains = profile_gains(grasps, self.prior) if self.success is not None else {}
+        grip_cost = self.costs.c_fail * (1.0 - self._rate(choice.p_success, gains))
         stop_cost = min(grip_cost, self.costs.c_abstain) if self.abstain else grip_cost
         stop: Grip | Abstain = Abstain() if self.abstain and self.costs.c_abstain < grip_cost else Grip(choice.depth_m)
         if n >= self.max_probes or stop_cost <= min(self.probe_costs.values()):
@@ -355,9 +369,10 @@ class ActivePlanner:
         """Per profile: the expected drop in the cost of ending from its best plan (``horizon``), less its cost."""
         if p_now is None:
             p_now = grip_rule(belief, self.grip).p_success
+        gains = profile_gains(grasps, self.prior) if self.success is not None else {}
         c_fail = self.costs.c_fail
         c_abstain = self.costs.c_abstain if self.abstain else math.inf
-        stop = min(c_fail * (1.0 - p_now), c_abstain)
+        stop = min(c_fail * (1.0 - self._rate(p_now, gains)), c_abstain)
         # Before any grasp, the next one reveals the shape (reveal_shape): the end's cost is
         # averaged over the shapes, each known.
         if self.reveal_shape and not grasps:
@@ -381,9 +396,14 @@ class ActivePlanner:
                 sd, var_post = self._after(belief, terms, count)
                 saving = 0.0
                 if sd > 0.0:
+                    lead = None
+                    if self.success is not None:
+                        lead = leading_profile({**gains, p: gains.get(p, 0.0) + count * terms[0]})
                     expected = 0.0
                     for q, end in ends:
                         after = _node_success(end, sd, var_post, self.grip, self._nodes)
+                        if lead is not None:
+                            after = [self.success.rate(lead, v) for v in after]
                         expected += q * math.fsum(
                             w * min(c_fail * (1.0 - s), c_abstain) for s, w in zip(after, self._weights, strict=True)
                         )
@@ -391,6 +411,13 @@ class ActivePlanner:
                 best = max(best, saving - count * self.probe_costs[p])
             out[p] = best
         return out
+
+    def _rate(self, claim: float, gains: Mapping[str, float]) -> float:
+        """The claim mapped by the leading profile of ``gains`` (as it is without a calibration or a grasp)."""
+        if self.success is None:
+            return claim
+        lead = leading_profile(gains)
+        return claim if lead is None else self.success.rate(lead, claim)
 
     def preposterior(self, belief: Belief, grasps: Grasps, profile: str, count: int = 1) -> tuple[float, float]:
         """The model of ``count`` more ``profile`` grasps: spread of the next fused mean, and the next variance.

@@ -10,13 +10,14 @@ What it reports (failure and drop rates with 95 % bootstrap intervals over objec
 
 - curves of failure rate against mean probe cost, without the hand-over: threshold and
   expected-cost with each single profile (min_success and the decision's probe price swept),
-  and ``active`` (its decision's probe price swept);
+  ``lookahead@p`` (``active``'s own planner allowed profile p alone: its look-ahead without the
+  choice of profile) and ``active`` (each with its decision's probe price swept);
 - at equal cost: each single-profile policy's operating point on the test split, and the
   ``active`` curve read at that point's mean probe cost, with a paired bootstrap interval of
   the difference (objects resampled, every curve recomputed, the read repeated);
 - the same for the drops of the softest objects (k <= :data:`SOFT_K`);
-- with the hand-over, at the comparison's costs: expected cost of ``active`` and of
-  expected-cost with each profile, paired differences;
+- with the hand-over, at the comparison's costs: expected cost of ``active``, of
+  expected-cost and of ``lookahead@p`` with each profile, paired differences;
 - what each object class gets: the share of each profile among ``active``'s grasps, and of its
   first decision after the opening grasp (grip, hand-over or a profile), against true k (PNG).
 
@@ -49,6 +50,7 @@ from decide import (
     ProfileErrorModel,
     ReadingCalibration,
     SingleProfile,
+    SuccessCalibration,
     estimate_profile_correlation,
     make_planner,
     run_active_policy,
@@ -223,11 +225,16 @@ def active_planner(
     abstain: bool,
     opening: str | None = None,
     horizon: int | None = None,
+    success: SuccessCalibration | None = None,
+    profiles: Sequence[str] | None = None,
 ) -> ActivePlanner:
-    """``active`` over every profile of ``source``, deciding with probe price ``price`` (per Table 1 probe).
+    """``active`` over ``source``'s profiles (or ``profiles``), deciding with probe price ``price`` (per Table 1 probe).
 
     ``horizon``: the most grasps of one profile a plan looks ahead (None: the source's
     ``max_probes``, as shipped; 1: the one-step preposterior; :class:`decide.ActivePlanner`).
+    ``success``: its claims mapped per profile (:class:`decide.SuccessCalibration`; None: as they are).
+    ``profiles``: the profiles it may probe with; one profile is ``lookahead@p``, the look-ahead
+    without the choice of profile.
     """
     priced = CostConfig(c_probe=price, c_fail=costs.c_fail, c_abstain=costs.c_abstain)
     durations = {p: source.duration(p) for p in source.profiles}
@@ -242,16 +249,24 @@ def active_planner(
         abstain=abstain,
         opening=opening,
         horizon=horizon,
+        success=success,
+        profiles=profiles,
     )
 
 
 def opening_costs(
-    val: ProfileBanks, errors: ProfileErrorModel, grip: GripConfig, costs: CostConfig, horizon: int | None = None
+    val: ProfileBanks,
+    errors: ProfileErrorModel,
+    grip: GripConfig,
+    costs: CostConfig,
+    horizon: int | None = None,
+    success: SuccessCalibration | None = None,
 ) -> dict[str | None, float]:
     """``active``'s mean expected cost on ``val`` with each opening (None: its own choice), with the hand-over."""
     out = {}
     for opening in (None, *val.profiles):
-        res = _run(active_planner(val, errors, costs.c_probe, costs, grip, True, opening, horizon), val, grip, costs)
+        planner = active_planner(val, errors, costs.c_probe, costs, grip, True, opening, horizon, success)
+        res = _run(planner, val, grip, costs)
         out[opening] = float(np.mean([r.cost for r in res]))
     return out
 
@@ -264,6 +279,7 @@ def tune_opening(
     tolerance: float | None = None,
     measured: dict[str | None, float] | None = None,
     horizon: int | None = None,
+    success: SuccessCalibration | None = None,
 ) -> str | None:
     """The first grasp's profile that gives ``active`` the lowest expected cost on ``val`` (None: its own choice).
 
@@ -276,7 +292,7 @@ def tune_opening(
     if not (math.isfinite(tol) and tol >= 0.0):
         raise ValueError(f"tolerance={tolerance!r} must be a finite cost >= 0")
     best, best_cost = None, math.inf
-    for opening, cost in (measured or opening_costs(val, errors, grip, costs, horizon)).items():
+    for opening, cost in (measured or opening_costs(val, errors, grip, costs, horizon, success)).items():
         if cost < best_cost - tol or best_cost == math.inf:
             best, best_cost = opening, cost
     return best
@@ -293,6 +309,7 @@ def openings_by_price(
     costs: CostConfig,
     measured: dict[str | None, float] | None = None,
     horizon: int | None = None,
+    success: SuccessCalibration | None = None,
 ) -> list[str | None]:
     """``active``'s opening tuned on ``val`` at each price of ACTIVE_PROBE_PRICES (:func:`tune_opening` there).
 
@@ -302,7 +319,7 @@ def openings_by_price(
     for c in ACTIVE_PROBE_PRICES:
         priced = replace(costs, c_probe=c)
         known = measured if measured is not None and c == costs.c_probe else None
-        out.append(tune_opening(val, errors, grip, priced, measured=known, horizon=horizon))
+        out.append(tune_opening(val, errors, grip, priced, measured=known, horizon=horizon, success=success))
     return out
 
 
@@ -313,8 +330,9 @@ def curves(
     costs: CostConfig,
     opening: str | None | Sequence[str | None] = None,
     horizon: int | None = None,
+    success: SuccessCalibration | None = None,
 ) -> dict[str, Curve]:
-    """Every family's curve on ``source`` (threshold@p, expected-cost@p per profile; active).
+    """Every family's curve on ``source`` (threshold@p, expected-cost@p, lookahead@p per profile; active).
 
     ``opening``: ``active``'s first grasp at every price, or one per price of ACTIVE_PROBE_PRICES
     (:func:`openings_by_price`).
@@ -336,8 +354,15 @@ def curves(
             for c in EXPECTED_COST_PROBE_PRICES
         ]
         out[f"expected-cost@{p}"] = _curve(f"expected-cost@{p}", EXPECTED_COST_PROBE_PRICES, runs, source, costs)
+        runs = [
+            _run(
+                active_planner(source, errors, c, costs, grip, False, None, horizon, success, [p]), source, grip, costs
+            )
+            for c in ACTIVE_PROBE_PRICES
+        ]
+        out[f"lookahead@{p}"] = _curve(f"lookahead@{p}", ACTIVE_PROBE_PRICES, runs, source, costs)
     runs = [
-        _run(active_planner(source, errors, c, costs, grip, False, o, horizon), source, grip, costs)
+        _run(active_planner(source, errors, c, costs, grip, False, o, horizon, success), source, grip, costs)
         for c, o in zip(ACTIVE_PROBE_PRICES, per_price, strict=True)
     ]
     out["active"] = _curve("active", ACTIVE_PROBE_PRICES, runs, source, costs)
@@ -502,6 +527,11 @@ def compare_active(
             f"expected-cost@{p}",
             list(ec.settings).index(costs.c_probe),
         )
+        la = test_curves[f"lookahead@{p}"]
+        points[f"lookahead@{p} at the probe price c_probe = {costs.c_probe:g}"] = (
+            f"lookahead@{p}",
+            list(la.settings).index(costs.c_probe),
+        )
     rows = equal_cost(test_curves, points, n_boot)
     with_abstain = {}
     planner = active_planner(test, errors, costs.c_probe, costs, grip, True, opening, horizon)
@@ -510,6 +540,8 @@ def compare_active(
         runs[f"expected-cost@{p}"] = _run(
             expected_cost_planner(test, p, costs.c_probe, costs, grip, True), test, grip, costs
         )
+        lookahead = active_planner(test, errors, costs.c_probe, costs, grip, True, None, horizon, profiles=[p])
+        runs[f"lookahead@{p}"] = _run(lookahead, test, grip, costs)
     for name, res in runs.items():
         with_abstain[name] = summarise(res, n_boot)
         if name != "active":
@@ -631,7 +663,8 @@ def format_report(result: dict, test_name: str, val_name: str) -> str:
         "## At equal mean probe cost (no hand-over)",
         "",
         f"Failure rate, and drops of the {result['soft_objects']} objects with k <= {SOFT_K:g} N/m, of each"
-        " single-profile operating point; `active`'s curve (its decision's probe price swept) read at that"
+        " single-profile operating point (`lookahead@p`: `active`'s planner allowed profile p alone, its"
+        " look-ahead without the choice of profile); `active`'s curve (its decision's probe price swept) read at that"
         " point's mean probe cost; the difference with a paired interval.",
         "",
         "| policy | mean probe cost | failure | k <= 4 drops | active: failure | difference"
@@ -710,7 +743,8 @@ def plot(result: dict, out_dir: Path) -> list[Path]:
             continue
         family, _, profile = name.partition("@")
         style = {"color": "k", "marker": "o"} if name == "active" else {"color": colour.get(profile)}
-        style["linestyle"] = "-" if name == "active" else ("--" if family == "threshold" else ":")
+        dashes = {"threshold": "--", "expected-cost": ":", "lookahead": "-."}
+        style["linestyle"] = "-" if name == "active" else dashes.get(family, ":")
         order = np.argsort(c["mean_cost"])
         x = np.array(c["mean_cost"])[order]
         axes[0].plot(x, np.array(c["failure"])[order], label=name, ms=3, **style)

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from decide import ProbeBank
+from decide import CostConfig, GripConfig, ProbeBank, ProfileErrorModel, run_active_policy
 from decide.env import BANKS_DIR
 from scenarios.active import (
     DEFAULT_TEST_BANKS,
@@ -15,6 +15,7 @@ from scenarios.active import (
     K_BANDS,
     MAX_K_ROWS,
     SOFT_K,
+    active_planner,
     compare_active,
     equal_cost,
     first_decisions,
@@ -125,7 +126,19 @@ def test_first_decisions_of_many_stiffnesses_fall_into_bands_that_hold_every_obj
 def test_report_names_the_comparisons(result):
     text = format_report(result, "synthetic", "synthetic_val")
     assert "At equal mean probe cost" in text
-    assert "threshold@stair" in text and "expected-cost@table1" in text
+    assert "threshold@stair" in text and "expected-cost@table1" in text and "lookahead@stair" in text
+
+
+def test_lookahead_alone_probes_its_one_profile_and_is_set_beside_active(result, pair):
+    test, val = pair
+    assert {"lookahead@table1", "lookahead@stair"} <= set(result["curves"]) & set(result["with_abstain"])
+    policies = [row["policy"] for row in result["equal_cost"]]
+    assert any(p.startswith("lookahead@stair at the probe price") for p in policies)
+    errors = ProfileErrorModel.fit(val)
+    for p in test.profiles:
+        planner = active_planner(test, errors, 0.05, CostConfig(), GripConfig(), True, profiles=[p])
+        runs = run_active_policy(planner, test, max_probes=test.max_probes)
+        assert all(set(r.profiles) <= {p} for r in runs) and any(r.profiles for r in runs)
 
 
 def test_mismatched_profiles_are_refused(pair):
