@@ -47,7 +47,9 @@ def test_paper_test_splits_are_the_papers_grids_at_its_sizes():
         assert split.role == "test" and split.objects is None and split.poses == 10
         assert split.stiffness == TEST_STIFFNESS
     assert set(PAPER_TEST_SPLITS) < set(TEST_SPLITS)
-    assert not {"iid_log", "iid_log_b", "iid_log_c", "iid_log_d", "iid_log_e", "iid_log_f", "iid_log_g"} & set(PAPER_TEST_SPLITS)
+    assert not {"iid_log", "iid_log_b", "iid_log_c", "iid_log_d", "iid_log_e", "iid_log_f", "iid_log_g"} & set(
+        PAPER_TEST_SPLITS
+    )
 
 
 @pytest.mark.parametrize(
