@@ -29,7 +29,17 @@ import time
 import numpy as np
 
 import scenarios.closed_loop
-from decide import BankSource, Belief, CostConfig, GripConfig, ProfileErrorModel, fuse, fuse_profiles, make_planner
+from decide import (
+    BankSource,
+    Belief,
+    CostConfig,
+    GripConfig,
+    ProfileErrorModel,
+    SuccessCalibration,
+    fuse,
+    fuse_profiles,
+    make_planner,
+)
 from decide.env import DEFAULT_BANK, DEFAULT_VAL_BANK
 from decide.grip import clear_grip_cache, grip_rule
 from decide.planners import clear_preposterior_cache
@@ -80,8 +90,11 @@ def bench_active(test_names: str, val_names: str) -> None:
     grasps = [(p, raw[p].belief(i, 0)) for p in profiles for i in range(raw[p].n_objects)]
     calibrate = per_call_us(lambda g: calibration.belief(*g), grasps)
     print(f"  reading calibration of one grasp's belief {calibrate:8.1f} us")
-    for horizon, abstain in ((None, False), (None, True), (1, True)):
-        planner = active_planner(test, errors, costs.c_probe, costs, GripConfig(), abstain, horizon=horizon)
+    success = SuccessCalibration.fit(val)  # the optional claim map (off as shipped), timed beside
+    for horizon, abstain, mapped in ((None, False, None), (None, True, None), (1, True, None), (None, True, success)):
+        planner = active_planner(
+            test, errors, costs.c_probe, costs, GripConfig(), abstain, horizon=horizon, success=mapped
+        )
         cases = {0: [(test.prior, ())]}
         for n in (1, 2):
             cases[n] = []
@@ -98,13 +111,14 @@ def bench_active(test_names: str, val_names: str) -> None:
         times = {n: per_call_us(fresh, items) for n, items in cases.items() if n}
         worked_out = per_call_us(fresh, cases[0])
         built = per_call_us(
-            lambda _, ab=abstain, h=horizon: active_planner(
-                test, errors, costs.c_probe, costs, GripConfig(), ab, horizon=h
+            lambda _, ab=abstain, h=horizon, m=mapped: active_planner(
+                test, errors, costs.c_probe, costs, GripConfig(), ab, horizon=h, success=m
             ),
             [None],
         )
         first = per_call_us(lambda c, pl=planner: pl.decide(*c), cases[0] * 100)
         label = ("with the hand-over" if abstain else "no hand-over") + (", one-step" if horizon == 1 else "")
+        label += ", claims mapped (SuccessCalibration)" if mapped is not None else ""
         print(
             f"  active decision ({label}): before any grasp {first:8.1f} us, after 1 grasp {times[1]:8.1f} us,"
             f" after 2 (mixed profiles) {times[2]:8.1f} us   (goal <= 1000 us);"

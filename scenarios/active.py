@@ -746,6 +746,8 @@ def plot(result: dict, out_dir: Path) -> list[Path]:
         dashes = {"threshold": "--", "expected-cost": ":", "lookahead": "-."}
         style["linestyle"] = "-" if name == "active" else dashes.get(family, ":")
         order = np.argsort(c["mean_cost"])
+        # A blind grip (no probe: a planner at a high enough price) has no place on the log axis.
+        order = order[np.array(c["mean_cost"])[order] > 0.0]
         x = np.array(c["mean_cost"])[order]
         axes[0].plot(x, np.array(c["failure"])[order], label=name, ms=3, **style)
         axes[1].plot(x, np.array(c["soft_drops"])[order], label=name, ms=3, **style)
