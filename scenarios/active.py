@@ -493,10 +493,13 @@ def compare_active(
     n_boot: int = BOOTSTRAP,
     calibration: ReadingCalibration | None = None,
     horizon: int | None = None,
+    success_map: bool = False,
 ) -> dict:
     """The whole comparison (module docstring); ``val`` fits the error model and tunes the thresholds.
 
     ``horizon``: ``active``'s look-ahead (:func:`active_planner`; None: the banks' ``max_probes``).
+    ``success_map``: ``active`` and ``lookahead@p`` act on their claims mapped by a
+    :class:`decide.SuccessCalibration` fitted on ``val`` (off as shipped; the other policies as they are).
 
     ``calibration`` is recorded in the result only: the sources come calibrated (:func:`sources`).
     """
@@ -505,14 +508,15 @@ def compare_active(
     if test.profiles != val.profiles:
         raise ValueError(f"test banks hold profiles {list(test.profiles)}, validation banks {list(val.profiles)}")
     errors = ProfileErrorModel.fit(val)
+    success = SuccessCalibration.fit(val, grip) if success_map else None
     tuned = {}
     for p in val.profiles:
         rho = val.correlation.rho(p, p)
         tuned[p] = tune_threshold(BankSource(val.bank(p), rho=rho), grip, costs, "cost")
-    val_costs = opening_costs(val, errors, grip, costs, horizon)
+    val_costs = opening_costs(val, errors, grip, costs, horizon, success)
     opening = tune_opening(val, errors, grip, costs, measured=val_costs)
-    curve_openings = openings_by_price(val, errors, grip, costs, measured=val_costs, horizon=horizon)
-    test_curves = curves(test, errors, grip, costs, curve_openings, horizon)
+    curve_openings = openings_by_price(val, errors, grip, costs, measured=val_costs, horizon=horizon, success=success)
+    test_curves = curves(test, errors, grip, costs, curve_openings, horizon, success)
     points = {}
     for p in test.profiles:
         min_success, max_probes = tuned[p]
@@ -534,19 +538,21 @@ def compare_active(
         )
     rows = equal_cost(test_curves, points, n_boot)
     with_abstain = {}
-    planner = active_planner(test, errors, costs.c_probe, costs, grip, True, opening, horizon)
+    planner = active_planner(test, errors, costs.c_probe, costs, grip, True, opening, horizon, success)
     runs = {"active": _run(planner, test, grip, costs)}
     for p in test.profiles:
         runs[f"expected-cost@{p}"] = _run(
             expected_cost_planner(test, p, costs.c_probe, costs, grip, True), test, grip, costs
         )
-        lookahead = active_planner(test, errors, costs.c_probe, costs, grip, True, None, horizon, profiles=[p])
+        lookahead = active_planner(test, errors, costs.c_probe, costs, grip, True, None, horizon, success, [p])
         runs[f"lookahead@{p}"] = _run(lookahead, test, grip, costs)
     for name, res in runs.items():
         with_abstain[name] = summarise(res, n_boot)
         if name != "active":
             with_abstain[name]["active_minus_this_cost"] = _paired(runs["active"], res, n_boot)
-    default = _run(active_planner(test, errors, costs.c_probe, costs, grip, False, opening, horizon), test, grip, costs)
+    default = _run(
+        active_planner(test, errors, costs.c_probe, costs, grip, False, opening, horizon, success), test, grip, costs
+    )
     return {
         "profiles": list(test.profiles),
         "objects": test.n_objects,
@@ -554,6 +560,7 @@ def compare_active(
         "correlation": test.correlation.to_dict(),
         "error_model": errors.to_dict(),
         "reading_calibration": None if calibration is None else calibration.to_dict(),
+        "success_calibration": None if success is None else success.to_dict(),
         "tuned_thresholds": {p: {"min_success": t[0], "max_probes": t[1]} for p, t in tuned.items()},
         "opening": opening,
         "horizon": planner.horizon,
@@ -637,8 +644,15 @@ def _calibration(result: dict) -> str:
 def _horizon(result: dict) -> str:
     h = result["horizon"]
     if h == 1:
-        return "`active` values each profile by one more grasp of it (the one-step preposterior)."
-    return f"`active` values each profile by its best plan of up to {h} more grasps of it."
+        text = "`active` values each profile by one more grasp of it (the one-step preposterior)."
+    else:
+        text = f"`active` values each profile by its best plan of up to {h} more grasps of it."
+    if result.get("success_calibration") is not None:
+        text += (
+            " `active` and `lookahead@p` act on the grip rule's claim mapped per profile to the success rate it"
+            " realised on the validation banks (`decide.SuccessCalibration`)."
+        )
+    return text
 
 
 def _pct(x: float) -> str:

@@ -535,6 +535,7 @@ def _cmd_active(args: argparse.Namespace) -> int:
         n_boot=args.bootstrap,
         calibration=calibration,
         horizon=args.horizon,
+        success_map=args.success_map,
     )
     test_name, val_name = (",".join(p.stem for p in paths) for paths in (test_paths, val_paths))
     print(format_report(result, test_name, val_name))
@@ -1102,6 +1103,12 @@ def _add_active_parser(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="the most grasps of one profile active's plans look ahead: 1 is the one-step preposterior"
         " (default: the banks' grasps per object, any plan the budget allows)",
+    )
+    p.add_argument(
+        "--success-map",
+        action="store_true",
+        help="active and lookahead@p act on the grip rule's success claim mapped per profile to the success"
+        " rate it realised on the validation banks (decide.SuccessCalibration; off by default)",
     )
     p.add_argument(
         "--bootstrap",

@@ -200,6 +200,11 @@ def test_cli_writes_the_report(tmp_path):
     assert data["horizon"] == 5  # the banks' grasps per object by default
     assert main([*args, "--horizon", "1", "--out", str(tmp_path / "one")]) == 0
     assert json.loads((tmp_path / "one" / "active.json").read_text())["horizon"] == 1
+    assert data["success_calibration"] is None  # off by default
+    assert main([*args, "--success-map", "--out", str(tmp_path / "mapped")]) == 0
+    mapped = json.loads((tmp_path / "mapped" / "active.json").read_text())["success_calibration"]
+    assert mapped["profiles"] == ["table1", "stair"] and all(len(r) >= 1 for r in mapped["rates"])
+    assert "`decide.SuccessCalibration`" in (tmp_path / "mapped" / "README.md").read_text()
     with pytest.raises(SystemExit):
         main([*args, "--horizon", "0", "--out", str(tmp_path / "zero")])
 
