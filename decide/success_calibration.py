@@ -36,6 +36,9 @@ from decide.profile_sources import ProfileBanks
 
 FIT_GRASPS = 5
 """Prefixes of one to this many grasps per object are fitted on (the banks' five probes)."""
+FIT_SEQUENCES = ("pairs", "alone")
+"""The grasp sequences :meth:`SuccessCalibration.fit` may fit on (the eleventh and tenth rules of
+docs/experiments/2026-12-22-active-soft-classes.md)."""
 
 
 @dataclass(frozen=True)
@@ -84,38 +87,65 @@ class SuccessCalibration:
 
     @classmethod
     def fit(
-        cls, banks: ProfileBanks, grip: GripConfig | None = None, *, max_grasps: int = FIT_GRASPS
+        cls,
+        banks: ProfileBanks,
+        grip: GripConfig | None = None,
+        *,
+        max_grasps: int = FIT_GRASPS,
+        sequences: str = "alone",
     ) -> SuccessCalibration:
         """Fit on validation banks (never a test split's): every object, every prefix of 1 to ``max_grasps`` grasps.
 
-        Each prefix of one profile's grasps is fused with ``banks``' prior and correlation,
-        gripped at the grip rule's depth and scored by the outcome model; the profile's
-        (claim, success) pairs are fitted by isotonic regression, and each block of pooled
-        pairs becomes one knot at its mean claim.
+        Args:
+            banks: The validation banks, one per profile, of the same objects.
+            grip: Outcome parameters (default :class:`GripConfig()`).
+            max_grasps: The longest prefix (at most the banks' grasps per object).
+            sequences: Which grasp sequences the prefixes are of. ``"alone"`` (default): each
+                profile's own grasps (the tenth rule's map, P). ``"pairs"``: for every ordered
+                pair of profiles (p, q), the same included, grasps p, q, q, ... (grasp j at pose
+                j), each prefix counted for its leading profile, so that a profile's map is
+                fitted on the mixed beliefs it leads as well as on its own (the eleventh rule's
+                P2; on validation it served ``active`` no better).
+
+        Each prefix is fused with ``banks``' prior and correlation, gripped at the grip rule's
+        depth and scored by the outcome model; each profile's (claim, success) pairs are
+        fitted by isotonic regression, and each block of pooled pairs becomes one knot at its
+        mean claim.
         """
         if not isinstance(banks, ProfileBanks):
             raise TypeError(f"banks must be ProfileBanks, got {type(banks).__name__}")
         if isinstance(max_grasps, bool) or not isinstance(max_grasps, int) or max_grasps < 1:
             raise ValueError(f"max_grasps must be an int >= 1, got {max_grasps!r}")
+        if sequences not in FIT_SEQUENCES:
+            raise ValueError(f"sequences must be one of {FIT_SEQUENCES}, got {sequences!r}")
         grip = grip if grip is not None else GripConfig()
         depth = min(max_grasps, banks.max_probes)
-        claims_rows, rates_rows = [], []
-        for p in banks.profiles:
-            claims, success = [], []
+        names = banks.profiles
+        if sequences == "alone":
+            orders = [(p,) * depth for p in names]
+        else:
+            orders = [(p, *(q,) * (depth - 1)) for p in names for q in names]
+        pairs: dict[str, tuple[list[float], list[float]]] = {p: ([], []) for p in names}
+        for order in orders:
             for obj in range(banks.n_objects):
                 truth = banks.truth(obj)
                 grasps: list[tuple[str, Belief]] = []
-                for j in range(depth):
+                for j, p in enumerate(order):
                     grasps.append((p, banks.probe(obj, p, j)))
                     fused = fuse_profiles(grasps, banks.prior, correlation=banks.correlation)
                     choice = grip_rule(fused, grip)
-                    claims.append(choice.p_success)
                     outcome = grip_outcome(truth.stiffness, truth.shape, choice.depth_m, grip)
-                    success.append(float(outcome == Outcome.SUCCESS))
-            x, y = _isotonic_knots(np.array(claims), np.array(success))
+                    lead = p if sequences == "alone" else leading_profile(profile_gains(grasps, banks.prior)) or p
+                    pairs[lead][0].append(choice.p_success)
+                    pairs[lead][1].append(float(outcome == Outcome.SUCCESS))
+        claims_rows, rates_rows = [], []
+        for p in names:
+            if not pairs[p][0]:
+                raise ValueError(f"profile {p!r} leads no fitted belief (its grasps add no precision over the prior)")
+            x, y = _isotonic_knots(np.array(pairs[p][0]), np.array(pairs[p][1]))
             claims_rows.append(x)
             rates_rows.append(y)
-        return cls(banks.profiles, tuple(claims_rows), tuple(rates_rows))
+        return cls(names, tuple(claims_rows), tuple(rates_rows))
 
     def rate(self, profile: str, claim: float) -> float:
         """The success rate of a grip whose ``profile``-led belief claims ``claim`` (linear between knots)."""

@@ -53,7 +53,7 @@ def main(out: str | None = None) -> dict:
     result: dict = {"folds": []}
     for f in (0, 1):
         _, fit, held, errors = cross_fit(val_log, dense, parts, f, True, None)
-        success = SuccessCalibration.fit(fit, grip)
+        success = SuccessCalibration.fit(fit, grip, sequences="alone")
         fold: dict = {"success": success.to_dict(), "brier": _brier(held, success, grip)}
         for name, cal in (("O", None), ("P", success)):
             opening = sa.tune_opening(fit, errors, grip, costs, success=cal)

@@ -153,3 +153,12 @@ def test_a_map_that_says_the_claims_are_too_low_grips_where_the_claim_alone_hand
     mixed = SuccessCalibration(("wide", "narrow"), ((0.0, 1.0),) * 2, ((0.95, 1.0), (0.0, 0.5)))
     led = [("narrow", Belief(2.0, 0.1, (1.0, 0.0, 0.0)))] + grasps[:4]  # precision 10 against 4 x 0.67
     assert type(ActivePlanner(ERRORS, CORR, PRIOR, success=mixed).decide(belief, led)).__name__ == "Abstain"
+
+
+def test_fitting_on_pairs_of_profiles_is_fitting_alone_for_one_profile_and_names_a_bad_choice(banks):
+    one = banks.select(["wide"])
+    assert SuccessCalibration.fit(one, sequences="pairs") == SuccessCalibration.fit(one, sequences="alone")
+    mixed = SuccessCalibration.fit(banks, sequences="pairs")
+    assert mixed.profiles == banks.profiles and mixed != SuccessCalibration.fit(banks)
+    with pytest.raises(ValueError, match=r"sequences must be one of \('pairs', 'alone'\), got 'both'"):
+        SuccessCalibration.fit(banks, sequences="both")
