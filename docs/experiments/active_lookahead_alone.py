@@ -2,6 +2,8 @@
 
 Usage: python docs/experiments/active_lookahead_alone.py [OUT_JSON]
 
+(with OUT_JSON, also the plot beside it: the same name, .png)
+
 Every split was read before (``iid`` and the six ``iid_log`` draws). On each, as ``grasp-belief
 active`` runs it (validation banks ``val_log`` and ``val_dense``, reading calibration O, opening
 tuned on them), the expected cost per object with the hand-over at c_probe of ``active`` (all
@@ -14,6 +16,7 @@ difference to each (95 % bootstrap over objects, resampled within each draw).
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 import numpy as np
 from active_dense_choice import dump
@@ -22,6 +25,7 @@ from active_draws_pooled import DRAWS, MODELS, _paired
 import scenarios.active as sa
 from decide import CostConfig, GripConfig, ProfileErrorModel
 from decide.env import BANKS_DIR
+from sim.files import save_figure_atomic
 
 SPLITS = ("iid", *DRAWS)
 
@@ -57,7 +61,31 @@ def main(out: str | None = None) -> dict:
     for n, d in result["draws_pooled"]["active_minus"].items():
         print(f"six draws: active minus {n}: {d['value']:+.4f} [{d['lo']:+.4f}, {d['hi']:+.4f}]")
     dump(out, result)
+    if out:
+        plot(result, Path(out).with_suffix(".png"))
     return result
+
+
+def plot(result: dict, path: Path) -> None:
+    """Mean cost per object with the hand-over, per split, of ``active`` and the single-profile planners."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    shown = ("active", "lookahead@quickstair", "expected-cost@quickstair", "lookahead@stair", "lookahead@tap")
+    fig, ax = plt.subplots(figsize=(9, 3.6))
+    width = 0.8 / len(shown)
+    for j, name in enumerate(shown):
+        values = [result["splits"][s][name] for s in SPLITS]
+        ax.bar(np.arange(len(SPLITS)) + (j - (len(shown) - 1) / 2) * width, values, width, label=name)
+    ax.set_xticks(np.arange(len(SPLITS)), SPLITS)
+    ax.set_ylabel("expected cost per object (with the hand-over)")
+    ax.legend(fontsize=7, ncol=2)
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    save_figure_atomic(fig, path, format="png", dpi=120)
+    plt.close(fig)
 
 
 if __name__ == "__main__":
