@@ -17,7 +17,7 @@ from __future__ import annotations
 import sys
 
 import numpy as np
-from active_dense_choice import PROFILES, cross_fit, dump, folds, load, paired
+from active_dense_choice import PROFILES, cross_fit, dump, folds, load, rule_summary
 
 import scenarios.active as sa
 from decide import CostConfig, GripConfig, SuccessCalibration
@@ -72,14 +72,7 @@ def main(out: str | None = None) -> dict:
             }
             print(f"fold {f} {name}: {fold[name]}", flush=True)
         result["folds"].append(fold)
-    summary: dict = {}
-    for name in per:
-        summary[name] = {n: float(np.concatenate(c).mean()) for n, c in per[name].items()}
-    summary["active_P2_minus_O"] = paired(np.concatenate(per["P2"]["active"]), np.concatenate(per["O"]["active"]))
-    summary["chosen"] = bool(summary["active_P2_minus_O"]["value"] < -costs.c_fail / 240)
-    for k, v in summary.items():
-        print(k, v)
-    result["summary"] = summary
+    result["summary"] = rule_summary(per, "P2", "O", costs.c_fail / 240)
     dump(out, result)
     return result
 

@@ -124,6 +124,20 @@ def cross_fit(val_log: dict, dense: dict, parts: list[np.ndarray], f: int, two_s
     return cal, fit, held, ProfileErrorModel.fit(fit)
 
 
+def rule_summary(per: dict[str, dict[str, list[np.ndarray]]], new: str, old: str, margin: float) -> dict:
+    """Per candidate the mean cost of each policy; ``active``'s paired ``new`` minus ``old``; whether ``new`` wins.
+
+    ``new`` is chosen if its ``active`` costs less by more than ``margin``. Printed as well.
+    """
+    summary: dict = {name: {n: float(np.concatenate(c).mean()) for n, c in runs.items()} for name, runs in per.items()}
+    key = f"active_{new}_minus_{old}"
+    summary[key] = paired(np.concatenate(per[new]["active"]), np.concatenate(per[old]["active"]))
+    summary["chosen"] = bool(summary[key]["value"] < -margin)
+    for k, v in summary.items():
+        print(k, v)
+    return summary
+
+
 def dump(out: str | None, result: dict) -> None:
     """Write ``result`` as JSON to ``out`` (nothing if None)."""
     if out:
