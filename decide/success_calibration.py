@@ -10,7 +10,8 @@ that hands over below a claim of 0.7 acts on that number.
 :class:`SuccessCalibration` holds, per profile, an increasing map from the claim to the
 success rate: fitted (:meth:`SuccessCalibration.fit`) on validation banks, from every object
 and every prefix of one to ``max_grasps`` grasps of that profile fused alone (as the loop
-fuses), gripped at the grip rule's depth, by isotonic regression of success on the claim
+fuses; or of every sequence of two profiles, each prefix counted for the profile that leads
+it), gripped at the grip rule's depth, by isotonic regression of success on the claim
 (``scipy.optimize.isotonic_regression``). The map is linear between its blocks' mean claims and
 held beyond them. A belief fused from grasps of several profiles takes the map of its leading
 profile (:func:`leading_profile`): the one whose grasps carry the largest summed likelihood
