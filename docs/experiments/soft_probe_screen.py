@@ -1,13 +1,15 @@
 """A screen of 1.3 s probes for the soft end beside ``quickstair`` (2026-12-22-active-soft-classes.md).
 
-Usage: python docs/experiments/soft_probe_screen.py OUT_JSON [POSES] [all]
+Usage: python docs/experiments/soft_probe_screen.py OUT_JSON [POSES] [all | down]
 
 Not a registered profile and not a test split: grasps of the three shapes (normal size) at
 k in {1, 3, 5, 9, 17, 33, 65, 129, 197}, POSES random poses each (default 10), every candidate
 on the same grasps; the kernel-ridge reference (``percept/reference.py``, tuned on a held-out
 30 %) fitted with one pose left out at a time and read on it. Mean relative error |k_hat - k|
 / k per band, and each candidate minus ``quickstair`` on the same grasps (95 % bootstrap over
-grasps). ``all``: also the wider and the three-level candidates.
+grasps). ``all``: also the wider and the three-level candidates; ``down``: instead of them all,
+``quickstair``'s two levels in the other order (1.2 A from 0.4 s, eased to 0.7 A from 0.85 s),
+and the same from deeper (1.6 A, eased to 0.9 A).
 """
 
 from __future__ import annotations
@@ -45,6 +47,12 @@ def main(out: str, poses: str = "10", which: str = "") -> dict:
     if which == "all":
         cands["wide 0.6/1.6"] = held_levels("wide", [(0.4, 0.6), (0.85, 1.6)])
         cands["three 0.7/1.1/1.5"] = held_levels("three", [(0.4, 0.7), (0.7, 1.1), (1.0, 1.5)])
+    if which == "down":  # pressed in, then eased off: quickstair's two levels in the other order, and deeper
+        cands = {
+            "quickstair": QUICKSTAIR,
+            "down 1.2/0.7": held_levels("down", [(0.4, 1.2), (0.85, 0.7)]),
+            "down 1.6/0.9": held_levels("down_deep", [(0.4, 1.6), (0.85, 0.9)]),
+        }
     specs = []
     for p in range(n_poses):
         for i, k in enumerate(KS):
