@@ -140,9 +140,7 @@ class SuccessCalibration:
                     pairs[lead][0].append(choice.p_success)
                     pairs[lead][1].append(float(outcome == Outcome.SUCCESS))
         claims_rows, rates_rows = [], []
-        for p in names:
-            if not pairs[p][0]:
-                raise ValueError(f"profile {p!r} leads no fitted belief (its grasps add no precision over the prior)")
+        for p in names:  # every profile leads at least its own first grasp (a grasp adding nothing counts for its own)
             x, y = _isotonic_knots(np.array(pairs[p][0]), np.array(pairs[p][1]))
             claims_rows.append(x)
             rates_rows.append(y)

@@ -21,7 +21,7 @@ import numpy as np
 from active_dense_choice import PROFILES, cross_fit, dump, folds, load, rule_summary
 
 import scenarios.active as sa
-from decide import CostConfig, GripConfig, ProfileErrorModel, SuccessCalibration, fuse_profiles, grip_rule
+from decide import CostConfig, GripConfig, SuccessCalibration, fuse_profiles, grip_rule
 from decide.outcome import Outcome, grip_outcome
 from decide.success_calibration import leading_profile, profile_gains
 
@@ -63,16 +63,11 @@ def main(out: str | None = None) -> dict:
             for p in held.profiles:
                 if cal is None:
                     planners[f"expected-cost@{p}"] = sa.expected_cost_planner(held, p, costs.c_probe, costs, grip, True)
-                else:
-                    alone = held.select([p])
-                    one = ProfileErrorModel((p,), errors.log_k, (errors.log_var[errors.profiles.index(p)],))
+                else:  # the look-ahead allowed this profile alone (lookahead@p)
                     planners[f"active@{p}"] = sa.active_planner(
-                        alone, one, costs.c_probe, costs, grip, True, success=cal
+                        held, errors, costs.c_probe, costs, grip, True, success=cal, profiles=[p]
                     )
-            runs = {}
-            for n, pl in planners.items():
-                src = held.select([n.split("@")[1]]) if n.startswith("active@") else held
-                runs[n] = sa._run(pl, src, grip, costs)
+            runs = {n: sa._run(pl, held, grip, costs) for n, pl in planners.items()}
             for n, rs in runs.items():
                 per[name].setdefault(n, []).append(np.array([r.cost for r in rs]))
             stiffness = np.array([held.truth(i).stiffness for i in range(held.n_objects)])
