@@ -164,15 +164,18 @@ STAIR_LOW, STAIR_HIGH = 0.7, 1.2  # x Table 1's closing amplitude A_j
 PRESS_START = 0.4  # s: the first press, after 0.2 s of rest and 0.2 s of pre-touch (where Table 1 closes)
 
 
-def _two_presses(name: str, step: float, end: float, summary: str) -> CommandProfile:
-    """Rest, Table 1's pre-touch, STAIR_LOW x A_j from PRESS_START, STAIR_HIGH x A_j from ``step`` to ``end`` (s)."""
+def _two_presses(
+    name: str, step: float, end: float, summary: str, levels: tuple[float, float] = (STAIR_LOW, STAIR_HIGH)
+) -> CommandProfile:
+    """Rest, Table 1's pre-touch, ``levels[0]`` x A_j from PRESS_START, ``levels[1]`` x A_j from ``step`` to ``end``."""
+    first, second = levels
     return CommandProfile(
         name=name,
         phases=(
             Phase(0.0, 0.2, "hold", {}),
             Phase(0.2, PRESS_START, "hold", _PRETOUCH),
-            Phase(PRESS_START, step, "hold", _scaled(_CLOSING, STAIR_LOW)),
-            Phase(step, end, "hold", _scaled(_CLOSING, STAIR_HIGH)),
+            Phase(PRESS_START, step, "hold", _scaled(_CLOSING, first)),
+            Phase(step, end, "hold", _scaled(_CLOSING, second)),
         ),
         steps=round(end / TIMESTEP),
         sense=(PRESS_START, end),
@@ -245,7 +248,21 @@ TAP = _two_presses(
     "stair's two presses held 0.2 s each, 0.8 s in all: 0.36 of Table 1's time, for the stiff half",
 )
 
-PROFILES: dict[str, CommandProfile] = {p.name: p for p in (TABLE1, STAIR, SQUEEZE, PRESS, QUICKSTAIR, TAP)}
+# Ease-off (docs/profiles.md): quickstair's two levels in the other order, pressed in to the
+# high level and eased back to the low one, 1.3 s in all. Both levels are held near a steady
+# state either way; eased back, the finger is already in contact and the object's spring pushes
+# it out instead of the command carrying it in. The screen (docs/experiments/
+# 2026-12-22-active-soft-classes.md, non-neural reference, 30 poses) found it reading k <= 5 N/m
+# 18 % closer than quickstair on the same grasps and no worse in any other band.
+EASEOFF = _two_presses(
+    "easeoff",
+    QUICKSTAIR_STEP,
+    PRESS_END,
+    "quickstair's presses in the other order (1.2 A, eased to 0.7 A), 1.3 s in all: for the soft end",
+    levels=(STAIR_HIGH, STAIR_LOW),
+)
+
+PROFILES: dict[str, CommandProfile] = {p.name: p for p in (TABLE1, STAIR, SQUEEZE, PRESS, QUICKSTAIR, TAP, EASEOFF)}
 
 
 def get_profile(name: str) -> CommandProfile:
@@ -258,6 +275,7 @@ def get_profile(name: str) -> CommandProfile:
 
 __all__ = [
     "CommandProfile",
+    "EASEOFF",
     "Phase",
     "PRESS",
     "PROFILES",

@@ -107,20 +107,29 @@ def folds(bank: ProbeBank) -> list[np.ndarray]:
     return [np.flatnonzero(rank % 2 == f) for f in (0, 1)]
 
 
-def cross_fit(val_log: dict, dense: dict, parts: list[np.ndarray], f: int, two_sided: bool = False, exponents=(1.0,)):
+def cross_fit(
+    val_log: dict,
+    dense: dict,
+    parts: list[np.ndarray],
+    f: int,
+    two_sided: bool = False,
+    exponents=(1.0,),
+    profiles=PROFILES,
+):
     """Fold ``f`` with the fitting L: calibration, fitting and held-out sources, error model.
 
     Fitted on ``val_log`` and the other fold of ``val_dense``, reading-calibrated with the
     variance step only widening (L, what the rules up to the sixth fitted; ``two_sided``: it
     narrows too, the seventh rule's N; ``exponents=None`` with it: the ninth rule's O, shipped
-    since); the held-out fold takes the fitting banks' correlation and calibration.
+    since); the held-out fold takes the fitting banks' correlation and calibration. ``profiles``:
+    the bank names' profile suffixes (the four shipped by default).
     """
     raw = {
-        bank_profile(val_log[p]): ProbeBank.concatenate([val_log[p], dense[p].objects(parts[1 - f])]) for p in PROFILES
+        bank_profile(val_log[p]): ProbeBank.concatenate([val_log[p], dense[p].objects(parts[1 - f])]) for p in profiles
     }
     cal = ReadingCalibration.fit(raw, two_sided=two_sided, exponents=exponents)
     fit = profile_banks(list(raw.values()), calibration=cal)
-    held = profile_banks([dense[p].objects(parts[f]) for p in PROFILES], val=fit, calibration=cal)
+    held = profile_banks([dense[p].objects(parts[f]) for p in profiles], val=fit, calibration=cal)
     return cal, fit, held, ProfileErrorModel.fit(fit)
 
 

@@ -37,7 +37,10 @@ def test_bad_profiles_are_refused():
 def test_the_registry_holds_table1_and_the_stair_probe():
     from sim.profiles import PROFILES, SQUEEZE, SQUEEZE_LEVEL, SQUEEZE_TOP, STAIR, STAIR_HIGH, STAIR_LOW
 
-    assert list(PROFILES) == ["table1", "stair", "squeeze", "press", "quickstair", "tap"] and PROFILES["stair"] is STAIR
+    assert (
+        list(PROFILES) == ["table1", "stair", "squeeze", "press", "quickstair", "tap", "easeoff"]
+        and PROFILES["stair"] is STAIR
+    )
     assert all(get_profile(name).name == name for name in PROFILES)
     cmd = STAIR.commands()
     j1 = FLEXION_JOINTS.index("ffj1")
@@ -86,6 +89,18 @@ def test_the_tap_holds_stairs_two_levels_for_0_2_s_each():
     np.testing.assert_allclose(cmd[400:600, j1], STAIR_LOW * 0.84)
     np.testing.assert_allclose(cmd[600:, j1], STAIR_HIGH * 0.84)
     assert TAP.fingerprint() != QUICKSTAIR.fingerprint()
+
+
+def test_the_ease_off_holds_quickstairs_levels_in_the_other_order():
+    from sim.profiles import EASEOFF, QUICKSTAIR, STAIR_HIGH, STAIR_LOW
+
+    cmd, j1 = EASEOFF.commands(), FLEXION_JOINTS.index("ffj1")
+    # As long as quickstair (1.3 s), the same pre-touch, then pressed to 1.2 A and eased to 0.7 A.
+    assert EASEOFF.steps == QUICKSTAIR.steps == 1300 and EASEOFF.sense_window == QUICKSTAIR.sense_window
+    np.testing.assert_array_equal(cmd[:400], QUICKSTAIR.commands()[:400])
+    np.testing.assert_allclose(cmd[400:850, j1], STAIR_HIGH * 0.84)
+    np.testing.assert_allclose(cmd[850:, j1], STAIR_LOW * 0.84)
+    assert EASEOFF.fingerprint() != QUICKSTAIR.fingerprint()
 
 
 def test_a_profile_without_a_sense_window_reads_the_whole_episode():
