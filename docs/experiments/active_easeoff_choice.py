@@ -9,7 +9,7 @@ four shipped profiles (``four``) against the same planner over the four and ``ea
 (``five``). Over both folds' 240 held-out objects: ``active``'s expected cost per object (paired
 five minus four); reported beside it, deciding nothing: each profile's ``lookahead@p`` and
 expected-cost planners, how often ``five`` grasps with ``easeoff``, and the per-grasp relative
-error of every profile per band of k on the held-out objects. The rule: five replaces four if
+error of every profile's calibrated beliefs per band of k on the held-out objects. The rule: five replaces four if
 ``active`` costs less by more than c_fail / 240. Validation only; no test split is read.
 """
 
@@ -39,6 +39,28 @@ def _band_errors(held) -> dict[str, dict[str, float]]:
     return out
 
 
+def _object_errors(held) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """True k per object, and per profile each object's mean relative error over its grasps."""
+    k = np.array([held.truth(i).stiffness for i in range(held.n_objects)])
+    rel = {}
+    for p in held.profiles:
+        bank = held.bank(p)
+        rel[p] = (np.abs(bank.mean - bank.stiffness[:, None]) / bank.stiffness[:, None]).mean(1)
+    return k, rel
+
+
+def _pooled_band_errors(k: np.ndarray, rel: dict[str, np.ndarray]) -> dict:
+    """Per band over both folds' objects: each profile's mean relative error; easeoff minus quickstair, paired."""
+    out = {}
+    for lo, hi in BANDS:
+        m = (k > lo) & (k <= hi)
+        row: dict = {p: float(r[m].mean()) for p, r in rel.items()}
+        row["objects"] = int(m.sum())
+        row["easeoff_minus_quickstair"] = paired(rel["easeoff"][m], rel["quickstair"][m])
+        out[f"{lo:g}-{hi:g}"] = row
+    return out
+
+
 def main(out: str | None = None) -> dict:
     """Run the rule's comparison per fold; print and return it."""
     grip, costs = GripConfig(), CostConfig()
@@ -46,6 +68,8 @@ def main(out: str | None = None) -> dict:
     parts = folds(dense[PROFILES[0]])
     per: dict[str, dict[str, list[np.ndarray]]] = {"four": {}, "five": {}}
     result: dict = {"folds": []}
+    pooled_k: list[np.ndarray] = []
+    pooled_rel: dict[str, list[np.ndarray]] = {}
     for f in (0, 1):
         _, fit5, held5, errors5 = cross_fit(val_log, dense, parts, f, True, None, profiles=FIVE)
         fold: dict = {
@@ -54,6 +78,10 @@ def main(out: str | None = None) -> dict:
             },
             "relative_error": _band_errors(held5),
         }
+        k, rel = _object_errors(held5)
+        pooled_k.append(k)
+        for p, r in rel.items():
+            pooled_rel.setdefault(p, []).append(r)
         four = tuple(p for p in held5.profiles if p != "easeoff")
         for name, names in (("four", four), ("five", held5.profiles)):
             fit, held, errors = fit5.select(names), held5.select(names), _restricted(errors5, names)
@@ -89,6 +117,10 @@ def main(out: str | None = None) -> dict:
         n: paired(np.concatenate(five["active"]), np.concatenate(c)) for n, c in five.items() if n != "active"
     }
     print("active (five) minus each single profile:", result["summary"]["active_five_minus_single"])
+    result["summary"]["relative_error_by_band"] = _pooled_band_errors(
+        np.concatenate(pooled_k), {p: np.concatenate(r) for p, r in pooled_rel.items()}
+    )
+    print("relative error by band (calibrated, both folds):", result["summary"]["relative_error_by_band"])
     dump(out, result)
     return result
 
