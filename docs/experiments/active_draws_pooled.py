@@ -27,6 +27,7 @@ from decide.env import BANKS_DIR
 
 DRAWS = ("iid_log", "iid_log_b", "iid_log_c", "iid_log_d", "iid_log_e", "iid_log_f")
 MODELS = ("standard", "stair", "quickstair", "tap")
+VAL_BANKS = tuple(f"{split}_{m}" for split in ("val_log", "val_dense") for m in MODELS)  # the four profiles' own
 BOOT = 2000
 
 
@@ -34,7 +35,7 @@ CALIBRATIONS = {"O": (True, None), "N": (True, (1.0,)), "L": (False, None)}  # n
 
 
 def _costs(name: str, grip: GripConfig, costs: CostConfig) -> dict[str, list[np.ndarray]]:
-    val = [BANKS_DIR / f"{n}.npz" for n in sa.DEFAULT_VAL_BANKS]
+    val = [BANKS_DIR / f"{n}.npz" for n in VAL_BANKS]
     out: dict[str, list[np.ndarray]] = {}
     for draw in DRAWS:
         two_sided, exponents = CALIBRATIONS[name]

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 from active_dense_choice import dump
-from active_draws_pooled import DRAWS, MODELS, _paired
+from active_draws_pooled import DRAWS, MODELS, VAL_BANKS, _paired
 
 import scenarios.active as sa
 from decide import CostConfig, GripConfig, ProfileErrorModel
@@ -33,7 +33,7 @@ SPLITS = ("iid", *DRAWS)
 def main(out: str | None = None) -> dict:
     """Every split's costs, and the six draws pooled; print and return them."""
     grip, costs = GripConfig(), CostConfig()
-    val = [BANKS_DIR / f"{n}.npz" for n in sa.DEFAULT_VAL_BANKS]
+    val = [BANKS_DIR / f"{n}.npz" for n in VAL_BANKS]
     per: dict[str, dict[str, np.ndarray]] = {}
     for split in SPLITS:
         paths = [BANKS_DIR / f"{split}_{m}.npz" for m in MODELS]
