@@ -82,13 +82,14 @@ COST_TICKS = (0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 5.0)
 OWN_CHOICE = "own choice"
 """The key of ``active``'s unforced opening in a report's ``opening_validation_costs``."""
 
-DEFAULT_TEST_BANKS = ("iid_standard", "iid_stair", "iid_quickstair", "iid_tap")
+DEFAULT_TEST_BANKS = ("iid_standard", "iid_stair", "iid_quickstair", "iid_tap", "iid_easeoff")
 """The shipped banks ``grasp-belief active`` compares on: iid's objects grasped with Table 1's
 probe (read by ``models/standard``), with ``stair`` (``models/stair``), with the 1.3 s
-``quickstair`` (``models/quickstair``) and with the 0.8 s ``tap`` (``models/tap``; it joined
-by a rule read on validation, docs/experiments/2026-12-17-active-probing.md). ``press``
-(``iid_press``, ``models/press``) reads less than ``quickstair`` in every band at the same
-duration, so it is left out by default."""
+``quickstair`` (``models/quickstair``), with the 0.8 s ``tap`` (``models/tap``; it joined
+by a rule read on validation, docs/experiments/2026-12-17-active-probing.md) and with the 1.3 s
+``easeoff`` (``models/easeoff``; by a rule read on validation,
+docs/experiments/2026-12-25-ease-off-probe.md). ``press`` (``iid_press``, ``models/press``)
+reads less than ``quickstair`` in every band at the same duration, so it is left out by default."""
 DEFAULT_VAL_BANKS = (
     "val_log_standard",
     "val_log_stair",
@@ -98,6 +99,8 @@ DEFAULT_VAL_BANKS = (
     "val_dense_stair",
     "val_dense_quickstair",
     "val_dense_tap",
+    "val_log_easeoff",
+    "val_dense_easeoff",
 )
 """The validation banks of the same estimators (the banks of one profile taken together):
 reading calibration, error model, correlation, opening and thresholds' tuning. ``val_dense``

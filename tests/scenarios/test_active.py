@@ -291,7 +291,7 @@ def test_the_comparison_records_the_look_ahead_it_ran_and_one_step_is_the_planne
 def test_the_shipped_env_is_the_comparisons_calibrated_source():
     env = shipped_env(max_probes=3)
     source = env.unwrapped.source
-    assert source.profiles == ("table1", "stair", "quickstair", "tap") and env.unwrapped.max_probes == 3
+    assert source.profiles == ("table1", "stair", "quickstair", "tap", "easeoff") and env.unwrapped.max_probes == 3
     want, _, _ = sources(
         [BANKS_DIR / f"{n}.npz" for n in DEFAULT_TEST_BANKS], [BANKS_DIR / f"{n}.npz" for n in DEFAULT_VAL_BANKS]
     )
