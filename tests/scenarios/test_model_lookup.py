@@ -10,7 +10,7 @@ from percept.shipped import REPO_MODELS, UnknownModelError, models_dir, resolve_
 from scenarios.cli import build_parser
 from scenarios.cli_args import ShippedName, model_arg
 
-SHIPPED = ("full", "press", "quickstair", "stair", "standard", "tap", "world")
+SHIPPED = ("easeoff", "full", "press", "quickstair", "stair", "standard", "tap", "world")
 
 
 def test_the_shipped_models_are_found():
