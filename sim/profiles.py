@@ -251,9 +251,10 @@ TAP = _two_presses(
 # Ease-off (docs/profiles.md): quickstair's two levels in the other order, pressed in to the
 # high level and eased back to the low one, 1.3 s in all. Both levels are held near a steady
 # state either way; eased back, the finger is already in contact and the object's spring pushes
-# it out instead of the command carrying it in. The screen (docs/experiments/
-# 2026-12-22-active-soft-classes.md, non-neural reference, 30 poses) found it reading k <= 5 N/m
-# 18 % closer than quickstair on the same grasps and no worse in any other band.
+# it out instead of the command carrying it in. The 30-pose screen (docs/experiments/
+# 2026-12-22-active-soft-classes.md, non-neural reference) found it reading k <= 5 N/m 18 %
+# closer than quickstair; the standard screen (docs/profiles.md) does not, and its calibrated
+# estimator reads the soft end closer and 5-20 N/m less well (2026-12-25-ease-off-probe.md).
 EASEOFF = _two_presses(
     "easeoff",
     QUICKSTAIR_STEP,

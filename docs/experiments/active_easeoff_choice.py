@@ -28,17 +28,6 @@ FIVE = (*PROFILES, "easeoff")
 BANDS = ((0.0, 5.0), (5.0, 20.0), (20.0, 60.0), (60.0, np.inf))  # N/m: the screen's bands
 
 
-def _band_errors(held) -> dict[str, dict[str, float]]:
-    """Per profile and band of true k: the mean relative error |mean - k| / k of single grasps."""
-    k = np.array([held.truth(i).stiffness for i in range(held.n_objects)])
-    out = {}
-    for p in held.profiles:
-        bank = held.bank(p)
-        rel = np.abs(bank.mean - bank.stiffness[:, None]) / bank.stiffness[:, None]
-        out[p] = {f"{lo:g}-{hi:g}": float(rel[(k > lo) & (k <= hi)].mean()) for lo, hi in BANDS}
-    return out
-
-
 def _object_errors(held) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """True k per object, and per profile each object's mean relative error over its grasps."""
     k = np.array([held.truth(i).stiffness for i in range(held.n_objects)])
@@ -76,9 +65,11 @@ def main(out: str | None = None) -> dict:
             "correlation": {
                 f"{p}/{q}": held5.correlation.rho(p, q) for p in held5.profiles for q in held5.profiles if p <= q
             },
-            "relative_error": _band_errors(held5),
         }
         k, rel = _object_errors(held5)
+        fold["relative_error"] = {
+            p: {f"{lo:g}-{hi:g}": float(r[(k > lo) & (k <= hi)].mean()) for lo, hi in BANDS} for p, r in rel.items()
+        }
         pooled_k.append(k)
         for p, r in rel.items():
             pooled_rel.setdefault(p, []).append(r)
