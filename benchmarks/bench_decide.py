@@ -11,7 +11,8 @@ bank, once per object and over every order of its grasps (the CLI's default), be
 comparison without the hand-over (the policies and report of before); and microseconds per
 ``active`` decision (before the first grasp, after one and after two grasps of mixed
 profiles) on the shipped banks of every probe profile, with its look-ahead as shipped and,
-beside it, the one-step planner (``horizon=1``); the first choice is worked out when
+beside it, the one-step planner (``horizon=1``), each also with every plan worked out in
+full (``bounded=False``: the same choices without the bound); the first choice is worked out when
 the planner is built (timed apart: building a planner, and working a choice out for a new
 prior), so the loop's first decision reads it. ``--plain`` also times
 the whole comparison with the plain loop instead of the fast replays
@@ -117,12 +118,21 @@ def bench_active(test_names: str, val_names: str) -> None:
             [None],
         )
         first = per_call_us(lambda c, pl=planner: pl.decide(*c), cases[0] * 100)
+        # The same choices with every plan worked out in full (bounded=False), timed beside.
+        in_full = active_planner(
+            test, errors, costs.c_probe, costs, GripConfig(), abstain, horizon=horizon, success=mapped, bounded=False
+        )
+        full = {n: per_call_us(lambda c, pl=in_full: pl.decide(*c), items) for n, items in cases.items() if n}
         label = ("with the hand-over" if abstain else "no hand-over") + (", one-step" if horizon == 1 else "")
         label += ", claims mapped (SuccessCalibration)" if mapped is not None else ""
         print(
             f"  active decision ({label}): before any grasp {first:8.1f} us, after 1 grasp {times[1]:8.1f} us,"
             f" after 2 (mixed profiles) {times[2]:8.1f} us   (goal <= 1000 us);"
             f" building the planner {built:.0f} us, of which the first choice {worked_out:.0f} us"
+        )
+        print(
+            f"    every plan in full instead (bounded=False): after 1 grasp {full[1]:8.1f} us"
+            f" ({full[1] / times[1]:.1f} x), after 2 {full[2]:8.1f} us ({full[2] / times[2]:.1f} x)"
         )
 
 

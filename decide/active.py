@@ -39,7 +39,10 @@ cost_q`` over n = 1 to ``horizon`` (by default as many grasps as the budget leav
 of information is not concave in the grasps bought, so a profile whose one grasp is not worth
 its price may be worth a few (KG(*), Frazier and Powell 2010). The planner probes with the
 profile of the largest such net saving if that is > 0, else ends by the cheaper of grip and
-hand-over (``horizon=1``: the one-step planner). So a
+hand-over (``horizon=1``: the one-step planner). After a grasp it finds that profile without
+working most plans out in full: a plan's net saving is at most ``stop`` less the part of the
+expectation already summed less its cost, so a plan is given up once that bound falls below
+the best found (the same choice, to the bit, as ranking :meth:`ActivePlanner.net_savings`). So a
 profile is chosen for what it is expected to add to the grasps already made: a second grasp
 of a profile that shares the first one's bias (a large ``C[p, p]``) is worth less than a
 grasp of a profile whose error is nearly independent, even if that one is noisier.
@@ -73,6 +76,7 @@ from decide.planners import (
     _check_count,
     _check_max_shift,
     _node_success,
+    _node_values,
     _too_unfamiliar,
 )
 from decide.profile_fusion import ProfileCorrelation, checked_profile_names, fuse_profiles
@@ -82,6 +86,15 @@ from decide.success_calibration import SuccessCalibration, leading_profile, prof
 MAX_KNOTS = 16
 """Most stiffness knots of a :class:`ProfileErrorModel`: a split with more distinct k values
 (sizes and stiffnesses on a continuum) is binned into this many quantile bins of log k."""
+
+
+BOUND_NODES = 2
+"""Quadrature nodes (those of largest weight) worked out for every plan before the plans are
+ranked by their bound (:meth:`ActivePlanner._best_probe`)."""
+
+PRUNE_SLACK = 1e-12
+"""A plan is given up when its bound is below the best net saving by more than this (times
+c_fail): the rounding of a node's cost of ending (a mapped claim a last bit above 1)."""
 
 
 MSE_FLOOR = 1e-8
@@ -247,6 +260,9 @@ class ActivePlanner:
             by the belief's leading profile, and a plan's cost of ending that of the claims
             mapped by the profile leading after it (:func:`decide.success_calibration.leading_profile`).
             Before any grasp the prior's claim is used as it is.
+        bounded: Whether a decision after a grasp gives up plans by a bound on their net
+            saving (default True; module docstring); False works every plan out in full, for
+            checking and timing: the same choice, slower.
     """
 
     name = "active"
@@ -269,6 +285,7 @@ class ActivePlanner:
         reveal_shape: bool = True,
         horizon: int | None = None,
         success: SuccessCalibration | None = None,
+        bounded: bool = True,
     ) -> None:
         if not isinstance(errors, ProfileErrorModel):
             raise TypeError(f"errors must be a ProfileErrorModel, got {type(errors).__name__}")
@@ -280,6 +297,9 @@ class ActivePlanner:
             raise ValueError(f"abstain must be True or False, got {abstain!r}")
         if not isinstance(reveal_shape, bool):
             raise ValueError(f"reveal_shape must be True or False, got {reveal_shape!r}")
+        if not isinstance(bounded, bool):
+            raise ValueError(f"bounded must be True or False, got {bounded!r}")
+        self.bounded = bounded
         if success is not None and not isinstance(success, SuccessCalibration):
             raise TypeError(f"success must be a SuccessCalibration or None, got {type(success).__name__}")
         self.reveal_shape = reveal_shape
@@ -314,6 +334,7 @@ class ActivePlanner:
         self._nodes = tuple(float(v) for v in x)
         self._weights = tuple(float(v) for v in w / w.sum())
         self._w = w / w.sum()
+        self._node_order = tuple(int(j) for j in np.argsort(-self._w, kind="stable"))
         self._c = np.array(correlation.matrix)
         self._lam0 = 0.0 if prior is None else 1.0 / prior.stiffness_var
         self._before_any: dict[Belief, ActiveAction] = {}  # the first choice: one per prior, not per object
@@ -359,11 +380,72 @@ class ActivePlanner:
         stop: Grip | Abstain = Abstain() if self.abstain and self.costs.c_abstain < grip_cost else Grip(choice.depth_m)
         if n >= self.max_probes or stop_cost <= min(self.probe_costs.values()):
             return stop
-        best, value = None, 0.0
-        for p, net in self.net_savings(belief, grasps, choice.p_success).items():
-            if net > value:
-                best, value = p, net
+        if n == 0 or not self.bounded:  # the prior's choice is worked out once: every plan in full
+            best, value = None, 0.0
+            for p, net in self.net_savings(belief, grasps, choice.p_success).items():
+                if net > value:
+                    best, value = p, net
+        else:
+            best = self._best_probe(belief, grasps, choice.p_success, gains)
         return stop if best is None else Probe(best)
+
+    def _best_probe(
+        self, belief: Belief, grasps: tuple[tuple[str, Belief], ...], p_now: float, gains: Mapping[str, float]
+    ) -> str | None:
+        """The profile :meth:`net_savings` ranks first (the first named on a tie) if its net saving is > 0, else None.
+
+        The same answer as the argmax of :meth:`net_savings`, without working out every plan's
+        every node: each node's cost of ending is >= 0, so the net saving of a plan whose nodes
+        are known in part is at most ``stop - (their weighted sum) - n cost``, and a plan whose
+        bound falls below the best net saving so far cannot be chosen. Plans are taken in the
+        order of their bound from the nodes of largest weight, and each plan's nodes in the
+        order of their weight, so the best plan is usually met first and the others are
+        given up after a node or two. A plan not given up is worked out in full, to the bits
+        :meth:`net_savings` gives it.
+        """
+        c_fail = self.costs.c_fail
+        c_abstain = self.costs.c_abstain if self.abstain else math.inf
+        stop = min(c_fail * (1.0 - self._rate(p_now, gains)), c_abstain)
+        slack = PRUNE_SLACK * c_fail  # rounding in a node's cost of ending, never a real margin
+        longest = max(1, min(self.horizon, self.max_probes - len(grasps)))
+        order = self._node_order
+        plans = []
+        for i, p in enumerate(self.profiles):
+            terms = self._plan_terms(belief, grasps, p)
+            if terms is None:  # its net saving is -cost <= 0: never chosen
+                continue
+            for count in range(1, longest + 1):
+                sd, var_post = self._after(belief, terms, count)
+                if sd == 0.0:  # saving 0, net -count cost <= 0
+                    continue
+                lead = None
+                if self.success is not None:
+                    lead = leading_profile({**gains, p: gains.get(p, 0.0) + count * terms[0]})
+                values = _node_values(belief, sd, var_post, self.grip, self._nodes)
+                costs = [0.0] * len(order)
+                known = []
+                for j in order[:BOUND_NODES]:
+                    s = values[j] if lead is None else self.success.rate(lead, values[j])
+                    costs[j] = self._weights[j] * min(c_fail * (1.0 - s), c_abstain)
+                    known.append(costs[j])
+                cost = count * self.probe_costs[p]
+                plans.append(((stop - math.fsum(known)) - cost, i, p, cost, values, lead, costs, known))
+        plans.sort(key=lambda plan: -plan[0])  # stable: ties keep the profiles' order
+        best, best_i, value = None, -1, 0.0
+        for bound, i, p, cost, values, lead, costs, known in plans:
+            if bound <= value - slack:
+                break  # this plan and every later one (bounds in decreasing order) cannot win
+            for j in order[len(known) :]:
+                s = values[j] if lead is None else self.success.rate(lead, values[j])
+                costs[j] = self._weights[j] * min(c_fail * (1.0 - s), c_abstain)
+                known.append(costs[j])
+                if (stop - math.fsum(known)) - cost <= value - slack:
+                    break
+            else:
+                net = (stop - math.fsum(costs)) - cost
+                if net > value or (net == value and best is not None and i < best_i):
+                    best, best_i, value = p, i, net
+        return best
 
     def net_savings(self, belief: Belief, grasps: Grasps = (), p_now: float | None = None) -> dict[str, float]:
         """Per profile: the expected drop in the cost of ending from its best plan (``horizon``), less its cost."""

@@ -193,8 +193,38 @@ def best_success_at_means(
     What depends only on sigma and the shapes is worked out once (the preposterior asks for
     one sigma at many means).
     """
-    terms = _shape_terms(sigma, probs, forces, window)
-    return tuple([_best(mu, sigma, window, terms)[1] for mu in mus])
+    return BestSuccessAtMeans(mus, sigma, probs, forces, window).all()
+
+
+class BestSuccessAtMeans:
+    """:func:`best_success_at_means`, each mean's value worked out when first asked for and kept.
+
+    A planner that can settle a choice from a few of the means (a bound on the rest) asks
+    for those only; every value is :func:`best_log_inverse_depth`'s to the last bit.
+    """
+
+    __slots__ = ("_means", "_sigma", "_window", "_terms", "_values")
+
+    def __init__(
+        self, mus: Sequence[float], sigma: float, probs: Sequence[float], forces: Sequence[float], window: float
+    ) -> None:
+        self._means = tuple(mus)
+        self._sigma, self._window = sigma, window
+        self._terms = _shape_terms(sigma, probs, forces, window)
+        self._values: list[float | None] = [None] * len(self._means)
+
+    def __len__(self) -> int:
+        return len(self._means)
+
+    def __getitem__(self, i: int) -> float:
+        value = self._values[i]
+        if value is None:
+            value = self._values[i] = _best(self._means[i], self._sigma, self._window, self._terms)[1]
+        return value
+
+    def all(self) -> tuple[float, ...]:
+        """Every mean's value, in order."""
+        return tuple([self[i] for i in range(len(self._means))])
 
 
 def _shape_terms(sigma: float, probs: Sequence[float], forces: Sequence[float], window: float) -> tuple:

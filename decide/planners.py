@@ -28,7 +28,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from decide.beliefs import Belief
-from decide.grip import best_success_at_means, grip_rule
+from decide.grip import BestSuccessAtMeans, grip_rule
 from decide.outcome import C_ABSTAIN, C_FAIL, CostConfig, GripConfig
 
 DEFAULT_MAX_PROBES = 5
@@ -425,13 +425,20 @@ hand-over's cost) asks the same (belief, next-probe model) once per setting."""
 
 
 @functools.lru_cache(maxsize=PREPOSTERIOR_CACHE_SIZE)
+def _node_values(
+    belief: Belief, sd_mean: float, var_post: float, cfg: GripConfig, nodes: tuple[float, ...]
+) -> BestSuccessAtMeans:
+    """The grip rule's success probability after the next probe at each quadrature node of the next mean, on demand."""
+    mu = belief.stiffness_mean
+    means = [mu + sd_mean * x for x in nodes]
+    return BestSuccessAtMeans(means, math.sqrt(var_post), belief.shape_probs, cfg.f_hold_n, cfg.window)
+
+
 def _node_success(
     belief: Belief, sd_mean: float, var_post: float, cfg: GripConfig, nodes: tuple[float, ...]
 ) -> tuple[float, ...]:
     """The grip rule's success probability after the next probe, at each quadrature node of the next mean."""
-    mu = belief.stiffness_mean
-    means = [mu + sd_mean * x for x in nodes]
-    return best_success_at_means(means, math.sqrt(var_post), belief.shape_probs, cfg.f_hold_n, cfg.window)
+    return _node_values(belief, sd_mean, var_post, cfg, nodes).all()
 
 
 def _expected_success(
@@ -451,7 +458,7 @@ def _expected_success(
 
 def clear_preposterior_cache() -> None:
     """Forget remembered preposterior nodes (benchmarks time the planner uncached)."""
-    _node_success.cache_clear()
+    _node_values.cache_clear()
 
 
 class OraclePlanner:

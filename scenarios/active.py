@@ -230,6 +230,7 @@ def active_planner(
     horizon: int | None = None,
     success: SuccessCalibration | None = None,
     profiles: Sequence[str] | None = None,
+    bounded: bool = True,
 ) -> ActivePlanner:
     """``active`` over ``source``'s profiles (or ``profiles``), deciding with probe price ``price`` (per Table 1 probe).
 
@@ -237,7 +238,8 @@ def active_planner(
     ``max_probes``, as shipped; 1: the one-step preposterior; :class:`decide.ActivePlanner`).
     ``success``: its claims mapped per profile (:class:`decide.SuccessCalibration`; None: as they are).
     ``profiles``: the profiles it may probe with; one profile is ``lookahead@p``, the look-ahead
-    without the choice of profile.
+    without the choice of profile. ``bounded``: False works every plan out in full (the same
+    choices, slower; for timing the bound).
     """
     priced = CostConfig(c_probe=price, c_fail=costs.c_fail, c_abstain=costs.c_abstain)
     durations = {p: source.duration(p) for p in source.profiles}
@@ -254,6 +256,7 @@ def active_planner(
         horizon=horizon,
         success=success,
         profiles=profiles,
+        bounded=bounded,
     )
 
 

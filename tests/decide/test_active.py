@@ -7,7 +7,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 import decide
@@ -350,6 +350,89 @@ def test_where_one_grasp_is_not_worth_its_price_but_a_few_are_the_horizon_probes
     assert one.decide(belief, grasps) == Abstain() and far.decide(belief, grasps) == Probe("x")
     # A budget of two grasps leaves one: the horizon cannot see past it.
     assert ActivePlanner(model, corr, None, costs, horizon=3, max_probes=2).decide(belief, grasps) == Abstain()
+
+
+THREE = ProfileErrorModel(
+    ("coarse", "fine", "twin"),
+    PRECISION.log_k,
+    (*PRECISION.log_var, PRECISION.log_var[1]),  # twin errs as fine does
+)
+THREE_CORR = ProfileCorrelation(("coarse", "fine", "twin"), ((0.3, 0.1, 0.1), (0.1, 0.3, 0.2), (0.1, 0.2, 0.3)))
+MAPPED = decide.SuccessCalibration(
+    ("coarse", "fine", "twin"),
+    ((0.0, 0.5, 0.9, 1.0),) * 3,
+    ((0.0, 0.4, 0.8, 1.0), (0.0, 0.5, 0.85, 0.97), (0.1, 0.5, 0.85, 0.97)),
+)
+
+
+def _first_best(nets: dict[str, float]) -> str | None:
+    """The profile of the largest net saving if it is > 0, the first named on a tie (the planner's rule)."""
+    best, value = None, 0.0
+    for p, net in nets.items():
+        if net > value:
+            best, value = p, net
+    return best
+
+
+NEAR_TIE = {
+    "belief": Belief(228.2, 1254.9, (0.8, 0.1, 0.1)),
+    "grasps": [("twin", Belief(39.5, 9262.7, (0.8, 0.1, 0.1)))],
+    "c_probe": 0.03,
+    "slower": 0.092,
+}
+"""A choice where the best net saving is small (fine's, about 0.005): a bound used loosely would drop it."""
+
+
+@settings(max_examples=150, deadline=None)
+@example(**NEAR_TIE, abstain=True, horizon=None, mapped=False, order=["coarse", "fine", "twin"])
+@given(
+    belief=beliefs(mean=(1.0, 250.0), var=(1.0, 1e4)),
+    grasps=st.lists(
+        st.tuples(st.sampled_from(["coarse", "fine", "twin"]), beliefs(mean=(1.0, 250.0), var=(1.0, 1e4))),
+        min_size=1,
+        max_size=3,
+    ),
+    c_probe=st.floats(1e-3, 0.2),
+    slower=st.floats(0.0, 0.1),
+    abstain=st.booleans(),
+    horizon=st.sampled_from([1, 2, None]),
+    mapped=st.booleans(),
+    order=st.permutations(["coarse", "fine", "twin"]),
+)
+def test_after_a_grasp_it_probes_with_the_first_best_net_saving(
+    belief, grasps, c_probe, slower, abstain, horizon, mapped, order
+):
+    # It settles the choice from a few quadrature nodes of most plans: the same choice as
+    # working every plan out in full (net_savings), ties included.
+    planner = ActivePlanner(
+        THREE,
+        THREE_CORR,
+        PRIOR,
+        CostConfig(c_probe=c_probe),
+        profiles=order,
+        durations={"coarse": 2.2 * (1 + slower), "fine": 2.2, "twin": 2.2 * (1 + slower / 2)},  # near ties
+        abstain=abstain,
+        horizon=horizon,
+        success=MAPPED if mapped else None,
+    )
+    best = _first_best(planner.net_savings(belief, grasps))
+    action = planner.decide(belief, grasps)
+    assert action == Probe(best) if best is not None else isinstance(action, Grip | Abstain)
+    planner.bounded = False
+    assert planner.decide(belief, grasps) == action
+
+
+def test_between_two_profiles_of_equal_worth_it_probes_with_the_first_named():
+    # twin errs as fine does and correlates with coarse as fine does: after a coarse grasp
+    # their plans are worth the same to the last bit.
+    corr = ProfileCorrelation(("coarse", "fine", "twin"), ((0.3, 0.1, 0.1), (0.1, 0.3, 0.1), (0.1, 0.1, 0.3)))
+    belief = Belief(40.0, 300.0, (0.8, 0.1, 0.1))
+    grasps = [("coarse", belief)]
+    for order in (("fine", "twin"), ("twin", "fine")):
+        planner = ActivePlanner(THREE, corr, PRIOR, profiles=order)
+        nets = planner.net_savings(belief, grasps)
+        assert nets["fine"] == nets["twin"] > 0.0
+        assert planner.decide(belief, grasps) == Probe(order[0])
 
 
 def test_planner_arguments_are_checked():
@@ -762,3 +845,5 @@ def test_before_any_grasp_the_preposterior_counts_the_shape_a_grasp_reveals():
     assert seeing.net_savings(after, grasps) == blind.net_savings(after, grasps)
     with pytest.raises(ValueError, match="reveal_shape must be True or False"):
         ActivePlanner(errors, corr, PRIOR, reveal_shape=1)
+    with pytest.raises(ValueError, match="bounded must be True or False"):
+        ActivePlanner(errors, corr, PRIOR, bounded="yes")

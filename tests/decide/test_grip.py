@@ -195,3 +195,23 @@ def test_success_at_many_means_is_the_grip_rules_to_the_last_bit(belief, mus, wi
     cfg = GripConfig(window=window)
     args = (belief.std, belief.shape_probs, cfg.f_hold_n, window)
     assert best_success_at_means(mus, *args) == tuple(best_log_inverse_depth(mu, *args)[1] for mu in mus)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    beliefs(mean=(-20.0, 300.0)),
+    st.lists(st.floats(-50.0, 400.0), min_size=1, max_size=8),
+    windows,
+    st.randoms(use_true_random=False),
+)
+def test_success_at_means_asked_for_one_at_a_time_is_the_same_in_any_order(belief, mus, window, rnd):
+    from decide.grip import BestSuccessAtMeans, best_log_inverse_depth
+
+    cfg = GripConfig(window=window)
+    args = (belief.std, belief.shape_probs, cfg.f_hold_n, window)
+    lazy = BestSuccessAtMeans(mus, *args)
+    order = list(range(len(mus)))
+    rnd.shuffle(order)
+    assert len(lazy) == len(mus)
+    assert [lazy[i] for i in order] == [best_log_inverse_depth(mus[i], *args)[1] for i in order]
+    assert lazy.all() == tuple(best_log_inverse_depth(mu, *args)[1] for mu in mus)
