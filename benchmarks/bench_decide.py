@@ -3,7 +3,8 @@
 Microseconds per ``fuse`` (1, 3 and 5 grasps, rho = 0 and the bank's rho, without and with
 shift scores), per ``threshold`` decision (without and with the hand-over) and per
 ``expected-cost`` decision (two-way, and three-way with the hand-over; over all the bank's
-fused beliefs, and over those that need the preposterior's quadrature), on real beliefs from
+fused beliefs, and over those that need the preposterior's quadrature, there also with every
+node summed, ``bounded=False``), on real beliefs from
 a probe bank (the grip rule's and the preposterior's memos cleared before every pass, so each
 decision computes); and seconds for the whole closed-loop comparison (every policy, threshold
 tuning on val_log, sweeps, the hand-over's tuning and its c_abstain sweep, bootstrap) on that
@@ -179,6 +180,18 @@ def main() -> None:
         print(
             f"    on the {len(hard)} beliefs that need the quadrature: two-way {h2:8.1f} us,"
             f" three-way {h3:8.1f} us   (goal <= 100 us)"
+        )
+        # The same decisions with every node summed (bounded=False), timed beside.
+        f2, f3 = (
+            per_call_us(lambda b, pl=pl: pl.decide(b, 2), hard)
+            for pl in (
+                make_planner("expected-cost-no-abstain", costs=costs, rho=rho, prior=prior, bounded=False),
+                make_planner("expected-cost", costs=costs, rho=rho, prior=prior, bounded=False),
+            )
+        )
+        print(
+            f"      every node summed instead (bounded=False): two-way {f2:8.1f} us ({f2 / h2:.1f} x),"
+            f" three-way {f3:8.1f} us ({f3 / h3:.1f} x)"
         )
     before = tuple(p for p in POLICIES if p not in ABSTAINING)
     for orders in (1, "all"):

@@ -67,6 +67,7 @@ from decide.grip import grip_rule
 from decide.outcome import CostConfig, GripConfig, Outcome, realised_cost
 from decide.planners import (
     DEFAULT_MAX_PROBES,
+    PRUNE_SLACK,
     QUADRATURE_NODES,
     Abstain,
     Grip,
@@ -91,11 +92,6 @@ MAX_KNOTS = 16
 BOUND_NODES = 2
 """Quadrature nodes (those of largest weight) worked out for every plan before the plans are
 ranked by their bound (:meth:`ActivePlanner._best_probe`)."""
-
-PRUNE_SLACK = 1e-12
-"""A plan is given up when its bound is below the best net saving by more than this (times
-c_fail): the rounding of a node's cost of ending (a mapped claim a last bit above 1)."""
-
 
 MSE_FLOOR = 1e-8
 """Floor of a fitted mean squared error, relative to k^2 (a bank of exact readings still has a finite log)."""
@@ -406,7 +402,7 @@ class ActivePlanner:
         c_fail = self.costs.c_fail
         c_abstain = self.costs.c_abstain if self.abstain else math.inf
         stop = min(c_fail * (1.0 - self._rate(p_now, gains)), c_abstain)
-        slack = PRUNE_SLACK * c_fail  # rounding in a node's cost of ending, never a real margin
+        slack = PRUNE_SLACK * c_fail  # the rounding of a node's cost of ending (a mapped claim a bit over 1)
         longest = max(1, min(self.horizon, self.max_probes - len(grasps)))
         order = self._node_order
         plans = []

@@ -260,6 +260,9 @@ class ExpectedCostPlanner:
             preposterior too); None (default) takes the break-even of the costs, the cheaper of
             the two by the belief. A floor tuned on validation objects corrects claims that are
             miscalibrated where the choice is made.
+        bounded: Whether a decision stops working quadrature nodes out once those it has
+            settle it (default True); False sums every node, for checking and timing: the same
+            decisions, slower.
     """
 
     def __init__(
@@ -275,10 +278,13 @@ class ExpectedCostPlanner:
         abstain: bool = True,
         max_shift: float | None = None,
         abstain_below: float | None = None,
+        bounded: bool = True,
     ) -> None:
         if not isinstance(abstain, bool):
             raise ValueError(f"abstain must be True or False, got {abstain!r}")
-        self.abstain = abstain
+        if not isinstance(bounded, bool):
+            raise ValueError(f"bounded must be True or False, got {bounded!r}")
+        self.abstain, self.bounded = abstain, bounded
         self.max_shift = _check_max_shift(max_shift)
         if abstain_below is not None and not abstain:
             raise ValueError("abstain_below is a floor of the hand-over: it needs abstain=True")
@@ -300,6 +306,7 @@ class ExpectedCostPlanner:
         x, w = np.polynomial.hermite_e.hermegauss(n_nodes)  # weight exp(-x^2 / 2)
         self._nodes = tuple(float(v) for v in x)
         self._weights = tuple(float(v) for v in w / w.sum())
+        self._node_order = tuple(int(j) for j in np.argsort(-np.asarray(self._weights), kind="stable"))
 
     def reset(self) -> None:
         """Stateless: nothing to forget."""
@@ -320,12 +327,56 @@ class ExpectedCostPlanner:
             grip = Grip(choice.depth_m)
             if n >= self.max_probes or grip_cost <= costs.c_probe:
                 return grip
-            return Reprobe() if self.expected_drop(belief, n, p_now) > costs.c_probe else grip
+            return Reprobe() if self._probe_pays(belief, n, p_now) else grip
         hand_over = self._hands_over(p_now)
         stop: Grip | Abstain = Abstain() if hand_over else Grip(choice.depth_m)
         if n >= self.max_probes or (costs.c_abstain if hand_over else grip_cost) <= costs.c_probe:
             return stop
-        return Reprobe() if self.expected_saving(belief, n, p_now) > costs.c_probe else stop
+        return Reprobe() if self._probe_pays(belief, n, p_now) else stop
+
+    def _probe_pays(self, belief: Belief, probes_used: int, p_now: float) -> bool:
+        """Whether ``expected_saving > c_probe`` (``expected_drop`` without the hand-over), from few nodes.
+
+        Each node's term lies in ``[0, top]`` (a success probability, or a cost of ending no
+        more than ``max(c_fail, c_abstain)``), so the nodes worked out bound the expectation
+        on both sides; nodes are worked out in the order of their weight until the bounds
+        agree on the answer by more than rounding, and otherwise the expectation is summed
+        as :meth:`expected_saving` sums it (the same answer, to the bit).
+        """
+        costs = self.costs
+        sd_mean, var_post = self.preposterior(belief, probes_used)
+        if sd_mean == 0.0:
+            return 0.0 > costs.c_probe
+        values = _node_values(belief, sd_mean, var_post, self.grip, self._nodes)
+        weights = self._weights
+        if self.abstain:
+            stop, term, top = self._end_cost(p_now), self._end_cost, max(costs.c_fail, costs.c_abstain)
+        else:
+            term, top = float, 1.0
+        slack = PRUNE_SLACK * max(costs.c_fail, 1.0)
+        terms = [0.0] * len(weights)
+        known, left = 0.0, 1.0
+        for j in self._node_order if self.bounded else ():
+            terms[j] = weights[j] * term(values[j])
+            known += terms[j]
+            left -= weights[j]
+            lo, hi = known, known + max(left, 0.0) * top
+            if self.abstain:
+                if stop - lo <= costs.c_probe - slack:
+                    return False
+                if stop - hi > costs.c_probe + slack:
+                    return True
+            else:
+                if costs.c_fail * (hi - p_now) <= costs.c_probe - slack:
+                    return False
+                if costs.c_fail * (lo - p_now) > costs.c_probe + slack:
+                    return True
+        expected = 0.0
+        for j, t in enumerate(terms):  # the node order and the sum of expected_saving / _expected_success
+            expected += t if self.bounded else weights[j] * term(values[j])
+        if self.abstain:
+            return stop - expected > costs.c_probe
+        return costs.c_fail * (expected - p_now) > costs.c_probe
 
     def _hands_over(self, p: float) -> bool:
         """Whether ending at success probability ``p`` hands over (the floor, else the cheaper end)."""
@@ -417,6 +468,11 @@ class ExpectedCostPlanner:
             f"max_probes={self.max_probes}, nodes={len(self._nodes)}, abstain={self.abstain}, "
             f"max_shift={self.max_shift}, abstain_below={self.abstain_below})"
         )
+
+
+PRUNE_SLACK = 1e-12
+"""A decision settled from some quadrature nodes must clear its threshold by more than this
+(times c_fail): the rounding of the partial sums, never a real margin."""
 
 
 PREPOSTERIOR_CACHE_SIZE = 1 << 15

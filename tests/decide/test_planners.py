@@ -525,3 +525,43 @@ def test_expected_costs_floor_needs_the_hand_over_and_a_probability():
     for bad in (-0.1, 1.5, float("nan"), "0.5"):
         with pytest.raises(ValueError, match="abstain_below must be a probability"):
             ExpectedCostPlanner(abstain_below=bad)
+
+
+def _decide_by_the_whole_quadrature(planner: ExpectedCostPlanner, belief: Belief, used: int):
+    """The expected-cost rule as its docstring states it, every node of the quadrature summed."""
+    costs, choice = planner.costs, grip_rule(belief, planner.grip)
+    grip_cost = costs.c_fail * (1.0 - choice.p_success)
+    if not planner.abstain:
+        if used >= planner.max_probes or grip_cost <= costs.c_probe:
+            return Grip(choice.depth_m)
+        return Reprobe() if planner.expected_drop(belief, used) > costs.c_probe else Grip(choice.depth_m)
+    hand_over = planner._hands_over(choice.p_success)
+    stop = Abstain() if hand_over else Grip(choice.depth_m)
+    if used >= planner.max_probes or (costs.c_abstain if hand_over else grip_cost) <= costs.c_probe:
+        return stop
+    return Reprobe() if planner.expected_saving(belief, used) > costs.c_probe else stop
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    beliefs(mean=(0.5, 250.0), var=(1.0, 1e4)),
+    st.integers(1, 4),
+    st.floats(1e-4, 0.3),
+    st.floats(0.0, 0.8),
+    st.sampled_from(["two-way", "three-way", "floor"]),
+)
+def test_a_decision_settled_from_a_few_nodes_is_the_whole_quadratures(belief, used, c_probe, rho, ends):
+    # The planner stops working nodes out once the bounds from those it has settle the answer.
+    planner = ExpectedCostPlanner(
+        CostConfig(c_probe=c_probe),
+        rho=rho,
+        prior=PRIOR,
+        abstain=ends != "two-way",
+        abstain_below=0.8 if ends == "floor" else None,
+    )
+    action = planner.decide(belief, used)
+    assert action == _decide_by_the_whole_quadrature(planner, belief, used)
+    planner.bounded = False
+    assert planner.decide(belief, used) == action
+    with pytest.raises(ValueError, match="bounded must be True or False"):
+        ExpectedCostPlanner(bounded=None)
