@@ -79,6 +79,10 @@ IID_LOG_F_STIFFNESS = log_grid(IID_LOG_COUNT, at=0.875)
 # A seventh draw, held out (unread when defined) for confirming a choice made after iid_log_f was
 # read: the one-eighth points of iid_log's steps (1.01 to 184 N/m; 22 at or below 5).
 IID_LOG_G_STIFFNESS = log_grid(IID_LOG_COUNT, at=0.125)
+# An eighth draw, held out (unread when defined) for confirming a choice made after iid_log_g was
+# read: the 3/32 points of iid_log's steps (1.007 to 184 N/m; 22 at or below 5; the odd
+# sixteenths fall on val_dense's grid).
+IID_LOG_H_STIFFNESS = log_grid(IID_LOG_COUNT, at=0.09375)
 # Their validation counterpart (never a test split): one pose of each of 80 stiffnesses, the
 # midpoints of 80 equal steps of log k (1.03 to 191 N/m; 24 at or below 5), none on another grid.
 VAL_DENSE_COUNT = 80
@@ -234,6 +238,7 @@ SPLITS: dict[str, SplitDef] = {
         SplitDef("iid_log_e", "iid_log_e", "test", ("normal",), IID_LOG_E_STIFFNESS, poses=1),
         SplitDef("iid_log_f", "iid_log_f", "test", ("normal",), IID_LOG_F_STIFFNESS, poses=1),
         SplitDef("iid_log_g", "iid_log_g", "test", ("normal",), IID_LOG_G_STIFFNESS, poses=1),
+        SplitDef("iid_log_h", "iid_log_h", "test", ("normal",), IID_LOG_H_STIFFNESS, poses=1),
         # Beyond the paper: a world of objects between and beyond its sizes (docs/shift.md). Every
         # object is a random k in the paper's training range and a continuous scale.
         SplitDef("world", "world", "train", poses=5, objects=RandomObjects(300, scale=(WORLD_SCALE,))),

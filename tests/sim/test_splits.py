@@ -47,9 +47,8 @@ def test_paper_test_splits_are_the_papers_grids_at_its_sizes():
         assert split.role == "test" and split.objects is None and split.poses == 10
         assert split.stiffness == TEST_STIFFNESS
     assert set(PAPER_TEST_SPLITS) < set(TEST_SPLITS)
-    assert not {"iid_log", "iid_log_b", "iid_log_c", "iid_log_d", "iid_log_e", "iid_log_f", "iid_log_g"} & set(
-        PAPER_TEST_SPLITS
-    )
+    log_grids = {"iid_log", "iid_log_b", "iid_log_c", "iid_log_d", "iid_log_e", "iid_log_f", "iid_log_g", "iid_log_h"}
+    assert not log_grids & set(PAPER_TEST_SPLITS)
 
 
 @pytest.mark.parametrize(
@@ -62,6 +61,7 @@ def test_paper_test_splits_are_the_papers_grids_at_its_sizes():
         ("iid_log_e", "test", 70, 21),
         ("iid_log_f", "test", 70, 21),
         ("iid_log_g", "test", 70, 22),
+        ("iid_log_h", "test", 70, 22),
         ("val_dense", "val", 80, 24),
     ],
 )
