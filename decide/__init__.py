@@ -15,7 +15,7 @@ from decide.active import (
 )
 from decide.bank import BANK_SCHEMA, ProbeBank, estimate_rho
 from decide.beliefs import PROB_SUM_TOL, SHAPES, TYPICAL_SHIFT, Belief, shape_index
-from decide.calibration import CALIBRATION_BINS, ReadingCalibration
+from decide.calibration import CALIBRATION_BINS, SHAPE_KEY, ReadingCalibration, ShapeReadingCalibration
 from decide.closed_loop import (
     FusedPrefixes,
     ObjectResult,
@@ -78,6 +78,8 @@ __all__ = [
     "ProfileErrorModel",
     "CALIBRATION_BINS",
     "ReadingCalibration",
+    "SHAPE_KEY",
+    "ShapeReadingCalibration",
     "SingleProfile",
     "SuccessCalibration",
     "run_active_object",

@@ -39,7 +39,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from decide.bank import ProbeBank
-from decide.beliefs import Belief
+from decide.beliefs import SHAPES, Belief
 from decide.profile_fusion import checked_profile_names
 
 CALIBRATION_BINS = 8
@@ -310,4 +310,107 @@ def _bank_map(bank: ProbeBank, inverse: _Inverse) -> ProbeBank:
     return replace(bank, mean=bank.mean * ratio, var=bank.var * ratio**2)
 
 
-__all__ = ["CALIBRATION_BINS", "ReadingCalibration"]
+SHAPE_KEY = "{profile}|{shape}"
+"""How :class:`ShapeReadingCalibration` names its rows in the per-profile calibration it holds."""
+
+
+@dataclass(frozen=True)
+class ShapeReadingCalibration:
+    """A reading calibration per profile and shape: a grasp is corrected by the curves of the shape it reads.
+
+    An estimator's bias at the soft end differs by shape (on the validation banks, after
+    :class:`ReadingCalibration`, Table 1's cylinders still read +0.40 in log k at k <= 5 N/m and
+    its spheres -0.58), and a per-profile curve averages the shapes. Here each (profile, shape)
+    has its own :class:`ReadingCalibration` rows, fitted on the objects of that true shape, and
+    a grasp takes the rows of the shape its belief names most probable (the first on a tie;
+    every shipped estimator names nearly every grasp's shape). The same interface as
+    :class:`ReadingCalibration`: :meth:`belief`, :meth:`bank`, :meth:`fit`.
+
+    Attributes:
+        rows: The per-row calibration, its profiles named ``"profile|shape"`` (:data:`SHAPE_KEY`)
+            for every shape of :data:`decide.SHAPES` and every profile.
+    """
+
+    rows: ReadingCalibration
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.rows, ReadingCalibration):
+            raise TypeError(f"rows must be a ReadingCalibration, got {type(self.rows).__name__}")
+        names: list[str] = []
+        for key in self.rows.profiles:
+            profile, sep, shape = key.rpartition("|")
+            if not sep or not profile or shape not in SHAPES:
+                raise ValueError(f"row {key!r} is not named 'profile|shape' with a shape of {list(SHAPES)}")
+            if profile not in names:
+                names.append(profile)
+        missing = [SHAPE_KEY.format(profile=p, shape=s) for p in names for s in SHAPES]
+        missing = [k for k in missing if k not in self.rows.profiles]
+        if missing:
+            raise ValueError(f"every profile needs a row per shape; missing {missing}")
+        object.__setattr__(self, "_profiles", tuple(names))
+
+    @property
+    def profiles(self) -> tuple[str, ...]:
+        """The profiles, in the order of their first row."""
+        return self._profiles
+
+    @classmethod
+    def fit(
+        cls,
+        banks: Mapping[str, ProbeBank],
+        bins: int = CALIBRATION_BINS,
+        *,
+        two_sided: bool = True,
+        exponents: tuple[float, ...] | None = None,
+    ) -> ShapeReadingCalibration:
+        """Fit on validation banks, one per profile: :meth:`ReadingCalibration.fit` on each shape's objects."""
+        if not banks:
+            raise ValueError("fitting a reading calibration needs at least one bank")
+        split: dict[str, ProbeBank] = {}
+        for name, bank in banks.items():
+            for s, shape in enumerate(SHAPES):
+                index = np.flatnonzero(bank.shape == s)
+                if len(index) == 0:
+                    raise ValueError(f"the bank of {name!r} holds no {shape} objects; a row per shape needs some")
+                split[SHAPE_KEY.format(profile=name, shape=shape)] = bank.objects(index)
+        return cls(ReadingCalibration.fit(split, bins, two_sided=two_sided, exponents=exponents))
+
+    def belief(self, profile: str, belief: Belief) -> Belief:
+        """One grasp's belief of ``profile``, calibrated by the rows of the shape it names most probable."""
+        self._check(profile)
+        shape = SHAPES[int(np.argmax(belief.shape_probs))]
+        return self.rows.belief(SHAPE_KEY.format(profile=profile, shape=shape), belief)
+
+    def bank(self, profile: str, bank: ProbeBank) -> ProbeBank:
+        """Every grasp of ``bank`` (read by ``profile``'s estimator), calibrated by its own most probable shape."""
+        self._check(profile)
+        read = np.argmax(bank.probs, axis=-1)
+        mean, var = bank.mean.copy(), bank.var.copy()
+        for s, shape in enumerate(SHAPES):
+            where = read == s
+            if where.any():
+                done = self.rows.bank(SHAPE_KEY.format(profile=profile, shape=shape), bank)
+                mean[where], var[where] = done.mean[where], done.var[where]
+        return replace(bank, mean=mean, var=var).with_metadata(
+            reading_calibration=True, reading_calibration_by_shape=True
+        )
+
+    def _check(self, profile: str) -> None:
+        if profile not in self._profiles:
+            raise ValueError(
+                f"the reading calibration has no profile {profile!r}; it was fitted on {list(self._profiles)}"
+            )
+
+    def to_dict(self) -> dict:
+        """Plain data (JSON): the rows' :meth:`ReadingCalibration.to_dict`, marked per shape."""
+        return {"by_shape": True, **self.rows.to_dict()}
+
+    @classmethod
+    def from_dict(cls, data: Mapping) -> ShapeReadingCalibration:
+        """The inverse of :meth:`to_dict` (every value checked)."""
+        if not isinstance(data, Mapping) or data.get("by_shape") is not True:
+            raise ValueError("expected a mapping with 'by_shape': true and a ReadingCalibration's rows")
+        return cls(ReadingCalibration.from_dict({k: v for k, v in data.items() if k != "by_shape"}))
+
+
+__all__ = ["CALIBRATION_BINS", "SHAPE_KEY", "ReadingCalibration", "ShapeReadingCalibration"]

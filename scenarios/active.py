@@ -49,6 +49,7 @@ from decide import (
     ProfileBanks,
     ProfileErrorModel,
     ReadingCalibration,
+    ShapeReadingCalibration,
     SingleProfile,
     SuccessCalibration,
     estimate_profile_correlation,
@@ -62,6 +63,9 @@ from decide.profile_sources import bank_profile
 from scenarios.closed_loop import EXPECTED_COST_PROBE_PRICES, THRESHOLD_SWEEP, resolve_bank, tune_threshold
 from sim.files import save_figure_atomic, write_text_atomic
 from sim.profiles import get_profile
+
+Calibration = ReadingCalibration | ShapeReadingCalibration
+"""A reading calibration of every grasp: one per profile, or one per profile and shape."""
 
 SOFT_K = 4.0
 """N/m: the soft end whose drops the comparison counts apart (iid's k = 3 objects; val_log's 2 and 4)."""
@@ -127,7 +131,7 @@ class Curve:
 def profile_banks(
     paths: Sequence[Path | str | ProbeBank],
     val: ProfileBanks | None = None,
-    calibration: ReadingCalibration | None = None,
+    calibration: Calibration | None = None,
 ) -> ProfileBanks:
     """Banks of one split's objects per profile (several banks of one profile: their objects together).
 
@@ -157,16 +161,19 @@ def sources(
     calibrate: bool = True,
     two_sided: bool = True,
     exponents: tuple[float, ...] | None = None,
-) -> tuple[ProfileBanks, ProfileBanks, ReadingCalibration | None]:
+    by_shape: bool = False,
+) -> tuple[ProfileBanks, ProfileBanks, Calibration | None]:
     """The comparison's test and validation sources, and the reading calibration (None if not ``calibrate``).
 
     The calibration is fitted on ``val`` and applied to both (``two_sided`` and ``exponents``
     go to :meth:`decide.ReadingCalibration.fit`: by default the shipped one, its variance set
-    partly by the reading and narrowed or widened); the correlation is estimated on the
-    calibrated validation banks.
+    partly by the reading and narrowed or widened; ``by_shape``: one per profile and shape,
+    :class:`decide.ShapeReadingCalibration`); the correlation is estimated on the calibrated
+    validation banks.
     """
     raw = banks_by_profile(val)
-    calibration = ReadingCalibration.fit(raw, two_sided=two_sided, exponents=exponents) if calibrate else None
+    kind = ShapeReadingCalibration if by_shape else ReadingCalibration
+    calibration = kind.fit(raw, two_sided=two_sided, exponents=exponents) if calibrate else None
     val_source = profile_banks(list(raw.values()), calibration=calibration)
     return profile_banks(test, val_source, calibration), val_source, calibration
 
@@ -497,7 +504,7 @@ def compare_active(
     grip: GripConfig | None = None,
     costs: CostConfig | None = None,
     n_boot: int = BOOTSTRAP,
-    calibration: ReadingCalibration | None = None,
+    calibration: Calibration | None = None,
     horizon: int | None = None,
     success_map: bool = False,
 ) -> dict:
@@ -641,9 +648,10 @@ def _calibration(result: dict) -> str:
         sides = "narrowed or widened"
     else:
         sides = "only widened"
+    kind = "`decide.ShapeReadingCalibration`, per profile and shape" if calibration.get("by_shape") else None
     return (
-        "Every grasp calibrated against its own reading (`decide.ReadingCalibration`, fitted on the validation"
-        f" banks; its variance {sides}). "
+        f"Every grasp calibrated against its own reading ({kind or '`decide.ReadingCalibration`'}, fitted on the"
+        f" validation banks; its variance {sides}). "
     )
 
 

@@ -219,3 +219,72 @@ def test_a_calibrated_variance_is_finite_and_positive_for_any_reading(mean, var)
     cal = ReadingCalibration.fit({"tap": _anti_informative_bank(11, n=60)})
     out = cal.belief("tap", Belief(mean, var, (1 / 3, 1 / 3, 1 / 3)))
     assert math.isfinite(out.stiffness_var) and out.stiffness_var > 0.0
+
+
+# --- per profile and shape ---------------------------------------------------------------------------
+
+
+def _shaped_bank(seed: int, factors: tuple[float, ...], n: int = 600, grasps: int = 3, named=None) -> ProbeBank:
+    """Soft objects (k < 5) read ``factors[shape]`` too stiff; the grasps name ``named``, or the true shape."""
+    rng = np.random.default_rng(seed)
+    k = np.exp(rng.uniform(0.0, math.log(200.0), n))
+    shape = (np.arange(n) % 3).astype(np.int8)
+    factor = np.where(k < 5.0, np.array(factors)[shape], 1.0)[:, None]
+    mean = k[:, None] * factor * np.exp(0.1 * rng.standard_normal((n, grasps)))
+    probs = np.full((n, grasps, 3), 0.05)
+    read = shape if named is None else np.full(n, named)
+    probs[np.arange(n), :, read] = 0.9
+    meta = {"prior": PRIOR, "profile": "tap", "split": f"synthetic{seed}"}
+    return ProbeBank(k, shape, mean, (0.1 * mean) ** 2, probs, np.zeros((n, grasps), dtype=np.uint64), meta)
+
+
+def _soft_error(bank: ProbeBank, shape: int) -> float:
+    m = (bank.stiffness < 4.0) & (bank.shape == shape)
+    return float(np.abs(np.log(bank.mean[m]) - np.log(bank.stiffness[m, None])).mean())
+
+
+def test_per_shape_a_bias_of_each_shape_is_taken_out_where_one_curve_leaves_it():
+    from decide import ShapeReadingCalibration
+
+    factors = (1.8, 1.0, 0.6)  # cylinders read too stiff, boxes right, spheres too soft
+    fit, held = _shaped_bank(0, factors), _shaped_bank(1, factors)
+    pooled = ReadingCalibration.fit({"tap": fit}).bank("tap", held)
+    by_shape = ShapeReadingCalibration.fit({"tap": fit}).bank("tap", held)
+    for s in (0, 2):
+        assert _soft_error(by_shape, s) < 0.5 * _soft_error(pooled, s)
+        assert _soft_error(by_shape, s) < 0.15
+    assert by_shape.metadata["reading_calibration_by_shape"] is True
+
+
+def test_per_shape_a_grasp_takes_the_rows_of_the_shape_it_names():
+    from decide import SHAPE_KEY, ShapeReadingCalibration
+
+    cal = ShapeReadingCalibration.fit({"tap": _shaped_bank(0, (1.8, 1.0, 0.6))})
+    # every grasp named a sphere: each is calibrated by the sphere rows, whatever its true shape
+    held = _shaped_bank(1, (1.8, 1.0, 0.6), named=2)
+    out = cal.bank("tap", held)
+    want = cal.rows.bank(SHAPE_KEY.format(profile="tap", shape="sphere"), held)
+    np.testing.assert_array_equal(out.mean, want.mean)
+    np.testing.assert_array_equal(out.var, want.var)
+    i, j = 7, 1
+    b = held.belief(i, j)
+    assert cal.belief("tap", b) == Belief(out.mean[i, j], out.var[i, j], b.shape_probs, b.shift)
+
+
+def test_per_shape_round_trip_and_bad_input():
+    from decide import ShapeReadingCalibration
+
+    bank = _shaped_bank(0, (1.8, 1.0, 0.6))
+    cal = ShapeReadingCalibration.fit({"tap": bank})
+    assert cal.profiles == ("tap",)
+    assert ShapeReadingCalibration.from_dict(cal.to_dict()) == cal
+    with pytest.raises(ValueError, match="no profile 'stair'"):
+        cal.belief("stair", Belief(3.0, 1.0, (1.0, 0.0, 0.0)))
+    with pytest.raises(ValueError, match="holds no sphere objects"):
+        ShapeReadingCalibration.fit({"tap": bank.objects(np.flatnonzero(bank.shape != 2))})
+    with pytest.raises(ValueError, match="missing \\['tap\\|sphere'\\]"):
+        ShapeReadingCalibration(ReadingCalibration.fit({"tap|cylinder": bank, "tap|box": bank}))
+    with pytest.raises(ValueError, match="not named 'profile\\|shape'"):
+        ShapeReadingCalibration(ReadingCalibration.fit({"tap": bank}))
+    with pytest.raises(ValueError, match="by_shape"):
+        ShapeReadingCalibration.from_dict(ReadingCalibration.fit({"tap": bank}).to_dict())
