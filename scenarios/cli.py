@@ -527,6 +527,7 @@ def _cmd_active(args: argparse.Namespace) -> int:
         calibrate=args.calibration != "none",
         two_sided=args.calibration != "widen",
         exponents=(1.0,) if args.calibration in ("scale", "widen") else None,
+        by_shape=args.calibration == "reading-shape",
     )
     result = compare_active(
         test,
@@ -1090,10 +1091,11 @@ def _add_active_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--calibration",
-        choices=("reading", "scale", "widen", "none"),
+        choices=("reading", "reading-shape", "scale", "widen", "none"),
         default="reading",
         help="calibrate every grasp's belief against its own reading, fitted on the validation banks"
         " (decide.ReadingCalibration: its variance set partly by the reading, then narrowed or widened;"
+        " 'reading-shape': the same per profile and shape, decide.ShapeReadingCalibration;"
         " 'scale': the estimator's variance kept and scaled either way; 'widen': kept and only widened),"
         " or take it as read (default: %(default)s)",
     )

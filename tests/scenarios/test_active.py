@@ -197,6 +197,11 @@ def test_cli_writes_the_report(tmp_path):
     widen = json.loads((tmp_path / "widen" / "active.json").read_text())["reading_calibration"]
     assert widen["two_sided"] is False and min(min(r) for r in widen["var_log_scale"]) >= 0.0
     assert "only widened" in (tmp_path / "widen" / "README.md").read_text()
+    assert main([*args, "--calibration", "reading-shape", "--out", str(tmp_path / "shape")]) == 0
+    shaped = json.loads((tmp_path / "shape" / "active.json").read_text())["reading_calibration"]
+    assert shaped["by_shape"] is True
+    assert shaped["profiles"] == [f"{p}|{s}" for p in ("table1", "stair") for s in ("cylinder", "box", "sphere")]
+    assert "`decide.ShapeReadingCalibration`, per profile and shape" in (tmp_path / "shape" / "README.md").read_text()
     assert data["horizon"] == 5  # the banks' grasps per object by default
     assert main([*args, "--horizon", "1", "--out", str(tmp_path / "one")]) == 0
     assert json.loads((tmp_path / "one" / "active.json").read_text())["horizon"] == 1
