@@ -61,7 +61,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from decide.bank import ProbeBank
-from decide.beliefs import Belief
+from decide.beliefs import N_SHAPES, SHAPES, Belief
 from decide.closed_loop import ObjectResult, episode_step
 from decide.grip import grip_rule
 from decide.outcome import CostConfig, GripConfig, Outcome, realised_cost
@@ -128,35 +128,47 @@ class ProfileErrorModel:
         log_var: Per profile, per knot: the log of the mean squared error ((N/m)^2) of its
             grasps' stiffness means on the validation objects of that stiffness. Between
             knots it is interpolated linearly in log k; beyond them it is held at the end knots.
+            With ``by_shape``, one row per profile and shape (profile-major, shapes in the
+            order of :data:`decide.SHAPES`), each fitted on the objects of that shape.
+        by_shape: Whether the error is modelled per shape as well (a grasp's precision is then
+            averaged over the belief's shape probabilities too, :meth:`precision`).
     """
 
     profiles: tuple[str, ...]
     log_k: tuple[float, ...]
     log_var: tuple[tuple[float, ...], ...]
+    by_shape: bool = False
 
     def __post_init__(self) -> None:
         names = checked_profile_names(self.profiles)
+        if not isinstance(self.by_shape, bool):
+            raise ValueError(f"by_shape must be True or False, got {self.by_shape!r}")
         knots = np.asarray(self.log_k, dtype=float)
         if knots.ndim != 1 or len(knots) < 1 or not np.isfinite(knots).all() or np.any(np.diff(knots) <= 0):
             raise ValueError(f"log_k must be finite and strictly increasing, got {self.log_k!r}")
         rows = np.asarray(self.log_var, dtype=float)
-        if rows.shape != (len(names), len(knots)) or not np.isfinite(rows).all():
-            raise ValueError(
-                f"log_var must be finite, one row of {len(knots)} per profile ({len(names)} rows),"
-                f" got shape {rows.shape}"
+        per = N_SHAPES if self.by_shape else 1
+        if rows.shape != (len(names) * per, len(knots)) or not np.isfinite(rows).all():
+            what = (
+                f"{per} per profile ({len(names) * per} rows)" if self.by_shape else f"per profile ({len(names)} rows)"
             )
+            raise ValueError(f"log_var must be finite, one row of {len(knots)} {what}, got shape {rows.shape}")
         object.__setattr__(self, "profiles", names)
         object.__setattr__(self, "log_k", tuple(float(v) for v in knots))
         object.__setattr__(self, "log_var", tuple(tuple(float(v) for v in row) for row in rows))
         object.__setattr__(self, "_knots", knots)
-        object.__setattr__(self, "_rows", {n: rows[i] for i, n in enumerate(names)})
+        object.__setattr__(self, "_rows", {n: rows[i * per : (i + 1) * per] for i, n in enumerate(names)})
 
     @classmethod
-    def fit(cls, banks: ProfileBanks | Mapping[str, ProbeBank], max_knots: int = MAX_KNOTS) -> ProfileErrorModel:
+    def fit(
+        cls, banks: ProfileBanks | Mapping[str, ProbeBank], max_knots: int = MAX_KNOTS, *, by_shape: bool = False
+    ) -> ProfileErrorModel:
         """Fit on validation banks (never a test split's): per stiffness, the mean squared error of every grasp.
 
         Knots are the objects' distinct stiffnesses, or with more than ``max_knots`` of them the
-        mean log k of ``max_knots`` quantile bins of log k.
+        mean log k of ``max_knots`` quantile bins of log k. ``by_shape``: a row per profile and
+        shape, each knot's error taken over that shape's objects (over every shape's where the
+        knot has none of it).
         """
         if isinstance(banks, ProfileBanks):
             named = {p: banks.bank(p) for p in banks.profiles}
@@ -179,39 +191,76 @@ class ProfileErrorModel:
             index = np.clip(np.searchsorted(edges, log_k, side="right") - 1, 0, max_knots - 1)
             groups = [index == b for b in range(max_knots) if np.any(index == b)]
             knots = np.array([log_k[g].mean() for g in groups])
+        shape = named[names[0]].shape
+        if by_shape and not all(np.array_equal(named[p].shape, shape) for p in names):
+            raise ValueError("a per-shape error model needs banks of the same objects, shapes included")
+        cells = [np.ones_like(shape, dtype=bool)] if not by_shape else [shape == s for s in range(N_SHAPES)]
         rows = []
         for p in names:
             sq = (named[p].mean - named[p].stiffness[:, None]) ** 2
-            rows.append(
-                [float(np.log(max(sq[g].mean(), MSE_FLOOR * float(np.exp(2 * log_k[g].mean()))))) for g in groups]
-            )
-        return cls(names, tuple(float(v) for v in knots), tuple(tuple(r) for r in rows))
+            for cell in cells:
+                row = []
+                for g in groups:
+                    members = g & cell if np.any(g & cell) else g
+                    floor = MSE_FLOOR * float(np.exp(2 * log_k[members].mean()))
+                    row.append(float(np.log(max(sq[members].mean(), floor))))
+                rows.append(row)
+        return cls(names, tuple(float(v) for v in knots), tuple(tuple(r) for r in rows), by_shape)
 
-    def variance(self, profile: str, stiffness: float | np.ndarray) -> float | np.ndarray:
-        """The mean squared error ((N/m)^2) of a ``profile`` grasp at true ``stiffness`` (N/m, > 0)."""
-        row = self._row(profile)
+    def variance(self, profile: str, stiffness: float | np.ndarray, shape: str | None = None) -> float | np.ndarray:
+        """The mean squared error ((N/m)^2) of a ``profile`` grasp at true ``stiffness`` (N/m, > 0).
+
+        ``shape``: one of :data:`decide.SHAPES`, needed by a model fitted ``by_shape`` (and
+        refused by one that is not).
+        """
+        row = self._row(profile, shape)
         k = np.maximum(np.asarray(stiffness, dtype=float), np.exp(self.log_k[0]))
         out = np.exp(np.interp(np.log(k), self._knots, row))
         return float(out) if np.ndim(out) == 0 else out
 
-    def _row(self, profile: str) -> np.ndarray:
-        try:
-            return self._rows[profile]
-        except KeyError:
-            raise ValueError(
-                f"the error model has no profile {profile!r}; it was fitted on {list(self.profiles)}"
-            ) from None
+    def precision(
+        self, profile: str, stiffness: np.ndarray, weights: np.ndarray, shape_probs: Sequence[float]
+    ) -> float:
+        """``weights @ (1 / variance)``: a grasp's precision averaged over stiffness nodes (and shapes, by_shape)."""
+        if not self.by_shape:
+            return float(weights @ (1.0 / self.variance(profile, stiffness)))
+        total = 0.0
+        for shape, p in zip(SHAPES, shape_probs, strict=True):
+            if p > 0.0:
+                total += p * float(weights @ (1.0 / self.variance(profile, stiffness, shape)))
+        return total
+
+    def check_profile(self, profile: str) -> None:
+        """Raise a clear error unless the model was fitted on ``profile``."""
+        if profile not in self._rows:
+            raise ValueError(f"the error model has no profile {profile!r}; it was fitted on {list(self.profiles)}")
+
+    def _row(self, profile: str, shape: str | None = None) -> np.ndarray:
+        self.check_profile(profile)
+        rows = self._rows[profile]
+        if not self.by_shape:
+            if shape is not None:
+                raise ValueError(f"this error model is not per shape; got shape {shape!r}")
+            return rows[0]
+        if shape not in SHAPES:
+            raise ValueError(f"a per-shape error model needs a shape of {list(SHAPES)}, got {shape!r}")
+        return rows[SHAPES.index(shape)]
 
     def to_dict(self) -> dict:
         """Plain data (JSON)."""
-        return {"profiles": list(self.profiles), "log_k": list(self.log_k), "log_var": [list(r) for r in self.log_var]}
+        out = {"profiles": list(self.profiles), "log_k": list(self.log_k), "log_var": [list(r) for r in self.log_var]}
+        if self.by_shape:
+            out["by_shape"] = True
+        return out
 
     @classmethod
     def from_dict(cls, data: Mapping) -> ProfileErrorModel:
-        """The inverse of :meth:`to_dict` (every value checked)."""
-        if not isinstance(data, Mapping) or set(data) != {"profiles", "log_k", "log_var"}:
-            raise ValueError(f"expected a mapping with 'profiles', 'log_k' and 'log_var', got {data!r}")
-        return cls(tuple(data["profiles"]), tuple(data["log_k"]), tuple(tuple(r) for r in data["log_var"]))
+        """The inverse of :meth:`to_dict` (every value checked; without ``by_shape``, one row per profile)."""
+        keys = {"profiles", "log_k", "log_var"}
+        if not isinstance(data, Mapping) or not keys <= set(data) <= keys | {"by_shape"}:
+            raise ValueError(f"expected a mapping with 'profiles', 'log_k', 'log_var' (and 'by_shape'), got {data!r}")
+        rows = tuple(tuple(r) for r in data["log_var"])
+        return cls(tuple(data["profiles"]), tuple(data["log_k"]), rows, data.get("by_shape", False))
 
 
 class ActivePlanner:
@@ -305,7 +354,7 @@ class ActivePlanner:
         if not self.profiles:
             raise ValueError("an active planner needs at least one profile to probe with")
         for p in self.profiles:
-            errors._row(p)
+            errors.check_profile(p)
             correlation.index(p)
             if success is not None:
                 success._row(p)
@@ -559,7 +608,7 @@ class ActivePlanner:
         Gauss-Hermite nodes of the belief's stiffness; the error model holds its end knots beyond them.
         """
         k = belief.stiffness_mean + belief.std * self._x
-        return float(self._w @ (1.0 / self.errors.variance(profile, k)))
+        return self.errors.precision(profile, k, self._w, belief.shape_probs)
 
     def __repr__(self) -> str:
         return (

@@ -525,8 +525,57 @@ def test_the_error_model_round_trips_as_plain_data(errors):
     assert again == errors
     k = np.array([1.0, 20.0, 80.0, 300.0])
     np.testing.assert_array_equal(again.variance("slow", k), errors.variance("slow", k))
-    with pytest.raises(ValueError, match="'profiles', 'log_k' and 'log_var'"):
+    with pytest.raises(ValueError, match="'profiles', 'log_k', 'log_var'"):
         ProfileErrorModel.from_dict({"profiles": ["a"], "log_k": [0.0]})
+
+
+def _shaped_errors(sd_by_shape: dict[str, tuple[float, float, float]], seed: int = 0):
+    """Banks of two profiles of the same objects whose relative error depends on the shape."""
+    rng = np.random.default_rng(seed)
+    k = np.repeat(np.exp(np.linspace(np.log(2.0), np.log(150.0), 10)), 3)
+    shape = np.tile(np.arange(3), 10).astype(np.int8)
+    banks = {}
+    for name, sds in sd_by_shape.items():
+        sd = np.array(sds)[shape][:, None] * k[:, None]
+        mean = k[:, None] + sd * rng.standard_normal((len(k), 6))
+        probs = np.full((len(k), 6, 3), 0.05)
+        probs[np.arange(len(k)), :, shape] = 0.9
+        meta = {"prior": PRIOR_META, "rho": 0.0, "probes": 6, "profile": name}
+        seeds = np.zeros((len(k), 6), dtype=np.uint64)
+        banks[name] = ProbeBank(k, shape, mean, sd**2 * np.ones((1, 6)), probs, seeds, meta)
+    return banks
+
+
+def test_a_per_shape_error_model_holds_each_shapes_error_and_the_planner_probes_by_the_shape_read():
+    banks = _shaped_errors({"boxy": (0.5, 0.05, 0.5), "round": (0.5, 0.5, 0.05)})
+    model = ProfileErrorModel.fit(banks, by_shape=True)
+    pooled = ProfileErrorModel.fit(banks)
+    assert model.by_shape and len(model.log_var) == 6 and not pooled.by_shape
+    k = 40.0
+    assert model.variance("boxy", k, "box") < 0.05 * model.variance("boxy", k, "sphere")
+    assert model.variance("round", k, "sphere") < 0.05 * model.variance("round", k, "box")
+    # the pooled model's error lies between the shapes'
+    assert model.variance("boxy", k, "box") < pooled.variance("boxy", k) < model.variance("boxy", k, "sphere")
+    w = np.array([1.0])
+    mixed = model.precision("boxy", np.array([k]), w, (0.0, 0.5, 0.5))
+    assert mixed == pytest.approx(0.5 / model.variance("boxy", k, "box") + 0.5 / model.variance("boxy", k, "sphere"))
+    corr = ProfileCorrelation(("boxy", "round"), ((0.2, 0.0), (0.0, 0.2)))
+    planner = ActivePlanner(model, corr, PRIOR)
+    for shape, want in ((1, "boxy"), (2, "round")):
+        probs = tuple(0.98 if s == shape else 0.01 for s in range(3))
+        seen = Belief(40.0, 300.0, probs)
+        grasps = [("boxy" if want == "round" else "round", seen)]
+        assert planner.decide(seen, grasps) == Probe(want)
+    again = ProfileErrorModel.from_dict(json.loads(json.dumps(model.to_dict())))
+    assert again == model and model.to_dict()["by_shape"] is True
+    with pytest.raises(ValueError, match="needs a shape of"):
+        model.variance("boxy", k)
+    with pytest.raises(ValueError, match="not per shape"):
+        pooled.variance("boxy", k, "box")
+    with pytest.raises(ValueError, match=r"3 per profile \(6 rows\)"):
+        ProfileErrorModel(model.profiles, model.log_k, model.log_var[:2], by_shape=True)
+    with pytest.raises(ValueError, match="by_shape must be True or False"):
+        ProfileErrorModel(pooled.profiles, pooled.log_k, pooled.log_var, by_shape=1)
 
 
 @pytest.mark.parametrize(
