@@ -1,15 +1,16 @@
-"""The rule of 2026-12-25-shape-calibration.md: a reading calibration per profile and shape (S) against O?
+"""The rules of 2026-12-25-shape-calibration.md: S (per profile and shape), and SE (S, errors per shape), against O.
 
 Usage: python docs/experiments/active_shape_calibration_choice.py [OUT_JSON]
 
 On ``val_dense`` cross-fitted as in 2026-12-25-ease-off-probe.md (fitting on ``val_log`` and the
 other fold), the five shipped profiles, with the hand-over: ``active`` (the shipped look-ahead,
 its opening tuned on the fitting banks) with every grasp calibrated by O (shipped,
-``decide.ReadingCalibration``) against S (``decide.ShapeReadingCalibration``). Over both folds'
-240 held-out objects: the expected cost per object, paired S minus O. The rule: S is chosen if
-that paired interval lies below zero. Reported beside it, deciding nothing: each profile's
-``lookahead@p`` and expected-cost planners, and the held-out mean log error per profile, shape and
-band of k. Validation only; no test split is read.
+``decide.ReadingCalibration``), by S (``decide.ShapeReadingCalibration``), and by S with the
+planner's error model per shape as well (SE, ``ProfileErrorModel.fit(by_shape=True)``). Over
+both folds' 240 held-out objects: the expected cost per object, paired against O. The rules: S
+(then SE) is chosen if its paired interval lies below zero. Reported beside it, deciding
+nothing: each profile's ``lookahead@p`` and expected-cost planners, and the held-out mean log
+error per profile, shape and band of k. Validation only; no test split is read.
 """
 
 from __future__ import annotations
@@ -33,16 +34,17 @@ from decide import (
 from decide.profile_sources import bank_profile
 
 BANDS = ((0.0, 5.0), (5.0, 30.0), (30.0, np.inf))  # N/m: the log's table
-CANDIDATES = {"O": ReadingCalibration, "S": ShapeReadingCalibration}
+CANDIDATES = {"O": ReadingCalibration, "S": ShapeReadingCalibration, "SE": ShapeReadingCalibration}
+BY_SHAPE_ERRORS = {"SE"}  # candidates whose planner's error model is per shape as well (the second rule)
 
 
-def cross_fit(val_log: dict, dense: dict, parts: list[np.ndarray], f: int, kind):
+def cross_fit(val_log: dict, dense: dict, parts: list[np.ndarray], f: int, kind, by_shape: bool = False):
     """Fold ``f``: the calibration ``kind`` fitted on val_log and the other fold, the fitting and held-out sources."""
     raw = {bank_profile(val_log[p]): ProbeBank.concatenate([val_log[p], dense[p].objects(parts[1 - f])]) for p in FIVE}
     cal = kind.fit(raw, two_sided=True, exponents=None)
     fit = sa.profile_banks(list(raw.values()), calibration=cal)
     held = sa.profile_banks([dense[p].objects(parts[f]) for p in FIVE], val=fit, calibration=cal)
-    return fit, held, ProfileErrorModel.fit(fit)
+    return fit, held, ProfileErrorModel.fit(fit, by_shape=by_shape)
 
 
 def log_errors(held) -> dict:
@@ -71,7 +73,7 @@ def main(out: str | None = None) -> dict:
     for f in (0, 1):
         fold: dict = {}
         for name, kind in CANDIDATES.items():
-            fit, held, errors = cross_fit(val_log, dense, parts, f, kind)
+            fit, held, errors = cross_fit(val_log, dense, parts, f, kind, name in BY_SHAPE_ERRORS)
             opening = sa.tune_opening(fit, errors, grip, costs)
             planners = {"active": sa.active_planner(held, errors, costs.c_probe, costs, grip, True, opening)}
             for p in held.profiles:
@@ -99,8 +101,14 @@ def main(out: str | None = None) -> dict:
     summary: dict = {name: {n: float(np.concatenate(c).mean()) for n, c in runs.items()} for name, runs in per.items()}
     summary["active_S_minus_O"] = paired(np.concatenate(per["S"]["active"]), np.concatenate(per["O"]["active"]))
     summary["chosen"] = bool(summary["active_S_minus_O"]["hi"] < 0.0)
+    summary["active_SE_minus_O"] = paired(np.concatenate(per["SE"]["active"]), np.concatenate(per["O"]["active"]))
+    summary["active_SE_minus_S"] = paired(np.concatenate(per["SE"]["active"]), np.concatenate(per["S"]["active"]))
+    summary["SE_chosen"] = bool(summary["active_SE_minus_O"]["hi"] < 0.0)
     summary["single_S_minus_O"] = {
         n: paired(np.concatenate(per["S"][n]), np.concatenate(per["O"][n])) for n in per["S"] if n != "active"
+    }
+    summary["single_SE_minus_S"] = {
+        n: paired(np.concatenate(per["SE"][n]), np.concatenate(per["S"][n])) for n in per["SE"] if n != "active"
     }
     for name in CANDIDATES:  # active against each single profile, under each calibration
         summary[f"active_minus_single_{name}"] = {
