@@ -54,6 +54,7 @@ from decide import (
     SuccessCalibration,
     estimate_profile_correlation,
     make_planner,
+    run_active_object,
     run_active_policy,
     summarise,
 )
@@ -276,12 +277,10 @@ def opening_costs(
     success: SuccessCalibration | None = None,
 ) -> dict[str | None, float]:
     """``active``'s mean expected cost on ``val`` with each opening (None: its own choice), with the hand-over."""
-    out = {}
-    for opening in (None, *val.profiles):
-        planner = active_planner(val, errors, costs.c_probe, costs, grip, True, opening, horizon, success)
-        res = _run(planner, val, grip, costs)
-        out[opening] = float(np.mean([r.cost for r in res]))
-    return out
+    openings = (None, *val.profiles)
+    planners = [active_planner(val, errors, costs.c_probe, costs, grip, True, o, horizon, success) for o in openings]
+    results = _runs(planners, val, grip, costs)
+    return {o: float(np.mean([r.cost for r in res])) for o, res in zip(openings, results, strict=True)}
 
 
 def tune_opening(
@@ -315,6 +314,23 @@ def _run(planner, source: ProfileBanks, grip: GripConfig, costs: CostConfig) -> 
     return run_active_policy(planner, source, grip=grip, costs=costs, max_probes=source.max_probes)
 
 
+def _runs(
+    planners: Sequence, source: ProfileBanks, grip: GripConfig, costs: CostConfig | Sequence[CostConfig]
+) -> list[list[ActiveResult]]:
+    """:func:`_run` of each planner (with ``costs``, or its own of a sequence), object by object.
+
+    The results are :func:`_run`'s (an episode depends on its planner and its object alone), but
+    every planner of a sweep meets one object's beliefs in turn, while the grip rule's and the
+    preposterior's memos still hold them, instead of a whole pass of objects later.
+    """
+    each = list(costs) if isinstance(costs, Sequence) else [costs] * len(planners)
+    out: list[list[ActiveResult]] = [[] for _ in planners]
+    for i in range(source.n_objects):
+        for res, planner, c in zip(out, planners, each, strict=True):
+            res.append(run_active_object(planner, source, i, grip=grip, costs=c, max_probes=source.max_probes))
+    return out
+
+
 def openings_by_price(
     val: ProfileBanks,
     errors: ProfileErrorModel,
@@ -328,12 +344,18 @@ def openings_by_price(
 
     ``measured``: the opening costs at ``costs.c_probe`` already worked out (reused at that price).
     """
-    out = []
-    for c in ACTIVE_PROBE_PRICES:
-        priced = replace(costs, c_probe=c)
-        known = measured if measured is not None and c == costs.c_probe else None
-        out.append(tune_opening(val, errors, grip, priced, measured=known, horizon=horizon, success=success))
-    return out
+    openings = (None, *val.profiles)
+    priced = {c: replace(costs, c_probe=c) for c in ACTIVE_PROBE_PRICES}
+    todo = [c for c in ACTIVE_PROBE_PRICES if measured is None or c != costs.c_probe]
+    planners = [
+        active_planner(val, errors, c, priced[c], grip, True, o, horizon, success) for c in todo for o in openings
+    ]
+    results = _runs(planners, val, grip, [priced[c] for c in todo for _ in openings])
+    by_price = {c: dict(measured) for c in ACTIVE_PROBE_PRICES if c not in todo} if measured is not None else {}
+    for j, c in enumerate(todo):
+        chunk = results[j * len(openings) : (j + 1) * len(openings)]
+        by_price[c] = {o: float(np.mean([r.cost for r in res])) for o, res in zip(openings, chunk, strict=True)}
+    return [tune_opening(val, errors, grip, priced[c], measured=by_price[c]) for c in ACTIVE_PROBE_PRICES]
 
 
 def curves(
@@ -358,27 +380,25 @@ def curves(
             raise ValueError(f"give one opening per price of {ACTIVE_PROBE_PRICES}, got {len(per_price)}")
     out = {}
     for p in source.profiles:
-        runs = [
-            _run(threshold_planner(source, p, t, source.max_probes, grip), source, grip, costs) for t in THRESHOLD_SWEEP
-        ]
+        runs = _runs(
+            [threshold_planner(source, p, t, source.max_probes, grip) for t in THRESHOLD_SWEEP], source, grip, costs
+        )
         out[f"threshold@{p}"] = _curve(f"threshold@{p}", THRESHOLD_SWEEP, runs, source, costs)
-        runs = [
-            _run(expected_cost_planner(source, p, c, costs, grip, False), source, grip, costs)
-            for c in EXPECTED_COST_PROBE_PRICES
-        ]
+        planners = [expected_cost_planner(source, p, c, costs, grip, False) for c in EXPECTED_COST_PROBE_PRICES]
+        runs = _runs(planners, source, grip, costs)
         out[f"expected-cost@{p}"] = _curve(f"expected-cost@{p}", EXPECTED_COST_PROBE_PRICES, runs, source, costs)
-        runs = [
-            _run(
-                active_planner(source, errors, c, costs, grip, False, None, horizon, success, [p]), source, grip, costs
-            )
+        planners = [
+            active_planner(source, errors, c, costs, grip, False, None, horizon, success, [p])
             for c in ACTIVE_PROBE_PRICES
         ]
-        out[f"lookahead@{p}"] = _curve(f"lookahead@{p}", ACTIVE_PROBE_PRICES, runs, source, costs)
-    runs = [
-        _run(active_planner(source, errors, c, costs, grip, False, o, horizon, success), source, grip, costs)
+        out[f"lookahead@{p}"] = _curve(
+            f"lookahead@{p}", ACTIVE_PROBE_PRICES, _runs(planners, source, grip, costs), source, costs
+        )
+    planners = [
+        active_planner(source, errors, c, costs, grip, False, o, horizon, success)
         for c, o in zip(ACTIVE_PROBE_PRICES, per_price, strict=True)
     ]
-    out["active"] = _curve("active", ACTIVE_PROBE_PRICES, runs, source, costs)
+    out["active"] = _curve("active", ACTIVE_PROBE_PRICES, _runs(planners, source, grip, costs), source, costs)
     return out
 
 

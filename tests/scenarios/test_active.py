@@ -305,3 +305,21 @@ def test_the_shipped_env_is_the_comparisons_calibrated_source():
     assert source.correlation == want.correlation
     obs, _ = env.reset(seed=0)
     assert env.observation_space.contains(obs)
+
+
+def test_a_sweep_run_object_by_object_is_each_planner_run_alone(pair):
+    from scenarios.active import _runs, expected_cost_planner
+
+    test, val = pair
+    errors, grip = ProfileErrorModel.fit(val), GripConfig()
+    costs = [CostConfig(c_probe=c) for c in (0.01, 0.05, 0.2)]
+    planners = [active_planner(test, errors, c.c_probe, c, grip, True) for c in costs]
+    planners.append(expected_cost_planner(test, "stair", 0.05, costs[1], grip, False))
+    each = [*costs, costs[1]]
+    swept = _runs(planners, test, grip, each)
+    alone = [
+        run_active_policy(pl, test, grip=grip, costs=c, max_probes=test.max_probes)
+        for pl, c in zip(planners, each, strict=True)
+    ]
+    assert swept == alone
+    assert len({tuple(r.cost for r in res) for res in swept}) > 1  # the settings differ: a real sweep
