@@ -576,6 +576,9 @@ class ActivePlanner:
         if not kept:
             return gain, math.nan, math.nan, float(self._c[q, q])
         rows = [self.correlation.index(p) for p, _ in kept]
+        if len(rows) == 1:  # R = [1]: the solve below, without its overhead (the same bits)
+            c, a0 = float(self._c[rows[0], q]), math.sqrt(kept[0][1])
+            return gain, c * a0, c * c, float(self._c[q, q])
         r_mat = self._c[np.ix_(rows, rows)]
         np.fill_diagonal(r_mat, 1.0)
         r = self._c[rows, q]
