@@ -57,13 +57,14 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from decide.bank import ProbeBank
 from decide.beliefs import N_SHAPES, SHAPES, Belief
 from decide.closed_loop import ObjectResult, episode_step
-from decide.grip import grip_rule
+from decide.grip import BestSuccessAtMeans, grip_rule
 from decide.outcome import CostConfig, GripConfig, Outcome, realised_cost
 from decide.planners import (
     DEFAULT_MAX_PROBES,
@@ -95,6 +96,18 @@ ranked by their bound (:meth:`ActivePlanner._best_probe`)."""
 
 MSE_FLOOR = 1e-8
 """Floor of a fitted mean squared error, relative to k^2 (a bank of exact readings still has a finite log)."""
+
+
+class _Plan(NamedTuple):
+    """A plan of ``count`` more grasps of one profile while :meth:`ActivePlanner._best_probe` sums its nodes."""
+
+    index: int  # the profile's place in the planner's profiles (ties go to the first)
+    profile: str
+    cost: float  # its probes' cost
+    values: BestSuccessAtMeans  # the grip rule's success at each node, worked out on demand
+    lead: str | None  # the profile whose success map reads its claims (None: as they are)
+    terms: list[float]  # each node's weighted cost of ending (0 until summed)
+    known: list[float]  # the terms summed so far, in the order summed
 
 
 @dataclass(frozen=True, slots=True)
@@ -454,7 +467,13 @@ class ActivePlanner:
         slack = PRUNE_SLACK * c_fail  # the rounding of a node's cost of ending (a mapped claim a bit over 1)
         longest = max(1, min(self.horizon, self.max_probes - len(grasps)))
         order = self._node_order
-        plans = []
+
+        def add_node(plan: _Plan, j: int) -> None:
+            s = plan.values[j] if plan.lead is None else self.success.rate(plan.lead, plan.values[j])
+            plan.terms[j] = self._weights[j] * min(c_fail * (1.0 - s), c_abstain)
+            plan.known.append(plan.terms[j])
+
+        plans: list[tuple[float, _Plan]] = []
         for i, p in enumerate(self.profiles):
             terms = self._plan_terms(belief, grasps, p)
             if terms is None:  # its net saving is -cost <= 0: never chosen
@@ -467,29 +486,23 @@ class ActivePlanner:
                 if self.success is not None:
                     lead = leading_profile({**gains, p: gains.get(p, 0.0) + count * terms[0]})
                 values = _node_values(belief, sd, var_post, self.grip, self._nodes)
-                costs = [0.0] * len(order)
-                known = []
+                plan = _Plan(i, p, count * self.probe_costs[p], values, lead, [0.0] * len(order), [])
                 for j in order[:BOUND_NODES]:
-                    s = values[j] if lead is None else self.success.rate(lead, values[j])
-                    costs[j] = self._weights[j] * min(c_fail * (1.0 - s), c_abstain)
-                    known.append(costs[j])
-                cost = count * self.probe_costs[p]
-                plans.append(((stop - math.fsum(known)) - cost, i, p, cost, values, lead, costs, known))
-        plans.sort(key=lambda plan: -plan[0])  # stable: ties keep the profiles' order
+                    add_node(plan, j)
+                plans.append(((stop - math.fsum(plan.known)) - plan.cost, plan))
+        plans.sort(key=lambda item: -item[0])  # stable: ties keep the profiles' order
         best, best_i, value = None, -1, 0.0
-        for bound, i, p, cost, values, lead, costs, known in plans:
+        for bound, plan in plans:
             if bound <= value - slack:
                 break  # this plan and every later one (bounds in decreasing order) cannot win
-            for j in order[len(known) :]:
-                s = values[j] if lead is None else self.success.rate(lead, values[j])
-                costs[j] = self._weights[j] * min(c_fail * (1.0 - s), c_abstain)
-                known.append(costs[j])
-                if (stop - math.fsum(known)) - cost <= value - slack:
+            for j in order[len(plan.known) :]:
+                add_node(plan, j)
+                if (stop - math.fsum(plan.known)) - plan.cost <= value - slack:
                     break
-            else:
-                net = (stop - math.fsum(costs)) - cost
-                if net > value or (net == value and best is not None and i < best_i):
-                    best, best_i, value = p, i, net
+            else:  # every node summed: the net saving net_savings gives this plan, to the bit
+                net = (stop - math.fsum(plan.terms)) - plan.cost
+                if net > value or (net == value and best is not None and plan.index < best_i):
+                    best, best_i, value = plan.profile, plan.index, net
         return best
 
     def net_savings(self, belief: Belief, grasps: Grasps = (), p_now: float | None = None) -> dict[str, float]:
