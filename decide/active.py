@@ -39,8 +39,8 @@ cost_q`` over n = 1 to ``horizon`` (by default as many grasps as the budget leav
 of information is not concave in the grasps bought, so a profile whose one grasp is not worth
 its price may be worth a few (KG(*), Frazier and Powell 2010). The planner probes with the
 profile of the largest such net saving if that is > 0, else ends by the cheaper of grip and
-hand-over (``horizon=1``: the one-step planner). After a grasp it finds that profile without
-working most plans out in full: a plan's net saving is at most ``stop`` less the part of the
+hand-over (``horizon=1``: the one-step planner). It finds that profile without working most
+plans out in full: a plan's net saving is at most ``stop`` less the part of the
 expectation already summed less its cost, so a plan is given up once that bound falls below
 the best found (the same choice, to the bit, as ranking :meth:`ActivePlanner.net_savings`). So a
 profile is chosen for what it is expected to add to the grasps already made: a second grasp
@@ -104,10 +104,11 @@ class _Plan(NamedTuple):
     index: int  # the profile's place in the planner's profiles (ties go to the first)
     profile: str
     cost: float  # its probes' cost
-    values: BestSuccessAtMeans  # the grip rule's success at each node, worked out on demand
+    values: list[BestSuccessAtMeans]  # per end: the grip rule's success at each node, worked out on demand
     lead: str | None  # the profile whose success map reads its claims (None: as they are)
-    terms: list[float]  # each node's weighted cost of ending (0 until summed)
-    known: list[float]  # the terms summed so far, in the order summed
+    terms: list[list[float]]  # per end, each node's weighted cost of ending (0 until summed)
+    known: list[list[float]]  # per end, the terms summed so far
+    summed: list[tuple[int, int]]  # the (end, node) pairs summed, in order
 
 
 @dataclass(frozen=True, slots=True)
@@ -318,9 +319,9 @@ class ActivePlanner:
             by the belief's leading profile, and a plan's cost of ending that of the claims
             mapped by the profile leading after it (:func:`decide.success_calibration.leading_profile`).
             Before any grasp the prior's claim is used as it is.
-        bounded: Whether a decision after a grasp gives up plans by a bound on their net
-            saving (default True; module docstring); False works every plan out in full, for
-            checking and timing: the same choice, slower.
+        bounded: Whether a decision gives up plans by a bound on their net saving (default
+            True; module docstring); False works every plan out in full, for checking and
+            timing: the same choice, slower.
     """
 
     name = "active"
@@ -393,6 +394,7 @@ class ActivePlanner:
         self._weights = tuple(float(v) for v in w / w.sum())
         self._w = w / w.sum()
         self._node_order = tuple(int(j) for j in np.argsort(-self._w, kind="stable"))
+        self._one_end_order = tuple((0, j) for j in self._node_order)
         self._c = np.array(correlation.matrix)
         self._lam0 = 0.0 if prior is None else 1.0 / prior.stiffness_var
         self._before_any: dict[Belief, ActiveAction] = {}  # the first choice: one per prior, not per object
@@ -438,13 +440,13 @@ class ActivePlanner:
         stop: Grip | Abstain = Abstain() if self.abstain and self.costs.c_abstain < grip_cost else Grip(choice.depth_m)
         if n >= self.max_probes or stop_cost <= min(self.probe_costs.values()):
             return stop
-        if n == 0 or not self.bounded:  # the prior's choice is worked out once: every plan in full
+        if self.bounded:
+            best = self._best_probe(belief, grasps, choice.p_success, gains)
+        else:
             best, value = None, 0.0
             for p, net in self.net_savings(belief, grasps, choice.p_success).items():
                 if net > value:
                     best, value = p, net
-        else:
-            best = self._best_probe(belief, grasps, choice.p_success, gains)
         return stop if best is None else Probe(best)
 
     def _best_probe(
@@ -458,20 +460,41 @@ class ActivePlanner:
         bound falls below the best net saving so far cannot be chosen. Plans are taken in the
         order of their bound from the nodes of largest weight, and each plan's nodes in the
         order of their weight, so the best plan is usually met first and the others are
-        given up after a node or two. A plan not given up is worked out in full, to the bits
-        :meth:`net_savings` gives it.
+        given up after a node or two. Before any grasp a plan's expectation is over the shapes
+        the grasp reveals (:meth:`_ends`), and its nodes are taken over every shape, by their
+        weight times the shape's probability. A plan not given up is worked out in full, to
+        the bits :meth:`net_savings` gives it.
         """
         c_fail = self.costs.c_fail
         c_abstain = self.costs.c_abstain if self.abstain else math.inf
         stop = min(c_fail * (1.0 - self._rate(p_now, gains)), c_abstain)
         slack = PRUNE_SLACK * c_fail  # the rounding of a node's cost of ending (a mapped claim a bit over 1)
         longest = max(1, min(self.horizon, self.max_probes - len(grasps)))
-        order = self._node_order
+        ends = self._ends(belief, grasps)
+        weights = [q for q, _ in ends]
+        # (end, node) pairs in the order of their weight in the expectation
+        if len(ends) == 1:
+            order = self._one_end_order
+        else:
+            order = sorted(
+                ((e, j) for e in range(len(ends)) for j in self._node_order),
+                key=lambda ej: -weights[ej[0]] * self._weights[ej[1]],
+            )
 
-        def add_node(plan: _Plan, j: int) -> None:
-            s = plan.values[j] if plan.lead is None else self.success.rate(plan.lead, plan.values[j])
-            plan.terms[j] = self._weights[j] * min(c_fail * (1.0 - s), c_abstain)
-            plan.known.append(plan.terms[j])
+        def add_node(plan: _Plan, e: int, j: int) -> None:
+            v = plan.values[e][j]
+            s = v if plan.lead is None else self.success.rate(plan.lead, v)
+            plan.terms[e][j] = self._weights[j] * min(c_fail * (1.0 - s), c_abstain)
+            plan.known[e].append(plan.terms[e][j])
+            plan.summed.append((e, j))
+
+        def expected(parts: list[list[float]]) -> float:
+            if len(parts) == 1:  # 0.0 + 1.0 * fsum: the same bits
+                return math.fsum(parts[0])
+            total = 0.0  # net_savings' sum over the ends, to the bit
+            for q, part in zip(weights, parts, strict=True):
+                total += q * math.fsum(part)
+            return total
 
         plans: list[tuple[float, _Plan]] = []
         for i, p in enumerate(self.profiles):
@@ -485,22 +508,32 @@ class ActivePlanner:
                 lead = None
                 if self.success is not None:
                     lead = leading_profile({**gains, p: gains.get(p, 0.0) + count * terms[0]})
-                values = _node_values(belief, sd, var_post, self.grip, self._nodes)
-                plan = _Plan(i, p, count * self.probe_costs[p], values, lead, [0.0] * len(order), [])
-                for j in order[:BOUND_NODES]:
-                    add_node(plan, j)
-                plans.append(((stop - math.fsum(plan.known)) - plan.cost, plan))
+                values = [_node_values(end, sd, var_post, self.grip, self._nodes) for _, end in ends]
+                n_nodes = len(self._nodes)
+                plan = _Plan(
+                    i,
+                    p,
+                    count * self.probe_costs[p],
+                    values,
+                    lead,
+                    [[0.0] * n_nodes for _ in ends],
+                    [[] for _ in ends],
+                    [],
+                )
+                for e, j in order[:BOUND_NODES]:
+                    add_node(plan, e, j)
+                plans.append(((stop - expected(plan.known)) - plan.cost, plan))
         plans.sort(key=lambda item: -item[0])  # stable: ties keep the profiles' order
         best, best_i, value = None, -1, 0.0
         for bound, plan in plans:
             if bound <= value - slack:
                 break  # this plan and every later one (bounds in decreasing order) cannot win
-            for j in order[len(plan.known) :]:
-                add_node(plan, j)
-                if (stop - math.fsum(plan.known)) - plan.cost <= value - slack:
+            for e, j in order[len(plan.summed) :]:
+                add_node(plan, e, j)
+                if (stop - expected(plan.known)) - plan.cost <= value - slack:
                     break
             else:  # every node summed: the net saving net_savings gives this plan, to the bit
-                net = (stop - math.fsum(plan.terms)) - plan.cost
+                net = (stop - expected(plan.terms)) - plan.cost
                 if net > value or (net == value and best is not None and plan.index < best_i):
                     best, best_i, value = plan.profile, plan.index, net
         return best
@@ -513,17 +546,7 @@ class ActivePlanner:
         c_fail = self.costs.c_fail
         c_abstain = self.costs.c_abstain if self.abstain else math.inf
         stop = min(c_fail * (1.0 - self._rate(p_now, gains)), c_abstain)
-        # Before any grasp, the next one reveals the shape (reveal_shape): the end's cost is
-        # averaged over the shapes, each known.
-        if self.reveal_shape and not grasps:
-            n_shapes = len(belief.shape_probs)
-            ends = [
-                (q, Belief(belief.stiffness_mean, belief.stiffness_var, tuple(float(j == s) for j in range(n_shapes))))
-                for s, q in enumerate(belief.shape_probs)
-                if q > 0.0
-            ]
-        else:
-            ends = [(1.0, belief)]
+        ends = self._ends(belief, grasps)
         longest = max(1, min(self.horizon, self.max_probes - len(grasps)))
         out = {}
         for p in self.profiles:
@@ -551,6 +574,21 @@ class ActivePlanner:
                 best = max(best, saving - count * self.probe_costs[p])
             out[p] = best
         return out
+
+    def _ends(self, belief: Belief, grasps: Grasps) -> list[tuple[float, Belief]]:
+        """The beliefs a plan's cost of ending is averaged over, with their weights.
+
+        Before any grasp, the next one reveals the shape (``reveal_shape``): each shape's
+        probability, with the shape known; otherwise the belief itself.
+        """
+        if self.reveal_shape and not grasps:
+            n_shapes = len(belief.shape_probs)
+            return [
+                (q, Belief(belief.stiffness_mean, belief.stiffness_var, tuple(float(j == s) for j in range(n_shapes))))
+                for s, q in enumerate(belief.shape_probs)
+                if q > 0.0
+            ]
+        return [(1.0, belief)]
 
     def _rate(self, claim: float, gains: Mapping[str, float]) -> float:
         """The claim mapped by the leading profile of ``gains`` (as it is without a calibration or a grasp)."""

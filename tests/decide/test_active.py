@@ -389,7 +389,7 @@ NEAR_TIE = {
     belief=beliefs(mean=(1.0, 250.0), var=(1.0, 1e4)),
     grasps=st.lists(
         st.tuples(st.sampled_from(["coarse", "fine", "twin"]), beliefs(mean=(1.0, 250.0), var=(1.0, 1e4))),
-        min_size=1,
+        min_size=0,  # none: the first choice, over the shapes the grasp reveals
         max_size=3,
     ),
     c_probe=st.floats(1e-3, 0.2),
@@ -399,9 +399,7 @@ NEAR_TIE = {
     mapped=st.booleans(),
     order=st.permutations(["coarse", "fine", "twin"]),
 )
-def test_after_a_grasp_it_probes_with_the_first_best_net_saving(
-    belief, grasps, c_probe, slower, abstain, horizon, mapped, order
-):
+def test_it_probes_with_the_first_best_net_saving(belief, grasps, c_probe, slower, abstain, horizon, mapped, order):
     # It settles the choice from a few quadrature nodes of most plans: the same choice as
     # working every plan out in full (net_savings), ties included.
     planner = ActivePlanner(
@@ -419,6 +417,7 @@ def test_after_a_grasp_it_probes_with_the_first_best_net_saving(
     action = planner.decide(belief, grasps)
     assert action == Probe(best) if best is not None else isinstance(action, Grip | Abstain)
     planner.bounded = False
+    planner.clear_memo()  # before any grasp the choice is remembered: work it out again, in full
     assert planner.decide(belief, grasps) == action
 
 
