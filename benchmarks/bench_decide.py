@@ -124,6 +124,12 @@ def bench_active(test_names: str, val_names: str) -> None:
             test, errors, costs.c_probe, costs, GripConfig(), abstain, horizon=horizon, success=mapped, bounded=False
         )
         full = {n: per_call_us(lambda c, pl=in_full: pl.decide(*c), items) for n, items in cases.items() if n}
+
+        def fresh_in_full(c, pl=in_full):
+            pl.clear_memo()
+            return pl.decide(*c)
+
+        full_first = per_call_us(fresh_in_full, cases[0])
         label = ("with the hand-over" if abstain else "no hand-over") + (", one-step" if horizon == 1 else "")
         label += ", claims mapped (SuccessCalibration)" if mapped is not None else ""
         print(
@@ -133,7 +139,8 @@ def bench_active(test_names: str, val_names: str) -> None:
         )
         print(
             f"    every plan in full instead (bounded=False): after 1 grasp {full[1]:8.1f} us"
-            f" ({full[1] / times[1]:.1f} x), after 2 {full[2]:8.1f} us ({full[2] / times[2]:.1f} x)"
+            f" ({full[1] / times[1]:.1f} x), after 2 {full[2]:8.1f} us ({full[2] / times[2]:.1f} x),"
+            f" the first choice {full_first:.0f} us ({full_first / worked_out:.1f} x)"
         )
 
 
