@@ -107,8 +107,7 @@ class _Plan(NamedTuple):
     values: list[BestSuccessAtMeans]  # per end: the grip rule's success at each node, worked out on demand
     lead: str | None  # the profile whose success map reads its claims (None: as they are)
     terms: list[list[float]]  # per end, each node's weighted cost of ending (0 until summed)
-    known: list[list[float]]  # per end, the terms summed so far
-    summed: list[tuple[int, int]]  # the (end, node) pairs summed, in order
+    known: list[list[float]]  # per end, the terms summed so far (in the order of the (end, node) pairs)
 
 
 @dataclass(frozen=True, slots=True)
@@ -481,19 +480,15 @@ class ActivePlanner:
                 key=lambda ej: -weights[ej[0]] * self._weights[ej[1]],
             )
 
-        def add_node(plan: _Plan, e: int, j: int) -> None:
-            v = plan.values[e][j]
-            s = v if plan.lead is None else self.success.rate(plan.lead, v)
-            plan.terms[e][j] = self._weights[j] * min(c_fail * (1.0 - s), c_abstain)
-            plan.known[e].append(plan.terms[e][j])
-            plan.summed.append((e, j))
+        rate = None if self.success is None else self.success.rate
+        node_weights, fsum, single = self._weights, math.fsum, len(ends) == 1
 
         def expected(parts: list[list[float]]) -> float:
-            if len(parts) == 1:  # 0.0 + 1.0 * fsum: the same bits
-                return math.fsum(parts[0])
+            if single:  # 0.0 + 1.0 * fsum: the same bits (inlined where it is hot)
+                return fsum(parts[0])
             total = 0.0  # net_savings' sum over the ends, to the bit
             for q, part in zip(weights, parts, strict=True):
-                total += q * math.fsum(part)
+                total += q * fsum(part)
             return total
 
         plans: list[tuple[float, _Plan]] = []
@@ -506,31 +501,29 @@ class ActivePlanner:
                 if sd == 0.0:  # saving 0, net -count cost <= 0
                     continue
                 lead = None
-                if self.success is not None:
+                if rate is not None:
                     lead = leading_profile({**gains, p: gains.get(p, 0.0) + count * terms[0]})
                 values = [_node_values(end, sd, var_post, self.grip, self._nodes) for _, end in ends]
-                n_nodes = len(self._nodes)
-                plan = _Plan(
-                    i,
-                    p,
-                    count * self.probe_costs[p],
-                    values,
-                    lead,
-                    [[0.0] * n_nodes for _ in ends],
-                    [[] for _ in ends],
-                    [],
-                )
-                for e, j in order[:BOUND_NODES]:
-                    add_node(plan, e, j)
-                plans.append(((stop - expected(plan.known)) - plan.cost, plan))
+                empty = [[0.0] * len(node_weights) for _ in ends]
+                plan = _Plan(i, p, count * self.probe_costs[p], values, lead, empty, [[] for _ in ends])
+                for e, j in order[:BOUND_NODES]:  # (the same term as in the loop below)
+                    v = values[e][j]
+                    term = node_weights[j] * min(c_fail * (1.0 - (v if lead is None else rate(lead, v))), c_abstain)
+                    plan.terms[e][j] = term
+                    plan.known[e].append(term)
+                plans.append(((stop - (fsum(plan.known[0]) if single else expected(plan.known))) - plan.cost, plan))
         plans.sort(key=lambda item: -item[0])  # stable: ties keep the profiles' order
         best, best_i, value = None, -1, 0.0
         for bound, plan in plans:
             if bound <= value - slack:
                 break  # this plan and every later one (bounds in decreasing order) cannot win
-            for e, j in order[len(plan.summed) :]:
-                add_node(plan, e, j)
-                if (stop - expected(plan.known)) - plan.cost <= value - slack:
+            values, lead, known = plan.values, plan.lead, plan.known
+            for e, j in order[sum(map(len, known)) :]:
+                v = values[e][j]
+                term = node_weights[j] * min(c_fail * (1.0 - (v if lead is None else rate(lead, v))), c_abstain)
+                plan.terms[e][j] = term
+                known[e].append(term)
+                if (stop - (fsum(known[0]) if single else expected(known))) - plan.cost <= value - slack:
                     break
             else:  # every node summed: the net saving net_savings gives this plan, to the bit
                 net = (stop - expected(plan.terms)) - plan.cost
