@@ -180,15 +180,21 @@ def sources(
 
 
 def shipped_env(
-    test: Sequence[str] = DEFAULT_TEST_BANKS, val: Sequence[str] = DEFAULT_VAL_BANKS, **kwargs: object
+    test: Sequence[str] = DEFAULT_TEST_BANKS,
+    val: Sequence[str] = DEFAULT_VAL_BANKS,
+    *,
+    by_shape: bool = False,
+    **kwargs: object,
 ) -> gym.Env:
     """``grasp_belief/ActiveRegrasp-v0`` on shipped banks, calibrated as ``grasp-belief active`` is.
 
     ``test``, ``val``: shipped bank names or files, one test bank per profile (:func:`sources`:
-    the reading calibration and the correlation come from ``val``). ``kwargs`` go to the env
-    (``costs``, ``grip``, ``max_probes``).
+    the reading calibration and the correlation come from ``val``). ``by_shape``: the reading
+    calibration per profile and shape (``--calibration reading-shape``). ``kwargs`` go to the
+    env (``costs``, ``grip``, ``max_probes``).
     """
-    source, _, _ = sources([resolve_bank(n, BANKS_DIR) for n in test], [resolve_bank(n, BANKS_DIR) for n in val])
+    test_paths, val_paths = [resolve_bank(n, BANKS_DIR) for n in test], [resolve_bank(n, BANKS_DIR) for n in val]
+    source, _, _ = sources(test_paths, val_paths, by_shape=by_shape)
     return gym.make(ENV_ID_ACTIVE, source=source, **kwargs)
 
 

@@ -305,6 +305,13 @@ def test_the_shipped_env_is_the_comparisons_calibrated_source():
     assert source.correlation == want.correlation
     obs, _ = env.reset(seed=0)
     assert env.observation_space.contains(obs)
+    shaped = shipped_env(by_shape=True).unwrapped.source
+    by_shape, _, _ = sources(
+        [BANKS_DIR / f"{n}.npz" for n in DEFAULT_TEST_BANKS],
+        [BANKS_DIR / f"{n}.npz" for n in DEFAULT_VAL_BANKS],
+        by_shape=True,
+    )
+    assert shaped.probe(7, "tap", 1) == by_shape.probe(7, "tap", 1) != want.probe(7, "tap", 1)
 
 
 def test_a_sweep_run_object_by_object_is_each_planner_run_alone(pair):
