@@ -106,8 +106,7 @@ class _Plan(NamedTuple):
     cost: float  # its probes' cost
     values: list[BestSuccessAtMeans]  # per end: the grip rule's success at each node, worked out on demand
     lead: str | None  # the profile whose success map reads its claims (None: as they are)
-    terms: list[list[float]]  # per end, each node's weighted cost of ending (0 until summed)
-    known: list[list[float]]  # per end, the terms summed so far (in the order of the (end, node) pairs)
+    known: list[list[float]]  # per end, each node's weighted cost of ending summed so far (fsum: any order)
 
 
 @dataclass(frozen=True, slots=True)
@@ -504,12 +503,10 @@ class ActivePlanner:
                 if rate is not None:
                     lead = leading_profile({**gains, p: gains.get(p, 0.0) + count * terms[0]})
                 values = [_node_values(end, sd, var_post, self.grip, self._nodes) for _, end in ends]
-                empty = [[0.0] * len(node_weights) for _ in ends]
-                plan = _Plan(i, p, count * self.probe_costs[p], values, lead, empty, [[] for _ in ends])
+                plan = _Plan(i, p, count * self.probe_costs[p], values, lead, [[] for _ in ends])
                 for e, j in order[:BOUND_NODES]:  # (the same term as in the loop below)
                     v = values[e][j]
                     term = node_weights[j] * min(c_fail * (1.0 - (v if lead is None else rate(lead, v))), c_abstain)
-                    plan.terms[e][j] = term
                     plan.known[e].append(term)
                 plans.append(((stop - (fsum(plan.known[0]) if single else expected(plan.known))) - plan.cost, plan))
         plans.sort(key=lambda item: -item[0])  # stable: ties keep the profiles' order
@@ -518,15 +515,14 @@ class ActivePlanner:
             if bound <= value - slack:
                 break  # this plan and every later one (bounds in decreasing order) cannot win
             values, lead, known = plan.values, plan.lead, plan.known
-            for e, j in order[sum(map(len, known)) :]:
+            for e, j in order[BOUND_NODES:]:
                 v = values[e][j]
                 term = node_weights[j] * min(c_fail * (1.0 - (v if lead is None else rate(lead, v))), c_abstain)
-                plan.terms[e][j] = term
                 known[e].append(term)
                 if (stop - (fsum(known[0]) if single else expected(known))) - plan.cost <= value - slack:
                     break
-            else:  # every node summed: the net saving net_savings gives this plan, to the bit
-                net = (stop - expected(plan.terms)) - plan.cost
+            else:  # every node summed (fsum is exactly rounded): net_savings' net saving, to the bit
+                net = (stop - expected(known)) - plan.cost
                 if net > value or (net == value and best is not None and plan.index < best_i):
                     best, best_i, value = plan.profile, plan.index, net
         return best

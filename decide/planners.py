@@ -356,8 +356,10 @@ class ExpectedCostPlanner:
         slack = PRUNE_SLACK * max(costs.c_fail, 1.0)
         terms = [0.0] * len(weights)
         known, left = 0.0, 1.0
-        for j in self._node_order if self.bounded else ():
+        for j in self._node_order if self.bounded else range(len(weights)):
             terms[j] = weights[j] * term(values[j])
+            if not self.bounded:
+                continue
             known += terms[j]
             left -= weights[j]
             lo, hi = known, known + max(left, 0.0) * top
@@ -372,8 +374,8 @@ class ExpectedCostPlanner:
                 if costs.c_fail * (lo - p_now) > costs.c_probe + slack:
                     return True
         expected = 0.0
-        for j, t in enumerate(terms):  # the node order and the sum of expected_saving / _expected_success
-            expected += t if self.bounded else weights[j] * term(values[j])
+        for t in terms:  # in node order, as expected_saving / _expected_success sum
+            expected += t
         if self.abstain:
             return stop - expected > costs.c_probe
         return costs.c_fail * (expected - p_now) > costs.c_probe

@@ -283,10 +283,31 @@ def opening_costs(
     success: SuccessCalibration | None = None,
 ) -> dict[str | None, float]:
     """``active``'s mean expected cost on ``val`` with each opening (None: its own choice), with the hand-over."""
+    return _opening_costs_at(val, errors, grip, [costs], horizon, success)[0]
+
+
+def _opening_costs_at(
+    val: ProfileBanks,
+    errors: ProfileErrorModel,
+    grip: GripConfig,
+    priced: Sequence[CostConfig],
+    horizon: int | None,
+    success: SuccessCalibration | None,
+) -> list[dict[str | None, float]]:
+    """:func:`opening_costs` at each of ``priced``'s probe prices: every opening and price, object by object."""
     openings = (None, *val.profiles)
-    planners = [active_planner(val, errors, costs.c_probe, costs, grip, True, o, horizon, success) for o in openings]
-    results = _runs(planners, val, grip, costs)
-    return {o: float(np.mean([r.cost for r in res])) for o, res in zip(openings, results, strict=True)}
+    planners = [
+        active_planner(val, errors, c.c_probe, c, grip, True, o, horizon, success) for c in priced for o in openings
+    ]
+    results = _runs(planners, val, grip, [c for c in priced for _ in openings])
+    n = len(openings)
+    return [
+        {
+            o: float(np.mean([r.cost for r in res]))
+            for o, res in zip(openings, results[k * n : (k + 1) * n], strict=True)
+        }
+        for k in range(len(priced))
+    ]
 
 
 def tune_opening(
@@ -350,18 +371,17 @@ def openings_by_price(
 
     ``measured``: the opening costs at ``costs.c_probe`` already worked out (reused at that price).
     """
-    openings = (None, *val.profiles)
-    priced = {c: replace(costs, c_probe=c) for c in ACTIVE_PROBE_PRICES}
-    todo = [c for c in ACTIVE_PROBE_PRICES if measured is None or c != costs.c_probe]
-    planners = [
-        active_planner(val, errors, c, priced[c], grip, True, o, horizon, success) for c in todo for o in openings
+    priced = [replace(costs, c_probe=c) for c in ACTIVE_PROBE_PRICES]
+    known = [measured if measured is not None and pc.c_probe == costs.c_probe else None for pc in priced]
+    worked = iter(
+        _opening_costs_at(
+            val, errors, grip, [pc for pc, m in zip(priced, known, strict=True) if m is None], horizon, success
+        )
+    )
+    return [
+        tune_opening(val, errors, grip, pc, measured=m if m is not None else next(worked))
+        for pc, m in zip(priced, known, strict=True)
     ]
-    results = _runs(planners, val, grip, [priced[c] for c in todo for _ in openings])
-    by_price = {c: dict(measured) for c in ACTIVE_PROBE_PRICES if c not in todo} if measured is not None else {}
-    for j, c in enumerate(todo):
-        chunk = results[j * len(openings) : (j + 1) * len(openings)]
-        by_price[c] = {o: float(np.mean([r.cost for r in res])) for o, res in zip(openings, chunk, strict=True)}
-    return [tune_opening(val, errors, grip, priced[c], measured=by_price[c]) for c in ACTIVE_PROBE_PRICES]
 
 
 def curves(
